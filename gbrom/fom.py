@@ -1,0 +1,740 @@
+"""Full-order model: rigid 4-DOF rotor on two herringbone-grooved gas bearings (NGT, finite differences).
+
+The semi-discrete system is the index-1 DAE  M y' = f(τ, y)  with the state layout of :mod:`gbrom.state`,
+M = blkdiag(I₄, diag(m̄, m̄, Ī_T, Ī_T), 1, σI_n, σI_n, 0, 0). Its right-hand side is assembled from
+
+* the rotor model (:class:`gbrom.physics.rotor.RotorModel`): gravity, gyroscopic coupling, imbalance and
+  external loads, and the bearing forces by trapezoidal quadrature of the pressure;
+* per bearing, the film operators of :mod:`gbrom.discretization.film` (the term structure of the paper's
+  eq. 5) with the coefficient functions of :mod:`gbrom.physics.film_coefficients`.
+
+The Jacobian ∂f/∂y is analytic and sparse: its sparsity pattern is fixed and computed once, and each evaluation
+only fills the data array (no dense n × n matrix, no sparse matrix arithmetic in the time loop).
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .discretization.film import FilmOperators
+from .errors import ParameterError, RotorContactError, SolverError
+from .integrate import IntegrationError, StepRejected, StiffIntegrator
+from .parameters import ExternalLoad, Grid, OperatingPoint, RotorBearingParameters
+from .physics.clearance import bearing_eccentricities
+from .physics.film_coefficients import NGTGeometry, film_coefficients
+from .physics.rotor import InstantConditions, RotorModel
+from .results import SimulationResult
+from .state import ROTOR_SIZE, StateLayout
+
+__all__ = ["FullOrderModel", "SteadyBearingSolution", "SteadyState"]
+
+#: Smallest ridge film H_r = h_r/c a trial state may have before the step is rejected.
+_MIN_TRIAL_FILM = 1e-6
+
+
+@dataclass(frozen=True)
+class SteadyBearingSolution:
+    """Steady film of one bearing at a prescribed eccentricity.
+
+    Attributes
+    ----------
+    pressure : ndarray (n_z, n_θ − 1)
+        Nondimensional pressure P = p/p_ref on all rows (edge first, mid-plane last).
+    force : ndarray (2,)
+        Nondimensional force (F̄_x, F̄_y) = F/(p_ref R²) on the rotor.
+    iterations : int
+        Newton iterations.
+    """
+
+    pressure: np.ndarray
+    force: np.ndarray
+    iterations: int
+
+
+@dataclass(frozen=True)
+class SteadyState:
+    """Static equilibrium of the rotor (no imbalance) at an operating point.
+
+    Attributes
+    ----------
+    state : ndarray
+        Full state vector (velocities and angle zero).
+    position : ndarray (4,)
+        (ε_x, ε_y, ζ̄, φ̄) [-].
+    eccentricity : ndarray (2, 2)
+        Bearing eccentricity ratios, row b-1 = (ε_x^b, ε_y^b) [-].
+    bearing_force : ndarray (2, 2)
+        Aerodynamic forces per bearing [N].
+    residual : float
+        Max-norm of the steady residual at the solution [-].
+    iterations : int
+    """
+
+    state: np.ndarray
+    position: np.ndarray
+    eccentricity: np.ndarray
+    bearing_force: np.ndarray
+    residual: float
+    iterations: int
+
+
+class _Evaluation:
+    """Quantities shared by the residual, the Jacobian and the outputs at one (τ, y)."""
+
+    __slots__ = ("cond", "coef", "ecc", "fields", "forces", "ifields", "psi_bar")
+
+
+class FullOrderModel:
+    """Full-order model of the rotor on two HGJBs.
+
+    Parameters
+    ----------
+    params : RotorBearingParameters, optional
+        Physical parameters (SI); default the paper's §5.1 set.
+    grid : Grid, optional
+        Finite-difference grid of each half bearing; default 40 × 40.
+
+    Examples
+    --------
+    >>> from gbrom import FullOrderModel, OperatingPoint, Grid, krpm
+    >>> fom = FullOrderModel(grid=Grid(20, 20))
+    >>> res = fom.simulate(OperatingPoint(krpm(100), 25), revolutions=2)  # doctest: +SKIP
+    """
+
+    kind = "FOM"
+
+    def __init__(self, params: RotorBearingParameters | None = None, grid: Grid | None = None):
+        self.params = params if params is not None else RotorBearingParameters()
+        self.grid = grid if grid is not None else Grid()
+        if not isinstance(self.params, RotorBearingParameters):
+            raise ParameterError("params must be a RotorBearingParameters")
+        if not isinstance(self.grid, Grid):
+            raise ParameterError("grid must be a Grid")
+        self.ops = FilmOperators(self.grid, self.params.half_length_ratio)
+        self.geometry = NGTGeometry.from_parameters(self.params)
+        self.layout = StateLayout(self.ops.n, self.ops.m)
+        m = self.ops.m
+        self._theta2 = np.concatenate([self.ops.theta, self.ops.theta])
+        self._weights = self.ops.force_weights()  # (nz, m)
+        self._build_jacobian_pattern()
+        self._m = m
+
+    # =============================================================================================
+    # evaluation
+    # =============================================================================================
+    def _coefficients(self, q: np.ndarray, cond: InstantConditions, derivatives: bool):
+        ecc = bearing_eccentricities(q, *self._arms)
+        m = self.ops.m
+        ex = np.repeat(ecc[:, 0], m)
+        ey = np.repeat(ecc[:, 1], m)
+        co = film_coefficients(self._theta2, ex, ey, cond.growth_ratio, self.geometry, derivatives)
+        return ecc, co
+
+    @property
+    def _arms(self):
+        p = self.params
+        return p.bearing1_distance / p.rotor_radius, p.bearing2_distance / p.rotor_radius
+
+    def _evaluate(self, tau: float, y: np.ndarray, rotor: RotorModel, derivatives: bool) -> _Evaluation:
+        ev = _Evaluation()
+        ev.cond = cond = rotor.conditions(tau)
+        q = y[StateLayout.position]
+        ev.ecc, ev.coef = self._coefficients(q, cond, derivatives)
+        if not np.all(ev.coef.H > _MIN_TRIAL_FILM):
+            raise StepRejected("non-positive film thickness in a trial state")
+        ops, L, m = self.ops, self.layout, self.ops.m
+        ev.psi_bar, ev.fields, ev.ifields = [], [], []
+        forces = np.empty(4)
+        W = self._weights
+        for b in (0, 1):
+            sl = slice(b * m, (b + 1) * m)
+            pb = np.concatenate(
+                [cond.edge_pressure * ev.coef.f_v[sl], y[L.film[b + 1]], y[L.gamma[b + 1]]]
+            )
+            ev.psi_bar.append(pb)
+            ev.fields.append(ops.fields(pb))
+            ev.ifields.append(ops.interface_fields(pb))
+            P = pb.reshape(ops.nz, m)[1:] * ev.coef.g[sl] - cond.edge_pressure
+            WP = W[1:] * P
+            forces[2 * b] = -2.0 * np.sum(WP @ ops.cos_theta)
+            forces[2 * b + 1] = -2.0 * np.sum(WP @ ops.sin_theta)
+        ev.forces = forces
+        return ev
+
+    def _residual(self, tau, y, rotor: RotorModel, ev: _Evaluation | None = None) -> np.ndarray:
+        if ev is None:
+            ev = self._evaluate(tau, y, rotor, derivatives=False)
+        L, ops, m = self.layout, self.ops, self.ops.m
+        cond, co = ev.cond, ev.coef
+        f = np.empty(L.size)
+        f[StateLayout.position] = y[StateLayout.velocity]
+        f[StateLayout.velocity] = rotor.generalized_forces(y[StateLayout.velocity], y[StateLayout.angle],
+                                                           ev.forces, cond)
+        f[StateLayout.angle] = cond.speed_ratio
+        for b in (0, 1):
+            sl = slice(b * m, (b + 1) * m)
+            f[L.film[b + 1]] = ops.rhs(ev.psi_bar[b], co.u[:, sl], co.v[:, sl], cond.couette, cond.cs,
+                                       fields=ev.fields[b]).ravel()
+            f[L.gamma[b + 1]] = ops.interface(ev.psi_bar[b], co.w[:, sl], cond.cs, fields=ev.ifields[b])
+        return f
+
+    def mass_diagonal(self, rotor: RotorModel) -> np.ndarray:
+        """Diagonal of the mass matrix M (zeros on the algebraic mid-plane rows)."""
+        L = self.layout
+        M = np.zeros(L.size)
+        M[StateLayout.position] = 1.0
+        M[StateLayout.velocity] = rotor.mass_diagonal
+        M[StateLayout.angle] = 1.0
+        M[L.films] = rotor.groups.squeeze_number
+        return M
+
+    # =============================================================================================
+    # sparse analytic Jacobian
+    # =============================================================================================
+    def _build_jacobian_pattern(self) -> None:
+        ops, L = self.ops, self.layout
+        m, n, nz = ops.m, ops.n, ops.nz
+        ip, fp = ops.interior_pattern, ops.interface_pattern
+        self._int_state_mask = ip.indices >= m
+        self._int_edge_mask = ~self._int_state_mask
+        if np.any(fp.indices < m):  # pragma: no cover - guaranteed by n_z >= 5
+            raise RuntimeError("interface stencil reaches the edge row")
+
+        def state_cols(b, c):
+            c = np.asarray(c)
+            film0, gam0 = L.film[b].start, L.gamma[b].start
+            return np.where(c < m * (nz - 1), film0 + (c - m), gam0 + (c - m * (nz - 1)))
+
+        rows, cols = [], []
+        self._block_sizes = []
+
+        def add(r, c):
+            r = np.asarray(r, dtype=np.int64).ravel()
+            c = np.asarray(c, dtype=np.int64).ravel()
+            rows.append(r)
+            cols.append(c)
+            self._block_sizes.append(r.size)
+
+        for b in (1, 2):
+            f0, g0 = L.film[b].start, L.gamma[b].start
+            # (a) film rows x film/gamma columns of the same bearing
+            add(f0 + ip.rows[self._int_state_mask], state_cols(b, ip.indices[self._int_state_mask]))
+            # (b) film rows x rotor position (dense 4 columns)
+            add(np.repeat(f0 + np.arange(n), 4), np.tile(np.arange(4), n))
+            # (c) mid-plane rows x film/gamma columns
+            add(g0 + fp.rows, state_cols(b, fp.indices))
+            # (d) mid-plane rows x rotor position
+            add(np.repeat(g0 + np.arange(m), 4), np.tile(np.arange(4), m))
+            # (e) rotor acceleration rows x film and gamma columns of bearing b
+            fcols = np.r_[np.arange(L.film[b].start, L.film[b].stop), np.arange(L.gamma[b].start, L.gamma[b].stop)]
+            add(np.repeat(np.arange(4, 8), fcols.size), np.tile(fcols, 4))
+        # (f) acceleration rows x position, (g) x velocity (gyroscopic + diagonal), (h) x angle
+        add(np.repeat(np.arange(4, 8), 4), np.tile(np.arange(4), 4))
+        add(np.repeat(np.arange(4, 8), 4), np.tile(np.arange(4, 8), 4))
+        add(np.arange(4, 8), np.full(4, 8))
+        # (i) kinematic rows x velocity, (j) diagonal placeholders of rows 0..3 and the angle row
+        add(np.arange(4), np.arange(4, 8))
+        add(np.r_[np.arange(4), 8], np.r_[np.arange(4), 8])
+        r = np.concatenate(rows)
+        c = np.concatenate(cols)
+        N = L.size
+        probe = sp.coo_matrix((np.arange(r.size, dtype=float) + 1.0, (r, c)), shape=(N, N)).tocsc()
+        if probe.nnz != r.size:  # pragma: no cover - blocks are disjoint by construction
+            raise RuntimeError("overlapping Jacobian blocks")
+        self._jac_perm = (probe.data - 1.0).astype(np.int64)
+        self._jac_indices = probe.indices.copy()
+        self._jac_indptr = probe.indptr.copy()
+        self._jac_nnz = r.size
+
+    def _jacobian(self, tau, y, rotor: RotorModel, ev: _Evaluation) -> sp.csc_matrix:
+        ops, L = self.ops, self.layout
+        m, n, nz = ops.m, ops.n, ops.nz
+        cond, co = ev.cond, ev.coef
+        E = rotor.E
+        ip, fp = ops.interior_pattern, ops.interface_pattern
+        blocks = []
+        dF_deps = np.zeros((4, 4))  # d[F1x,F1y,F2x,F2y]/d[e1x,e1y,e2x,e2y]
+        W = self._weights
+        for b in (0, 1):
+            sl = slice(b * m, (b + 1) * m)
+            u, v, w = co.u[:, sl], co.v[:, sl], co.w[:, sl]
+            Fd, IFd = ev.fields[b], ev.ifields[b]
+            Eb = E[2 * b: 2 * b + 2]
+            # film rows
+            a = ops.rhs_jacobian_coefficients(Fd, u, v, cond.couette, cond.cs)
+            jd = ip.data(a)
+            blocks.append(jd[self._int_state_mask])
+            dR = ops.rhs_coefficient_sensitivity(Fd, co.d_u[:, :, sl], co.d_v[:, :, sl], cond.cs).reshape(2, n)
+            # edge row ψ_edge = P_edge f_v(h): chain rule through the edge columns
+            em = self._int_edge_mask
+            erows, ecols, edata = ip.rows[em], ip.indices[em], jd[em]
+            for e in (0, 1):
+                dR[e] += np.bincount(erows, weights=edata * cond.edge_pressure * co.d_f_v[e, sl][ecols], minlength=n)
+            blocks.append((dR.T @ Eb).ravel())
+            # mid-plane rows
+            blocks.append(fp.data(ops.interface_jacobian_coefficients(w)))
+            dG = ops.interface_coefficient_sensitivity(IFd, co.d_w[:, :, sl], cond.cs)  # (2, m)
+            blocks.append((dG.T @ Eb).ravel())
+            # forces: F = -2 Σ W (g ψ - P_edge)(cos, sin) over rows 1..nz-1
+            Wg = W[1:] * co.g[sl]  # (nz-1, m)
+            dFx = (-2.0 * Wg * ops.cos_theta).ravel()
+            dFy = (-2.0 * Wg * ops.sin_theta).ravel()
+            Tb = rotor.T[:, 2 * b: 2 * b + 2]
+            blocks.append((Tb[:, :1] * dFx + Tb[:, 1:] * dFy).ravel())
+            psi = ev.psi_bar[b].reshape(nz, m)[1:]
+            Wp = W[1:] * psi
+            for e in (0, 1):
+                dg = co.d_g[e, sl]
+                dF_deps[2 * b, 2 * b + e] = -2.0 * np.sum(Wp @ (dg * ops.cos_theta))
+                dF_deps[2 * b + 1, 2 * b + e] = -2.0 * np.sum(Wp @ (dg * ops.sin_theta))
+        blocks.append((rotor.T @ dF_deps @ E).ravel())
+        blocks.append(rotor.gyroscopic_matrix(cond).ravel())
+        blocks.append(rotor.angle_derivative(y[StateLayout.angle], cond))
+        blocks.append(np.ones(4))
+        blocks.append(np.zeros(5))
+        data = np.concatenate(blocks)
+        return sp.csc_matrix((data[self._jac_perm], self._jac_indices, self._jac_indptr),
+                             shape=(L.size, L.size))
+
+    # =============================================================================================
+    # public evaluation API
+    # =============================================================================================
+    def rotor_model(self, operating_point: OperatingPoint, imbalance: bool = True) -> RotorModel:
+        """The rotor model bound to an operating point (reference scales from the point)."""
+        if not isinstance(operating_point, OperatingPoint):
+            raise ParameterError("operating_point must be an OperatingPoint")
+        return RotorModel(self.params, operating_point, imbalance)
+
+    def rhs(self, tau: float, y: np.ndarray, rotor: RotorModel) -> np.ndarray:
+        """Right-hand side f(τ, y) of M y' = f (nondimensional)."""
+        return self._residual(tau, y, rotor)
+
+    def jacobian(self, tau: float, y: np.ndarray, rotor: RotorModel) -> sp.csc_matrix:
+        """Sparse analytic Jacobian ∂f/∂y (CSC)."""
+        ev = self._evaluate(tau, y, rotor, derivatives=True)
+        return self._jacobian(tau, y, rotor, ev)
+
+    def bearing_forces(self, tau: float, y: np.ndarray, rotor: RotorModel) -> np.ndarray:
+        """Nondimensional aerodynamic forces [F̄x¹, F̄y¹, F̄x², F̄y²]."""
+        return self._evaluate(tau, y, rotor, derivatives=False).forces
+
+    def pressure(self, tau: float, y: np.ndarray, rotor: RotorModel) -> np.ndarray:
+        """Nondimensional pressure P = p/p_ref of both bearings, shape (2, n_z, n_θ − 1)."""
+        ev = self._evaluate(tau, y, rotor, derivatives=False)
+        m = self.ops.m
+        return np.stack([ev.psi_bar[b].reshape(self.ops.nz, m) * ev.coef.g[b * m:(b + 1) * m] for b in (0, 1)])
+
+    # =============================================================================================
+    # steady state
+    # =============================================================================================
+    def concentric_state(self, rotor: RotorModel, tau: float = 0.0) -> np.ndarray:
+        """State with the rotor centred and the exact concentric film (linear P(z̄), spec §5.3)."""
+        cond = rotor.conditions(tau)
+        L, ops = self.layout, self.ops
+        co = film_coefficients(np.zeros(1), 0.0, 0.0, cond.growth_ratio, self.geometry)
+        slope = cond.cs * co.w[0, 0] / co.w[3, 0] * co.g[0]  # dP/dz̄ = c_s cosβ f_s / f_z
+        P = cond.edge_pressure + slope * ops.z  # (nz,)
+        psi = np.repeat(P, ops.m) * co.f_v[0]
+        y = np.zeros(L.size)
+        for b in (1, 2):
+            y[L.film[b]] = psi[ops.interior]
+            y[L.gamma[b]] = psi[ops.gamma]
+        return y
+
+    def steady_state(
+        self,
+        operating_point: OperatingPoint,
+        *,
+        tol: float = 1e-11,
+        max_iterations: int = 60,
+        initial: np.ndarray | None = None,
+    ) -> SteadyState:
+        """Static equilibrium without imbalance (external loads at t = 0 included), by damped Newton.
+
+        Parameters
+        ----------
+        operating_point : OperatingPoint
+        tol : float
+            Convergence tolerance on the max-norm of the nondimensional residual.
+        max_iterations : int
+        initial : ndarray, optional
+            Starting state; default the concentric solution.
+
+        Raises
+        ------
+        SolverError
+            If Newton does not converge.
+        """
+        rotor = self.rotor_model(operating_point, imbalance=False)
+        return self._steady(rotor, tol=tol, max_iterations=max_iterations, initial=initial)
+
+    def _steady_indices(self):
+        L = self.layout
+        unk = np.r_[np.arange(4), np.arange(ROTOR_SIZE, L.size)]
+        eqs = np.r_[np.arange(4, 8), np.arange(ROTOR_SIZE, L.size)]
+        return unk, eqs
+
+    def _steady(self, rotor, tol, max_iterations, initial):
+        y = self.concentric_state(rotor) if initial is None else np.array(initial, dtype=float)
+        y[StateLayout.velocity] = 0.0
+        y[StateLayout.angle] = 0.0
+        unk, eqs = self._steady_indices()
+        res = self._residual(0.0, y, rotor)[eqs]
+        rn = np.max(np.abs(res))
+        it = 0
+        step = np.inf
+        # converged when the residual is below tol or Newton's update has reached round-off
+        while rn > tol and step > 1e-13 * max(1.0, np.max(np.abs(y))):
+            if it >= max_iterations:
+                raise SolverError(f"steady-state Newton did not converge in {max_iterations} iterations "
+                                  f"(residual {rn:.3e})")
+            ev = self._evaluate(0.0, y, rotor, derivatives=True)
+            J = self._jacobian(0.0, y, rotor, ev).tocsr()[eqs][:, unk].tocsc()
+            try:
+                dx = spla.splu(J).solve(-res)
+            except RuntimeError as exc:
+                raise SolverError(f"singular steady-state Jacobian: {exc}") from None
+            lam = 1.0
+            while True:
+                y_new = y.copy()
+                y_new[unk] += lam * dx
+                try:
+                    r_new = self._residual(0.0, y_new, rotor)[eqs]
+                    rn_new = np.max(np.abs(r_new))
+                except StepRejected:
+                    rn_new = np.inf
+                if rn_new < (1.0 - 1e-4 * lam) * rn or lam < 1e-3:
+                    break
+                lam *= 0.5
+            if not np.isfinite(rn_new):
+                raise SolverError("steady-state Newton left the physical domain (rotor contact)")
+            step = lam * np.max(np.abs(dx))
+            y, res, rn = y_new, r_new, rn_new
+            it += 1
+        ev = self._evaluate(0.0, y, rotor, derivatives=False)
+        g = rotor.groups
+        return SteadyState(
+            state=y,
+            position=y[StateLayout.position].copy(),
+            eccentricity=ev.ecc.copy(),
+            bearing_force=ev.forces.reshape(2, 2) * g.force_scale,
+            residual=float(rn),
+            iterations=it,
+        )
+
+    def steady_bearing(
+        self,
+        compressibility_number: float,
+        eps_x: float,
+        eps_y: float,
+        growth_ratio: float = 0.0,
+        *,
+        tol: float = 1e-12,
+        max_iterations: int = 50,
+    ) -> SteadyBearingSolution:
+        """Steady film of one bearing at a prescribed eccentricity (P = 1 at the edge, Λ_c = Λ).
+
+        Parameters
+        ----------
+        compressibility_number : float
+            Λ > 0.
+        eps_x, eps_y : float
+            Bearing eccentricity ratios (|ε| < 1 − r̄_g).
+        growth_ratio : float
+            r̄_g = r_g/c.
+        """
+        if not (compressibility_number > 0 and math.isfinite(compressibility_number)):
+            raise ParameterError(f"compressibility_number must be > 0, got {compressibility_number!r}")
+        if math.hypot(eps_x, eps_y) >= 1.0 - growth_ratio:
+            raise ParameterError("eccentricity ratio must be < 1 - growth_ratio (no contact)")
+        ops, m = self.ops, self.ops.m
+        lam = float(compressibility_number)
+        cs = self.params.member_sign * lam
+        co = film_coefficients(ops.theta, eps_x, eps_y, growth_ratio, self.geometry)
+        c0 = film_coefficients(np.zeros(1), 0.0, 0.0, growth_ratio, self.geometry)
+        slope = cs * c0.w[0, 0] / c0.w[3, 0] * c0.g[0]
+        P0 = 1.0 + slope * ops.z
+        psi_bar = (P0[:, None] * co.f_v[None, :]).ravel()
+        ip, fp = ops.interior_pattern, ops.interface_pattern
+        state = np.arange(m, ops.n_full)
+
+        def residual(pb):
+            return np.concatenate([ops.rhs(pb, co.u, co.v, lam, cs).ravel(), ops.interface(pb, co.w, cs)])
+
+        r = residual(psi_bar)
+        it = 0
+        step = np.inf
+        # converged when the residual is below tol or Newton's update has reached round-off
+        while np.max(np.abs(r)) > tol and step > 1e-13 * np.max(np.abs(psi_bar)):
+            if it >= max_iterations:
+                raise SolverError(f"single-bearing Newton did not converge (residual {np.max(np.abs(r)):.3e})")
+            Fd = ops.fields(psi_bar)
+            Jf = ip.matrix(ops.rhs_jacobian_coefficients(Fd, co.u, co.v, lam, cs))
+            Jg = fp.matrix(ops.interface_jacobian_coefficients(co.w))
+            J = sp.vstack([Jf, Jg]).tocsc()[:, state]
+            dx = spla.spsolve(J, r)
+            psi_bar[state] -= dx
+            step = np.max(np.abs(dx))
+            r = residual(psi_bar)
+            it += 1
+        P = psi_bar.reshape(ops.nz, m) * co.g
+        WP = self._weights * (P - 1.0)
+        force = -2.0 * np.array([np.sum(WP @ ops.cos_theta), np.sum(WP @ ops.sin_theta)])
+        return SteadyBearingSolution(P, force, it)
+
+    # =============================================================================================
+    # transient simulation
+    # =============================================================================================
+    def initial_state(
+        self,
+        operating_point: OperatingPoint,
+        initial_position=(0.0, 0.0, 0.0, 0.0),
+        steady: SteadyState | None = None,
+    ) -> np.ndarray:
+        """The paper's initial condition: the steady state with the rotor position set to ε₀.
+
+        The film unknowns ψ keep their steady values (as in the paper, whose state is ψ); the algebraic
+        mid-plane values are re-solved so that the DAE starts consistent.
+
+        Parameters
+        ----------
+        initial_position : sequence of 4 floats
+            ε₀ = (ε_x, ε_y, ζ̄, φ̄), nondimensional (the paper's 3° tilt is ζ̄ = 3π/180).
+        """
+        q0 = np.asarray(initial_position, dtype=float)
+        if q0.shape != (4,) or not np.all(np.isfinite(q0)):
+            raise ParameterError("initial_position must be 4 finite numbers (ε_x, ε_y, ζ̄, φ̄)")
+        rotor = self.rotor_model(operating_point, imbalance=False)
+        self._check_position(q0, rotor, "initial_position")
+        if steady is None:
+            steady = self._steady(rotor, tol=1e-11, max_iterations=60, initial=None)
+        y = steady.state.copy()
+        y[StateLayout.position] = q0
+        y[StateLayout.velocity] = 0.0
+        y[StateLayout.angle] = 0.0
+        return self._consistent_gamma(y, rotor)
+
+    def _check_position(self, q, rotor, name):
+        cond = rotor.conditions(0.0)
+        ecc = bearing_eccentricities(q, *self._arms)
+        e = np.hypot(ecc[:, 0], ecc[:, 1])
+        limit = 1.0 - cond.growth_ratio
+        if np.any(e >= limit):
+            b = int(np.argmax(e)) + 1
+            raise ParameterError(
+                f"{name} puts the rotor in contact in bearing {b}: eccentricity ratio {e[b - 1]:.4f} "
+                f">= {limit:.4f} (allowed: below 1 - r_g/c)"
+            )
+
+    def _consistent_gamma(self, y, rotor):
+        """Solve the (linear) mid-plane rows for ψ_Γ given the rest of the state."""
+        L = self.layout
+        ev = self._evaluate(0.0, y, rotor, derivatives=True)
+        J = self._jacobian(0.0, y, rotor, ev).tocsr()
+        f = self._residual(0.0, y, rotor, ev)
+        gam = np.arange(L.gammas.start, L.gammas.stop)
+        Jgg = J[gam][:, gam].tocsc()
+        y = y.copy()
+        y[gam] -= spla.splu(Jgg).solve(f[gam])
+        return y
+
+    def simulate(
+        self,
+        operating_point: OperatingPoint,
+        *,
+        revolutions: float = 20.0,
+        outputs_per_revolution: int = 50,
+        initial_position=(0.0, 0.0, 0.0, 0.0),
+        imbalance: bool = True,
+        load: ExternalLoad | None = None,
+        store_pressure: bool = False,
+        rtol: float = 1e-6,
+        atol: float = 1e-8,
+        max_step: float | None = None,
+        initial_state: np.ndarray | None = None,
+    ) -> SimulationResult:
+        """Transient simulation from the paper's initial condition.
+
+        Parameters
+        ----------
+        operating_point : OperatingPoint
+            Speed and compressibility number (constant or time-varying), and external load.
+        revolutions : float
+            Duration in revolutions at the reference speed (τ_end = 2π × revolutions).
+        outputs_per_revolution : int
+            Output samples per revolution (the paper: 50).
+        initial_position : sequence of 4 floats
+            ε₀ = (ε_x, ε_y, ζ̄, φ̄), nondimensional.
+        imbalance : bool
+            Include the imbalance forces and moments.
+        load : ExternalLoad, optional
+            Replaces the operating point's external load.
+        store_pressure : bool
+            Keep the pressure fields at the output times (memory: 2 n_z (n_θ−1) per sample).
+        rtol, atol : float
+            Integrator tolerances (on the nondimensional state).
+        max_step : float, optional
+            Largest integrator step in revolutions.
+        initial_state : ndarray, optional
+            Start from this full state instead of the paper's initial condition.
+
+        Raises
+        ------
+        RotorContactError
+            The rotor touched the bush (film thickness vanished) in a bearing.
+        SolverError
+            The integrator failed.
+        """
+        if load is not None:
+            operating_point = OperatingPoint(
+                operating_point.speed, operating_point.compressibility_number, load,
+                operating_point.reference_speed, operating_point.reference_pressure,
+            )
+        _check_duration(revolutions, outputs_per_revolution)
+        rotor = self.rotor_model(operating_point, imbalance=imbalance)
+        t_start = _time.perf_counter()
+        if initial_state is None:
+            y0 = self.initial_state(operating_point, initial_position)
+        else:
+            y0 = np.array(initial_state, dtype=float)
+            if y0.shape != (self.layout.size,):
+                raise ParameterError(f"initial_state must have length {self.layout.size}")
+        t_setup = _time.perf_counter() - t_start
+        return run_transient(self, rotor, y0, revolutions, outputs_per_revolution, store_pressure, rtol, atol,
+                             max_step, setup_time=t_setup)
+
+    # =============================================================================================
+    # outputs
+    # =============================================================================================
+    def outputs(self, tau: float, y: np.ndarray, rotor: RotorModel, store_pressure: bool = False) -> dict:
+        """Physical outputs at one state: eccentricities, forces [N], minimum films [m] (and pressure [Pa])."""
+        ev = self._evaluate(tau, y, rotor, derivatives=False)
+        out = {
+            "eccentricity": ev.ecc.copy(),
+            "force": ev.forces.reshape(2, 2) * rotor.groups.force_scale,
+            "min_film": (1.0 - ev.cond.growth_ratio - np.hypot(ev.ecc[:, 0], ev.ecc[:, 1]))
+            * self.params.ridge_clearance,
+        }
+        if store_pressure:
+            m = self.ops.m
+            out["pressure"] = np.stack(
+                [ev.psi_bar[b].reshape(self.ops.nz, m) * ev.coef.g[b * m:(b + 1) * m] for b in (0, 1)]
+            ) * rotor.groups.reference_pressure
+        return out
+
+    def describe(self) -> dict:
+        return {"kind": self.kind, "grid": self.grid.label(), "unknowns": self.layout.size}
+
+
+def _check_duration(revolutions, outputs_per_revolution):
+    if not (isinstance(revolutions, (int, float, np.floating)) and math.isfinite(revolutions) and revolutions > 0):
+        raise ParameterError(f"revolutions must be a finite number > 0, got {revolutions!r}")
+    if revolutions > 1e5:
+        raise ParameterError(f"revolutions must be <= 1e5, got {revolutions!r}")
+    if not (isinstance(outputs_per_revolution, (int, np.integer)) and 1 <= outputs_per_revolution <= 10000):
+        raise ParameterError(f"outputs_per_revolution must be an integer in [1, 10000], got {outputs_per_revolution!r}")
+
+
+@dataclass
+class _ContactMonitor:
+    model: object
+    rotor: RotorModel
+    threshold: float = 0.0
+    last: dict = field(default_factory=dict)
+
+    def min_film_ratio(self, tau, y):
+        cond = self.rotor.conditions(tau)
+        ecc = bearing_eccentricities(y[StateLayout.position], *self.model._arms)
+        e = np.hypot(ecc[:, 0], ecc[:, 1])
+        return 1.0 - cond.growth_ratio - e, ecc, cond
+
+    def contact_error(self, tau, y):
+        h, ecc, cond = self.min_film_ratio(tau, y)
+        b = int(np.argmin(h))
+        angle = math.atan2(ecc[b, 1], ecc[b, 0]) % (2 * math.pi)
+        c = self.model.params.ridge_clearance
+        return RotorContactError(cond.time, b + 1, angle, h[b] * c, float(np.hypot(*ecc[b])))
+
+    def __call__(self, tau, y):
+        h, _, _ = self.min_film_ratio(tau, y)
+        if np.min(h) <= self.threshold:
+            raise self.contact_error(tau, y)
+
+
+def run_transient(model, rotor, y0, revolutions, outputs_per_revolution, store_pressure, rtol, atol, max_step,
+                  setup_time: float = 0.0) -> SimulationResult:
+    """Integrate a model (FOM or h-ROM: anything with rhs/jacobian/mass_diagonal/outputs) and sample outputs.
+
+    Shared by the full-order and reduced models so that both are timed and sampled identically.
+    """
+    tau_end = 2.0 * math.pi * revolutions
+    n_out = int(round(revolutions * outputs_per_revolution))
+    t_eval = np.linspace(0.0, tau_end, n_out + 1)
+    M = model.mass_diagonal(rotor)
+    mask = model.layout.differential_mask()
+    monitor = _ContactMonitor(model, rotor)
+    max_h = np.inf if max_step is None else 2.0 * math.pi * float(max_step)
+    t0 = _time.perf_counter()
+    integ = StiffIntegrator(
+        lambda t, y: model.rhs(t, y, rotor),
+        lambda t, y: model.jacobian(t, y, rotor),
+        0.0,
+        y0,
+        mass=M,
+        rtol=rtol,
+        atol=atol,
+        max_step=max_h,
+        error_mask=mask,
+    )
+    states = np.empty((t_eval.size, y0.size))
+    states[0] = y0
+    k = 1
+    try:
+        while k < t_eval.size:
+            integ.step()
+            monitor(integ.t, integ.y)
+            j = k
+            while j < t_eval.size and t_eval[j] <= integ.t:
+                j += 1
+            if j > k:
+                states[k:j] = integ.dense(t_eval[k:j])
+                k = j
+    except IntegrationError as exc:
+        h, _, _ = monitor.min_film_ratio(integ.t, integ.y)
+        if np.min(h) < 0.05:
+            raise monitor.contact_error(integ.t, integ.y) from exc
+        raise SolverError(str(exc.reason) if hasattr(exc, "reason") else str(exc),
+                          time=integ.t * rotor.groups.time_scale) from exc
+    wall = _time.perf_counter() - t0
+    if not np.all(np.isfinite(states)):
+        raise SolverError("non-finite state in the solution", time=integ.t * rotor.groups.time_scale)
+    outs = [model.outputs(t, y, rotor, store_pressure) for t, y in zip(t_eval, states, strict=True)]
+    st = integ.stats
+    g = rotor.groups
+    return SimulationResult.from_outputs(
+        kind=model.kind,
+        time=t_eval * g.time_scale,
+        states=states,
+        outputs=outs,
+        params=model.params,
+        groups=g,
+        operating_point=rotor.operating_point,
+        stats={
+            "wall_time": wall,
+            "setup_time": setup_time,
+            "n_steps": st.n_steps,
+            "n_rejected": st.n_rejected,
+            "n_fev": st.n_fev,
+            "n_jev": st.n_jev,
+            "n_lu": st.n_lu,
+            "revolutions": revolutions,
+        },
+        describe=model.describe(),
+        store_pressure=store_pressure,
+    )

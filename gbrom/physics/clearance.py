@@ -1,0 +1,85 @@
+"""Film thickness of each bearing from the rotor state (spec §1.2 and §3).
+
+The rotor state q = (ε_x, ε_y, ζ̄, φ̄) holds the eccentricity ratios of the rotor centre in the centre-of-mass
+plane and the nondimensional tilts ζ̄ = ζR/c (about +x) and φ̄ = φR/c (about +y). Bearing 1 sits at Z = −l₁ and
+bearing 2 at Z = +l₂, so the rotor axis crosses the bearing planes at
+
+    ε_x¹ = ε_x − l̄₁ φ̄,  ε_y¹ = ε_y + l̄₁ ζ̄,   ε_x² = ε_x + l̄₂ φ̄,  ε_y² = ε_y − l̄₂ ζ̄.
+
+The ridge film of bearing i is H_r = 1 − r̄_g − ε_x^i cos θ − ε_y^i sin θ (tilt across one bearing neglected).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "bearing_eccentricities",
+    "bearing_eccentricity_jacobian",
+    "ridge_film",
+    "rotor_position_from_bearings",
+]
+
+
+def bearing_eccentricity_jacobian(arm1: float, arm2: float) -> np.ndarray:
+    """Constant matrix E (4 × 4) with [ε_x¹, ε_y¹, ε_x², ε_y²] = E q, q = (ε_x, ε_y, ζ̄, φ̄).
+
+    Parameters
+    ----------
+    arm1, arm2 : float
+        Nondimensional moment arms l̄₁ = l₁/R and l̄₂ = l₂/R.
+    """
+    return np.array(
+        [
+            [1.0, 0.0, 0.0, -arm1],
+            [0.0, 1.0, arm1, 0.0],
+            [1.0, 0.0, 0.0, arm2],
+            [0.0, 1.0, -arm2, 0.0],
+        ]
+    )
+
+
+def bearing_eccentricities(q: np.ndarray, arm1: float, arm2: float) -> np.ndarray:
+    """Eccentricity ratios of the rotor axis in each bearing, shape (2, 2): row b = (ε_x^b, ε_y^b).
+
+    Parameters
+    ----------
+    q : ndarray, shape (4,) or (4, k)
+        Rotor position (ε_x, ε_y, ζ̄, φ̄), nondimensional.
+    """
+    e = bearing_eccentricity_jacobian(arm1, arm2) @ np.asarray(q, dtype=float)
+    return e.reshape(2, 2, *e.shape[1:])
+
+
+def rotor_position_from_bearings(eps1: np.ndarray, eps2: np.ndarray, arm1: float, arm2: float) -> np.ndarray:
+    """Inverse of :func:`bearing_eccentricities`: q from the two bearing eccentricities (spec §9)."""
+    l1, l2 = arm1, arm2
+    ex = (l2 * eps1[0] + l1 * eps2[0]) / (l1 + l2)
+    ey = (l2 * eps1[1] + l1 * eps2[1]) / (l1 + l2)
+    phi = (eps2[0] - eps1[0]) / (l1 + l2)
+    zeta = (eps1[1] - eps2[1]) / (l1 + l2)
+    return np.array([ex, ey, zeta, phi])
+
+
+def ridge_film(theta: np.ndarray, eps_x: float, eps_y: float, growth_ratio: float):
+    """Ridge film H_r and its θ-derivatives at nodes θ.
+
+    Parameters
+    ----------
+    theta : ndarray
+        Circumferential node angles [rad].
+    eps_x, eps_y : float
+        Bearing eccentricity ratios [-].
+    growth_ratio : float
+        r̄_g = r_g/c, the radial growth of the rotor over the reference clearance [-].
+
+    Returns
+    -------
+    H, dH, d2H : ndarray
+        H_r = 1 − r̄_g − ε_x cos θ − ε_y sin θ, dH_r/dθ = ε_x sin θ − ε_y cos θ and d²H_r/dθ² = ε_x cos θ + ε_y sin θ.
+    """
+    c, s = np.cos(theta), np.sin(theta)
+    H = 1.0 - growth_ratio - eps_x * c - eps_y * s
+    dH = eps_x * s - eps_y * c
+    d2H = eps_x * c + eps_y * s
+    return H, dH, d2H

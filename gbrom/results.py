@@ -1,0 +1,158 @@
+"""Simulation results: time, orbits (nondimensional and in metres), bearing forces (N), optional pressures."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["SimulationResult"]
+
+
+@dataclass
+class SimulationResult:
+    """Outputs of a transient simulation, sampled at ``time``.
+
+    Attributes
+    ----------
+    kind : str
+        "FOM", "h-ROM" or "FMU".
+    time : ndarray (k,)
+        Physical time [s].
+    rotor_position : ndarray (k, 4)
+        (ε_x, ε_y, ζ̄, φ̄): eccentricity ratios of the rotor centre and nondimensional tilts ζR/c, φR/c [-].
+    rotor_angle : ndarray (k,)
+        Rotor spin angle Θ [rad].
+    eccentricity : ndarray (k, 2, 2)
+        Orbit of each bearing as eccentricity ratios: ``eccentricity[:, b-1] = (ε_x^b, ε_y^b)`` [-].
+    bearing_force : ndarray (k, 2, 2)
+        Aerodynamic force of the film on the rotor in each bearing ``[:, b-1] = (F_x, F_y)`` [N].
+    min_film : ndarray (k, 2)
+        Minimum ridge film thickness per bearing [m].
+    clearance : float
+        Reference clearance c [m].
+    pressure : ndarray (k, 2, n_z, n_θ−1) or None
+        Absolute film pressure on the half-bearing grid (edge row first) [Pa], when requested.
+    speed : ndarray (k,)
+        Rotor speed ω [rad/s] at the output times.
+    compressibility_number : ndarray (k,)
+        Λ at the output times [-].
+    stats : dict
+        Integrator statistics and timings (wall_time [s], n_steps, n_fev, n_jev, n_lu, ...).
+    info : dict
+        Model description (kind, grid, ranks) and run settings.
+    """
+
+    kind: str
+    time: np.ndarray
+    rotor_position: np.ndarray
+    rotor_angle: np.ndarray
+    eccentricity: np.ndarray
+    bearing_force: np.ndarray
+    min_film: np.ndarray
+    clearance: float
+    speed: np.ndarray
+    compressibility_number: np.ndarray
+    pressure: np.ndarray | None = None
+    stats: dict = field(default_factory=dict)
+    info: dict = field(default_factory=dict)
+    states: np.ndarray | None = None
+
+    @classmethod
+    def from_outputs(cls, *, kind, time, states, outputs, params, groups, operating_point, stats, describe,
+                     store_pressure=False) -> SimulationResult:
+        ecc = np.stack([o["eccentricity"] for o in outputs])
+        force = np.stack([o["force"] for o in outputs])
+        hmin = np.stack([o["min_film"] for o in outputs])
+        pressure = np.stack([o["pressure"] for o in outputs]) if store_pressure else None
+        speed = np.array([operating_point.speed_at(t) for t in time])
+        lam = np.array([operating_point.compressibility_number_at(t) for t in time])
+        return cls(
+            kind=kind,
+            time=np.asarray(time),
+            rotor_position=states[:, 0:4].copy(),
+            rotor_angle=states[:, 8].copy(),
+            eccentricity=ecc,
+            bearing_force=force,
+            min_film=hmin,
+            clearance=params.ridge_clearance,
+            speed=speed,
+            compressibility_number=lam,
+            pressure=pressure,
+            stats=dict(stats),
+            info={**describe, "operating_point": operating_point.describe(),
+                  "reference_speed": groups.reference_speed, "reference_pressure": groups.reference_pressure},
+            states=states,
+        )
+
+    # ------------------------------------------------------------------------------------------------
+    def orbit(self, bearing: int) -> np.ndarray:
+        """Orbit of a bearing as eccentricity ratios, shape (k, 2): columns (ε_x, ε_y) [-]."""
+        if bearing not in (1, 2):
+            raise ValueError(f"bearing must be 1 or 2, got {bearing!r}")
+        return self.eccentricity[:, bearing - 1]
+
+    @property
+    def displacement(self) -> np.ndarray:
+        """Orbit of each bearing in metres, shape (k, 2, 2) [m]."""
+        return self.eccentricity * self.clearance
+
+    @property
+    def revolutions(self) -> np.ndarray:
+        """Rotor revolutions Θ/2π at the output times [-]."""
+        return self.rotor_angle / (2.0 * math.pi)
+
+    def __len__(self) -> int:
+        return self.time.size
+
+    # ------------------------------------------------------------------------------------------------
+    def columns(self) -> dict[str, np.ndarray]:
+        """Flat named columns with units in the names (for CSV)."""
+        cols = {
+            "time_s": self.time,
+            "speed_rad_s": self.speed,
+            "compressibility_number": self.compressibility_number,
+            "rotor_angle_rad": self.rotor_angle,
+            "eps_x": self.rotor_position[:, 0],
+            "eps_y": self.rotor_position[:, 1],
+            "zeta_bar": self.rotor_position[:, 2],
+            "phi_bar": self.rotor_position[:, 3],
+        }
+        for b in (1, 2):
+            cols[f"bearing{b}_eps_x"] = self.eccentricity[:, b - 1, 0]
+            cols[f"bearing{b}_eps_y"] = self.eccentricity[:, b - 1, 1]
+            cols[f"bearing{b}_x_m"] = self.displacement[:, b - 1, 0]
+            cols[f"bearing{b}_y_m"] = self.displacement[:, b - 1, 1]
+            cols[f"bearing{b}_Fx_N"] = self.bearing_force[:, b - 1, 0]
+            cols[f"bearing{b}_Fy_N"] = self.bearing_force[:, b - 1, 1]
+            cols[f"bearing{b}_h_min_m"] = self.min_film[:, b - 1]
+        return cols
+
+    def save_csv(self, path: str | Path) -> Path:
+        """Write the sampled outputs as CSV (one row per sample, units in the column names)."""
+        path = Path(path)
+        cols = self.columns()
+        names = list(cols)
+        with path.open("w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(names)
+            for row in zip(*(cols[k] for k in names), strict=True):
+                w.writerow([f"{x:.10g}" for x in row])
+        return path
+
+    def save_npz(self, path: str | Path) -> Path:
+        """Write all arrays (pressures included when stored) and the metadata as JSON to a compressed npz."""
+        path = Path(path)
+        arrays = {k: v for k, v in self.columns().items()}
+        arrays["eccentricity"] = self.eccentricity
+        arrays["bearing_force_N"] = self.bearing_force
+        if self.pressure is not None:
+            arrays["pressure_Pa"] = self.pressure
+        meta = {"kind": self.kind, "clearance_m": self.clearance, "stats": self.stats, "info": self.info}
+        arrays["metadata_json"] = np.array(json.dumps(meta, default=str))
+        np.savez_compressed(path, **arrays)
+        return path
