@@ -87,7 +87,7 @@ class SteadyState:
 class _Evaluation:
     """Quantities shared by the residual, the Jacobian and the outputs at one (τ, y)."""
 
-    __slots__ = ("cond", "coef", "ecc", "fields", "forces", "ifields", "psi_bar")
+    __slots__ = ("coef", "cond", "ecc", "fields", "forces", "ifields", "psi_bar")
 
 
 class FullOrderModel:
@@ -154,9 +154,7 @@ class FullOrderModel:
         W = self._weights
         for b in (0, 1):
             sl = slice(b * m, (b + 1) * m)
-            pb = np.concatenate(
-                [cond.edge_pressure * ev.coef.f_v[sl], y[L.film[b + 1]], y[L.gamma[b + 1]]]
-            )
+            pb = np.concatenate([cond.edge_pressure * ev.coef.f_v[sl], y[L.film[b + 1]], y[L.gamma[b + 1]]])
             ev.psi_bar.append(pb)
             ev.fields.append(ops.fields(pb))
             ev.ifields.append(ops.interface_fields(pb))
@@ -174,13 +172,15 @@ class FullOrderModel:
         cond, co = ev.cond, ev.coef
         f = np.empty(L.size)
         f[StateLayout.position] = y[StateLayout.velocity]
-        f[StateLayout.velocity] = rotor.generalized_forces(y[StateLayout.velocity], y[StateLayout.angle],
-                                                           ev.forces, cond)
+        f[StateLayout.velocity] = rotor.generalized_forces(
+            y[StateLayout.velocity], y[StateLayout.angle], ev.forces, cond
+        )
         f[StateLayout.angle] = cond.speed_ratio
         for b in (0, 1):
             sl = slice(b * m, (b + 1) * m)
-            f[L.film[b + 1]] = ops.rhs(ev.psi_bar[b], co.u[:, sl], co.v[:, sl], cond.couette, cond.cs,
-                                       fields=ev.fields[b]).ravel()
+            f[L.film[b + 1]] = ops.rhs(
+                ev.psi_bar[b], co.u[:, sl], co.v[:, sl], cond.couette, cond.cs, fields=ev.fields[b]
+            ).ravel()
             f[L.gamma[b + 1]] = ops.interface(ev.psi_bar[b], co.w[:, sl], cond.cs, fields=ev.ifields[b])
         return f
 
@@ -265,7 +265,7 @@ class FullOrderModel:
             sl = slice(b * m, (b + 1) * m)
             u, v, w = co.u[:, sl], co.v[:, sl], co.w[:, sl]
             Fd, IFd = ev.fields[b], ev.ifields[b]
-            Eb = E[2 * b: 2 * b + 2]
+            Eb = E[2 * b : 2 * b + 2]
             # film rows
             a = ops.rhs_jacobian_coefficients(Fd, u, v, cond.couette, cond.cs)
             jd = ip.data(a)
@@ -285,7 +285,7 @@ class FullOrderModel:
             Wg = W[1:] * co.g[sl]  # (nz-1, m)
             dFx = (-2.0 * Wg * ops.cos_theta).ravel()
             dFy = (-2.0 * Wg * ops.sin_theta).ravel()
-            Tb = rotor.T[:, 2 * b: 2 * b + 2]
+            Tb = rotor.T[:, 2 * b : 2 * b + 2]
             blocks.append((Tb[:, :1] * dFx + Tb[:, 1:] * dFy).ravel())
             psi = ev.psi_bar[b].reshape(nz, m)[1:]
             Wp = W[1:] * psi
@@ -299,8 +299,7 @@ class FullOrderModel:
         blocks.append(np.ones(4))
         blocks.append(np.zeros(5))
         data = np.concatenate(blocks)
-        return sp.csc_matrix((data[self._jac_perm], self._jac_indices, self._jac_indptr),
-                             shape=(L.size, L.size))
+        return sp.csc_matrix((data[self._jac_perm], self._jac_indices, self._jac_indptr), shape=(L.size, L.size))
 
     # =============================================================================================
     # public evaluation API
@@ -328,7 +327,7 @@ class FullOrderModel:
         """Nondimensional pressure P = p/p_ref of both bearings, shape (2, n_z, n_θ − 1)."""
         ev = self._evaluate(tau, y, rotor, derivatives=False)
         m = self.ops.m
-        return np.stack([ev.psi_bar[b].reshape(self.ops.nz, m) * ev.coef.g[b * m:(b + 1) * m] for b in (0, 1)])
+        return np.stack([ev.psi_bar[b].reshape(self.ops.nz, m) * ev.coef.g[b * m : (b + 1) * m] for b in (0, 1)])
 
     # =============================================================================================
     # steady state
@@ -392,8 +391,9 @@ class FullOrderModel:
         # converged when the residual is below tol or Newton's update has reached round-off
         while rn > tol and step > 1e-13 * max(1.0, np.max(np.abs(y))):
             if it >= max_iterations:
-                raise SolverError(f"steady-state Newton did not converge in {max_iterations} iterations "
-                                  f"(residual {rn:.3e})")
+                raise SolverError(
+                    f"steady-state Newton did not converge in {max_iterations} iterations (residual {rn:.3e})"
+                )
             ev = self._evaluate(0.0, y, rotor, derivatives=True)
             J = self._jacobian(0.0, y, rotor, ev).tocsr()[eqs][:, unk].tocsc()
             try:
@@ -593,8 +593,11 @@ class FullOrderModel:
         """
         if load is not None:
             operating_point = OperatingPoint(
-                operating_point.speed, operating_point.compressibility_number, load,
-                operating_point.reference_speed, operating_point.reference_pressure,
+                operating_point.speed,
+                operating_point.compressibility_number,
+                load,
+                operating_point.reference_speed,
+                operating_point.reference_pressure,
             )
         _check_duration(revolutions, outputs_per_revolution)
         rotor = self.rotor_model(operating_point, imbalance=imbalance)
@@ -606,8 +609,18 @@ class FullOrderModel:
             if y0.shape != (self.layout.size,):
                 raise ParameterError(f"initial_state must have length {self.layout.size}")
         t_setup = _time.perf_counter() - t_start
-        return run_transient(self, rotor, y0, revolutions, outputs_per_revolution, store_pressure, rtol, atol,
-                             max_step, setup_time=t_setup)
+        return run_transient(
+            self,
+            rotor,
+            y0,
+            revolutions,
+            outputs_per_revolution,
+            store_pressure,
+            rtol,
+            atol,
+            max_step,
+            setup_time=t_setup,
+        )
 
     # =============================================================================================
     # outputs
@@ -623,9 +636,10 @@ class FullOrderModel:
         }
         if store_pressure:
             m = self.ops.m
-            out["pressure"] = np.stack(
-                [ev.psi_bar[b].reshape(self.ops.nz, m) * ev.coef.g[b * m:(b + 1) * m] for b in (0, 1)]
-            ) * rotor.groups.reference_pressure
+            out["pressure"] = (
+                np.stack([ev.psi_bar[b].reshape(self.ops.nz, m) * ev.coef.g[b * m : (b + 1) * m] for b in (0, 1)])
+                * rotor.groups.reference_pressure
+            )
         return out
 
     def describe(self) -> dict:
@@ -667,14 +681,24 @@ class _ContactMonitor:
             raise self.contact_error(tau, y)
 
 
-def run_transient(model, rotor, y0, revolutions, outputs_per_revolution, store_pressure, rtol, atol, max_step,
-                  setup_time: float = 0.0) -> SimulationResult:
+def run_transient(
+    model,
+    rotor,
+    y0,
+    revolutions,
+    outputs_per_revolution,
+    store_pressure,
+    rtol,
+    atol,
+    max_step,
+    setup_time: float = 0.0,
+) -> SimulationResult:
     """Integrate a model (FOM or h-ROM: anything with rhs/jacobian/mass_diagonal/outputs) and sample outputs.
 
     Shared by the full-order and reduced models so that both are timed and sampled identically.
     """
     tau_end = 2.0 * math.pi * revolutions
-    n_out = int(round(revolutions * outputs_per_revolution))
+    n_out = round(revolutions * outputs_per_revolution)
     t_eval = np.linspace(0.0, tau_end, n_out + 1)
     M = model.mass_diagonal(rotor)
     mask = model.layout.differential_mask()
@@ -709,8 +733,9 @@ def run_transient(model, rotor, y0, revolutions, outputs_per_revolution, store_p
         h, _, _ = monitor.min_film_ratio(integ.t, integ.y)
         if np.min(h) < 0.05:
             raise monitor.contact_error(integ.t, integ.y) from exc
-        raise SolverError(str(exc.reason) if hasattr(exc, "reason") else str(exc),
-                          time=integ.t * rotor.groups.time_scale) from exc
+        raise SolverError(
+            str(exc.reason) if hasattr(exc, "reason") else str(exc), time=integ.t * rotor.groups.time_scale
+        ) from exc
     wall = _time.perf_counter() - t0
     if not np.all(np.isfinite(states)):
         raise SolverError("non-finite state in the solution", time=integ.t * rotor.groups.time_scale)

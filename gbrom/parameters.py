@@ -147,8 +147,12 @@ class RotorBearingParameters:
             ("bearing2_distance", "m"),
         ]:
             _check_positive(name, getattr(self, name), unit)
-        for name, unit in [("groove_depth", "m"), ("gravity", "m/s²"), ("imbalance1", "kg m"),
-                           ("imbalance2", "kg m")]:
+        for name, unit in [
+            ("groove_depth", "m"),
+            ("gravity", "m/s²"),
+            ("imbalance1", "kg m"),
+            ("imbalance2", "kg m"),
+        ]:
             _check_nonnegative(name, getattr(self, name), unit)
         for name in ("imbalance1_phase", "imbalance2_phase"):
             if not math.isfinite(getattr(self, name)):
@@ -246,9 +250,7 @@ class Grid:
             if not isinstance(value, (int, np.integer)) or isinstance(value, bool):
                 raise ParameterError(f"{name} must be an integer >= {minimum}, got {value!r}")
             if value < minimum:
-                raise ParameterError(
-                    f"{name} must be >= {minimum} for a meaningful discretisation, got {value}"
-                )
+                raise ParameterError(f"{name} must be >= {minimum} for a meaningful discretisation, got {value}")
             if value > 2000:
                 raise ParameterError(f"{name} must be <= 2000, got {value}")
 
@@ -421,8 +423,7 @@ class ExternalLoad:
 
     @property
     def is_zero(self) -> bool:
-        return all((not callable(c)) and c == 0.0 for c in (self.force_x, self.force_y, self.moment_x,
-                                                            self.moment_y))
+        return all((not callable(c)) and c == 0.0 for c in (self.force_x, self.force_y, self.moment_x, self.moment_y))
 
 
 def ambient_pressure(params: RotorBearingParameters, speed: float, compressibility_number: float) -> float:
@@ -435,8 +436,8 @@ def ambient_pressure(params: RotorBearingParameters, speed: float, compressibili
     compressibility_number : float
         Λ = 6μωR²/(p_a c²) [-].
     """
-    return 6.0 * params.viscosity * speed * params.rotor_radius**2 / (
-        compressibility_number * params.ridge_clearance**2
+    return (
+        6.0 * params.viscosity * speed * params.rotor_radius**2 / (compressibility_number * params.ridge_clearance**2)
     )
 
 
@@ -469,8 +470,9 @@ class OperatingPoint:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "speed", as_schedule(self.speed, "speed"))
-        object.__setattr__(self, "compressibility_number",
-                           as_schedule(self.compressibility_number, "compressibility_number"))
+        object.__setattr__(
+            self, "compressibility_number", as_schedule(self.compressibility_number, "compressibility_number")
+        )
         if self.load is None:
             object.__setattr__(self, "load", ExternalLoad())
         w0 = self.speed.value(0.0)
@@ -486,9 +488,7 @@ class OperatingPoint:
         if not (math.isfinite(speed) and speed > 0):
             raise ParameterError(f"speed must be a finite number > 0 rad/s, got {speed!r} at t = {t:g} s")
         if not (math.isfinite(lam) and lam > 0):
-            raise ParameterError(
-                f"compressibility_number must be a finite number > 0, got {lam!r} at t = {t:g} s"
-            )
+            raise ParameterError(f"compressibility_number must be a finite number > 0, got {lam!r} at t = {t:g} s")
 
     @property
     def is_constant(self) -> bool:
@@ -514,8 +514,7 @@ class OperatingPoint:
 
     def describe(self) -> str:
         if self.is_constant:
-            return (f"{to_rpm(self.speed.value(0.0)) / 1e3:.4g} krpm, "
-                    f"Λ = {self.compressibility_number.value(0.0):.4g}")
+            return f"{to_rpm(self.speed.value(0.0)) / 1e3:.4g} krpm, Λ = {self.compressibility_number.value(0.0):.4g}"
         return "time-varying operating point"
 
 
@@ -561,5 +560,7 @@ class NondimensionalGroups:
         return self.weight * l2 / (l1 + l2), self.weight * l1 / (l1 + l2)
 
     def __repr__(self) -> str:
-        return (f"NondimensionalGroups(ω_ref={self.reference_speed:.6g} rad/s, p_ref={self.reference_pressure:.6g} Pa,"
-                f" Λ_ref={self.reference_compressibility_number:.6g}, m̄={self.mass:.6g})")
+        return (
+            f"NondimensionalGroups(ω_ref={self.reference_speed:.6g} rad/s, p_ref={self.reference_pressure:.6g} Pa,"
+            f" Λ_ref={self.reference_compressibility_number:.6g}, m̄={self.mass:.6g})"
+        )

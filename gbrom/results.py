@@ -63,8 +63,20 @@ class SimulationResult:
     states: np.ndarray | None = None
 
     @classmethod
-    def from_outputs(cls, *, kind, time, states, outputs, params, groups, operating_point, stats, describe,
-                     store_pressure=False) -> SimulationResult:
+    def from_outputs(
+        cls,
+        *,
+        kind,
+        time,
+        states,
+        outputs,
+        params,
+        groups,
+        operating_point,
+        stats,
+        describe,
+        store_pressure=False,
+    ) -> SimulationResult:
         ecc = np.stack([o["eccentricity"] for o in outputs])
         force = np.stack([o["force"] for o in outputs])
         hmin = np.stack([o["min_film"] for o in outputs])
@@ -84,8 +96,12 @@ class SimulationResult:
             compressibility_number=lam,
             pressure=pressure,
             stats=dict(stats),
-            info={**describe, "operating_point": operating_point.describe(),
-                  "reference_speed": groups.reference_speed, "reference_pressure": groups.reference_pressure},
+            info={
+                **describe,
+                "operating_point": operating_point.describe(),
+                "reference_speed": groups.reference_speed,
+                "reference_pressure": groups.reference_pressure,
+            },
             states=states,
         )
 

@@ -5,10 +5,10 @@ import os
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-import pytest  # noqa: E402
+import pytest
 
-from gbrom.fom import FullOrderModel  # noqa: E402
-from gbrom.parameters import Grid, RotorBearingParameters  # noqa: E402
+from gbrom.fom import FullOrderModel
+from gbrom.parameters import Grid, RotorBearingParameters
 
 
 @pytest.fixture(scope="session")

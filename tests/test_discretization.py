@@ -49,12 +49,16 @@ def test_operators_are_second_order_on_smooth_field():
         F = ops.fields(f)
         thi, zi = th[1:-1], z[1:-1]
         exact = {
-            "theta": np.cos(thi) * np.exp(zi), "thetatheta": -np.sin(thi) * np.exp(zi),
-            "z": np.sin(thi) * np.exp(zi), "zz": np.sin(thi) * np.exp(zi), "thetaz": np.cos(thi) * np.exp(zi),
+            "theta": np.cos(thi) * np.exp(zi),
+            "thetatheta": -np.sin(thi) * np.exp(zi),
+            "z": np.sin(thi) * np.exp(zi),
+            "zz": np.sin(thi) * np.exp(zi),
+            "thetaz": np.cos(thi) * np.exp(zi),
         }
         gz = ops.interface_fields(f)["gamma_z"]
-        errs.append([np.max(np.abs(F[k] - v)) for k, v in exact.items()]
-                    + [np.max(np.abs(gz - np.sin(ops.theta) * math.e))])
+        errs.append(
+            [np.max(np.abs(F[k] - v)) for k, v in exact.items()] + [np.max(np.abs(gz - np.sin(ops.theta) * math.e))]
+        )
     ratio = np.array(errs[0]) / np.array(errs[1])
     assert np.all(ratio > 3.5), ratio  # halving h divides a second-order error by ~4
 
@@ -101,8 +105,9 @@ def test_concentric_linear_profile_is_exact(grid, lam):
     fom = FullOrderModel(grid=grid)
     sol = fom.steady_bearing(lam, 0.0, 0.0)
     expected = 1.0 + 0.0858181 * lam * fom.ops.z
-    np.testing.assert_allclose(sol.pressure, np.repeat(expected[:, None], grid.n_circumferential, 1),
-                               rtol=0, atol=2e-6 * lam)
+    np.testing.assert_allclose(
+        sol.pressure, np.repeat(expected[:, None], grid.n_circumferential, 1), rtol=0, atol=2e-6 * lam
+    )
     assert sol.iterations <= 1
     np.testing.assert_allclose(sol.force, 0.0, atol=1e-12)
 

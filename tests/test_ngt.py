@@ -21,11 +21,17 @@ BETA = -math.radians(19.0)
     ],
 )
 def test_coefficient_values_spec_5_4(alpha, expected):
-    co = ngt_coefficients(np.array([1.0]), groove_fraction=alpha, groove_depth_ratio=DELTA,
-                          signed_groove_angle=BETA)
+    co = ngt_coefficients(np.array([1.0]), groove_fraction=alpha, groove_depth_ratio=DELTA, signed_groove_angle=BETA)
     k = -math.cos(BETA) * co.f_s.value[0] / co.f_z.value[0]  # c_s/Λ = -1 (grooves on the rotor)
-    got = (co.f_theta.value[0], co.f_z.value[0], co.f_c.value[0], co.f_s.value[0], co.f_v.value[0],
-           co.delta.value[0], k)
+    got = (
+        co.f_theta.value[0],
+        co.f_z.value[0],
+        co.f_c.value[0],
+        co.f_s.value[0],
+        co.f_v.value[0],
+        co.delta.value[0],
+        k,
+    )
     np.testing.assert_allclose(got, expected, rtol=0, atol=1.5e-6)
 
 
@@ -37,11 +43,12 @@ def test_closed_form_pumping_gradient_and_alpha_symmetry():
     for a in (0.2, 0.35, 0.5):
         co = ngt_coefficients(np.array([Hr]), groove_fraction=a, groove_depth_ratio=DELTA, signed_groove_angle=BETA)
         k_code = -math.cos(BETA) * co.f_s.value[0] / co.f_z.value[0]
-        k_closed = a * (1 - a) * (H - 1) * (H**3 - 1) * tb / (
-            H**3 + tb**2 * (a * H**3 + 1 - a) * ((1 - a) * H**3 + a)
-        ) / Hr**2  # the coefficients are homogeneous (K of degree 3, Δ̄ of degree 1) in (H_r, H_g)
-        co2 = ngt_coefficients(np.array([Hr]), groove_fraction=1 - a, groove_depth_ratio=DELTA,
-                               signed_groove_angle=BETA)
+        k_closed = (
+            a * (1 - a) * (H - 1) * (H**3 - 1) * tb / (H**3 + tb**2 * (a * H**3 + 1 - a) * ((1 - a) * H**3 + a)) / Hr**2
+        )  # the coefficients are homogeneous (K of degree 3, Δ̄ of degree 1) in (H_r, H_g)
+        co2 = ngt_coefficients(
+            np.array([Hr]), groove_fraction=1 - a, groove_depth_ratio=DELTA, signed_groove_angle=BETA
+        )
         k_mirror = -math.cos(BETA) * co2.f_s.value[0] / co2.f_z.value[0]
         assert k_code == pytest.approx(k_mirror, rel=1e-12)
         assert k_code == pytest.approx(k_closed, rel=1e-12)
@@ -71,12 +78,12 @@ def test_spec_delta_form_identity():
 
 
 @settings(max_examples=30, deadline=None)
-@given(H=st.floats(0.1, 3.0), alpha=st.floats(0.05, 0.95), depth=st.floats(0.5, 5.0),
-       beta=st.floats(-1.4, 1.4))
+@given(H=st.floats(0.1, 3.0), alpha=st.floats(0.05, 0.95), depth=st.floats(0.5, 5.0), beta=st.floats(-1.4, 1.4))
 def test_jet_derivatives_match_finite_differences(H, alpha, depth, beta):
     def co(x):
-        return ngt_coefficients(np.array([x]), groove_fraction=alpha, groove_depth_ratio=depth,
-                                signed_groove_angle=beta)
+        return ngt_coefficients(
+            np.array([x]), groove_fraction=alpha, groove_depth_ratio=depth, signed_groove_angle=beta
+        )
 
     h = 1e-5 * H
     c0, cp, cm = co(H), co(H + h), co(H - h)

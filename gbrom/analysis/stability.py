@@ -55,8 +55,9 @@ class StabilityResult:
 
     @property
     def leading_eigenvalue(self) -> complex:
-        """Eigenvalue with the largest real part (nondimensional)."""
-        return complex(self.eigenvalues[0])
+        """Eigenvalue with the largest real part (nondimensional); of a conjugate pair, the one with Im λ >= 0."""
+        lam = complex(self.eigenvalues[0])
+        return lam.conjugate() if lam.imag < 0 else lam
 
     @property
     def growth_rate(self) -> float:
@@ -227,8 +228,16 @@ def _stability_task(args):
     return r.leading_eigenvalue, r.growth_rate, r.whirl_ratio
 
 
-def stability_map(model, speeds, compressibility_numbers, *, method: str = "auto", executor="serial",
-                  workers=None, progress=False) -> StabilityMap:
+def stability_map(
+    model,
+    speeds,
+    compressibility_numbers,
+    *,
+    method: str = "auto",
+    executor="serial",
+    workers=None,
+    progress=False,
+) -> StabilityMap:
     """Leading eigenvalue over the tensor grid speeds × compressibility_numbers.
 
     Parameters
@@ -250,9 +259,15 @@ def stability_map(model, speeds, compressibility_numbers, *, method: str = "auto
         for lam in lams:
             m = model(w, lam) if callable(model) and not hasattr(model, "jacobian") else model
             items.append((m, float(w), float(lam), method))
-    out = map_tasks(_stability_task, items, executor=executor, workers=workers, progress=progress,
-                    description="stability map",
-                    label=lambda it: f"{to_rpm(it[1]) / 1e3:.0f} krpm, Λ={it[2]:.3g}")
+    out = map_tasks(
+        _stability_task,
+        items,
+        executor=executor,
+        workers=workers,
+        progress=progress,
+        description="stability map",
+        label=lambda it: f"{to_rpm(it[1]) / 1e3:.0f} krpm, Λ={it[2]:.3g}",
+    )
     lead = np.array([o[0] for o in out]).reshape(speeds.size, lams.size)
     gr = np.array([o[1] for o in out]).reshape(speeds.size, lams.size)
     wr = np.array([o[2] for o in out]).reshape(speeds.size, lams.size)

@@ -24,7 +24,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from .clearance import ridge_film
-from .ngt import ngt_coefficients
 
 __all__ = [
     "N_INTERFACE_COEFFICIENTS",
@@ -99,20 +98,20 @@ class FilmCoefficients:
 
 def film_coefficients(
     theta: np.ndarray,
-    eps_x: float,
-    eps_y: float,
+    eps_x: float | np.ndarray,
+    eps_y: float | np.ndarray,
     growth_ratio: float,
     geometry: NGTGeometry,
     derivatives: bool = False,
 ) -> FilmCoefficients:
-    """Evaluate the ψ-form coefficient functions at circumferential nodes θ of one bearing.
+    """Evaluate the ψ-form coefficient functions at circumferential nodes θ.
 
     Parameters
     ----------
     theta : ndarray (m,)
         Node angles [rad] (all nodes, or a selection for restricted evaluation).
-    eps_x, eps_y : float
-        Eccentricity ratios of the bearing [-].
+    eps_x, eps_y : float or ndarray (m,)
+        Eccentricity ratios of the bearing each node belongs to [-] (arrays evaluate several bearings at once).
     growth_ratio : float
         r̄_g = r_g/c [-].
     geometry : NGTGeometry
@@ -122,84 +121,138 @@ def film_coefficients(
     Returns
     -------
     FilmCoefficients
+
+    Notes
+    -----
+    This is the hot path of both models, so it is written in fused closed form (about 80 vector operations)
+    rather than with :class:`~gbrom.physics.ngt.Jet` arithmetic; ``tests/test_film_coefficients.py`` checks
+    it against the jets. With x = 1/H, y = 1/H_g, S = αy³ + (1−α)x³ and T = αy² + (1−α)x², one has T' = −2S,
+    K_⊥ = 1/S, K_∥'' = 6 f_v and f_s' = sin β_s (3 − T K_⊥'), and g = 1/f_v has g' = −g². Then
+    B = f_θ'g² − 4f_θg³, C = −f_θg³ (v₄ = H'²C' + H''C), F = f_c'g² − 4f_c g³.
     """
     theta = np.asarray(theta, dtype=float)
     H, dH, d2H = ridge_film(theta, eps_x, eps_y, growth_ratio)
-    co = ngt_coefficients(
-        H,
-        groove_fraction=geometry.groove_fraction,
-        groove_depth_ratio=geometry.groove_depth_ratio,
-        signed_groove_angle=geometry.signed_groove_angle,
-        order=3,
-    )
+    a = geometry.groove_fraction
+    b = 1.0 - a
     sb, cb = math.sin(geometry.signed_groove_angle), math.cos(geometry.signed_groove_angle)
-    g = co.f_v.reciprocal()  # order 3
-    g_H = g.d()  # order 2
-    A = co.f_theta * g * g  # f_θ g²            (order 3)
-    B = A.d() + 2.0 * co.f_theta * g * g_H  # (f_θg²)_H + 2 f_θ g g_H (order 2)
-    C = co.f_theta * g * g_H  # f_θ g g_H         (order 2)
-    E = co.f_c * g * g  # f_c g²            (order 3)
-    F = E.d() + 2.0 * co.f_c * g * g_H  # (order 2)
-    G = co.f_z * g * g  # f_z g²
-    fsg = co.f_s * g  # f_s g
-    fsg_H = fsg.d()
-    fcg = co.f_c * g
-    fcgH = co.f_c * g_H  # (order 2)
-    fzg = co.f_z * g
+    s2, c2, sc = sb * sb, cb * cb, sb * cb
+    Hg = H + geometry.groove_depth_ratio
+    x = 1.0 / H
+    y = 1.0 / Hg
+    x2, y2 = x * x, y * y
+    x3, y3 = x2 * x, y2 * y
+    x4, y4 = x3 * x, y3 * y
+    S = a * y3 + b * x3
+    T = a * y2 + b * x2
+    S1 = -3.0 * (a * y4 + b * x4)
+    kp = 1.0 / S  # K_⊥
+    kp1 = -S1 * kp * kp
+    f_v = H + a * geometry.groove_depth_ratio
+    kq = a * Hg**3 + b * H**3  # K_∥
+    kq1 = 3.0 * (a * Hg * Hg + b * H * H)
+    f_t = kq * c2 + kp * s2
+    f_t1 = kq1 * c2 + kp1 * s2
+    f_z = kq * s2 + kp * c2
+    f_c = (kq - kp) * sc
+    f_c1 = (kq1 - kp1) * sc
+    f_s = (f_v - T * kp) * sb
+    f_s1 = (3.0 - T * kp1) * sb
+    g = 1.0 / f_v
+    g2 = g * g
+    g3 = g2 * g
+    g4 = g3 * g
+    A = f_t * g2
+    B = f_t1 * g2 - 4.0 * f_t * g3
+    C = -f_t * g3
+    C1 = -f_t1 * g3 + 3.0 * f_t * g4
+    E = f_c * g2
+    F = f_c1 * g2 - 4.0 * f_c * g3
+    G = f_z * g2
+    fsg = f_s * g
+    fsg1 = f_s1 * g - f_s * g2
+    fcg = f_c * g
+    fcgH = -f_c * g2
 
     m = theta.shape[0]
     u = np.empty((3, m))
     v = np.empty((9, m))
     w = np.empty((4, m))
-    u[0] = sb * fsg.c[0]
-    u[1] = sb * dH * fsg_H.c[0]
-    u[2] = -cb * fsg.c[0]
-    v[0] = A.c[0]
-    v[1] = A.c[0]
-    v[2] = dH * B.c[0]
-    v[3] = dH**2 * C.c[1] + d2H * C.c[0]
-    v[4] = 2.0 * E.c[0]
-    v[5] = 2.0 * E.c[0]
-    v[6] = dH * F.c[0]
-    v[7] = G.c[0]
-    v[8] = G.c[0]
-    w[0] = cb * co.f_s.c[0]
-    w[1] = fcg.c[0]
-    w[2] = dH * fcgH.c[0]
-    w[3] = fzg.c[0]
+    u[0] = sb * fsg
+    u[1] = (sb * dH) * fsg1
+    u[2] = -cb * fsg
+    v[0] = A
+    v[1] = A
+    v[2] = dH * B
+    v[3] = dH * dH * C1 + d2H * C
+    v[4] = 2.0 * E
+    v[5] = v[4]
+    v[6] = dH * F
+    v[7] = G
+    v[8] = G
+    w[0] = cb * f_s
+    w[1] = fcg
+    w[2] = dH * fcgH
+    w[3] = f_z * g
     if not derivatives:
-        return FilmCoefficients(H, co.f_v.c[0], g.c[0], u, v, w)
+        return FilmCoefficients(H, f_v, g, u, v, w)
 
-    # Partials with respect to (H, H', H'') of each coefficient, shape (3, n_coef, m).
+    # second H-derivatives, for the partials of the coefficients with respect to H
+    x5, y5 = x4 * x, y4 * y
+    S2 = 12.0 * (a * y5 + b * x5)
+    kp2 = (-S2 + 2.0 * S1 * S1 * kp) * kp * kp
+    kq2 = 6.0 * f_v
+    f_t2 = kq2 * c2 + kp2 * s2
+    f_z1 = kq1 * s2 + kp1 * c2
+    f_c2 = (kq2 - kp2) * sc
+    f_s2 = (2.0 * S * kp1 - T * kp2) * sb
+    g5 = g4 * g
+    A1 = f_t1 * g2 - 2.0 * f_t * g3
+    B1 = f_t2 * g2 - 6.0 * f_t1 * g3 + 12.0 * f_t * g4
+    C2 = -f_t2 * g3 + 6.0 * f_t1 * g4 - 12.0 * f_t * g5
+    E1 = f_c1 * g2 - 2.0 * f_c * g3
+    F1 = f_c2 * g2 - 6.0 * f_c1 * g3 + 12.0 * f_c * g4
+    G1 = f_z1 * g2 - 2.0 * f_z * g3
+    fsg2 = f_s2 * g - 2.0 * f_s1 * g2 + 2.0 * f_s * g3
+    fcg1 = f_c1 * g - f_c * g2
+    fcgH1 = -f_c1 * g2 + 2.0 * f_c * g3
+    fzg1 = f_z1 * g - f_z * g2
+
+    # partials with respect to (H, H', H''), shape (3, n_coef, m)
     pu = np.zeros((3, 3, m))
     pv = np.zeros((3, 9, m))
     pw = np.zeros((3, 4, m))
-    pu[0, 0] = sb * fsg.c[1]
-    pu[0, 1] = sb * dH * fsg_H.c[1]
-    pu[1, 1] = sb * fsg_H.c[0]
-    pu[0, 2] = -cb * fsg.c[1]
-    pv[0, 0] = pv[0, 1] = A.c[1]
-    pv[0, 2] = dH * B.c[1]
-    pv[1, 2] = B.c[0]
-    pv[0, 3] = dH**2 * C.c[2] + d2H * C.c[1]
-    pv[1, 3] = 2.0 * dH * C.c[1]
-    pv[2, 3] = C.c[0]
-    pv[0, 4] = pv[0, 5] = 2.0 * E.c[1]
-    pv[0, 6] = dH * F.c[1]
-    pv[1, 6] = F.c[0]
-    pv[0, 7] = pv[0, 8] = G.c[1]
-    pw[0, 0] = cb * co.f_s.c[1]
-    pw[0, 1] = fcg.c[1]
-    pw[0, 2] = dH * fcgH.c[1]
-    pw[1, 2] = fcgH.c[0]
-    pw[0, 3] = fzg.c[1]
+    pu[0, 0] = sb * fsg1
+    pu[0, 1] = (sb * dH) * fsg2
+    pu[1, 1] = sb * fsg1
+    pu[0, 2] = -cb * fsg1
+    pv[0, 0] = A1
+    pv[0, 1] = A1
+    pv[0, 2] = dH * B1
+    pv[1, 2] = B
+    pv[0, 3] = dH * dH * C2 + d2H * C1
+    pv[1, 3] = 2.0 * dH * C1
+    pv[2, 3] = C
+    pv[0, 4] = 2.0 * E1
+    pv[0, 5] = pv[0, 4]
+    pv[0, 6] = dH * F1
+    pv[1, 6] = F
+    pv[0, 7] = G1
+    pv[0, 8] = G1
+    pw[0, 0] = cb * f_s1
+    pw[0, 1] = fcg1
+    pw[0, 2] = dH * fcgH1
+    pw[1, 2] = fcgH
+    pw[0, 3] = fzg1
     c, s = np.cos(theta), np.sin(theta)
-    # chain[e, p, node]: ∂(H, H', H'')_p / ∂ε_e
-    chain = np.array([[-c, s, c], [-s, -c, s]])
+    # ∂(H, H', H'')/∂ε_x = (−cos, sin, cos), ∂/∂ε_y = (−sin, −cos, sin)
+    chain = ((-c, s, c), (-s, -c, s))
 
     def to_eps(partials: np.ndarray) -> np.ndarray:
-        return np.einsum("epm,pkm->ekm", chain, partials)
+        out = np.empty((2, *partials.shape[1:]))
+        for e in (0, 1):
+            out[e] = chain[e][0] * partials[0] + chain[e][1] * partials[1] + chain[e][2] * partials[2]
+        return out
 
-    d_f_v = chain[:, 0] * co.f_v.c[1]
-    d_g = chain[:, 0] * g.c[1]
-    return FilmCoefficients(H, co.f_v.c[0], g.c[0], u, v, w, d_f_v, d_g, to_eps(pu), to_eps(pv), to_eps(pw))
+    d_f_v = np.stack([-c, -s])
+    d_g = np.stack([c * g2, s * g2])
+    return FilmCoefficients(H, f_v, g, u, v, w, d_f_v, d_g, to_eps(pu), to_eps(pv), to_eps(pw))

@@ -117,7 +117,12 @@ class RotorModel:
         pa = 6.0 * p.viscosity * w * p.rotor_radius**2 / (lam * p.ridge_clearance**2)
         load = op.load.at(t)
         ext = np.array(
-            [load[0] / g.force_scale, load[1] / g.force_scale, load[2] / g.moment_scale, load[3] / g.moment_scale]
+            [
+                load[0] / g.force_scale,
+                load[1] / g.force_scale,
+                load[2] / g.moment_scale,
+                load[3] / g.moment_scale,
+            ]
         )
         U = self.imbalance_magnitudes / g.force_scale
         cond = InstantConditions(
