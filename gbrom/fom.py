@@ -22,6 +22,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from ._blas import single_threaded_blas
 from .discretization.film import FilmOperators
 from .errors import ParameterError, RotorContactError, SolverError
 from .integrate import IntegrationError, StepRejected, StiffIntegrator
@@ -645,6 +646,10 @@ class FullOrderModel:
     def describe(self) -> dict:
         return {"kind": self.kind, "grid": self.grid.label(), "unknowns": self.layout.size}
 
+    def absolute_tolerance(self, atol: float, rtol: float) -> float:
+        """Absolute integrator tolerance: the nodal values ψ are of order one, a scalar suffices."""
+        return atol
+
 
 def _check_duration(revolutions, outputs_per_revolution):
     if not (isinstance(revolutions, (int, float, np.floating)) and math.isfinite(revolutions) and revolutions > 0):
@@ -700,8 +705,15 @@ def run_transient(
     tau_end = 2.0 * math.pi * revolutions
     n_out = round(revolutions * outputs_per_revolution)
     t_eval = np.linspace(0.0, tau_end, n_out + 1)
+    with single_threaded_blas():
+        return _run_transient(model, rotor, y0, t_eval, revolutions, store_pressure, rtol, atol, max_step,
+                              setup_time)
+
+
+def _run_transient(model, rotor, y0, t_eval, revolutions, store_pressure, rtol, atol, max_step, setup_time):
     M = model.mass_diagonal(rotor)
     mask = model.layout.differential_mask()
+    atol = model.absolute_tolerance(atol, rtol)
     monitor = _ContactMonitor(model, rotor)
     max_h = np.inf if max_step is None else 2.0 * math.pi * float(max_step)
     t0 = _time.perf_counter()

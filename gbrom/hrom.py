@@ -1,0 +1,998 @@
+"""Hyper-reduced model (h-ROM): POD-Galerkin projection of the films plus DEIM of the coefficient functions.
+
+Offline (paper §3.2-3.3). Snapshots of one FOM run give POD bases V (film states ψ of the bearings of a group,
+rank r), V_Γ (mid-plane states, rank r_Γ) and DEIM bases with sample indices for the coefficient families of
+the circumferential clearance: f_v (edge values), u (3 linear c_s terms), v (9 quadratic terms), w (4
+mid-plane coefficients) and g = 1/f_v (pressures in the forces). The extended reduced vector of a group is
+
+    ψ̄_r = [P_edge c_fv ; a ; b],     Ψ̄ ≈ V̄ ψ̄_r
+
+(c_fv the DEIM coefficients of f_v, a and b the film and mid-plane coordinates). Projecting eq. (6) with Vᵀ
+gives the paper's eq. (7):
+
+    σ a' = −Λ_c A_r ψ̄_r + c_s F_r (u_s ⊗ ψ̄_r) + G_r (v_s ⊗ ψ̄_r ⊗ ψ̄_r)
+    0    = K_r (w_s ⊗ ψ̄_r) − c_s S_r w_s
+    F̄    = Q_r (g_s ⊗ ψ̄_r)
+
+where u_s, v_s, w_s, g_s are the coefficient functions sampled at the DEIM indices only; the DEIM
+pseudo-inverses (PᵀU)⁺ are folded into the operators offline. G_r is stored on the symmetric pairs
+(i <= j) of ψ̄_r, so each evaluation is one BLAS matrix-vector product.
+
+Offline assembly never forms a grid-sized Kronecker product: because every coefficient is constant along z,
+the sum over grid rows is split into a sum over z for each circumferential node (a batched matrix product of
+rank-sized factors) followed by a contraction with the DEIM basis over the nodes.
+
+Online, the arrays' shapes depend only on the ranks (:meth:`HyperReducedModel.online_shapes`): the cost is
+independent of the grid.
+
+The bearings are grouped: ``coupling="joint"`` (the paper) uses one basis for both bearings,
+``coupling="per-bearing"`` a block-diagonal basis (one group per bearing, cheaper quadratic terms).
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import scipy.linalg as sla
+
+from ._blas import single_threaded_blas
+from .discretization.film import INTERFACE_TERMS, LINEAR_CS_TERMS, LINEAR_TERM, QUADRATIC_TERMS
+from .errors import ParameterError
+from .integrate import StepRejected
+from .parameters import OperatingPoint, RotorBearingParameters
+from .physics.clearance import bearing_eccentricities, bearing_eccentricity_jacobian
+from .physics.film_coefficients import NGTGeometry, film_coefficients
+from .physics.rotor import RotorModel
+from .reduction import EmpiricalInterpolation, pod
+from .results import SimulationResult
+from .state import ROTOR_SIZE, StateLayout
+
+__all__ = [
+    "FAMILIES",
+    "FilmSnapshots",
+    "GroupBases",
+    "HyperReducedModel",
+    "ReducedGroup",
+    "ReductionRanks",
+    "assemble_group",
+    "build_hrom",
+]
+
+#: DEIM families: name -> number of stacked functions.
+FAMILIES = {"f_v": 1, "u": 3, "v": 9, "w": 4, "g": 1}
+
+_MIN_TRIAL_FILM = 1e-6
+
+
+@dataclass(frozen=True)
+class ReductionRanks:
+    """Ranks of the reduced bases of one group (the paper's values are the defaults).
+
+    Attributes
+    ----------
+    film : int
+        POD rank r of V (film states), paper: 26.
+    gamma : int
+        POD rank r_Γ of V_Γ (mid-plane states), paper: 16.
+    f_v, u, v : int
+        DEIM ranks of f_v, u = [u₁; u₂; u₃] and v = [v₁; …; v₉], paper: 6, 16, 30.
+    w : int
+        DEIM rank of the mid-plane coefficients [w₀; w₁; w₂; w₃] (not given in the paper).
+    g : int
+        DEIM rank of 1/f_v, used for the pressures in the forces (not given in the paper).
+    oversampling : int
+        Extra DEIM samples per family (gappy POD least squares when > 0).
+    method : str
+        Selection method, "qdeim" (default) or "deim".
+    """
+
+    film: int = 26
+    gamma: int = 16
+    f_v: int = 6
+    u: int = 16
+    v: int = 30
+    w: int = 16
+    g: int = 8
+    oversampling: int = 0
+    method: str = "qdeim"
+
+    def __post_init__(self) -> None:
+        for name in ("film", "gamma", "f_v", "u", "v", "w", "g"):
+            val = getattr(self, name)
+            if not isinstance(val, (int, np.integer)) or isinstance(val, bool) or val < 1:
+                raise ParameterError(f"rank {name} must be an integer >= 1, got {val!r}")
+        if not isinstance(self.oversampling, (int, np.integer)) or self.oversampling < 0:
+            raise ParameterError(f"oversampling must be an integer >= 0, got {self.oversampling!r}")
+        if self.method not in ("qdeim", "deim"):
+            raise ParameterError(f"method must be 'qdeim' or 'deim', got {self.method!r}")
+
+    def deim_rank(self, family: str) -> int:
+        return getattr(self, family)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def per_bearing_default(cls) -> ReductionRanks:
+        """Half of the paper's ranks, for one bearing of a block-diagonal (per-bearing) basis."""
+        return cls(film=13, gamma=8, f_v=3, u=8, v=15, w=8, g=4)
+
+
+# =================================================================================================
+# snapshots
+# =================================================================================================
+@dataclass
+class FilmSnapshots:
+    """Snapshot matrices of one FOM run (or several, concatenated), columns = time samples.
+
+    Attributes
+    ----------
+    film : ndarray (2, n, k)
+        ψ on the interior rows of bearings 1 and 2.
+    gamma : ndarray (2, m, k)
+        ψ on the mid-plane rows.
+    coefficients : dict[str, ndarray]
+        Coefficient families at the circumferential nodes, shape (n_functions, 2, m, k).
+    """
+
+    film: np.ndarray
+    gamma: np.ndarray
+    coefficients: dict[str, np.ndarray]
+
+    @classmethod
+    def from_states(cls, fom, states: np.ndarray, growth_ratio: float) -> FilmSnapshots:
+        """Snapshots from FOM states (rows of ``states``) at a constant radial growth r̄_g."""
+        L, ops = fom.layout, fom.ops
+        m = ops.m
+        states = np.atleast_2d(states)
+        k = states.shape[0]
+        film = np.stack([states[:, L.film[b]].T for b in (1, 2)])
+        gamma = np.stack([states[:, L.gamma[b]].T for b in (1, 2)])
+        ecc = bearing_eccentricities(states[:, :4].T, *fom._arms)  # (2, 2, k)
+        theta = np.tile(ops.theta, 2 * k)
+        ex = np.repeat(ecc[:, 0, :].T.ravel(), m)  # order: snapshot, bearing, node
+        ey = np.repeat(ecc[:, 1, :].T.ravel(), m)
+        co = film_coefficients(theta, ex, ey, growth_ratio, fom.geometry)
+
+        def shape(a, nf):
+            return a.reshape(nf, k, 2, m).transpose(0, 2, 3, 1)
+
+        coefficients = {
+            "f_v": shape(co.f_v[None], 1),
+            "u": shape(co.u, 3),
+            "v": shape(co.v, 9),
+            "w": shape(co.w, 4),
+            "g": shape(co.g[None], 1),
+        }
+        return cls(film, gamma, coefficients)
+
+    @classmethod
+    def from_result(cls, fom, result: SimulationResult, params: RotorBearingParameters) -> FilmSnapshots:
+        """Snapshots from a FOM :class:`SimulationResult` at constant speed."""
+        if result.states is None:
+            raise ParameterError("the simulation result carries no states")
+        rg = params.radial_growth_at(float(result.speed[0])) / params.ridge_clearance
+        return cls.from_states(fom, result.states, rg)
+
+    @property
+    def n_snapshots(self) -> int:
+        return self.film.shape[-1]
+
+    def concatenate(self, other: FilmSnapshots) -> FilmSnapshots:
+        return FilmSnapshots(
+            np.concatenate([self.film, other.film], -1),
+            np.concatenate([self.gamma, other.gamma], -1),
+            {k: np.concatenate([v, other.coefficients[k]], -1) for k, v in self.coefficients.items()},
+        )
+
+    def stacked(self, bearings: tuple[int, ...]) -> dict[str, np.ndarray]:
+        """Group snapshot matrices: films of the bearings stacked, families function-major then bearing."""
+        idx = [b - 1 for b in bearings]
+        k = self.n_snapshots
+        out = {
+            "film": self.film[idx].reshape(-1, k),
+            "gamma": self.gamma[idx].reshape(-1, k),
+        }
+        for name, arr in self.coefficients.items():
+            out[name] = arr[:, idx].reshape(-1, k)
+        return out
+
+
+# =================================================================================================
+# bases and assembly
+# =================================================================================================
+@dataclass
+class GroupBases:
+    """Reduced bases of one group of bearings.
+
+    Attributes
+    ----------
+    bearings : tuple of int
+        The bearings (1, 2) whose films the group holds.
+    film : ndarray (len(bearings)·n, r)
+        POD basis V.
+    gamma : ndarray (len(bearings)·m, r_Γ)
+        POD basis V_Γ.
+    deim : dict[str, EmpiricalInterpolation]
+        DEIM basis and indices per coefficient family.
+    """
+
+    bearings: tuple[int, ...]
+    film: np.ndarray
+    gamma: np.ndarray
+    deim: dict[str, EmpiricalInterpolation]
+    psi_scale: float = 1.0
+
+    @classmethod
+    def from_snapshots(
+        cls, snapshots: FilmSnapshots, bearings: tuple[int, ...], ranks: ReductionRanks, info: dict | None = None
+    ) -> GroupBases:
+        mats = snapshots.stacked(bearings)
+        V = _pod_basis(mats["film"], ranks.film, "film", info)
+        VG = _pod_basis(mats["gamma"], ranks.gamma, "gamma", info)
+        deim = {}
+        for name in FAMILIES:
+            U = _pod_basis(mats[name], ranks.deim_rank(name), name, info)
+            deim[name] = EmpiricalInterpolation.from_basis(U, method=ranks.method, oversampling=ranks.oversampling)
+        scale = float(np.sqrt(np.mean(mats["film"] ** 2)))  # RMS nodal ψ: sets the integrator tolerance
+        return cls(tuple(bearings), V, VG, deim, scale)
+
+    def with_deim_bases(self, bases: dict[str, np.ndarray], ranks: ReductionRanks) -> GroupBases:
+        """Same POD bases, new DEIM bases (indices re-selected), e.g. after interpolation."""
+        deim = {
+            k: EmpiricalInterpolation.from_basis(U, method=ranks.method, oversampling=ranks.oversampling)
+            for k, U in bases.items()
+        }
+        return GroupBases(self.bearings, self.film, self.gamma, deim, self.psi_scale)
+
+
+def _pod_basis(X, rank, name, info):
+    kmax = min(X.shape)
+    if rank > kmax:
+        raise ParameterError(f"rank {name} must be <= {kmax} (snapshot matrix {X.shape}), got {rank}")
+    res = pod(X, rank=rank)
+    if info is not None:
+        info.setdefault("singular_values", {})[name] = res.singular_values
+        info.setdefault("pod_energy", {})[name] = res.energy
+    return res.basis
+
+
+@dataclass
+class ReducedGroup:
+    """Online arrays of one group; every shape depends on the ranks only.
+
+    Attributes
+    ----------
+    bearings : tuple of int
+    r, r_gamma, m_fv : int
+        Film rank, mid-plane rank, number of edge (f_v) DEIM modes.
+    edge : ndarray (m_fv, s_fv)
+        (PᵀU_fv)⁺: edge coefficients c_fv from sampled f_v.
+    linear : ndarray (r, nb)
+        A_r = Vᵀ A V̄ (nb = m_fv + r + r_Γ).
+    cs : ndarray (r, s_u, nb)
+        F_r with the DEIM pseudo-inverse of u folded in.
+    quadratic : ndarray (r, s_v, n_pairs)
+        G_r on the symmetric pairs of ψ̄_r (off-diagonal pairs carry both orderings).
+    interface : ndarray (r_Γ, s_w, nb)
+        K_r.
+    interface_source : ndarray (r_Γ, s_w)
+        S_r.
+    force : ndarray (2·len(bearings), s_g, nb)
+        Q_r: (F̄_x, F̄_y) of each bearing of the group.
+    samples : dict[str, tuple[ndarray, ndarray, ndarray]]
+        Per family: (function index, bearing, circumferential node) of each DEIM sample.
+    """
+
+    bearings: tuple[int, ...]
+    r: int
+    r_gamma: int
+    m_fv: int
+    edge: np.ndarray
+    linear: np.ndarray
+    cs: np.ndarray
+    quadratic: np.ndarray
+    interface: np.ndarray
+    interface_source: np.ndarray
+    force: np.ndarray
+    samples: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]
+    psi_scale: float = 1.0
+
+    @property
+    def nb(self) -> int:
+        return self.m_fv + self.r + self.r_gamma
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The online arrays by name (for saving and for shape checks)."""
+        out = {
+            "edge": self.edge,
+            "linear": self.linear,
+            "cs": self.cs,
+            "quadratic": self.quadratic,
+            "interface": self.interface,
+            "interface_source": self.interface_source,
+            "force": self.force,
+            "psi_scale": np.array(self.psi_scale),
+        }
+        for k, (f, b, i) in self.samples.items():
+            out[f"samples_{k}"] = np.stack([f, b, i])
+        return out
+
+    @classmethod
+    def from_arrays(cls, bearings, arrays: dict[str, np.ndarray]) -> ReducedGroup:
+        edge = np.asarray(arrays["edge"])
+        linear = np.asarray(arrays["linear"])
+        interface = np.asarray(arrays["interface"])
+        samples = {k: tuple(np.asarray(arrays[f"samples_{k}"], dtype=np.int64)) for k in FAMILIES}
+        r = linear.shape[0]
+        r_gamma = interface.shape[0]
+        return cls(
+            tuple(int(b) for b in bearings),
+            r,
+            r_gamma,
+            edge.shape[0],
+            edge,
+            linear,
+            np.asarray(arrays["cs"]),
+            np.asarray(arrays["quadratic"]),
+            interface,
+            np.asarray(arrays["interface_source"]),
+            np.asarray(arrays["force"]),
+            samples,
+            float(arrays.get("psi_scale", 1.0)),
+        )
+
+
+def _pair_indices(nb: int):
+    iu, ju = np.triu_indices(nb)
+    return iu, ju
+
+
+def _extended_basis(fom, bases: GroupBases, pos: int) -> np.ndarray:
+    """V̄ of one bearing of the group (n_full × nb): rows edge | interior | mid-plane."""
+    ops = fom.ops
+    m, n = ops.m, ops.n
+    nbear = len(bases.bearings)
+    U_fv = bases.deim["f_v"].basis
+    V, VG = bases.film, bases.gamma
+    m_fv, r, rg = U_fv.shape[1], V.shape[1], VG.shape[1]
+    Vb = np.zeros((ops.n_full, m_fv + r + rg))
+    Vb[ops.edge, :m_fv] = U_fv[pos * m : (pos + 1) * m]
+    Vb[ops.interior, m_fv : m_fv + r] = V[pos * n : (pos + 1) * n]
+    Vb[ops.gamma, m_fv + r :] = VG[pos * m : (pos + 1) * m]
+    assert U_fv.shape[0] == nbear * m
+    return Vb
+
+
+def _family_rows(U: np.ndarray, function: int, pos: int, nbear: int, m: int) -> np.ndarray:
+    """Rows of a stacked family basis for one function and one bearing: (m, rank)."""
+    start = (function * nbear + pos) * m
+    return U[start : start + m]
+
+
+def assemble_group(fom, bases: GroupBases) -> ReducedGroup:
+    """Offline assembly of the online operators of one group (no grid-sized Kronecker products).
+
+    Parameters
+    ----------
+    fom : FullOrderModel
+        Supplies the grid operators and quadrature.
+    bases : GroupBases
+    """
+    ops = fom.ops
+    m, nz = ops.m, ops.nz
+    nint = nz - 2
+    nbear = len(bases.bearings)
+    V, VG = bases.film, bases.gamma
+    r, rg = V.shape[1], VG.shape[1]
+    dv = bases.deim
+    m_fv = dv["f_v"].basis.shape[1]
+    nb = m_fv + r + rg
+    iu, ju = _pair_indices(nb)
+    off = iu != ju
+
+    linear = np.zeros((r, nb))
+    cs = np.zeros((r, dv["u"].basis.shape[1], nb))
+    quad = np.zeros((r, dv["v"].basis.shape[1], iu.size))
+    interface = np.zeros((rg, dv["w"].basis.shape[1], nb))
+    source = np.zeros((rg, dv["w"].basis.shape[1]))
+    force = np.zeros((2 * nbear, dv["g"].basis.shape[1], nb))
+    W = ops.force_weights()
+    for pos in range(nbear):
+        Vbar = _extended_basis(fom, bases, pos)
+        Vb = V[pos * ops.n : (pos + 1) * ops.n].reshape(nint, m, r)
+        OV = {
+            name: (ops.operators[name] @ Vbar).reshape(nint, m, nb)
+            for name in {LINEAR_TERM, *LINEAR_CS_TERMS, *(x for pair in QUADRATIC_TERMS for x in pair)}
+        }
+        linear += np.einsum("zia,zij->aj", Vb, OV[LINEAR_TERM])
+        Uu = dv["u"].basis
+        for k, name in enumerate(LINEAR_CS_TERMS):
+            R = np.einsum("zia,zij->iaj", Vb, OV[name])  # (m, r, nb)
+            cs += np.einsum("il,iaj->alj", _family_rows(Uu, k, pos, nbear, m), R)
+        Uv = dv["v"].basis
+        # Σ_z V[z,i,a] Y[z,i,j] Z[z,i,k] as a batched product over the circumferential nodes i
+        VT = np.ascontiguousarray(Vb.transpose(1, 0, 2))  # (m, nint, r)
+        for k, (dname, ename) in enumerate(QUADRATIC_TERMS):
+            Y = np.ascontiguousarray(OV[dname].transpose(1, 0, 2))  # (m, nint, nb)
+            Z = np.ascontiguousarray(OV[ename].transpose(1, 0, 2))
+            VY = (VT[:, :, :, None] * Y[:, :, None, :]).reshape(m, nint, r * nb)
+            R = np.matmul(VY.transpose(0, 2, 1), Z).reshape(m, r, nb, nb)
+            Rp = R[:, :, iu, ju]
+            Rp[:, :, off] += R[:, :, ju[off], iu[off]]  # symmetric pairs: both orderings on i < j
+            quad += np.einsum("il,iap->alp", _family_rows(Uv, k, pos, nbear, m), Rp)
+        # mid-plane rows
+        Uw = dv["w"].basis
+        VGb = VG[pos * m : (pos + 1) * m]  # (m, rg)
+        for l, name in enumerate(INTERFACE_TERMS):
+            GV = ops.operators[name] @ Vbar  # (m, nb)
+            interface += np.einsum("il,ia,ij->alj", _family_rows(Uw, l + 1, pos, nbear, m), VGb, GV)
+        source += VGb.T @ _family_rows(Uw, 0, pos, nbear, m)
+        # forces: F̄ = −2 Σ_i (cos, sin)θ_i g_i Σ_{j>=1} W_j Ψ̄[j, i]   (edge row: P − P_edge = 0)
+        Ug = _family_rows(dv["g"].basis, 0, pos, nbear, m)  # (m, s_g)
+        Vf = Vbar.reshape(nz, m, nb)[1:]  # rows j >= 1
+        colsum = np.einsum("ji,jia->ia", W[1:], Vf)  # (m, nb)
+        force[2 * pos] = -2.0 * np.einsum("i,il,ia->la", ops.cos_theta, Ug, colsum)
+        force[2 * pos + 1] = -2.0 * np.einsum("i,il,ia->la", ops.sin_theta, Ug, colsum)
+
+    # fold the DEIM pseudo-inverses: operators act on sampled values directly
+    cs = np.einsum("alj,ls->asj", cs, dv["u"].sampled_pinv)
+    quad = np.einsum("alp,ls->asp", quad, dv["v"].sampled_pinv)
+    interface = np.einsum("alj,ls->asj", interface, dv["w"].sampled_pinv)
+    source = source @ dv["w"].sampled_pinv
+    force = np.einsum("flj,ls->fsj", force, dv["g"].sampled_pinv)
+    samples = {}
+    for name, _nf in FAMILIES.items():
+        idx = dv[name].indices
+        f, rest = np.divmod(idx, nbear * m)
+        p, node = np.divmod(rest, m)
+        samples[name] = (f.astype(np.int64), np.asarray(bases.bearings)[p].astype(np.int64), node.astype(np.int64))
+    return ReducedGroup(
+        bearings=tuple(bases.bearings),
+        r=r,
+        r_gamma=rg,
+        m_fv=m_fv,
+        edge=dv["f_v"].sampled_pinv.copy(),
+        linear=linear,
+        cs=np.ascontiguousarray(cs),
+        quadratic=np.ascontiguousarray(quad),
+        interface=interface,
+        interface_source=source,
+        force=force,
+        samples=samples,
+        psi_scale=bases.psi_scale,
+    )
+
+
+# =================================================================================================
+# the online model
+# =================================================================================================
+class _Sampler:
+    """Evaluates all sampled coefficient values with one call of the coefficient functions."""
+
+    def __init__(self, groups: list[ReducedGroup], n_theta_distinct: int):
+        m = n_theta_distinct
+        keys = []
+        for g in groups:
+            for name in FAMILIES:
+                _, b, i = g.samples[name]
+                keys.append((b - 1) * m + i)
+        keys = np.unique(np.concatenate(keys))
+        self.bearing = keys // m  # 0-based
+        node = keys % m
+        self.theta = node * (2.0 * math.pi / m)
+        self.select = []
+        for g in groups:
+            sel = {}
+            for name in FAMILIES:
+                f, b, i = g.samples[name]
+                pos = np.searchsorted(keys, (b - 1) * m + i)
+                sel[name] = (f, pos, b - 1)
+            self.select.append(sel)
+
+
+class HyperReducedModel:
+    """Online hyper-reduced model of the rotor on two HGJBs.
+
+    Parameters
+    ----------
+    params : RotorBearingParameters
+        Physical parameters (must match the FOM the operators were built from).
+    n_theta : int
+        Circumferential nodes of the training grid including the periodic duplicate (fixes the node angles of the
+        DEIM samples); the online cost does not depend on it.
+    groups : list of ReducedGroup
+        Online operators (one group for ``coupling="joint"``, two for ``"per-bearing"``).
+    info : dict, optional
+        Offline diagnostics (training point, singular values, assembly time).
+    reconstruction : dict, optional
+        Bases needed to reconstruct full pressure fields (offline use only).
+    """
+
+    kind = "h-ROM"
+
+    def __init__(
+        self,
+        params: RotorBearingParameters,
+        n_theta: int,
+        groups: list[ReducedGroup],
+        info: dict | None = None,
+        reconstruction: dict | None = None,
+    ):
+        self.params = params
+        self.n_theta = int(n_theta)
+        self.groups = list(groups)
+        self.info = dict(info or {})
+        self.reconstruction = reconstruction
+        self.geometry = NGTGeometry.from_parameters(params)
+        r_total = sum(g.r for g in self.groups)
+        rg_total = sum(g.r_gamma for g in self.groups)
+        self.layout = StateLayout(0, 0, r_total, rg_total)
+        self._film_slices, self._gamma_slices = [], []
+        a0, b0 = ROTOR_SIZE, ROTOR_SIZE + r_total
+        for g in self.groups:
+            self._film_slices.append(slice(a0, a0 + g.r))
+            self._gamma_slices.append(slice(b0, b0 + g.r_gamma))
+            a0 += g.r
+            b0 += g.r_gamma
+        self._sampler = _Sampler(self.groups, self.n_theta - 1)
+        self._pairs = [_pair_indices(g.nb) for g in self.groups]
+        self._E = bearing_eccentricity_jacobian(
+            params.bearing1_distance / params.rotor_radius, params.bearing2_distance / params.rotor_radius
+        )
+        self._force_rows = []
+        for g in self.groups:
+            rows = []
+            for b in g.bearings:
+                rows += [2 * (b - 1), 2 * (b - 1) + 1]
+            self._force_rows.append(np.array(rows))
+        # flattened operators for single BLAS calls
+        self._cs2 = [g.cs.reshape(g.r, -1) for g in self.groups]
+        self._quad2 = [g.quadratic.reshape(g.r, -1) for g in self.groups]
+        self._if2 = [g.interface.reshape(g.r_gamma, -1) for g in self.groups]
+        self._force2 = [g.force.reshape(g.force.shape[0], -1) for g in self.groups]
+
+    # ---------------------------------------------------------------------------------------------
+    @property
+    def _arms(self):
+        p = self.params
+        return p.bearing1_distance / p.rotor_radius, p.bearing2_distance / p.rotor_radius
+
+    def online_shapes(self) -> dict[str, tuple[int, ...]]:
+        """Shapes of every array used online (grid-independent by construction)."""
+        out = {}
+        for k, g in enumerate(self.groups):
+            for name, arr in g.arrays().items():
+                out[f"group{k}.{name}"] = tuple(arr.shape)
+        return out
+
+    def absolute_tolerance(self, atol: float, rtol: float) -> np.ndarray:
+        """Per-component absolute tolerances equivalent to the FOM's nodal control.
+
+        The FOM controls each nodal ψ_i to about rtol·|ψ_i|. For orthonormal V, ||δψ||_∞ <= ||δa||_2, and the
+        weighted RMS norm over the r coordinates of a group with scale s bounds ||δa||_2 <= sqrt(r) s; so
+        s = rtol·ψ_rms/sqrt(r) keeps the reduced model at least as accurate as the FOM in the max-norm, without
+        demanding relative accuracy from modes of tiny amplitude (which made the h-ROM take 2.4 times the FOM's
+        steps).
+        """
+        tol = np.full(self.layout.size, float(atol))
+        for k, g in enumerate(self.groups):
+            tol[self._film_slices[k]] = max(atol, rtol * g.psi_scale / math.sqrt(g.r))
+            tol[self._gamma_slices[k]] = max(atol, rtol * g.psi_scale / math.sqrt(g.r_gamma))
+        return tol
+
+    def rotor_model(self, operating_point: OperatingPoint, imbalance: bool = True) -> RotorModel:
+        if not isinstance(operating_point, OperatingPoint):
+            raise ParameterError("operating_point must be an OperatingPoint")
+        return RotorModel(self.params, operating_point, imbalance)
+
+    def mass_diagonal(self, rotor: RotorModel) -> np.ndarray:
+        L = self.layout
+        M = np.zeros(L.size)
+        M[StateLayout.position] = 1.0
+        M[StateLayout.velocity] = rotor.mass_diagonal
+        M[StateLayout.angle] = 1.0
+        M[L.films] = rotor.groups.squeeze_number
+        return M
+
+    # ---------------------------------------------------------------------------------------------
+    def _sample(self, q, cond, derivatives):
+        ecc = bearing_eccentricities(q, *self._arms)
+        s = self._sampler
+        co = film_coefficients(
+            s.theta, ecc[s.bearing, 0], ecc[s.bearing, 1], cond.growth_ratio, self.geometry, derivatives
+        )
+        if not np.all(co.H > _MIN_TRIAL_FILM):
+            raise StepRejected("non-positive film thickness in a trial state")
+        return ecc, co
+
+    @staticmethod
+    def _values(co, sel):
+        f, pos, _ = sel["f_v"]
+        out = {"f_v": co.f_v[pos], "g": co.g[sel["g"][1]]}
+        for name in ("u", "v", "w"):
+            f, pos, _ = sel[name]
+            out[name] = getattr(co, name)[f, pos]
+        return out
+
+    def _derivatives(self, co, sel):
+        """d(sampled values)/dq, shape (s, 4) per family."""
+        E = self._E
+        out = {}
+        for name in FAMILIES:
+            f, pos, b = sel[name]
+            if name == "f_v":
+                d = co.d_f_v[:, pos]
+            elif name == "g":
+                d = co.d_g[:, pos]
+            else:
+                d = getattr(co, "d_" + name)[:, f, pos]  # (2, s)
+            out[name] = d[0][:, None] * E[2 * b] + d[1][:, None] * E[2 * b + 1]
+        return out
+
+    def _psi_bar(self, g: ReducedGroup, vals, y, k, cond):
+        e = cond.edge_pressure * (g.edge @ vals["f_v"])
+        return np.concatenate([e, y[self._film_slices[k]], y[self._gamma_slices[k]]])
+
+    def _evaluate(self, tau, y, rotor, derivatives):
+        cond = rotor.conditions(tau)
+        ecc, co = self._sample(y[StateLayout.position], cond, derivatives)
+        return cond, ecc, co
+
+    def rhs(self, tau: float, y: np.ndarray, rotor: RotorModel) -> np.ndarray:
+        """Reduced right-hand side f_r(τ, y_r) of M_r y_r' = f_r."""
+        cond, _ecc, co = self._evaluate(tau, y, rotor, False)
+        L = self.layout
+        f = np.empty(L.size)
+        forces = np.zeros(4)
+        for k, g in enumerate(self.groups):
+            vals = self._values(co, self._sampler.select[k])
+            pb = self._psi_bar(g, vals, y, k, cond)
+            iu, ju = self._pairs[k]
+            film = -cond.couette * (g.linear @ pb)
+            film += cond.cs * (self._cs2[k] @ np.outer(vals["u"], pb).ravel())
+            film += self._quad2[k] @ np.outer(vals["v"], pb[iu] * pb[ju]).ravel()
+            f[self._film_slices[k]] = film
+            f[self._gamma_slices[k]] = self._if2[k] @ np.outer(vals["w"], pb).ravel() - cond.cs * (
+                g.interface_source @ vals["w"]
+            )
+            forces[self._force_rows[k]] += self._force2[k] @ np.outer(vals["g"], pb).ravel()
+        f[StateLayout.position] = y[StateLayout.velocity]
+        f[StateLayout.velocity] = rotor.generalized_forces(y[StateLayout.velocity], y[StateLayout.angle], forces, cond)
+        f[StateLayout.angle] = cond.speed_ratio
+        return f
+
+    def bearing_forces(self, tau, y, rotor) -> np.ndarray:
+        """Nondimensional aerodynamic forces [F̄x¹, F̄y¹, F̄x², F̄y²]."""
+        cond, _ecc, co = self._evaluate(tau, y, rotor, False)
+        forces = np.zeros(4)
+        for k, g in enumerate(self.groups):
+            vals = self._values(co, self._sampler.select[k])
+            pb = self._psi_bar(g, vals, y, k, cond)
+            forces[self._force_rows[k]] += self._force2[k] @ np.outer(vals["g"], pb).ravel()
+        return forces
+
+    def jacobian(self, tau: float, y: np.ndarray, rotor: RotorModel) -> np.ndarray:
+        """Analytic dense Jacobian ∂f_r/∂y_r (reduced coordinates and rotor states)."""
+        cond, _ecc, co = self._evaluate(tau, y, rotor, True)
+        L = self.layout
+        N = L.size
+        J = np.zeros((N, N))
+        dF = np.zeros((4, N))  # d forces / d y
+        for k, g in enumerate(self.groups):
+            sel = self._sampler.select[k]
+            vals = self._values(co, sel)
+            dvals = self._derivatives(co, sel)
+            pb = self._psi_bar(g, vals, y, k, cond)
+            nb, r, rg = g.nb, g.r, g.r_gamma
+            iu, ju = self._pairs[k]
+            cols = np.r_[
+                np.arange(self._film_slices[k].start, self._film_slices[k].stop),
+                np.arange(self._gamma_slices[k].start, self._gamma_slices[k].stop),
+            ]
+            de_dq = cond.edge_pressure * (g.edge @ dvals["f_v"])  # (m_fv, 4)
+            fr = self._film_slices[k]
+            gr = self._gamma_slices[k]
+            # film rows: d/dψ̄
+            Fu = np.tensordot(g.cs, vals["u"], axes=([1], [0]))  # (r, nb)
+            Gv = np.tensordot(g.quadratic, vals["v"], axes=([1], [0]))  # (r, n_pairs)
+            Msym = np.zeros((r, nb, nb))
+            Msym[:, iu, ju] = Gv
+            Msym[:, ju, iu] += Gv
+            Jpsi = -cond.couette * g.linear + cond.cs * Fu + Msym @ pb  # (∂/∂ψ_i of Σ_p G_p ψ_i ψ_j)
+            # film rows: d/dq through the sampled coefficients and the edge
+            Ju_q = cond.cs * (np.tensordot(g.cs, pb, axes=([2], [0])) @ dvals["u"])  # (r, 4)
+            Jv_q = np.tensordot(g.quadratic, pb[iu] * pb[ju], axes=([2], [0])) @ dvals["v"]
+            J[fr, 0:4] = Ju_q + Jv_q + Jpsi[:, : g.m_fv] @ de_dq
+            J[fr, cols] = Jpsi[:, g.m_fv :]
+            # mid-plane rows
+            Kw = np.tensordot(g.interface, vals["w"], axes=([1], [0]))  # (rg, nb)
+            Kq = (np.tensordot(g.interface, pb, axes=([2], [0])) - cond.cs * g.interface_source) @ dvals["w"]
+            J[gr, 0:4] = Kq + Kw[:, : g.m_fv] @ de_dq
+            J[gr, cols] = Kw[:, g.m_fv :]
+            # forces
+            Qg = np.tensordot(g.force, vals["g"], axes=([1], [0]))  # (nf, nb)
+            Qq = np.einsum("fsj,j->fs", g.force, pb) @ dvals["g"]  # (nf, 4)
+            rows = self._force_rows[k]
+            dF[rows, 0:4] += Qq + Qg[:, : g.m_fv] @ de_dq
+            dF[np.ix_(rows, cols)] += Qg[:, g.m_fv :]
+            del nb, rg
+        T = rotor.T
+        J[StateLayout.velocity, :] = T @ dF
+        J[StateLayout.velocity, StateLayout.velocity] += rotor.gyroscopic_matrix(cond)
+        J[StateLayout.velocity, StateLayout.angle] += rotor.angle_derivative(y[StateLayout.angle], cond)
+        J[StateLayout.position, StateLayout.velocity] = np.eye(4)
+        return J
+
+    # ---------------------------------------------------------------------------------------------
+    def project_state(self, fom_state: np.ndarray) -> np.ndarray:
+        """Galerkin projection of a full-order state onto the reduced coordinates (rotor block copied)."""
+        if self.reconstruction is None:
+            raise ParameterError("this model carries no bases for projection; use reduced_state_from()")
+        y = np.zeros(self.layout.size)
+        y[:ROTOR_SIZE] = fom_state[:ROTOR_SIZE]
+        film, gamma = self.reconstruction["film_slices"], self.reconstruction["gamma_slices"]
+        for k, g in enumerate(self.groups):
+            V, VG = self.reconstruction["film"][k], self.reconstruction["gamma"][k]
+            psi = np.concatenate([fom_state[film[b]] for b in g.bearings])
+            psig = np.concatenate([fom_state[gamma[b]] for b in g.bearings])
+            y[self._film_slices[k]] = V.T @ psi
+            y[self._gamma_slices[k]] = VG.T @ psig
+        return y
+
+    def consistent_gamma(self, tau: float, y: np.ndarray, rotor: RotorModel) -> np.ndarray:
+        """Solve the (linear) reduced mid-plane equations for the mid-plane coordinates."""
+        y = np.array(y, dtype=float)
+        J = self.jacobian(tau, y, rotor)
+        f = self.rhs(tau, y, rotor)
+        gs = self.layout.gammas
+        y[gs] -= np.linalg.solve(J[gs, gs], f[gs])
+        return y
+
+    def steady_state(
+        self,
+        operating_point: OperatingPoint,
+        *,
+        tol: float = 1e-11,
+        max_iterations: int = 60,
+        initial: np.ndarray | None = None,
+    ):
+        """Static equilibrium of the reduced model (no imbalance), by damped Newton from ``initial`` or the
+        reduced image of the concentric state."""
+        from .fom import SteadyState
+
+        rotor = self.rotor_model(operating_point, imbalance=False)
+        if initial is None:
+            if "concentric_state" not in self.info:
+                raise ParameterError("no initial state for the reduced steady state")
+            y = np.array(self.info["concentric_state"], dtype=float)
+        else:
+            y = np.array(initial, dtype=float)
+        y[StateLayout.velocity] = 0.0
+        y[StateLayout.angle] = 0.0
+        L = self.layout
+        unk = np.r_[np.arange(4), np.arange(ROTOR_SIZE, L.size)]
+        eqs = np.r_[np.arange(4, 8), np.arange(ROTOR_SIZE, L.size)]
+        res = self.rhs(0.0, y, rotor)[eqs]
+        rn = np.max(np.abs(res))
+        it = 0
+        step = np.inf
+        while rn > tol and step > 1e-13 * max(1.0, np.max(np.abs(y))):
+            if it >= max_iterations:
+                from .errors import SolverError
+
+                raise SolverError(f"reduced steady-state Newton did not converge (residual {rn:.3e})")
+            J = self.jacobian(0.0, y, rotor)[np.ix_(eqs, unk)]
+            dx = np.linalg.solve(J, -res)
+            lam = 1.0
+            while True:
+                y_new = y.copy()
+                y_new[unk] += lam * dx
+                try:
+                    r_new = self.rhs(0.0, y_new, rotor)[eqs]
+                    rn_new = np.max(np.abs(r_new))
+                except StepRejected:
+                    rn_new = np.inf
+                if rn_new < (1.0 - 1e-4 * lam) * rn or lam < 1e-3:
+                    break
+                lam *= 0.5
+            step = lam * np.max(np.abs(dx))
+            y, res, rn = y_new, r_new, rn_new
+            it += 1
+        forces = self.bearing_forces(0.0, y, rotor)
+        ecc = bearing_eccentricities(y[:4], *self._arms)
+        return SteadyState(y, y[:4].copy(), ecc, forces.reshape(2, 2) * rotor.groups.force_scale, float(rn), it)
+
+    def outputs(self, tau, y, rotor, store_pressure=False) -> dict:
+        cond = rotor.conditions(tau)
+        forces = self.bearing_forces(tau, y, rotor)
+        ecc = bearing_eccentricities(y[StateLayout.position], *self._arms)
+        out = {
+            "eccentricity": ecc,
+            "force": forces.reshape(2, 2) * rotor.groups.force_scale,
+            "min_film": (1.0 - cond.growth_ratio - np.hypot(ecc[:, 0], ecc[:, 1])) * self.params.ridge_clearance,
+        }
+        if store_pressure:
+            out["pressure"] = self.reconstruct_pressure(tau, y, rotor) * rotor.groups.reference_pressure
+        return out
+
+    def reconstruct_pressure(self, tau, y, rotor) -> np.ndarray:
+        """Full nondimensional pressure fields (2, n_z, m) reconstructed from the reduced state (offline only)."""
+        if self.reconstruction is None:
+            raise ParameterError("this model carries no bases for reconstruction")
+        rec = self.reconstruction
+        fom = rec["fom"]
+        cond = rotor.conditions(tau)
+        ecc = bearing_eccentricities(y[StateLayout.position], *self._arms)
+        m, nz, n = fom.ops.m, fom.ops.nz, fom.ops.n
+        P = np.zeros((2, nz, m))
+        for k, g in enumerate(self.groups):
+            psi = rec["film"][k] @ y[self._film_slices[k]]
+            psig = rec["gamma"][k] @ y[self._gamma_slices[k]]
+            for pos, b in enumerate(g.bearings):
+                co = film_coefficients(fom.ops.theta, ecc[b - 1, 0], ecc[b - 1, 1], cond.growth_ratio, self.geometry)
+                full = np.concatenate(
+                    [cond.edge_pressure * co.f_v, psi[pos * n : (pos + 1) * n], psig[pos * m : (pos + 1) * m]]
+                )
+                P[b - 1] = full.reshape(nz, m) * co.g
+        return P
+
+    def describe(self) -> dict:
+        return {
+            "kind": self.kind,
+            "grid": self.info.get("grid", "?"),
+            "coupling": self.info.get("coupling", "joint" if len(self.groups) == 1 else "per-bearing"),
+            "ranks": [
+                {
+                    "film": g.r,
+                    "gamma": g.r_gamma,
+                    "f_v": g.m_fv,
+                    **{k: int(g.samples[k][0].size) for k in ("u", "v", "w", "g")},
+                }
+                for g in self.groups
+            ],
+            "unknowns": self.layout.size,
+        }
+
+    # ---------------------------------------------------------------------------------------------
+    def initial_state(
+        self, operating_point: OperatingPoint, initial_position=(0.0, 0.0, 0.0, 0.0), steady=None
+    ) -> np.ndarray:
+        """The paper's initial condition in reduced form: reduced steady state, rotor position set to ε₀."""
+        q0 = np.asarray(initial_position, dtype=float)
+        if q0.shape != (4,) or not np.all(np.isfinite(q0)):
+            raise ParameterError("initial_position must be 4 finite numbers (ε_x, ε_y, ζ̄, φ̄)")
+        rotor = self.rotor_model(operating_point, imbalance=False)
+        cond = rotor.conditions(0.0)
+        ecc = bearing_eccentricities(q0, *self._arms)
+        e = np.hypot(ecc[:, 0], ecc[:, 1])
+        if np.any(e >= 1.0 - cond.growth_ratio):
+            b = int(np.argmax(e)) + 1
+            raise ParameterError(
+                f"initial_position puts the rotor in contact in bearing {b}: eccentricity ratio "
+                f"{e[b - 1]:.4f} >= {1.0 - cond.growth_ratio:.4f}"
+            )
+        if steady is None:
+            steady = self.steady_state(operating_point)
+        y = steady.state.copy()
+        y[StateLayout.position] = q0
+        y[StateLayout.velocity] = 0.0
+        y[StateLayout.angle] = 0.0
+        return self.consistent_gamma(0.0, y, rotor)
+
+    def simulate(
+        self,
+        operating_point: OperatingPoint,
+        *,
+        revolutions: float = 20.0,
+        outputs_per_revolution: int = 50,
+        initial_position=(0.0, 0.0, 0.0, 0.0),
+        imbalance: bool = True,
+        load=None,
+        store_pressure: bool = False,
+        rtol: float = 1e-6,
+        atol: float = 1e-8,
+        max_step: float | None = None,
+        initial_state: np.ndarray | None = None,
+    ) -> SimulationResult:
+        """Transient simulation; same interface and result as :meth:`gbrom.fom.FullOrderModel.simulate`."""
+        from .fom import _check_duration, run_transient
+
+        if load is not None:
+            operating_point = OperatingPoint(
+                operating_point.speed,
+                operating_point.compressibility_number,
+                load,
+                operating_point.reference_speed,
+                operating_point.reference_pressure,
+            )
+        _check_duration(revolutions, outputs_per_revolution)
+        rotor = self.rotor_model(operating_point, imbalance=imbalance)
+        t0 = _time.perf_counter()
+        if initial_state is None:
+            y0 = self.initial_state(operating_point, initial_position)
+        else:
+            y0 = np.array(initial_state, dtype=float)
+            if y0.shape != (self.layout.size,):
+                raise ParameterError(f"initial_state must have length {self.layout.size}")
+        setup = _time.perf_counter() - t0
+        return run_transient(
+            self, rotor, y0, revolutions, outputs_per_revolution, store_pressure, rtol, atol, max_step, setup_time=setup
+        )
+
+
+# =================================================================================================
+# construction from one FOM run
+# =================================================================================================
+def build_hrom(
+    fom,
+    snapshots: FilmSnapshots,
+    *,
+    ranks: ReductionRanks | None = None,
+    coupling: str = "joint",
+    operating_point: OperatingPoint | None = None,
+    bases: list[GroupBases] | None = None,
+    info: dict | None = None,
+) -> HyperReducedModel:
+    """Build a hyper-reduced model from FOM snapshots.
+
+    Parameters
+    ----------
+    fom : FullOrderModel
+    snapshots : FilmSnapshots
+    ranks : ReductionRanks, optional
+        Ranks per group; default the paper's (joint) or half of them (per bearing).
+    coupling : {"joint", "per-bearing"}
+        One basis for both bearings (the paper) or one per bearing.
+    operating_point : OperatingPoint, optional
+        Training point; its concentric state seeds the reduced steady-state Newton.
+    bases : list of GroupBases, optional
+        Use these bases (e.g. interpolated ones) instead of computing them from the snapshots.
+    """
+    if coupling not in ("joint", "per-bearing"):
+        raise ParameterError(f"coupling must be 'joint' or 'per-bearing', got {coupling!r}")
+    if ranks is None:
+        ranks = ReductionRanks() if coupling == "joint" else ReductionRanks.per_bearing_default()
+    group_bearings = [(1, 2)] if coupling == "joint" else [(1,), (2,)]
+    t0 = _time.perf_counter()
+    diag: dict = dict(info or {})
+    if bases is None:
+        bases = [GroupBases.from_snapshots(snapshots, gb, ranks, diag) for gb in group_bearings]
+    t1 = _time.perf_counter()
+    with single_threaded_blas():
+        groups = [assemble_group(fom, gb) for gb in bases]
+    t2 = _time.perf_counter()
+    diag.update(
+        {
+            "grid": fom.grid.label(),
+            "coupling": coupling,
+            "ranks": ranks.to_dict(),
+            "basis_time": t1 - t0,
+            "assembly_time": t2 - t1,
+        }
+    )
+    L = fom.layout
+    rec = {
+        "fom": fom,
+        "film": [gb.film for gb in bases],
+        "gamma": [gb.gamma for gb in bases],
+        "film_slices": L.film,
+        "gamma_slices": L.gamma,
+        "bases": bases,
+    }
+    model = HyperReducedModel(fom.params, fom.grid.n_theta, groups, diag, rec)
+    if operating_point is not None:
+        rotor = fom.rotor_model(operating_point, imbalance=False)
+        model.info["concentric_state"] = model.project_state(fom.concentric_state(rotor))
+    return model
+
+
+def rank_summary(model: HyperReducedModel) -> str:
+    return ", ".join(f"{k}={v}" for k, v in model.describe()["ranks"][0].items())
+
+
+_ = field  # keep dataclasses.field import for subclasses
+_ = sla

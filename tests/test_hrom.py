@@ -1,0 +1,116 @@
+"""Hyper-reduced model: exactness with complete bases, Jacobian, grid independence, accuracy at a training point."""
+
+import numpy as np
+import pytest
+
+from gbrom.fom import FullOrderModel
+from gbrom.hrom import FAMILIES, FilmSnapshots, GroupBases, ReductionRanks, build_hrom
+from gbrom.parameters import Grid, OperatingPoint, krpm
+from gbrom.reduction import EmpiricalInterpolation
+from gbrom.state import StateLayout
+
+OP = OperatingPoint(krpm(100), 25)
+
+
+def _identity_bases(fom, coupling):
+    ops = fom.ops
+    groups = [(1, 2)] if coupling == "joint" else [(1,), (2,)]
+    out = []
+    for gb in groups:
+        nb = len(gb)
+        deim = {}
+        for name, nf in FAMILIES.items():
+            size = nf * nb * ops.m
+            deim[name] = EmpiricalInterpolation.from_indices(np.eye(size), np.arange(size))
+        out.append(GroupBases(gb, np.eye(nb * ops.n), np.eye(nb * ops.m), deim, psi_scale=3.0))
+    return out
+
+
+def _perturbed(fom, seed=3):
+    y = fom.initial_state(OP, (0.15, -0.1, 0.02, -0.03))
+    rng = np.random.default_rng(seed)
+    y[StateLayout.velocity] = rng.normal(0, 0.01, 4)
+    y[StateLayout.angle] = 0.7
+    y[fom.layout.films] *= 1 + 0.02 * rng.standard_normal(2 * fom.ops.n)
+    return y
+
+
+@pytest.fixture(scope="module")
+def tiny():
+    return FullOrderModel(grid=Grid(9, 5))
+
+
+@pytest.mark.parametrize("coupling", ["joint", "per-bearing"])
+def test_complete_bases_reproduce_fom_rhs_and_jacobian(tiny, coupling):
+    """With identity bases and every DEIM index the h-ROM is the FOM: this proves the offline assembly."""
+    rom = build_hrom(tiny, None, bases=_identity_bases(tiny, coupling), coupling=coupling)
+    assert rom.layout.size == tiny.layout.size  # same ordering: rotor, films 1-2, mid-planes 1-2
+    y = _perturbed(tiny)
+    rotor = tiny.rotor_model(OP)
+    f_fom = tiny.rhs(0.3, y, rotor)
+    f_rom = rom.rhs(0.3, y, rotor)
+    np.testing.assert_allclose(f_rom, f_fom, rtol=1e-10, atol=1e-10 * np.max(np.abs(f_fom)))
+    J_fom = tiny.jacobian(0.3, y, rotor).toarray()
+    J_rom = rom.jacobian(0.3, y, rotor)
+    np.testing.assert_allclose(J_rom, J_fom, rtol=1e-9, atol=1e-9 * np.max(np.abs(J_fom)))
+
+
+def test_complete_bases_reproduce_fom_trajectory(tiny):
+    rom = build_hrom(tiny, None, bases=_identity_bases(tiny, "per-bearing"), coupling="per-bearing")
+    rom.absolute_tolerance = lambda atol, rtol: atol  # same error weights as the FOM: same steps
+    y0 = tiny.initial_state(OP, (0.2, 0.1, 0.0, 0.0))
+    kw = dict(revolutions=2, outputs_per_revolution=20, imbalance=True, initial_state=y0, rtol=1e-8, atol=1e-10)
+    a = tiny.simulate(OP, **kw)
+    b = rom.simulate(OP, **kw)
+    assert b.stats["n_steps"] == a.stats["n_steps"]
+    np.testing.assert_allclose(b.eccentricity, a.eccentricity, atol=1e-11)
+    np.testing.assert_allclose(b.bearing_force, a.bearing_force, rtol=1e-9, atol=1e-9)
+
+
+@pytest.fixture(scope="module")
+def trained():
+    fom = FullOrderModel(grid=Grid(21, 11))
+    res = fom.simulate(OP, revolutions=20, imbalance=False)
+    snaps = FilmSnapshots.from_result(fom, res, fom.params)
+    return fom, res, snaps
+
+
+@pytest.mark.parametrize("coupling", ["joint", "per-bearing"])
+def test_reduced_jacobian_against_finite_differences(trained, coupling):
+    fom, _res, snaps = trained
+    rom = build_hrom(fom, snaps, coupling=coupling, operating_point=OP)
+    rotor = rom.rotor_model(OP)
+    y = rom.initial_state(OP, (0.1, 0.05, 0.01, -0.01))
+    rng = np.random.default_rng(0)
+    y[StateLayout.velocity] = rng.normal(0, 0.01, 4)
+    y[StateLayout.angle] = 2.0
+    J = rom.jacobian(0.2, y, rotor)
+    Jfd = np.empty_like(J)
+    for i in range(y.size):
+        h = 1e-6 * max(1.0, abs(y[i]))
+        e = np.zeros_like(y)
+        e[i] = h
+        Jfd[:, i] = (rom.rhs(0.2, y + e, rotor) - rom.rhs(0.2, y - e, rotor)) / (2 * h)
+    assert np.max(np.abs(J - Jfd)) < 1e-6 * np.max(np.abs(J))
+    assert np.max(np.abs(J[:, :4] - Jfd[:, :4])) < 1e-6 * np.max(np.abs(Jfd[:, :4]))  # rotor columns
+
+
+def test_online_shapes_do_not_depend_on_the_grid():
+    shapes = []
+    for grid in (Grid(17, 9), Grid(25, 13)):
+        fom = FullOrderModel(grid=grid)
+        res = fom.simulate(OP, revolutions=4, imbalance=True)
+        rom = build_hrom(fom, FilmSnapshots.from_result(fom, res, fom.params), ranks=ReductionRanks(film=12, gamma=8))
+        shapes.append(rom.online_shapes())
+    assert shapes[0] == shapes[1]
+
+
+def test_training_point_error_below_one_percent(trained):
+    from gbrom.analysis.metrics import orbit_error
+
+    fom, res, snaps = trained
+    for coupling in ("joint", "per-bearing"):
+        rom = build_hrom(fom, snaps, coupling=coupling, operating_point=OP)
+        r = rom.simulate(OP, revolutions=20, imbalance=False)
+        err = orbit_error(r, res)
+        assert np.all(err < 0.01), (coupling, err)
