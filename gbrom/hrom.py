@@ -569,6 +569,9 @@ class HyperReducedModel:
                 out[f"group{k}.{name}"] = tuple(arr.shape)
         return out
 
+    def integrator_options(self) -> dict:
+        return {}
+
     def absolute_tolerance(self, atol: float, rtol: float) -> np.ndarray:
         """Per-component absolute tolerances equivalent to the FOM's nodal control.
 

@@ -1,0 +1,420 @@
+"""Build the FMI 2.0 co-simulation FMU of the gas-bearing rotor h-ROM (``GasBearingRotor.fmu``).
+
+The FMU carries everything a partner needs besides Python, NumPy and SciPy:
+
+* the pythonfmu slave ``fmu_src/gbrom_gas_bearing_rotor_slave.py``, bundled as
+  ``gbrom_gas_bearing_rotor_slave_<tag>.py`` (a unique module name: two FMUs in one process do not clash);
+* a copy of the ``gbrom`` package renamed ``gbrom_rt_<tag>`` (gbrom imports itself relatively, so the copy works
+  without gbrom installed and never picks up an installed gbrom), whose ``fmu_backend`` module provides
+  ``Backend`` (the :class:`gbrom.cosim.CoSimulationBackend` protocol); tests bundle a fake backend instead;
+* the trained model file (or folder) and a manifest ``gbrom_fmu.json`` naming all of them.
+
+``<tag>`` is ``<version>_<hash>``, the hash over the slave, the package files and the model, so equal content
+gives equal module names. The build checks that the runtime's import closure uses no absolute ``gbrom`` import and
+no third-party package other than NumPy and SciPy, asks the backend to describe the model (training box, shown in
+the variable descriptions), builds with ``pythonfmu.builder.FmuBuilder.build_FMU`` and validates the result with
+``fmpy.validation.validate_fmu`` when fmpy is installed.
+
+Usage: :func:`build_fmu` (the ``gbrom build-fmu`` command calls it) or ``python -m gbrom.fmu_build MODEL``.
+
+This module lives in the package (not in ``fmu_src/``) so that the CLI can import it; it needs the source tree
+for the slave script (``slave_source`` overrides that) and pythonfmu at build time only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import hashlib
+import importlib
+import importlib.util
+import json
+import logging
+import math
+import shutil
+import sys
+import tempfile
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from . import __version__
+
+__all__ = ["DEFAULT_OUTPUT", "FmuBuildError", "build_fmu", "check_runtime_imports", "main"]
+
+logger = logging.getLogger(__name__)
+
+DEFAULT_OUTPUT = Path("dist/GasBearingRotor.fmu")
+SLAVE_STEM = "gbrom_gas_bearing_rotor_slave"
+MANIFEST_NAME = "gbrom_fmu.json"
+MANIFEST_FORMAT = "gbrom-fmu-manifest/1"
+BACKEND_MODULE = "fmu_backend"
+#: Third-party packages the FMU runtime may import at module level (besides the standard library).
+RUNTIME_THIRD_PARTY = frozenset({"numpy", "scipy"})
+
+_PACKAGE_DIR = Path(__file__).resolve().parent
+_DEFAULT_SLAVE = _PACKAGE_DIR.parent / "fmu_src" / f"{SLAVE_STEM}.py"
+_IGNORED = shutil.ignore_patterns("__pycache__", "*.pyc", "*.pyo", ".*")
+_FMU_OPTIONS = {
+    "needsExecutionTool": False,  # --no-external-tool
+    "canHandleVariableCommunicationStepSize": True,
+    "canInterpolateInputs": False,
+    "canBeInstantiatedOnlyOncePerProcess": False,
+    "canGetAndSetFMUstate": True,  # --handle-state
+    "canSerializeFMUstate": True,  # --serialize-state
+}
+
+
+class FmuBuildError(RuntimeError):
+    """The FMU could not be built, or the built FMU does not validate."""
+
+
+def build_fmu(
+    model_path: str | Path,
+    output: str | Path = DEFAULT_OUTPUT,
+    *,
+    backend_module: str | Path | None = None,
+    default_experiment: tuple[float, float, float] = (0.0, 0.02, 2.0e-5),
+    start_values: Mapping[str, Any] | None = None,
+    slave_source: str | Path | None = None,
+    package_dir: str | Path | None = None,
+    describe: bool = True,
+    validate: bool = True,
+) -> Path:
+    """Build ``GasBearingRotor.fmu`` around a trained model.
+
+    Parameters
+    ----------
+    model_path
+        Trained model file (or folder) to bundle; it becomes the default of the parameter ``model.file``.
+    output
+        Path of the ``.fmu`` to write (its folder is created).
+    backend_module
+        Python file bundled as ``<runtime>/fmu_backend.py`` instead of the package's own ``fmu_backend.py``
+        (tests bundle a fake backend). It may use relative imports of the package (``from .cosim import ...``).
+    default_experiment
+        (start, stop, communication step) [s] of ``<DefaultExperiment>``.
+    start_values
+        Start values of inputs and parameters, by FMU variable name (e.g. ``{"solver.max_step": 1e-5}``).
+    slave_source, package_dir
+        The slave script and the package to bundle (default: this source tree).
+    describe
+        Load the model with the bundled backend at build time and record ``Backend.describe()`` (training box) in
+        the manifest and in the variable descriptions. This also checks that the bundle imports and loads.
+    validate
+        Check the result with ``fmpy.validation.validate_fmu`` (when fmpy is installed); raise if it finds any
+        problem.
+
+    Returns
+    -------
+    Path
+        The written FMU.
+    """
+    from pythonfmu.builder import FmuBuilder  # build-time dependency only
+
+    model_path = Path(model_path).resolve()
+    output = Path(output).resolve()
+    slave_source = Path(slave_source or _DEFAULT_SLAVE).resolve()
+    package_dir = Path(package_dir or _PACKAGE_DIR).resolve()
+    if not model_path.exists():
+        raise FileNotFoundError(f"model file {model_path} does not exist")
+    if not slave_source.is_file():
+        raise FileNotFoundError(f"FMU slave script {slave_source} not found (pass slave_source=...)")
+    if not (package_dir / "__init__.py").is_file():
+        raise FileNotFoundError(f"{package_dir} is not a Python package")
+    backend_file = Path(backend_module).resolve() if backend_module else package_dir / f"{BACKEND_MODULE}.py"
+    if not backend_file.is_file():
+        raise FileNotFoundError(f"backend module {backend_file} not found (pass backend_module=...)")
+    if output.suffix != ".fmu":
+        raise ValueError(f"the output {output} must end in .fmu")
+    start, stop, step = (float(x) for x in default_experiment)
+    if not (math.isfinite(start) and math.isfinite(stop) and step > 0.0 and stop > start):
+        raise ValueError(f"invalid default experiment {default_experiment!r}")
+
+    with tempfile.TemporaryDirectory(prefix="gbrom_fmu_") as tmp:
+        stage = Path(tmp)
+        bundle = stage / "bundle"
+        bundle.mkdir()
+        # 1. the runtime package with its backend, under a content-tagged name
+        staged_pkg = stage / "pkg"
+        shutil.copytree(package_dir, staged_pkg, ignore=_IGNORED)
+        shutil.copy2(backend_file, staged_pkg / f"{BACKEND_MODULE}.py")
+        tag = _tag(slave_source, staged_pkg, model_path)
+        package = f"gbrom_rt_{tag}"
+        runtime = bundle / package
+        shutil.move(staged_pkg, runtime)
+        problems = check_runtime_imports(runtime, entry_modules=("", "cosim", BACKEND_MODULE))
+        if problems:
+            raise FmuBuildError("the FMU runtime cannot be bundled:\n  " + "\n  ".join(problems))
+        # 2. the model
+        model_name = model_path.name
+        if model_path.is_dir():
+            shutil.copytree(model_path, bundle / model_name, ignore=_IGNORED)
+        else:
+            shutil.copy2(model_path, bundle / model_name)
+        # 3. what the backend says about the model
+        description = _describe(bundle, package, bundle / model_name) if describe else None
+        # 4. the manifest
+        manifest = {
+            "format": MANIFEST_FORMAT,
+            "tag": tag,
+            "package": package,
+            "backend_module": f"{package}.{BACKEND_MODULE}",
+            "backend_source": backend_file.name,
+            "model_file": model_name,
+            "gbrom_version": __version__,
+            "describe": description,
+            "default_experiment": [start, stop, step],
+            "start_values": _start_values(start_values, description),
+        }
+        (bundle / MANIFEST_NAME).write_text(json.dumps(manifest, indent=2, allow_nan=False), encoding="utf-8")
+        # 5. the slave under a unique module name, then pythonfmu
+        script = stage / f"{SLAVE_STEM}_{tag}.py"
+        shutil.copy2(slave_source, script)
+        saved_path = list(sys.path)
+        try:
+            fmu = FmuBuilder.build_FMU(
+                script,
+                dest=output,
+                project_files=[runtime, bundle / model_name, bundle / MANIFEST_NAME],
+                **_FMU_OPTIONS,
+            )
+        finally:  # pythonfmu leaves the script folder on sys.path and the script module imported
+            sys.path[:] = saved_path
+            sys.modules.pop(script.stem, None)
+
+    fmu = Path(fmu)
+    if validate:
+        _validate(fmu)
+    logger.info("built %s (runtime %s, model %s)", fmu, package, model_name)
+    return fmu
+
+
+# ------------------------------------------------------------------------------------------------------------------
+def _tag(slave: Path, package: Path, model: Path) -> str:
+    digest = hashlib.sha256()
+
+    def add(path: Path, label: str) -> None:
+        digest.update(label.encode("utf-8") + b"\0")
+        with path.open("rb") as fh:
+            for chunk in iter(lambda: fh.read(1 << 20), b""):
+                digest.update(chunk)
+        digest.update(b"\0")
+
+    add(slave, "slave")
+    for f in sorted(p for p in package.rglob("*") if p.is_file()):
+        add(f, "pkg/" + f.relative_to(package).as_posix())
+    if model.is_dir():
+        for f in sorted(p for p in model.rglob("*") if p.is_file()):
+            add(f, "model/" + f.relative_to(model).as_posix())
+    else:
+        add(model, "model")
+    version = "".join(c if c.isalnum() else "_" for c in __version__)
+    return f"{version}_{digest.hexdigest()[:10]}"
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, Mapping):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_jsonable(v) for v in obj]
+    if hasattr(obj, "tolist"):  # numpy arrays and scalars
+        return _jsonable(obj.tolist())
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return str(obj)
+    if obj is None or isinstance(obj, bool | int | float | str):
+        return obj
+    return str(obj)
+
+
+def _describe(bundle: Path, package: str, model: Path) -> dict[str, Any]:
+    """Import the staged runtime under its unique name, load the model and return ``describe()``."""
+    def ours(name: str) -> bool:
+        return name == package or name.startswith(package + ".")
+
+    previous = {n: m for n, m in sys.modules.items() if ours(n)}
+    try:
+        init = bundle / package / "__init__.py"
+        spec = importlib.util.spec_from_file_location(package, init, submodule_search_locations=[str(init.parent)])
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[package] = module
+        spec.loader.exec_module(module)
+        backend_cls = importlib.import_module(f"{package}.{BACKEND_MODULE}").Backend
+        backend = backend_cls.load(str(model))
+        missing = [m for m in ("describe", "start", "advance", "outputs", "in_domain", "distance", "get_state",
+                               "set_state") if not callable(getattr(backend, m, None))]
+        if missing:
+            raise FmuBuildError(f"the bundled Backend lacks {', '.join(missing)}")
+        description = _jsonable(backend.describe())
+    finally:
+        for name in [n for n in sys.modules if ours(n)]:
+            del sys.modules[name]
+        sys.modules.update(previous)
+    for key in ("speed", "compressibility_number"):
+        box = description.get(key) if isinstance(description, dict) else None
+        if not (isinstance(box, list) and len(box) == 2 and all(isinstance(x, int | float) for x in box)):
+            raise FmuBuildError(f"Backend.describe() must give {key!r}: (lo, hi); got {box!r}")
+    return description
+
+
+def _start_values(values: Mapping[str, Any] | None, description: Mapping[str, Any] | None) -> dict[str, Any]:
+    """Start values for the manifest; speed and Lambda default to the paper's 100 krpm and 25 when inside the
+    training box, else to the middle of the box."""
+    out: dict[str, Any] = {}
+    defaults = {"rotor.speed": 100_000.0 * 2.0 * math.pi / 60.0, "bearing.Lambda": 25.0}
+    for name, key in (("rotor.speed", "speed"), ("bearing.Lambda", "compressibility_number")):
+        if description and description.get(key):
+            lo, hi = description[key]
+            if not lo <= defaults[name] <= hi:
+                out[name] = 0.5 * (lo + hi)
+    for name, value in (values or {}).items():
+        if not isinstance(value, bool | int | float | str):
+            raise TypeError(f"start value of {name} must be a number, bool or string")
+        out[str(name)] = value
+    return out
+
+
+def _validate(fmu: Path) -> None:
+    try:
+        from fmpy.validation import validate_fmu
+    except ImportError:
+        logger.warning("fmpy is not installed: %s was not validated", fmu)
+        return
+    problems = validate_fmu(str(fmu))
+    if problems:
+        raise FmuBuildError(f"{fmu} does not validate:\n  " + "\n  ".join(map(str, problems)))
+
+
+# ------------------------------------------------------------------------------------------------------------------
+def check_runtime_imports(package_dir: str | Path, entry_modules: Sequence[str] = ("", BACKEND_MODULE)) -> list[str]:
+    """Problems in the import closure of ``entry_modules`` of a package that would break a renamed copy.
+
+    The closure follows relative imports (at any depth, also inside functions). Reported: absolute imports of
+    ``gbrom`` (the copy would import an installed gbrom, or fail without one), relative imports that do not
+    resolve, and module-level imports of third-party packages other than NumPy and SciPy (a partner has only
+    those); imports inside functions or guarded by ``try: ... except ImportError`` are allowed.
+
+    Parameters
+    ----------
+    package_dir
+        Folder of the package.
+    entry_modules
+        Dotted module names relative to the package ("" is the package's ``__init__``).
+    """
+    root = Path(package_dir)
+    problems: list[str] = []
+    seen: set[str] = set()
+    queue = [m for m in entry_modules]
+
+    def module_file(name: str) -> Path | None:
+        parts = [p for p in name.split(".") if p]
+        base = root.joinpath(*parts)
+        if (base / "__init__.py").is_file():
+            return base / "__init__.py"
+        if parts and base.with_suffix(".py").is_file():
+            return base.with_suffix(".py")
+        return None
+
+    while queue:
+        name = queue.pop()
+        if name in seen:
+            continue
+        seen.add(name)
+        parts = [p for p in name.split(".") if p]
+        for i in range(len(parts)):  # importing a.b imports a first
+            queue.append(".".join(parts[:i]))
+        path = module_file(name)
+        if path is None:
+            problems.append(f"module {name or '__init__'!r} of {root.name} not found")
+            continue
+        package_parts = parts if path.name == "__init__.py" else parts[:-1]
+        rel = path.relative_to(root).as_posix()
+        tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+        for node, in_function, guarded in _imports(tree):
+            line = f"{rel}:{node.lineno}"
+            if isinstance(node, ast.ImportFrom) and node.level > 0:
+                up = node.level - 1
+                if up > len(package_parts):
+                    problems.append(f"{line}: relative import beyond the top of the package")
+                    continue
+                base = package_parts[: len(package_parts) - up]
+                target = base + (node.module.split(".") if node.module else [])
+                target_name = ".".join(target)
+                if module_file(target_name) is None:
+                    problems.append(f"{line}: relative import of {target_name!r} does not resolve")
+                    continue
+                queue.append(target_name)
+                for alias in node.names:
+                    sub = ".".join([*target, alias.name])
+                    if alias.name != "*" and module_file(sub) is not None:
+                        queue.append(sub)
+                continue
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else [node.module or ""]
+            for imported in names:
+                top = imported.split(".")[0]
+                if top == "gbrom":
+                    problems.append(f"{line}: absolute import of {imported!r}; use a relative import")
+                elif not (in_function or guarded or top in sys.stdlib_module_names or top in RUNTIME_THIRD_PARTY):
+                    problems.append(f"{line}: module-level import of {imported!r} (the FMU runtime may only need "
+                                    f"the standard library, {', '.join(sorted(RUNTIME_THIRD_PARTY))})")
+    return problems
+
+
+def _imports(tree: ast.AST):
+    """Yield (import node, inside a function, guarded by an ImportError handler)."""
+
+    def visit(node: ast.AST, in_function: bool, guarded: bool):
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, ast.Import | ast.ImportFrom):
+                yield child, in_function, guarded
+            elif isinstance(child, ast.FunctionDef | ast.AsyncFunctionDef | ast.Lambda):
+                yield from visit(child, True, guarded)
+            elif isinstance(child, ast.Try):
+                catches = any(_catches_import_error(h) for h in child.handlers)
+                for stmt in child.body:
+                    yield from visit_stmt(stmt, in_function, guarded or catches)
+                for part in (*child.handlers, *child.orelse, *child.finalbody):
+                    yield from visit_stmt(part, in_function, guarded)
+            else:
+                yield from visit(child, in_function, guarded)
+
+    def visit_stmt(stmt: ast.AST, in_function: bool, guarded: bool):
+        if isinstance(stmt, ast.Import | ast.ImportFrom):
+            yield stmt, in_function, guarded
+        else:
+            yield from visit(stmt, in_function, guarded)
+
+    yield from visit(tree, False, False)
+
+
+def _catches_import_error(handler: ast.ExceptHandler) -> bool:
+    names = []
+    if handler.type is None:
+        return True
+    for n in handler.type.elts if isinstance(handler.type, ast.Tuple) else [handler.type]:
+        if isinstance(n, ast.Name):
+            names.append(n.id)
+        elif isinstance(n, ast.Attribute):
+            names.append(n.attr)
+    return any(n in ("ImportError", "ModuleNotFoundError", "Exception", "BaseException") for n in names)
+
+
+# ------------------------------------------------------------------------------------------------------------------
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m gbrom.fmu_build", description=__doc__.split("\n")[0])
+    parser.add_argument("model", type=Path, help="trained model file to bundle")
+    parser.add_argument("-o", "--output", type=Path, default=DEFAULT_OUTPUT, help=f"default {DEFAULT_OUTPUT}")
+    parser.add_argument("--backend", type=Path, default=None, help="bundle this file as the backend module")
+    parser.add_argument("--stop-time", type=float, default=0.02, help="DefaultExperiment stopTime [s]")
+    parser.add_argument("--step-size", type=float, default=2.0e-5, help="DefaultExperiment stepSize [s]")
+    parser.add_argument("--no-validate", action="store_true", help="skip fmpy's validation")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    path = build_fmu(args.model, args.output, backend_module=args.backend,
+                     default_experiment=(0.0, args.stop_time, args.step_size), validate=not args.no_validate)
+    print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

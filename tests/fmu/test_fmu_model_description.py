@@ -1,0 +1,147 @@
+"""The built FMU's modelDescription.xml and archive (read only: no FMU code runs in this process)."""
+
+from __future__ import annotations
+
+import json
+import math
+import zipfile
+
+import pytest
+from fmpy import read_model_description
+from fmpy.validation import validate_fmu
+from fmu_helpers import FAKE_BACKEND, load_slave_module
+
+from gbrom.cosim import REAL_OUTPUT_NAMES
+
+INPUTS = ["rotor.speed", "bearing.Lambda", "load.Fx", "load.Fy", "load.Mx", "load.My"]
+PARAMETERS = ["init.eps_x", "init.eps_y", "init.zeta", "init.phi", "imbalance.U1", "imbalance.U2",
+              "imbalance.phase1", "imbalance.phase2", "model.file", "rom.strict", "solver.max_step"]
+OUTPUTS = [*REAL_OUTPUT_NAMES, "rom.in_domain", "rom.distance"]
+
+UNITS = {  # variable -> (unit, displayUnit)
+    "rotor.speed": ("rad/s", "rpm"), "bearing.Lambda": ("1", None), "load.Fx": ("N", None),
+    "load.Mx": ("N.m", None), "init.eps_x": ("1", None), "imbalance.U1": ("kg.m", None),
+    "imbalance.phase1": ("rad", "deg"), "solver.max_step": ("s", None), "bearing1.Fx": ("N", None),
+    "bearing1.eps_x": ("1", None), "bearing2.x": ("m", "um"), "bearing1.h_min": ("m", "um"),
+    "rotor.y": ("m", "um"), "rotor.tilt_x": ("rad", "deg"), "rotor.angle": ("rad", "deg"),
+    "ambient.pressure": ("Pa", "bar"), "rom.distance": ("1", None),
+}
+
+
+@pytest.fixture(scope="module")
+def md(fake_fmu):
+    return read_model_description(str(fake_fmu), validate=True)
+
+
+def test_validate_fmu_finds_no_problem(fake_fmu):
+    assert validate_fmu(str(fake_fmu)) == []
+
+
+def test_variables_causality_and_variability(md):
+    by = {v.name: v for v in md.modelVariables}
+    assert [v.name for v in md.modelVariables if v.causality == "input"] == INPUTS
+    assert [v.name for v in md.modelVariables if v.causality == "parameter"] == PARAMETERS
+    assert [v.name for v in md.modelVariables if v.causality == "output"] == OUTPUTS
+    assert len(md.modelVariables) == len(INPUTS) + len(PARAMETERS) + len(OUTPUTS)
+    assert all(by[n].variability == "continuous" and by[n].start is not None for n in INPUTS)
+    assert all(by[n].variability == "fixed" and by[n].initial == "exact" for n in PARAMETERS)
+    assert all(by[n].initial == "calculated" and by[n].start is None for n in OUTPUTS)
+    assert by["rom.in_domain"].type == "Boolean" and by["rom.in_domain"].variability == "discrete"
+    assert by["rom.strict"].type == "Boolean" and by["model.file"].type == "String"
+    assert md.variableNamingConvention == "structured"
+
+
+def test_every_variable_has_a_description_with_frame_and_sign(md):
+    by = {v.name: v for v in md.modelVariables}
+    for v in md.modelVariables:
+        assert v.description and len(v.description) > 20, v.name
+    assert "vertically downward" in by["load.Fx"].description
+    assert "gravity" in by["load.Fx"].description
+    assert "+x" in by["load.Mx"].description
+    assert "on the rotor" in by["bearing1.Fx"].description
+    assert "z = -l1" in by["bearing1.x"].description
+    assert "Training range 5235.99 to 15708 rad/s" in by["rotor.speed"].description
+    assert "Training range 10 to 50" in by["bearing.Lambda"].description
+
+
+def test_units_display_units_and_limits(md):
+    units = {u.name: {d.name: d.factor for d in u.displayUnits} for u in md.unitDefinitions}
+    assert units == {
+        "1": {}, "rad/s": {"rpm": pytest.approx(60 / (2 * math.pi), rel=1e-15)}, "m": {"um": 1e6},
+        "Pa": {"bar": 1e-5}, "N": {}, "N.m": {}, "s": {}, "kg.m": {}, "rad": {"deg": pytest.approx(180 / math.pi)},
+    }
+    base = {u.name: u.baseUnit for u in md.unitDefinitions}
+    assert (base["Pa"].kg, base["Pa"].m, base["Pa"].s) == (1, -1, -2)
+    assert (base["rad/s"].rad, base["rad/s"].s) == (1, -1)
+    by = {v.name: v for v in md.modelVariables}
+    for name, (unit, display) in UNITS.items():
+        assert (by[name].unit, by[name].displayUnit) == (unit, display), name
+    assert all(v.unit for v in md.modelVariables if v.type == "Real")
+    assert float(by["rotor.speed"].min) == 0.0
+    assert (float(by["init.eps_x"].min), float(by["init.eps_x"].max)) == (-1.0, 1.0)
+    assert (float(by["bearing2.eps_y"].min), float(by["bearing2.eps_y"].max)) == (-1.0, 1.0)
+    assert float(by["bearing1.h_min"].min) == 0.0
+    assert float(by["ambient.pressure"].min) == 0.0
+    assert float(by["solver.max_step"].min) == 0.0
+
+
+def test_model_structure_is_complete(md):
+    names = [v.name for v in md.modelVariables]
+    assert [u.variable.name for u in md.outputs] == OUTPUTS
+    assert all(u.dependencies == [] for u in md.outputs)  # no direct feedthrough
+    assert [u.variable.name for u in md.initialUnknowns] == OUTPUTS
+    expected = {"rotor.speed", "bearing.Lambda", *PARAMETERS}
+    for u in md.initialUnknowns:
+        assert {d.name for d in u.dependencies} == expected
+    assert len(names) == len(set(names))
+
+
+def test_default_experiment_and_capabilities(md):
+    de = md.defaultExperiment
+    assert (float(de.startTime), float(de.stopTime), float(de.stepSize)) == (0.0, 0.02, 2e-5)
+    cs = md.coSimulation
+    assert cs.modelIdentifier == "GasBearingRotor"
+    assert cs.needsExecutionTool is False
+    assert cs.canHandleVariableCommunicationStepSize is True
+    assert cs.canInterpolateInputs is False
+    assert cs.canGetAndSetFMUstate is True
+    assert cs.canSerializeFMUstate is True
+    assert cs.canBeInstantiatedOnlyOncePerProcess is False
+
+
+def test_start_values_are_exact(md):
+    by = {v.name: v for v in md.modelVariables}
+    assert by["rotor.speed"].start == repr(100_000.0 * 2 * math.pi / 60)
+    assert float(by["bearing.Lambda"].start) == 25.0
+    assert float(by["imbalance.U1"].start) == 3e-8
+    assert by["model.file"].start == "fake_model.json"
+    assert by["rom.strict"].start in ("false", False)
+
+
+def test_archive_bundles_runtime_model_and_unique_slave(fake_fmu, fake_model):
+    with zipfile.ZipFile(fake_fmu) as z:
+        names = z.namelist()
+        slave = z.read("resources/slavemodule.txt").decode().strip()
+        manifest = json.loads(z.read("resources/gbrom_fmu.json"))
+        pkg = manifest["package"]
+        assert slave == f"gbrom_gas_bearing_rotor_slave_{manifest['tag']}"
+        assert pkg == f"gbrom_rt_{manifest['tag']}"
+        assert f"resources/{slave}.py" in names
+        assert z.read(f"resources/{pkg}/fmu_backend.py") == FAKE_BACKEND.read_bytes()
+        assert f"resources/{pkg}/cosim.py" in names and f"resources/{pkg}/errors.py" in names
+        assert z.read("resources/fake_model.json") == fake_model.read_bytes()
+        assert "binaries/linux64/GasBearingRotor.so" in names
+        assert not [n for n in names if "__pycache__" in n or n.endswith(".pyc")]
+    assert manifest["model_file"] == "fake_model.json"
+    assert manifest["backend_module"] == f"{pkg}.fmu_backend"
+    assert manifest["describe"]["compressibility_number"] == [10.0, 50.0]
+    assert manifest["default_experiment"] == [0.0, 0.02, 2e-5]
+
+
+def test_slave_variables_match_the_backend_protocol():
+    slave = load_slave_module()
+    assert slave.BACKEND_OUTPUT_NAMES == REAL_OUTPUT_NAMES
+    assert slave.OUTPUT_NAMES == tuple(OUTPUTS)
+    assert slave.INPUT_NAMES == tuple(INPUTS)
+    assert slave.PARAMETER_NAMES == tuple(PARAMETERS)
+    assert {u for v in slave.VARIABLES for u in (v.unit,) if u} <= {u[0] for u in slave.UNITS}
