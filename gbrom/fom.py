@@ -122,6 +122,7 @@ class FullOrderModel:
         self.layout = StateLayout(self.ops.n, self.ops.m)
         m = self.ops.m
         self._theta2 = np.concatenate([self.ops.theta, self.ops.theta])
+        self._cs2 = (np.cos(self._theta2), np.sin(self._theta2))
         self._weights = self.ops.force_weights()  # (nz, m)
         self._build_jacobian_pattern()
         self._m = m
@@ -134,7 +135,7 @@ class FullOrderModel:
         m = self.ops.m
         ex = np.repeat(ecc[:, 0], m)
         ey = np.repeat(ecc[:, 1], m)
-        co = film_coefficients(self._theta2, ex, ey, cond.growth_ratio, self.geometry, derivatives)
+        co = film_coefficients(self._theta2, ex, ey, cond.growth_ratio, self.geometry, derivatives, self._cs2)
         return ecc, co
 
     @property
@@ -643,6 +644,39 @@ class FullOrderModel:
             )
         return out
 
+    def outputs_batch(self, taus, states, rotor: RotorModel, store_pressure: bool = False) -> dict:
+        """Vectorised :meth:`outputs` for many states (rows of ``states``) at times ``taus``."""
+        taus = np.asarray(taus, dtype=float)
+        k = taus.size
+        conds = [rotor.conditions(t) for t in taus]
+        rg = np.array([c.growth_ratio for c in conds])
+        pe = np.array([c.edge_pressure for c in conds])
+        ecc = bearing_eccentricities(states[:, :4].T, *self._arms).transpose(2, 0, 1)  # (k, 2, 2)
+        ops, L, m, nz = self.ops, self.layout, self.ops.m, self.ops.nz
+        a = self.params.groove_fraction * self.params.groove_depth_ratio
+        H = 1.0 - rg[:, None, None] - ecc[:, :, 0, None] * ops.cos_theta - ecc[:, :, 1, None] * ops.sin_theta
+        g = 1.0 / (H + a)  # (k, 2, m)
+        forces = np.empty((k, 2, 2))
+        pressure = np.empty((k, 2, nz, m)) if store_pressure else None
+        W = self._weights[1:]
+        for b in (1, 2):
+            psi = np.concatenate([states[:, L.film[b]].reshape(k, nz - 2, m), states[:, L.gamma[b]][:, None, :]], 1)
+            P = psi * g[:, b - 1, None, :]  # rows 1..nz-1
+            WP = (P - pe[:, None, None]) * W
+            forces[:, b - 1, 0] = -2.0 * np.einsum("kji,i->k", WP, ops.cos_theta)
+            forces[:, b - 1, 1] = -2.0 * np.einsum("kji,i->k", WP, ops.sin_theta)
+            if store_pressure:
+                pressure[:, b - 1, 0] = pe[:, None]
+                pressure[:, b - 1, 1:] = P
+        out = {
+            "eccentricity": ecc,
+            "force": forces * rotor.groups.force_scale,
+            "min_film": (1.0 - rg[:, None] - np.hypot(ecc[:, :, 0], ecc[:, :, 1])) * self.params.ridge_clearance,
+        }
+        if store_pressure:
+            out["pressure"] = pressure * rotor.groups.reference_pressure
+        return out
+
     def describe(self) -> dict:
         return {"kind": self.kind, "grid": self.grid.label(), "unknowns": self.layout.size}
 
@@ -711,8 +745,7 @@ def run_transient(
     n_out = round(revolutions * outputs_per_revolution)
     t_eval = np.linspace(0.0, tau_end, n_out + 1)
     with single_threaded_blas():
-        return _run_transient(model, rotor, y0, t_eval, revolutions, store_pressure, rtol, atol, max_step,
-                              setup_time)
+        return _run_transient(model, rotor, y0, t_eval, revolutions, store_pressure, rtol, atol, max_step, setup_time)
 
 
 def _run_transient(model, rotor, y0, t_eval, revolutions, store_pressure, rtol, atol, max_step, setup_time):
@@ -757,7 +790,9 @@ def _run_transient(model, rotor, y0, t_eval, revolutions, store_pressure, rtol, 
     wall = _time.perf_counter() - t0
     if not np.all(np.isfinite(states)):
         raise SolverError("non-finite state in the solution", time=integ.t * rotor.groups.time_scale)
-    outs = [model.outputs(t, y, rotor, store_pressure) for t, y in zip(t_eval, states, strict=True)]
+    t1 = _time.perf_counter()
+    outs = model.outputs_batch(t_eval, states, rotor, store_pressure)
+    output_time = _time.perf_counter() - t1
     st = integ.stats
     g = rotor.groups
     return SimulationResult.from_outputs(
@@ -771,6 +806,7 @@ def _run_transient(model, rotor, y0, t_eval, revolutions, store_pressure, rtol, 
         stats={
             "wall_time": wall,
             "setup_time": setup_time,
+            "output_time": output_time,
             "n_steps": st.n_steps,
             "n_rejected": st.n_rejected,
             "n_fev": st.n_fev,

@@ -484,6 +484,7 @@ class _Sampler:
         self.bearing = keys // m  # 0-based
         node = keys % m
         self.theta = node * (2.0 * math.pi / m)
+        self.cos_sin = (np.cos(self.theta), np.sin(self.theta))
         self.select = []
         for g in groups:
             sel = {}
@@ -606,7 +607,7 @@ class HyperReducedModel:
         ecc = bearing_eccentricities(q, *self._arms)
         s = self._sampler
         co = film_coefficients(
-            s.theta, ecc[s.bearing, 0], ecc[s.bearing, 1], cond.growth_ratio, self.geometry, derivatives
+            s.theta, ecc[s.bearing, 0], ecc[s.bearing, 1], cond.growth_ratio, self.geometry, derivatives, s.cos_sin
         )
         if not np.all(co.H > _MIN_TRIAL_FILM):
             raise StepRejected("non-positive film thickness in a trial state")
@@ -820,6 +821,39 @@ class HyperReducedModel:
         }
         if store_pressure:
             out["pressure"] = self.reconstruct_pressure(tau, y, rotor) * rotor.groups.reference_pressure
+        return out
+
+    def outputs_batch(self, taus, states, rotor, store_pressure=False) -> dict:
+        """Vectorised :meth:`outputs` for many reduced states (rows of ``states``)."""
+        taus = np.asarray(taus, dtype=float)
+        k = taus.size
+        conds = [rotor.conditions(t) for t in taus]
+        rg = np.array([c.growth_ratio for c in conds])
+        pe = np.array([c.edge_pressure for c in conds])
+        ecc = bearing_eccentricities(states[:, :4].T, *self._arms).transpose(2, 0, 1)  # (k, 2, 2)
+        s = self._sampler
+        a = self.params.groove_fraction * self.params.groove_depth_ratio
+        H = 1.0 - rg[:, None] - ecc[:, s.bearing, 0] * np.cos(s.theta) - ecc[:, s.bearing, 1] * np.sin(s.theta)
+        if np.any(H <= _MIN_TRIAL_FILM):
+            raise ParameterError("an output state has a non-positive film thickness")
+        fv = H + a
+        forces = np.zeros((k, 4))
+        for j, g in enumerate(self.groups):
+            sel = s.select[j]
+            e = pe[:, None] * (fv[:, sel["f_v"][1]] @ g.edge.T)
+            pb = np.concatenate([e, states[:, self._film_slices[j]], states[:, self._gamma_slices[j]]], axis=1)
+            gs = 1.0 / fv[:, sel["g"][1]]
+            forces[:, self._force_rows[j]] += np.einsum("fsj,ks,kj->kf", g.force, gs, pb)
+        out = {
+            "eccentricity": ecc,
+            "force": forces.reshape(k, 2, 2) * rotor.groups.force_scale,
+            "min_film": (1.0 - rg[:, None] - np.hypot(ecc[:, :, 0], ecc[:, :, 1])) * self.params.ridge_clearance,
+        }
+        if store_pressure:
+            out["pressure"] = np.stack(
+                [self.reconstruct_pressure(t, y, rotor) for t, y in zip(taus, states, strict=True)]
+            )
+            out["pressure"] *= rotor.groups.reference_pressure
         return out
 
     def reconstruct_pressure(self, tau, y, rotor) -> np.ndarray:

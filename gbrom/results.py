@@ -77,10 +77,14 @@ class SimulationResult:
         describe,
         store_pressure=False,
     ) -> SimulationResult:
-        ecc = np.stack([o["eccentricity"] for o in outputs])
-        force = np.stack([o["force"] for o in outputs])
-        hmin = np.stack([o["min_film"] for o in outputs])
-        pressure = np.stack([o["pressure"] for o in outputs]) if store_pressure else None
+        if isinstance(outputs, dict):  # batched outputs
+            ecc, force, hmin = outputs["eccentricity"], outputs["force"], outputs["min_film"]
+            pressure = outputs.get("pressure") if store_pressure else None
+        else:
+            ecc = np.stack([o["eccentricity"] for o in outputs])
+            force = np.stack([o["force"] for o in outputs])
+            hmin = np.stack([o["min_film"] for o in outputs])
+            pressure = np.stack([o["pressure"] for o in outputs]) if store_pressure else None
         speed = np.array([operating_point.speed_at(t) for t in time])
         lam = np.array([operating_point.compressibility_number_at(t) for t in time])
         return cls(

@@ -61,7 +61,7 @@ def rotor_position_from_bearings(eps1: np.ndarray, eps2: np.ndarray, arm1: float
     return np.array([ex, ey, zeta, phi])
 
 
-def ridge_film(theta: np.ndarray, eps_x: float, eps_y: float, growth_ratio: float):
+def ridge_film(theta: np.ndarray, eps_x, eps_y, growth_ratio: float, cos_sin=None):
     """Ridge film H_r and its θ-derivatives at nodes θ.
 
     Parameters
@@ -72,13 +72,15 @@ def ridge_film(theta: np.ndarray, eps_x: float, eps_y: float, growth_ratio: floa
         Bearing eccentricity ratios [-].
     growth_ratio : float
         r̄_g = r_g/c, the radial growth of the rotor over the reference clearance [-].
+    cos_sin : tuple of ndarray, optional
+        Precomputed (cos θ, sin θ) (the hot loops evaluate at fixed nodes).
 
     Returns
     -------
     H, dH, d2H : ndarray
         H_r = 1 − r̄_g − ε_x cos θ − ε_y sin θ, dH_r/dθ = ε_x sin θ − ε_y cos θ and d²H_r/dθ² = ε_x cos θ + ε_y sin θ.
     """
-    c, s = np.cos(theta), np.sin(theta)
+    c, s = (np.cos(theta), np.sin(theta)) if cos_sin is None else cos_sin
     H = 1.0 - growth_ratio - eps_x * c - eps_y * s
     dH = eps_x * s - eps_y * c
     d2H = eps_x * c + eps_y * s

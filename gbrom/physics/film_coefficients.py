@@ -103,6 +103,7 @@ def film_coefficients(
     growth_ratio: float,
     geometry: NGTGeometry,
     derivatives: bool = False,
+    cos_sin: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> FilmCoefficients:
     """Evaluate the ψ-form coefficient functions at circumferential nodes θ.
 
@@ -117,6 +118,8 @@ def film_coefficients(
     geometry : NGTGeometry
     derivatives : bool
         Also return derivatives with respect to (ε_x, ε_y).
+    cos_sin : tuple of ndarray, optional
+        Precomputed (cos θ, sin θ).
 
     Returns
     -------
@@ -131,7 +134,9 @@ def film_coefficients(
     B = f_θ'g² − 4f_θg³, C = −f_θg³ (v₄ = H'²C' + H''C), F = f_c'g² − 4f_c g³.
     """
     theta = np.asarray(theta, dtype=float)
-    H, dH, d2H = ridge_film(theta, eps_x, eps_y, growth_ratio)
+    if cos_sin is None:
+        cos_sin = (np.cos(theta), np.sin(theta))
+    H, dH, d2H = ridge_film(theta, eps_x, eps_y, growth_ratio, cos_sin)
     a = geometry.groove_fraction
     b = 1.0 - a
     sb, cb = math.sin(geometry.signed_groove_angle), math.cos(geometry.signed_groove_angle)
@@ -243,7 +248,7 @@ def film_coefficients(
     pw[0, 2] = dH * fcgH1
     pw[1, 2] = fcgH
     pw[0, 3] = fzg1
-    c, s = np.cos(theta), np.sin(theta)
+    c, s = cos_sin
     # ∂(H, H', H'')/∂ε_x = (−cos, sin, cos), ∂/∂ε_y = (−sin, −cos, sin)
     chain = ((-c, s, c), (-s, -c, s))
 

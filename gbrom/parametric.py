@@ -1,0 +1,363 @@
+"""Parametric h-ROM over (rotor speed, compressibility number): adaptation of the reduced bases to any point.
+
+:meth:`ParametricModel.adapt` returns a ready :class:`~gbrom.hrom.HyperReducedModel` at (ω, Λ) by one of
+
+* ``"grassmann"``: ITSGM (the paper's §4, Amsallem & Farhat 2008): every training basis is mapped to the tangent
+  space of the Grassmann manifold at a reference basis by the log map, the tangent vectors are combined with the
+  interpolation weights of the training grid, and the exp map gives the adapted basis; applied to the POD bases
+  and the DEIM bases, whose Q-DEIM indices are then re-selected;
+* ``"union"``: POD of the singular-value-weighted bases of the training points that carry interpolation weight
+  (the "POD of PODs" global basis of the surrounding cell), truncated to the same ranks;
+* ``"nearest"``: the bases of the nearest training point.
+
+Extrapolation: outside the training box a warning (:class:`~gbrom.errors.ExtrapolationWarning`) reports the
+normalised distance to the box; beyond ``max_extrapolation`` an :class:`~gbrom.errors.OutOfDomainError` is raised
+unless the caller allows it.
+
+Time-varying operating points (:meth:`ParametricModel.simulate`): the integration is split into segments; when
+the operating point has moved by more than ``adapt_tolerance`` (normalised distance) the model is re-adapted and
+the reduced state is carried across by projection, a_new = V_newᵀ V_old a_old.
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+import warnings
+from dataclasses import dataclass, field
+from datetime import UTC
+
+import numpy as np
+
+from .errors import ExtrapolationWarning, OutOfDomainError, ParameterError
+from .hrom import FAMILIES, GroupBases, HyperReducedModel, ReductionRanks, assemble_group
+from .parameters import OperatingPoint, RotorBearingParameters, to_rpm
+from .reduction import (
+    EmpiricalInterpolation,
+    interpolate_subspace,
+    normalized_distance_outside,
+    pod,
+    tensor_grid_weights,
+)
+from .training import PointBases, TrainingPlan
+
+__all__ = ["ADAPT_METHODS", "AdaptedPoint", "ParametricModel"]
+
+ADAPT_METHODS = ("grassmann", "union", "nearest")
+
+
+@dataclass(frozen=True)
+class AdaptedPoint:
+    """Diagnostics of one adaptation."""
+
+    speed: float
+    compressibility_number: float
+    method: str
+    distance: float
+    weights: dict
+    time: float
+    max_principal_angle: float = math.nan
+
+
+@dataclass
+class ParametricModel:
+    """Reduced bases at the training points and the machinery to adapt them to any (ω, Λ).
+
+    Attributes
+    ----------
+    params : RotorBearingParameters
+    plan : TrainingPlan
+    ranks : ReductionRanks
+        Online ranks per group.
+    coupling : str
+        "joint" or "per-bearing".
+    points : list of PointBases
+        Training points in the order of ``plan.points``.
+    method : str
+        Default adaptation method.
+    weights : str
+        Interpolation weights: "linear" (multilinear on the containing cell) or "lagrange" (whole grid).
+    max_extrapolation : float
+        Largest normalised distance outside the training box accepted without ``allow_extrapolation``.
+    info : dict
+        Training diagnostics (timings, code version, creation date).
+    """
+
+    params: RotorBearingParameters
+    plan: TrainingPlan
+    ranks: ReductionRanks
+    coupling: str
+    points: list[PointBases]
+    method: str = "union"
+    weights: str = "linear"
+    max_extrapolation: float = 0.25
+    info: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.coupling not in ("joint", "per-bearing"):
+            raise ParameterError(f"coupling must be 'joint' or 'per-bearing', got {self.coupling!r}")
+        if len(self.points) != len(self.plan.points):
+            raise ParameterError("one PointBases per training point is needed")
+        self._fom = None
+        self._cache: dict = {}
+
+    # ---------------------------------------------------------------------------------------------
+    @property
+    def groups(self) -> list[tuple[int, ...]]:
+        return [(1, 2)] if self.coupling == "joint" else [(1,), (2,)]
+
+    @property
+    def axes(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.asarray(self.plan.speeds), np.asarray(self.plan.compressibility_numbers)
+
+    @property
+    def training_box(self) -> dict[str, tuple[float, float]]:
+        """Training box: {"speed": (lo, hi) [rad/s], "compressibility_number": (lo, hi)}."""
+        s, lam = self.axes
+        return {"speed": (float(s[0]), float(s[-1])), "compressibility_number": (float(lam[0]), float(lam[-1]))}
+
+    def fom(self):
+        """The full-order model of the training grid (its sparse operators serve the online assembly)."""
+        if self._fom is None:
+            from .fom import FullOrderModel
+
+            self._fom = FullOrderModel(self.params, self.plan.grid)
+        return self._fom
+
+    def distance(self, speed: float, compressibility_number: float) -> float:
+        """Normalised distance of (ω, Λ) to the training box (0 inside)."""
+        return float(normalized_distance_outside(self.axes, (float(speed), float(compressibility_number))))
+
+    def check_domain(
+        self, speed: float, compressibility_number: float, *, allow_extrapolation: bool = False, strict: bool = False
+    ) -> float:
+        """Warn (or raise) for points outside the training box; returns the normalised distance."""
+        if not (math.isfinite(speed) and speed > 0):
+            raise ParameterError(f"speed must be a finite number > 0 rad/s, got {speed!r}")
+        if not (math.isfinite(compressibility_number) and compressibility_number > 0):
+            raise ParameterError(f"compressibility_number must be a finite number > 0, got {compressibility_number!r}")
+        d = self.distance(speed, compressibility_number)
+        if d > 0:
+            box = self.training_box
+            msg = (
+                f"operating point ({to_rpm(speed) / 1e3:.4g} krpm, Λ = {compressibility_number:.4g}) is outside "
+                f"the training box [{to_rpm(box['speed'][0]) / 1e3:.4g}, {to_rpm(box['speed'][1]) / 1e3:.4g}] krpm"
+                f" × [{box['compressibility_number'][0]:.4g}, {box['compressibility_number'][1]:.4g}]: "
+                f"normalised distance {d:.3f}"
+            )
+            if strict or (d > self.max_extrapolation and not allow_extrapolation):
+                limit = 0.0 if strict else self.max_extrapolation
+                raise OutOfDomainError(
+                    f"{msg} (allowed: {limit:g}; pass allow_extrapolation=True to extrapolate anyway)", d
+                )
+            warnings.warn(f"{msg}; the reduced model extrapolates", ExtrapolationWarning, stacklevel=3)
+        return d
+
+    # ---------------------------------------------------------------------------------------------
+    def _weights(self, speed, lam, kind):
+        s, l = self.axes
+        if kind == "nearest" or (s.size == 1 and l.size == 1):
+            d = [
+                ((w - speed) / max(np.ptp(s), 1.0)) ** 2 + ((x - lam) / max(np.ptp(l), 1.0)) ** 2
+                for w, x in self.plan.points
+            ]
+            return {int(np.argmin(d)): 1.0}
+        axes = [a for a in (s, l)]
+        idx, w = tensor_grid_weights(axes, (speed, lam), kind=kind)
+        flat = np.ravel_multi_index(tuple(np.asarray(idx).T), (s.size, l.size))
+        out: dict[int, float] = {}
+        for f, wi in zip(flat, w, strict=True):
+            out[int(f)] = out.get(int(f), 0.0) + float(wi)
+        return out
+
+    def adapt(
+        self,
+        speed: float,
+        compressibility_number: float,
+        *,
+        method: str | None = None,
+        weights: str | None = None,
+        allow_extrapolation: bool = False,
+        strict: bool = False,
+        ranks: ReductionRanks | None = None,
+    ) -> HyperReducedModel:
+        """A hyper-reduced model at (ω, Λ).
+
+        Parameters
+        ----------
+        speed : float
+            Rotor speed ω [rad/s].
+        compressibility_number : float
+            Λ [-].
+        method : {"grassmann", "union", "nearest"}, optional
+            Adaptation method (default ``self.method``).
+        weights : {"linear", "lagrange"}, optional
+            Interpolation weights on the training grid (default ``self.weights``).
+        allow_extrapolation : bool
+            Accept points farther than ``max_extrapolation`` outside the box (with a warning).
+        strict : bool
+            Raise :class:`OutOfDomainError` for any point outside the box.
+        ranks : ReductionRanks, optional
+            Online ranks (<= the stored ranks); default ``self.ranks``.
+        """
+        method = method or self.method
+        if method not in ADAPT_METHODS:
+            raise ParameterError(f"method must be one of {ADAPT_METHODS}, got {method!r}")
+        kind = weights or self.weights
+        if kind not in ("linear", "lagrange", "nearest"):
+            raise ParameterError(f"weights must be 'linear', 'lagrange' or 'nearest', got {kind!r}")
+        ranks = ranks or self.ranks
+        t0 = _time.perf_counter()
+        dist = self.check_domain(speed, compressibility_number, allow_extrapolation=allow_extrapolation, strict=strict)
+        wts = self._weights(speed, compressibility_number, "nearest" if method == "nearest" else kind)
+        fom = self.fom()
+        bases, max_angle = [], 0.0
+        for k, gb in enumerate(self.groups):
+            b, ang = self._adapt_group(k, gb, wts, method, ranks, speed, compressibility_number)
+            bases.append(b)
+            max_angle = max(max_angle, ang)
+        from ._blas import single_threaded_blas
+
+        with single_threaded_blas():
+            groups = [assemble_group(fom, b) for b in bases]
+        L = fom.layout
+        rec = {
+            "fom": fom,
+            "film": [b.film for b in bases],
+            "gamma": [b.gamma for b in bases],
+            "film_slices": L.film,
+            "gamma_slices": L.gamma,
+            "bases": bases,
+        }
+        elapsed = _time.perf_counter() - t0
+        adapted = AdaptedPoint(float(speed), float(compressibility_number), method, dist, wts, elapsed, max_angle)
+        model = HyperReducedModel(
+            self.params,
+            self.plan.grid.n_theta,
+            groups,
+            {
+                "grid": self.plan.grid.label(),
+                "coupling": self.coupling,
+                "ranks": ranks.to_dict(),
+                "adapted": adapted,
+                "adapt_time": elapsed,
+            },
+            rec,
+        )
+        op = OperatingPoint(speed, compressibility_number)
+        model.info["concentric_state"] = model.project_state(fom.concentric_state(fom.rotor_model(op, False)))
+        model.info["adapt_time"] = _time.perf_counter() - t0
+        return model
+
+    def _adapt_group(self, k, gb, wts, method, ranks, speed, lam):
+        pts = self.points
+        ids = [i for i, w in wts.items() if abs(w) > 0]
+        ref = max(ids, key=lambda i: wts[i]) if method != "grassmann" else self._reference(speed, lam, ids)
+
+        def combine(get, rank):
+            if method == "nearest" or len(ids) == 1:
+                return get(ref)[0][:, :rank], 0.0
+            if method == "grassmann":
+                bs = [get(i)[0][:, :rank] for i in ids]
+                w = [wts[i] for i in ids]
+                U, info = interpolate_subspace(bs, w, reference=ids.index(ref), return_info=True)
+                ang = float(np.max(info["max_angles"])) if "max_angles" in info else math.nan
+                return U, ang
+            # union: POD of the singular-value-weighted bases of the cell
+            blocks = []
+            for i in ids:
+                U, s = get(i)
+                blocks.append(U * (s * math.sqrt(max(wts[i], 0.0)))[None, :])
+            X = np.concatenate(blocks, axis=1)
+            return pod(X, rank=min(rank, min(X.shape))).basis, 0.0
+
+        V, a1 = combine(lambda i: pts[i].film[k], ranks.film)
+        VG, a2 = combine(lambda i: pts[i].gamma[k], ranks.gamma)
+        deim, angs = {}, [a1, a2]
+        for name in FAMILIES:
+            U, a = combine(lambda i, name=name: pts[i].deim[k][name], ranks.deim_rank(name))
+            deim[name] = EmpiricalInterpolation.from_basis(U, method=ranks.method, oversampling=ranks.oversampling)
+            angs.append(a)
+        scale = sum(wts[i] * pts[i].psi_scale[k] for i in ids) / sum(wts[i] for i in ids)
+        return GroupBases(tuple(gb), V, VG, deim, float(scale)), float(np.nanmax(angs)) if angs else 0.0
+
+    def _reference(self, speed, lam, ids):
+        s, l = self.axes
+        sw, sl = max(np.ptp(s), 1e-12), max(np.ptp(l), 1e-12)
+        return min(
+            ids, key=lambda i: ((self.plan.points[i][0] - speed) / sw) ** 2 + ((self.plan.points[i][1] - lam) / sl) ** 2
+        )
+
+    # ---------------------------------------------------------------------------------------------
+    def simulate(self, operating_point: OperatingPoint, **kwargs):
+        """Simulate with the model adapted at the (constant) operating point; see
+        :meth:`HyperReducedModel.simulate` for the keyword arguments. Time-varying points: see
+        :func:`gbrom.parametric_run.simulate_varying`."""
+        if not operating_point.is_constant:
+            from .varying import simulate_varying
+
+            return simulate_varying(self, operating_point, **kwargs)
+        rom = self.adapt(operating_point.speed_at(0.0), operating_point.compressibility_number_at(0.0))
+        return rom.simulate(operating_point, **kwargs)
+
+    def describe(self) -> dict:
+        box = self.training_box
+        return {
+            "kind": "parametric h-ROM",
+            "grid": self.plan.grid.label(),
+            "coupling": self.coupling,
+            "ranks": self.ranks.to_dict(),
+            "training_speeds_krpm": [to_rpm(w) / 1e3 for w in self.plan.speeds],
+            "training_compressibility_numbers": list(self.plan.compressibility_numbers),
+            "training_box": {"speed_rad_s": box["speed"], "compressibility_number": box["compressibility_number"]},
+            "method": self.method,
+            "weights": self.weights,
+        }
+
+
+def train_parametric_model(
+    plan: TrainingPlan,
+    params: RotorBearingParameters | None = None,
+    *,
+    ranks: ReductionRanks | None = None,
+    coupling: str = "per-bearing",
+    method: str = "union",
+    weights: str = "linear",
+    executor="serial",
+    workers=None,
+    scheduler=None,
+    cache_dir=None,
+    progress: bool = True,
+) -> ParametricModel:
+    """Train a parametric model over the plan's tensor grid (FOM snapshots, POD and DEIM bases per point)."""
+    from datetime import datetime
+
+    from .training import code_version, train_points
+
+    params = params or RotorBearingParameters()
+    if ranks is None:
+        ranks = ReductionRanks() if coupling == "joint" else ReductionRanks.per_bearing_default()
+    t0 = _time.perf_counter()
+    pts = train_points(
+        plan,
+        params,
+        ranks=ranks,
+        coupling=coupling,
+        executor=executor,
+        workers=workers,
+        scheduler=scheduler,
+        cache_dir=cache_dir,
+        progress=progress,
+    )
+    info = {
+        "training_time": _time.perf_counter() - t0,
+        "code_version": code_version(),
+        "created": datetime.now(UTC).isoformat(timespec="seconds"),
+        "point_stats": [p.stats for p in pts],
+    }
+    return ParametricModel(params, plan, ranks, coupling, pts, method=method, weights=weights, info=info)
+
+
+_ = GroupBases
+_ = TrainingPlan
+_ = PointBases
