@@ -292,9 +292,9 @@ class ParametricModel:
     def simulate(self, operating_point: OperatingPoint, **kwargs):
         """Simulate with the model adapted at the (constant) operating point; see
         :meth:`HyperReducedModel.simulate` for the keyword arguments. Time-varying points: see
-        :func:`gbrom.parametric_run.simulate_varying`."""
+        :func:`gbrom.online.simulate_varying`."""
         if not operating_point.is_constant:
-            from .varying import simulate_varying
+            from .online import simulate_varying
 
             return simulate_varying(self, operating_point, **kwargs)
         rom = self.adapt(operating_point.speed_at(0.0), operating_point.compressibility_number_at(0.0))

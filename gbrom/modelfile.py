@@ -1,0 +1,207 @@
+"""Trained parametric models as data: one compressed ``.npz`` of arrays plus JSON metadata, never pickles.
+
+Layout of a model file (format version :data:`FORMAT_VERSION`):
+
+* ``metadata``: a JSON string with ``format`` ("gbrom-parametric-model"), ``format_version``, ``gbrom_version``,
+  ``created``, the physical ``parameters`` (SI), the training ``plan`` (grid, speeds, Λ values, runs), the online
+  ``ranks``, ``coupling``, adaptation defaults and the ``checksum`` (SHA-256 of every array's name, dtype, shape
+  and bytes, in sorted order);
+* ``p{i}.g{k}.{name}`` arrays: for training point i and bearing group k, the POD bases (``film``, ``gamma``) and
+  DEIM bases (``deim.{family}``) with their singular values (``….sv``) and the RMS nodal ψ (``psi_scale``).
+
+Bases are stored in float32 (compressed) and re-orthonormalised on load by the closest orthonormal matrix
+U (UᵀU)^{-1/2}, which moves them by O(1e-7): far below the reduced model's error. Singular values stay float64.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .errors import ModelFileError
+from .hrom import FAMILIES, ReductionRanks
+from .parameters import RotorBearingParameters
+from .training import PointBases, TrainingPlan
+
+__all__ = ["FORMAT", "FORMAT_VERSION", "load_model", "read_metadata", "save_model"]
+
+FORMAT = "gbrom-parametric-model"
+FORMAT_VERSION = 1
+_RELATIVE_SV_CUTOFF = 1e-10
+
+
+def _checksum(arrays: dict[str, np.ndarray]) -> str:
+    h = hashlib.sha256()
+    for name in sorted(arrays):
+        a = np.ascontiguousarray(arrays[name])
+        h.update(name.encode())
+        h.update(str(a.dtype).encode())
+        h.update(str(a.shape).encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def _trim(U: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Drop modes beyond the numerical rank (they carry no information)."""
+    keep = max(1, int(np.sum(s > _RELATIVE_SV_CUTOFF * s[0])))
+    return U[:, :keep], s[:keep]
+
+
+def save_model(model, path: str | Path, *, compress: bool = True) -> Path:
+    """Write a :class:`~gbrom.parametric.ParametricModel` to ``path`` (``.npz``).
+
+    Returns
+    -------
+    Path
+        The written file.
+    """
+    path = Path(path)
+    arrays: dict[str, np.ndarray] = {}
+    for i, pb in enumerate(model.points):
+        for k in range(len(pb.film)):
+            pre = f"p{i}.g{k}."
+            items = {"film": pb.film[k], "gamma": pb.gamma[k], **{f"deim.{f}": pb.deim[k][f] for f in FAMILIES}}
+            for name, (U, s) in items.items():
+                U, s = _trim(U, s)
+                arrays[pre + name] = U.astype(np.float32)
+                arrays[pre + name + ".sv"] = np.asarray(s, dtype=np.float64)
+            arrays[pre + "psi_scale"] = np.array(pb.psi_scale[k], dtype=np.float64)
+    meta = {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "gbrom_version": __version__,
+        "created": model.info.get("created"),
+        "code_version": model.info.get("code_version"),
+        "parameters": model.params.to_dict(),
+        "plan": model.plan.to_dict(),
+        "ranks": model.ranks.to_dict(),
+        "coupling": model.coupling,
+        "method": model.method,
+        "weights": model.weights,
+        "max_extrapolation": model.max_extrapolation,
+        "n_points": len(model.points),
+        "n_groups": len(model.points[0].film),
+        "training_time_s": model.info.get("training_time"),
+        "checksum": _checksum(arrays),
+    }
+    path.parent.mkdir(parents=True, exist_ok=True)
+    saver = np.savez_compressed if compress else np.savez
+    buf = io.BytesIO()
+    saver(buf, metadata=np.array(json.dumps(meta)), **arrays)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_bytes(buf.getvalue())
+    tmp.replace(path)
+    return path
+
+
+def read_metadata(path: str | Path) -> dict:
+    """The JSON metadata of a model file (cheap: arrays are not read)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ModelFileError(f"model file not found: {path}")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            meta = json.loads(str(data["metadata"]))
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile, json.JSONDecodeError) as exc:
+        raise ModelFileError(f"{path} is not a readable gbrom model file: {exc}") from None
+    if meta.get("format") != FORMAT:
+        raise ModelFileError(f"{path} is not a gbrom model file (format {meta.get('format')!r})")
+    return meta
+
+
+def _orthonormalize(U: np.ndarray) -> np.ndarray:
+    U = U.astype(np.float64)
+    G = U.T @ U
+    w, Q = np.linalg.eigh(G)
+    if np.min(w) <= 0:
+        raise ModelFileError("a stored basis is rank deficient (corrupted model file?)")
+    return U @ (Q @ np.diag(w**-0.5) @ Q.T)
+
+
+def load_model(path: str | Path, *, params: RotorBearingParameters | None = None, grid=None):
+    """Load a parametric model, checking format version, checksum and (optionally) the physical set-up.
+
+    Parameters
+    ----------
+    path : str or Path
+    params : RotorBearingParameters, optional
+        When given, the file's parameters must be equal to these.
+    grid : Grid, optional
+        When given, the file's training grid must be this one.
+
+    Raises
+    ------
+    ModelFileError
+        Missing file, another format version, corrupted payload (checksum), or a mismatch with ``params``/``grid``.
+    """
+    from .parametric import ParametricModel
+
+    path = Path(path)
+    meta = read_metadata(path)
+    if meta.get("format_version") != FORMAT_VERSION:
+        raise ModelFileError(
+            f"{path} has model format version {meta.get('format_version')!r}; this gbrom ({__version__}) reads "
+            f"version {FORMAT_VERSION}: retrain or convert the model"
+        )
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {k: np.asarray(data[k]) for k in data.files if k != "metadata"}
+    except (OSError, ValueError, zipfile.BadZipFile) as exc:
+        raise ModelFileError(f"{path}: corrupted payload ({exc})") from None
+    if _checksum(arrays) != meta.get("checksum"):
+        raise ModelFileError(f"{path}: checksum mismatch, the payload is corrupted")
+    try:
+        file_params = RotorBearingParameters.from_dict(meta["parameters"])
+        plan = TrainingPlan.from_dict(meta["plan"])
+        ranks = ReductionRanks(**meta["ranks"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ModelFileError(f"{path}: invalid metadata ({exc})") from None
+    if params is not None and params != file_params:
+        diff = {k: (v, getattr(params, k)) for k, v in file_params.to_dict().items() if getattr(params, k) != v}
+        raise ModelFileError(f"{path} was trained with other physical parameters: {diff} (file, requested)")
+    if grid is not None and (grid.n_theta, grid.n_z) != (plan.grid.n_theta, plan.grid.n_z):
+        raise ModelFileError(f"{path} was trained on grid {plan.grid.label()}, requested {grid.label()}")
+    points = []
+    try:
+        for i, (w, lam) in enumerate(plan.points):
+            film, gamma, deim, scale = [], [], [], []
+            for k in range(int(meta["n_groups"])):
+                pre = f"p{i}.g{k}."
+
+                def get(name, pre=pre):
+                    return _orthonormalize(arrays[pre + name]), arrays[pre + name + ".sv"]
+
+                film.append(get("film"))
+                gamma.append(get("gamma"))
+                deim.append({f: get(f"deim.{f}") for f in FAMILIES})
+                scale.append(float(arrays[pre + "psi_scale"]))
+            points.append(PointBases(w, lam, film, gamma, deim, scale))
+    except KeyError as exc:
+        raise ModelFileError(f"{path}: missing array {exc}") from None
+    model = ParametricModel(
+        file_params,
+        plan,
+        ranks,
+        meta["coupling"],
+        points,
+        method=meta["method"],
+        weights=meta["weights"],
+        max_extrapolation=float(meta["max_extrapolation"]),
+        info={
+            "created": meta.get("created"),
+            "code_version": meta.get("code_version"),
+            "path": str(path),
+            "gbrom_version": meta.get("gbrom_version"),
+        },
+    )
+    for pb in points:
+        for k in range(len(pb.film)):
+            if pb.film[k][0].shape[1] < ranks.film or pb.gamma[k][0].shape[1] < ranks.gamma:
+                raise ModelFileError(f"{path}: stored bases have fewer modes than the online ranks")
+    return model

@@ -1,0 +1,422 @@
+"""Online session of a parametric h-ROM: stepping with inputs that change, re-adaptation, complete state.
+
+:class:`OnlineSession` is what a co-simulation step or a time-varying run needs on top of a
+:class:`~gbrom.hrom.HyperReducedModel`: fixed reference scales (ω_ref, p_ref) chosen at start, inputs (ω, Λ,
+external load) that may change between steps, re-adaptation of the reduced bases when (ω, Λ) has moved by more
+than ``adapt_tolerance`` (normalised distance on the training grid) with the reduced state carried across by
+projection (a_new = V_newᵀ V_old a_old, mid-plane coordinates re-solved), and a complete, plain-data numerical
+state (:meth:`get_state`/:meth:`set_state`) for rollback: adaptation is deterministic, so restoring the adapted
+point and the integrator history reproduces a run bit for bit.
+
+The FMU backend (:mod:`gbrom.fmu_backend`) is a thin wrapper of this class; :func:`simulate_varying` drives it
+along prescribed schedules ω(t), Λ(t).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+
+from ._blas import single_threaded_blas
+from .errors import ParameterError, RotorContactError, SolverError
+from .integrate import IntegrationError, StiffIntegrator
+from .parameters import ExternalLoad, OperatingPoint, ambient_pressure
+from .physics.clearance import bearing_eccentricities
+from .state import ROTOR_SIZE, StateLayout
+
+__all__ = ["OnlineSession", "simulate_varying"]
+
+
+class _Readapt(Exception):
+    """Raised from the step hook when the operating point has left the adapted neighbourhood."""
+
+
+class OnlineSession:
+    """Stepping a parametric reduced model with changing inputs.
+
+    Parameters
+    ----------
+    model : ParametricModel
+    adapt_tolerance : float
+        Re-adapt when the operating point has moved by more than this normalised distance (in units of the
+        training box's spans) from the point the bases were adapted at.
+    strict : bool
+        Raise :class:`~gbrom.errors.OutOfDomainError` outside the training box.
+    allow_extrapolation : bool
+        Accept points beyond the model's ``max_extrapolation`` (with a warning).
+    rtol, atol : float
+        Integrator tolerances.
+    max_step : float, optional
+        Largest internal step [s].
+    imbalance : ((U1 [kg m], phase1 [rad]), (U2, phase2)), optional
+        Imbalances (default those of the model's parameters).
+    """
+
+    def __init__(
+        self,
+        model,
+        *,
+        adapt_tolerance: float = 0.05,
+        strict: bool = False,
+        allow_extrapolation: bool = False,
+        rtol: float = 1e-6,
+        atol: float = 1e-8,
+        max_step: float | None = None,
+        imbalance=None,
+    ):
+        self.model = model
+        if not (adapt_tolerance > 0 and math.isfinite(adapt_tolerance)):
+            raise ParameterError(f"adapt_tolerance must be > 0, got {adapt_tolerance!r}")
+        self.adapt_tolerance = float(adapt_tolerance)
+        self.strict = bool(strict)
+        self.allow_extrapolation = bool(allow_extrapolation)
+        self.rtol, self.atol = float(rtol), float(atol)
+        if max_step is not None and not (max_step > 0):
+            raise ParameterError(f"max_step must be > 0 s, got {max_step!r}")
+        self.max_step = max_step
+        p = model.params
+        if imbalance is not None:
+            (u1, ph1), (u2, ph2) = imbalance
+            p = p.replace(
+                imbalance1=float(u1), imbalance1_phase=float(ph1), imbalance2=float(u2), imbalance2_phase=float(ph2)
+            )
+        self.params = p
+        self.started = False
+        self.n_adaptations = 0
+        self.adapt_time = 0.0
+
+    # ------------------------------------------------------------------------------------------------
+    def _norm_distance(self, a, b) -> float:
+        s, lam = self.model.axes
+        sw = max(float(np.ptp(s)), 1e-12 * max(s[0], 1.0)) if s.size > 1 else max(s[0], 1.0)
+        sl = max(float(np.ptp(lam)), 1e-12) if lam.size > 1 else max(lam[0], 1.0)
+        return math.hypot((a[0] - b[0]) / sw, (a[1] - b[1]) / sl)
+
+    def _adapt(self, speed, lam):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the domain check below reports extrapolation once
+            rom = self.model.adapt(speed, lam, allow_extrapolation=True)
+        rom.params = self.params  # same films; the imbalance only enters the rotor equations
+        self.adapt_time += rom.info.get("adapt_time", 0.0)
+        self.n_adaptations += 1
+        return rom
+
+    def _rotor(self, op: OperatingPoint, imbalance=True):
+        from .physics.rotor import RotorModel
+
+        op = OperatingPoint(op.speed, op.compressibility_number, op.load, self.reference_speed, self.reference_pressure)
+        return RotorModel(self.params, op, imbalance, groups=None)
+
+    def _new_integrator(self, tau, y):
+        M = self.rom.mass_diagonal(self.rotor)
+        max_h = np.inf if self.max_step is None else self.max_step * self.reference_speed
+        self.integ = StiffIntegrator(
+            lambda t, yy: self.rom.rhs(t, yy, self.rotor),
+            lambda t, yy: self.rom.jacobian(t, yy, self.rotor),
+            tau,
+            y,
+            mass=M,
+            rtol=self.rtol,
+            atol=self.rom.absolute_tolerance(self.atol, self.rtol),
+            max_step=max_h,
+            error_mask=self.rom.layout.differential_mask(),
+        )
+
+    # ------------------------------------------------------------------------------------------------
+    def start(
+        self,
+        *,
+        time: float = 0.0,
+        speed: float,
+        compressibility_number: float,
+        initial_position=(0.0, 0.0, 0.0, 0.0),
+        imbalance: bool = True,
+        load: ExternalLoad | None = None,
+        reference=None,
+    ) -> None:
+        """Initial state at ``time`` [s]: the reduced steady state at (ω, Λ), rotor position set to ε₀.
+
+        Parameters
+        ----------
+        reference : (ω_ref [rad/s], p_ref [Pa]), optional
+            Fixed scales of the nondimensionalisation; default (ω, p_a(ω, Λ)) at start.
+        """
+        speed, lam = float(speed), float(compressibility_number)
+        self.model.check_domain(speed, lam, allow_extrapolation=self.allow_extrapolation, strict=self.strict)
+        if reference is None:
+            reference = (speed, ambient_pressure(self.params, speed, lam))
+        self.reference_speed, self.reference_pressure = float(reference[0]), float(reference[1])
+        self.time0 = float(time)
+        self.imbalance = bool(imbalance)
+        self.adapted_point = (speed, lam)
+        with single_threaded_blas():
+            self.rom = self._adapt(speed, lam)
+            op = OperatingPoint(speed, lam, load or ExternalLoad())
+            self.rotor = self._rotor(op, imbalance)
+            steady_rotor = self._rotor(OperatingPoint(speed, lam), False)
+            ss = self.rom.steady_state(
+                OperatingPoint(
+                    speed, lam, reference_speed=self.reference_speed, reference_pressure=self.reference_pressure
+                )
+            )
+            y = ss.state.copy()
+            q0 = np.asarray(initial_position, dtype=float)
+            if q0.shape != (4,) or not np.all(np.isfinite(q0)):
+                raise ParameterError("initial_position must be 4 finite numbers (ε_x, ε_y, ζ̄, φ̄)")
+            y[StateLayout.position] = q0
+            y[StateLayout.velocity] = 0.0
+            y[StateLayout.angle] = 0.0
+            self._check_contact_state(0.0, y, steady_rotor, initial=True)
+            y = self.rom.consistent_gamma(0.0, y, steady_rotor)
+            self._new_integrator(0.0, y)
+        self.tau_now = 0.0
+        self.op = op
+        self.started = True
+
+    @property
+    def time(self) -> float:
+        """Current physical time [s] (the integrator may already be ahead of it: outputs are interpolated)."""
+        return self.time0 + self.tau_now / self.reference_speed
+
+    @property
+    def state(self) -> np.ndarray:
+        """Reduced state at the current time."""
+        return self.integ.y if self.integ.t == self.tau_now else self.integ.dense(self.tau_now)
+
+    def _tau(self, t):
+        return (t - self.time0) * self.reference_speed
+
+    def _check_contact_state(self, tau, y, rotor, initial=False):
+        cond = rotor.conditions(tau)
+        ecc = bearing_eccentricities(y[StateLayout.position], *self.rom._arms)
+        e = np.hypot(ecc[:, 0], ecc[:, 1])
+        h = 1.0 - cond.growth_ratio - e
+        if np.min(h) <= 0.0:
+            b = int(np.argmin(h))
+            if initial:
+                raise ParameterError(
+                    f"initial_position puts the rotor in contact in bearing {b + 1}: eccentricity "
+                    f"ratio {e[b]:.4f} >= {1 - cond.growth_ratio:.4f}"
+                )
+            angle = math.atan2(ecc[b, 1], ecc[b, 0]) % (2 * math.pi)
+            raise RotorContactError(
+                self.time0 + tau / self.reference_speed, b + 1, angle, h[b] * self.params.ridge_clearance, e[b]
+            )
+
+    def _readapt(self):
+        """Adapt at the current operating point and carry the reduced state across by projection."""
+        tau, y_old = self.integ.t, self.integ.y.copy()
+        t = self.time0 + tau / self.reference_speed
+        w, lam = self.op.speed_at(t), self.op.compressibility_number_at(t)
+        self.model.check_domain(w, lam, allow_extrapolation=self.allow_extrapolation, strict=self.strict)
+        old = self.rom
+        new = self._adapt(w, lam)
+        y = np.zeros(new.layout.size)
+        y[:ROTOR_SIZE] = y_old[:ROTOR_SIZE]
+        for k in range(len(new.groups)):
+            Vo, Vn = old.reconstruction["film"][k], new.reconstruction["film"][k]
+            Go, Gn = old.reconstruction["gamma"][k], new.reconstruction["gamma"][k]
+            y[new._film_slices[k]] = Vn.T @ (Vo @ y_old[old._film_slices[k]])
+            y[new._gamma_slices[k]] = Gn.T @ (Go @ y_old[old._gamma_slices[k]])
+        self.rom = new
+        self.adapted_point = (w, lam)
+        y = new.consistent_gamma(tau, y, self.rotor)
+        self._new_integrator(tau, y)
+
+    def _hook(self, tau, y):
+        self._check_contact_state(tau, y, self.rotor)
+        if not self.op.is_constant:
+            t = self.time0 + tau / self.reference_speed
+            p = (self.op.speed_at(t), self.op.compressibility_number_at(t))
+            if self._norm_distance(p, self.adapted_point) > self.adapt_tolerance:
+                raise _Readapt
+
+    def set_inputs(self, operating_point: OperatingPoint) -> None:
+        """New inputs (schedules or constants) from the current time on; re-adapts if they moved far.
+
+        If the integrator has already stepped past the current time (co-simulation coasting), it restarts from
+        the interpolated state at the current time with the new inputs.
+        """
+        if not self.started:
+            raise ParameterError("start() the session first")
+        self.op = operating_point
+        self.rotor = self._rotor(operating_point, self.imbalance)
+        if self.integ.t > self.tau_now:
+            with single_threaded_blas():
+                y = self.rom.consistent_gamma(self.tau_now, self.integ.dense(self.tau_now), self.rotor)
+                self._new_integrator(self.tau_now, y)
+        else:
+            self.integ.reset_jacobian()
+        t = self.time
+        p = (operating_point.speed_at(t), operating_point.compressibility_number_at(t))
+        self.model.check_domain(*p, allow_extrapolation=self.allow_extrapolation, strict=self.strict)
+        if self._norm_distance(p, self.adapted_point) > self.adapt_tolerance:
+            with single_threaded_blas():
+                self._readapt()
+
+    def step(self) -> None:
+        """One accepted integrator step (re-adapting when the operating point has moved far)."""
+        with single_threaded_blas():
+            self._guarded(self.integ.step)
+        self.tau_now = self.integ.t
+
+    def advance(self, t_end: float) -> None:
+        """Move the current time to ``t_end`` [s].
+
+        The integrator keeps its own steps (it does not shorten them to land on ``t_end``: a co-simulation step
+        may be much shorter than a natural step) and the state at ``t_end`` is its dense output; inputs that
+        change at ``t_end`` restart it there (:meth:`set_inputs`).
+        """
+        if not self.started:
+            raise ParameterError("start() the session first")
+        if not (math.isfinite(t_end) and t_end >= self.time - 1e-15 * max(1.0, abs(t_end))):
+            raise ParameterError(f"t_end must be >= the current time {self.time!r} s, got {t_end!r}")
+        tau_end = max(self._tau(t_end), self.tau_now)
+        with single_threaded_blas():
+            while self.integ.t < tau_end:
+                self._guarded(self.integ.step)
+        self.tau_now = tau_end
+
+    def _guarded(self, fn):
+        self.integ.on_step = self._hook
+        try:
+            fn()
+        except _Readapt:
+            self._readapt()
+        except IntegrationError as exc:
+            raise SolverError(getattr(exc, "reason", str(exc)), time=self.time) from exc
+
+    # ------------------------------------------------------------------------------------------------
+    def outputs(self, y: np.ndarray | None = None, tau: float | None = None, rom=None) -> dict:
+        """Physical outputs at the current state (or at (τ, y)): forces [N], orbits, films [m], pressure [Pa]."""
+        if y is None:
+            y, tau = self.state, self.tau_now
+        out = (rom or self.rom).outputs(tau, y, self.rotor)
+        t = self.time0 + tau / self.reference_speed
+        out["rotor_position"] = y[StateLayout.position].copy()
+        out["rotor_angle"] = float(y[StateLayout.angle])
+        out["speed"] = self.op.speed_at(t)
+        out["compressibility_number"] = self.op.compressibility_number_at(t)
+        out["ambient_pressure"] = ambient_pressure(self.params, out["speed"], out["compressibility_number"])
+        return out
+
+    def distance(self) -> float:
+        t = self.time
+        return self.model.distance(self.op.speed_at(t), self.op.compressibility_number_at(t))
+
+    def get_state(self) -> dict:
+        """Complete numerical state as plain data (for rollback and serialisation)."""
+        if not self.started:
+            return {"started": False}
+        return {
+            "started": True,
+            "time0": self.time0,
+            "reference": [self.reference_speed, self.reference_pressure],
+            "adapted_point": list(self.adapted_point),
+            "imbalance": self.imbalance,
+            "integrator": self.integ.get_state(),
+            "tau_now": self.tau_now,
+            "n_adaptations": self.n_adaptations,
+        }
+
+    def set_state(self, state: dict, operating_point: OperatingPoint | None = None) -> None:
+        """Restore :meth:`get_state` output (re-adapting deterministically if the adapted point differs)."""
+        if not state.get("started", False):
+            self.started = False
+            return
+        self.time0 = float(state["time0"])
+        self.reference_speed, self.reference_pressure = (float(x) for x in state["reference"])
+        self.imbalance = bool(state["imbalance"])
+        point = tuple(float(x) for x in state["adapted_point"])
+        with single_threaded_blas():
+            if not self.started or tuple(self.adapted_point) != point:
+                self.rom = self._adapt(*point)
+                self.adapted_point = point
+            op = operating_point if operating_point is not None else OperatingPoint(*point)
+            self.op = op
+            self.rotor = self._rotor(op, self.imbalance)
+            istate = state["integrator"]
+            self._new_integrator(float(istate["t"]), np.asarray(istate["y"], dtype=float))
+            self.integ.set_state(istate)
+        self.tau_now = float(state["tau_now"])
+        self.n_adaptations = int(state.get("n_adaptations", 0))
+        self.started = True
+
+
+def simulate_varying(
+    model,
+    operating_point: OperatingPoint,
+    *,
+    revolutions: float = 20.0,
+    outputs_per_revolution: int = 50,
+    initial_position=(0.0, 0.0, 0.0, 0.0),
+    imbalance: bool = True,
+    adapt_tolerance: float = 0.05,
+    rtol: float = 1e-6,
+    atol: float = 1e-8,
+    allow_extrapolation: bool = False,
+    **unused,
+):
+    """Simulate a parametric model along time-varying ω(t), Λ(t) with re-adaptation of the bases.
+
+    The duration counts revolutions at the reference speed ω(0). Returns a
+    :class:`~gbrom.results.SimulationResult` with the number of adaptations in ``stats``.
+    """
+    import time as _time
+
+    from .fom import _check_duration
+    from .results import SimulationResult
+
+    if unused.get("store_pressure"):
+        raise ParameterError("store_pressure is not available for time-varying parametric runs")
+    _check_duration(revolutions, outputs_per_revolution)
+    w0, l0 = operating_point.speed_at(0.0), operating_point.compressibility_number_at(0.0)
+    sess = OnlineSession(
+        model, adapt_tolerance=adapt_tolerance, rtol=rtol, atol=atol, allow_extrapolation=allow_extrapolation
+    )
+    t0 = _time.perf_counter()
+    sess.start(
+        time=0.0,
+        speed=w0,
+        compressibility_number=l0,
+        initial_position=initial_position,
+        imbalance=imbalance,
+        load=operating_point.load,
+    )
+    sess.set_inputs(operating_point)
+    tau_end = 2.0 * math.pi * revolutions
+    n_out = round(revolutions * outputs_per_revolution)
+    t_eval = np.linspace(0.0, tau_end, n_out + 1)
+    outs = [sess.outputs()]
+    k = 1
+    while k < t_eval.size:
+        integ, rom = sess.integ, sess.rom  # a re-adaptation replaces both; the old ones still hold the step
+        sess.step()
+        j = k
+        while j < t_eval.size and t_eval[j] <= integ.t:
+            j += 1
+        for tau in t_eval[k:j]:
+            outs.append(sess.outputs(integ.dense(tau), tau, rom))
+        k = j
+    wall = _time.perf_counter() - t0
+    g = sess.rotor.groups
+    states = np.array([np.r_[o["rotor_position"], np.zeros(4), o["rotor_angle"]] for o in outs])
+    return SimulationResult.from_outputs(
+        kind="h-ROM",
+        time=t_eval / g.reference_speed,
+        states=states,
+        outputs=outs,
+        params=sess.params,
+        groups=g,
+        operating_point=operating_point,
+        stats={
+            "wall_time": wall,
+            "n_adaptations": sess.n_adaptations,
+            "adapt_time": sess.adapt_time,
+            "revolutions": revolutions,
+            "n_steps": sess.integ.stats.n_steps,
+        },
+        describe={"kind": "h-ROM", "parametric": True, "adapt_tolerance": adapt_tolerance},
+    )

@@ -1,0 +1,160 @@
+"""Parametric h-ROM on a coarse grid: training with cache, adaptation, extrapolation, the model file."""
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+from gbrom.analysis.metrics import orbit_error
+from gbrom.errors import ExtrapolationWarning, ModelFileError, OutOfDomainError
+from gbrom.fom import FullOrderModel
+from gbrom.hrom import ReductionRanks
+from gbrom.modelfile import FORMAT_VERSION, load_model, read_metadata, save_model
+from gbrom.parameters import Grid, OperatingPoint, RotorBearingParameters, krpm
+from gbrom.parametric import train_parametric_model
+from gbrom.reduction import principal_angles
+from gbrom.training import TrainingPlan
+
+GRID = Grid(21, 11)
+RANKS = ReductionRanks(film=16, gamma=8, f_v=3, u=8, v=16, w=8, g=5)
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    return tmp_path_factory.mktemp("snapshots")
+
+
+@pytest.fixture(scope="module")
+def plan():
+    return TrainingPlan(grid=GRID, revolutions=12, stored_rank=24)
+
+
+@pytest.fixture(scope="module")
+def model(plan, cache):
+    return train_parametric_model(plan, ranks=RANKS, coupling="per-bearing", cache_dir=cache, progress=False)
+
+
+def test_training_uses_the_cache(plan, cache, model):
+    again = train_parametric_model(plan, ranks=RANKS, coupling="per-bearing", cache_dir=cache, progress=False)
+    assert all(run["cached"] for st in again.info["point_stats"] for run in st["runs"])
+    for a, b in zip(model.points, again.points, strict=True):
+        np.testing.assert_array_equal(a.film[0][0], b.film[0][0])
+
+
+def test_interrupted_training_resumes(plan, cache, model):
+    files = sorted(cache.glob("snapshots-*.npz"))
+    assert len(files) == 9
+    files[4].unlink()  # as if the run of one point had never finished
+    again = train_parametric_model(plan, ranks=RANKS, coupling="per-bearing", cache_dir=cache, progress=False)
+    cached = [st["runs"][0]["cached"] for st in again.info["point_stats"]]
+    assert cached.count(False) == 1
+
+
+def test_adapt_at_training_point_returns_its_bases(model):
+    w, lam = model.plan.points[4]
+    rom = model.adapt(w, lam, method="union")
+    V = rom.reconstruction["film"][0]
+    assert np.max(principal_angles(V, model.points[4].film[0][0][:, : RANKS.film])) < 1e-6
+
+
+@pytest.mark.parametrize("method", ["union", "grassmann"])
+def test_adapted_model_between_training_points(model, method):
+    op = OperatingPoint(krpm(87), 38.0)
+    fom = FullOrderModel(grid=GRID)
+    ref = fom.simulate(op, revolutions=12)
+    rom = model.adapt(op.speed_at(0), 38.0, method=method)
+    err = orbit_error(rom.simulate(op, revolutions=12), ref)
+    limit = 0.02 if method == "union" else 0.25
+    assert np.all(err < limit), err
+
+
+def test_extrapolation_warns_then_raises(model):
+    with pytest.warns(ExtrapolationWarning, match="normalised distance"):
+        d = model.check_domain(krpm(160), 25.0)
+    assert 0 < d < model.max_extrapolation
+    with pytest.raises(OutOfDomainError, match="allow_extrapolation") as info:
+        model.check_domain(krpm(300), 25.0)
+    assert info.value.distance > model.max_extrapolation
+    with pytest.warns(ExtrapolationWarning):
+        model.check_domain(krpm(300), 25.0, allow_extrapolation=True)
+    with pytest.raises(OutOfDomainError):
+        model.check_domain(krpm(160), 25.0, strict=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert model.check_domain(krpm(87), 38.0) == 0.0  # inside: silent
+    with pytest.raises(ValueError, match="speed"):
+        model.check_domain(-1.0, 25.0)
+
+
+def test_model_file_round_trip(model, tmp_path):
+    path = save_model(model, tmp_path / "m.npz")
+    assert path.stat().st_size < 20e6
+    meta = read_metadata(path)
+    assert meta["format_version"] == FORMAT_VERSION
+    assert meta["plan"]["grid"] == {"n_theta": 21, "n_z": 11}
+    loaded = load_model(path, params=RotorBearingParameters(), grid=GRID)
+    op = OperatingPoint(krpm(87), 38.0)
+    a = model.adapt(op.speed_at(0), 38.0).simulate(op, revolutions=4)
+    b = loaded.adapt(op.speed_at(0), 38.0).simulate(op, revolutions=4)
+    assert np.all(orbit_error(b, a) < 1e-4)  # float32 storage: far below the reduced model's own error
+
+
+def test_model_file_errors(model, tmp_path):
+    path = save_model(model, tmp_path / "m.npz")
+    with pytest.raises(ModelFileError, match="other physical parameters"):
+        load_model(path, params=RotorBearingParameters(rotor_mass=0.3))
+    with pytest.raises(ModelFileError, match="grid"):
+        load_model(path, grid=Grid(41, 41))
+    with pytest.raises(ModelFileError, match="not found"):
+        load_model(tmp_path / "missing.npz")
+    (tmp_path / "junk.npz").write_bytes(b"not a zip file")
+    with pytest.raises(ModelFileError, match="not a readable"):
+        load_model(tmp_path / "junk.npz")
+    # corrupt one array: rewrite the archive with a modified basis but the old checksum
+    import json
+    import zipfile
+
+    with np.load(path) as data:
+        arrays = {k: np.asarray(data[k]) for k in data.files}
+    arrays["p0.g0.film"] = arrays["p0.g0.film"] * 1.001
+    np.savez(tmp_path / "corrupt.npz", **arrays)
+    with pytest.raises(ModelFileError, match="checksum"):
+        load_model(tmp_path / "corrupt.npz")
+    meta = json.loads(str(arrays["metadata"]))
+    meta["format_version"] = FORMAT_VERSION + 1
+    arrays["metadata"] = np.array(json.dumps(meta))
+    arrays["p0.g0.film"] = arrays["p0.g0.film"] / 1.001
+    np.savez(tmp_path / "future.npz", **arrays)
+    with pytest.raises(ModelFileError, match="format version"):
+        load_model(tmp_path / "future.npz")
+    assert zipfile.is_zipfile(path)
+
+
+def test_training_through_dask(cache):
+    pytest.importorskip("distributed")
+    from distributed import Client, LocalCluster
+
+    plan = TrainingPlan(
+        speeds=(krpm(90), krpm(110)),
+        compressibility_numbers=(20.0, 30.0),
+        grid=Grid(13, 7),
+        revolutions=2,
+        stored_rank=10,
+    )
+    ranks = ReductionRanks(film=6, gamma=4, f_v=3, u=4, v=6, w=4, g=3)
+    with LocalCluster(n_workers=1, threads_per_worker=2, processes=False) as cluster, Client(cluster) as client:
+        m = train_parametric_model(plan, ranks=ranks, executor=client, cache_dir=cache / "dask", progress=False)
+    serial = train_parametric_model(plan, ranks=ranks, cache_dir=cache / "dask", progress=False)
+    assert len(m.points) == 4
+    for a, b in zip(m.points, serial.points, strict=True):
+        assert (a.speed, a.compressibility_number) == (b.speed, b.compressibility_number)
+        np.testing.assert_array_equal(a.film[0][0], b.film[0][0])
+
+
+def test_bad_training_plan():
+    with pytest.raises(ValueError, match="speeds"):
+        TrainingPlan(speeds=(krpm(100), krpm(50)))
+    with pytest.raises(ValueError, match="initial_positions"):
+        TrainingPlan(initial_positions=((0.0, 0.0),))
+    _ = math
