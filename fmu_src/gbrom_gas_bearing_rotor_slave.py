@@ -70,104 +70,394 @@ _FRAME = (
 
 VARIABLES: tuple[Var, ...] = (
     # inputs (held over each communication step)
-    Var("rotor.speed", "input", "Real", "rad/s", "rpm", 0.0, None,
+    Var(
+        "rotor.speed",
+        "input",
+        "Real",
+        "rad/s",
+        "rpm",
+        0.0,
+        None,
         "Rotor spin speed omega about +z (the rotor surface moves from +x towards +y), > 0; held over each "
-        "communication step (run-up and coast-down allowed)."),
-    Var("bearing.Lambda", "input", "Real", "1", None, 0.0, None,
+        "communication step (run-up and coast-down allowed).",
+    ),
+    Var(
+        "bearing.Lambda",
+        "input",
+        "Real",
+        "1",
+        None,
+        0.0,
+        None,
         "Compressibility (bearing) number Lambda = 6 mu omega R^2 / (p_a c^2) of both bearings, > 0; together "
-        "with rotor.speed it sets the ambient pressure (ambient.pressure)."),
-    Var("load.Fx", "input", "Real", "N", None, None, None,
+        "with rotor.speed it sets the ambient pressure (ambient.pressure).",
+    ),
+    Var(
+        "load.Fx",
+        "input",
+        "Real",
+        "N",
+        None,
+        None,
+        None,
         "External force on the rotor at its centre of mass, x component (x vertically downward, along gravity), "
-        "in addition to the rotor weight, which the model includes. " + _FRAME),
-    Var("load.Fy", "input", "Real", "N", None, None, None,
+        "in addition to the rotor weight, which the model includes. " + _FRAME,
+    ),
+    Var(
+        "load.Fy",
+        "input",
+        "Real",
+        "N",
+        None,
+        None,
+        None,
         "External force on the rotor at its centre of mass, y component (y horizontal, x-y-z right-handed with "
-        "the spin about +z). " + _FRAME),
-    Var("load.Mx", "input", "Real", "N.m", None, None, None,
-        "External moment on the rotor about the +x axis through its centre of mass (right-hand rule)."),
-    Var("load.My", "input", "Real", "N.m", None, None, None,
-        "External moment on the rotor about the +y axis through its centre of mass (right-hand rule)."),
+        "the spin about +z). " + _FRAME,
+    ),
+    Var(
+        "load.Mx",
+        "input",
+        "Real",
+        "N.m",
+        None,
+        None,
+        None,
+        "External moment on the rotor about the +x axis through its centre of mass (right-hand rule).",
+    ),
+    Var(
+        "load.My",
+        "input",
+        "Real",
+        "N.m",
+        None,
+        None,
+        None,
+        "External moment on the rotor about the +y axis through its centre of mass (right-hand rule).",
+    ),
     # parameters (fixed)
-    Var("init.eps_x", "parameter", "Real", "1", None, -1.0, 1.0,
+    Var(
+        "init.eps_x",
+        "parameter",
+        "Real",
+        "1",
+        None,
+        -1.0,
+        1.0,
         "Initial eccentricity ratio x_G/c of the rotor centre (centre-of-mass plane), x downward; c = bearing "
-        "clearance. Initial velocities are zero."),
-    Var("init.eps_y", "parameter", "Real", "1", None, -1.0, 1.0,
-        "Initial eccentricity ratio y_G/c of the rotor centre (centre-of-mass plane), y horizontal."),
-    Var("init.zeta", "parameter", "Real", "1", None, None, None,
+        "clearance. Initial velocities are zero.",
+    ),
+    Var(
+        "init.eps_y",
+        "parameter",
+        "Real",
+        "1",
+        None,
+        -1.0,
+        1.0,
+        "Initial eccentricity ratio y_G/c of the rotor centre (centre-of-mass plane), y horizontal.",
+    ),
+    Var(
+        "init.zeta",
+        "parameter",
+        "Real",
+        "1",
+        None,
+        None,
+        None,
         "Initial nondimensional tilt zeta*R/c, zeta = rotation about +x [rad] (R rotor radius, c clearance); "
-        "moves the rotor axis at bearing 1 by y1 = y_G + l1*zeta and at bearing 2 by y2 = y_G - l2*zeta."),
-    Var("init.phi", "parameter", "Real", "1", None, None, None,
+        "moves the rotor axis at bearing 1 by y1 = y_G + l1*zeta and at bearing 2 by y2 = y_G - l2*zeta.",
+    ),
+    Var(
+        "init.phi",
+        "parameter",
+        "Real",
+        "1",
+        None,
+        None,
+        None,
         "Initial nondimensional tilt phi*R/c, phi = rotation about +y [rad]; moves the rotor axis at bearing 1 "
-        "by x1 = x_G - l1*phi and at bearing 2 by x2 = x_G + l2*phi."),
-    Var("imbalance.U1", "parameter", "Real", "kg.m", None, 0.0, None,
-        "Imbalance (mass times radius) in the plane of bearing 1 (z = -l1); centrifugal force U1*omega^2."),
-    Var("imbalance.U2", "parameter", "Real", "kg.m", None, 0.0, None,
-        "Imbalance (mass times radius) in the plane of bearing 2 (z = +l2); centrifugal force U2*omega^2."),
-    Var("imbalance.phase1", "parameter", "Real", "rad", "deg", None, None,
-        "Angular position of imbalance 1: its force points along rotor.angle + phase1, measured from +x towards "
-        "+y."),
-    Var("imbalance.phase2", "parameter", "Real", "rad", "deg", None, None,
-        "Angular position of imbalance 2: its force points along rotor.angle + phase2, measured from +x towards "
-        "+y."),
-    Var("model.file", "parameter", "String", None, None, None, None,
+        "by x1 = x_G - l1*phi and at bearing 2 by x2 = x_G + l2*phi.",
+    ),
+    Var(
+        "imbalance.U1",
+        "parameter",
+        "Real",
+        "kg.m",
+        None,
+        0.0,
+        None,
+        "Imbalance (mass times radius) in the plane of bearing 1 (z = -l1); centrifugal force U1*omega^2.",
+    ),
+    Var(
+        "imbalance.U2",
+        "parameter",
+        "Real",
+        "kg.m",
+        None,
+        0.0,
+        None,
+        "Imbalance (mass times radius) in the plane of bearing 2 (z = +l2); centrifugal force U2*omega^2.",
+    ),
+    Var(
+        "imbalance.phase1",
+        "parameter",
+        "Real",
+        "rad",
+        "deg",
+        None,
+        None,
+        "Angular position of imbalance 1: its force points along rotor.angle + phase1, measured from +x towards +y.",
+    ),
+    Var(
+        "imbalance.phase2",
+        "parameter",
+        "Real",
+        "rad",
+        "deg",
+        None,
+        None,
+        "Angular position of imbalance 2: its force points along rotor.angle + phase2, measured from +x towards +y.",
+    ),
+    Var(
+        "model.file",
+        "parameter",
+        "String",
+        None,
+        None,
+        None,
+        None,
         "Trained h-ROM model: a path relative to the FMU resources folder (default: the bundled model) or an "
-        "absolute path to a model file compatible with the bundled runtime."),
-    Var("rom.strict", "parameter", "Boolean", None, None, None, None,
+        "absolute path to a model file compatible with the bundled runtime.",
+    ),
+    Var(
+        "rom.strict",
+        "parameter",
+        "Boolean",
+        None,
+        None,
+        None,
+        None,
         "If true, a step with (speed, Lambda) outside the model's training box is discarded; if false, the "
-        "model extrapolates, logs a warning and sets rom.in_domain = false."),
-    Var("solver.max_step", "parameter", "Real", "s", None, 0.0, None,
+        "model extrapolates, logs a warning and sets rom.in_domain = false.",
+    ),
+    Var(
+        "solver.max_step",
+        "parameter",
+        "Real",
+        "s",
+        None,
+        0.0,
+        None,
         "Largest internal sub-step of the stiff integrator, > 0; each communication step is integrated with "
-        "sub-steps no longer than this."),
+        "sub-steps no longer than this.",
+    ),
     # outputs (values at the current communication point)
-    Var("bearing1.Fx", "output", "Real", "N", None, None, None,
-        "Aerodynamic force of bearing 1 (z = -l1) on the rotor, x component (x downward)."),
-    Var("bearing1.Fy", "output", "Real", "N", None, None, None,
-        "Aerodynamic force of bearing 1 (z = -l1) on the rotor, y component (y horizontal)."),
-    Var("bearing2.Fx", "output", "Real", "N", None, None, None,
-        "Aerodynamic force of bearing 2 (z = +l2) on the rotor, x component (x downward)."),
-    Var("bearing2.Fy", "output", "Real", "N", None, None, None,
-        "Aerodynamic force of bearing 2 (z = +l2) on the rotor, y component (y horizontal)."),
-    Var("bearing1.eps_x", "output", "Real", "1", None, -1.0, 1.0,
-        "Eccentricity ratio x1/c of the rotor axis at the bearing 1 centre (x downward)."),
-    Var("bearing1.eps_y", "output", "Real", "1", None, -1.0, 1.0,
-        "Eccentricity ratio y1/c of the rotor axis at the bearing 1 centre (y horizontal)."),
-    Var("bearing2.eps_x", "output", "Real", "1", None, -1.0, 1.0,
-        "Eccentricity ratio x2/c of the rotor axis at the bearing 2 centre (x downward)."),
-    Var("bearing2.eps_y", "output", "Real", "1", None, -1.0, 1.0,
-        "Eccentricity ratio y2/c of the rotor axis at the bearing 2 centre (y horizontal)."),
-    Var("bearing1.x", "output", "Real", "m", "um", None, None,
-        "Displacement of the rotor axis at the bearing 1 centre (z = -l1), x component (downward): "
-        "x1 = x_G - l1*phi."),
-    Var("bearing1.y", "output", "Real", "m", "um", None, None,
-        "Displacement of the rotor axis at the bearing 1 centre (z = -l1), y component: y1 = y_G + l1*zeta."),
-    Var("bearing2.x", "output", "Real", "m", "um", None, None,
-        "Displacement of the rotor axis at the bearing 2 centre (z = +l2), x component (downward): "
-        "x2 = x_G + l2*phi."),
-    Var("bearing2.y", "output", "Real", "m", "um", None, None,
-        "Displacement of the rotor axis at the bearing 2 centre (z = +l2), y component: y2 = y_G - l2*zeta."),
-    Var("bearing1.h_min", "output", "Real", "m", "um", 0.0, None,
-        "Minimum (ridge) film thickness in bearing 1."),
-    Var("bearing2.h_min", "output", "Real", "m", "um", 0.0, None,
-        "Minimum (ridge) film thickness in bearing 2."),
-    Var("rotor.x", "output", "Real", "m", "um", None, None,
-        "Displacement x_G of the rotor centre (centre-of-mass plane), x component (downward)."),
-    Var("rotor.y", "output", "Real", "m", "um", None, None,
-        "Displacement y_G of the rotor centre (centre-of-mass plane), y component (horizontal)."),
-    Var("rotor.tilt_x", "output", "Real", "rad", "deg", None, None,
-        "Rotor tilt zeta: small rotation about +x (right-hand rule)."),
-    Var("rotor.tilt_y", "output", "Real", "rad", "deg", None, None,
-        "Rotor tilt phi: small rotation about +y (right-hand rule)."),
-    Var("rotor.angle", "output", "Real", "rad", "deg", None, None,
+    Var(
+        "bearing1.Fx",
+        "output",
+        "Real",
+        "N",
+        None,
+        None,
+        None,
+        "Aerodynamic force of bearing 1 (z = -l1) on the rotor, x component (x downward).",
+    ),
+    Var(
+        "bearing1.Fy",
+        "output",
+        "Real",
+        "N",
+        None,
+        None,
+        None,
+        "Aerodynamic force of bearing 1 (z = -l1) on the rotor, y component (y horizontal).",
+    ),
+    Var(
+        "bearing2.Fx",
+        "output",
+        "Real",
+        "N",
+        None,
+        None,
+        None,
+        "Aerodynamic force of bearing 2 (z = +l2) on the rotor, x component (x downward).",
+    ),
+    Var(
+        "bearing2.Fy",
+        "output",
+        "Real",
+        "N",
+        None,
+        None,
+        None,
+        "Aerodynamic force of bearing 2 (z = +l2) on the rotor, y component (y horizontal).",
+    ),
+    Var(
+        "bearing1.eps_x",
+        "output",
+        "Real",
+        "1",
+        None,
+        -1.0,
+        1.0,
+        "Eccentricity ratio x1/c of the rotor axis at the bearing 1 centre (x downward).",
+    ),
+    Var(
+        "bearing1.eps_y",
+        "output",
+        "Real",
+        "1",
+        None,
+        -1.0,
+        1.0,
+        "Eccentricity ratio y1/c of the rotor axis at the bearing 1 centre (y horizontal).",
+    ),
+    Var(
+        "bearing2.eps_x",
+        "output",
+        "Real",
+        "1",
+        None,
+        -1.0,
+        1.0,
+        "Eccentricity ratio x2/c of the rotor axis at the bearing 2 centre (x downward).",
+    ),
+    Var(
+        "bearing2.eps_y",
+        "output",
+        "Real",
+        "1",
+        None,
+        -1.0,
+        1.0,
+        "Eccentricity ratio y2/c of the rotor axis at the bearing 2 centre (y horizontal).",
+    ),
+    Var(
+        "bearing1.x",
+        "output",
+        "Real",
+        "m",
+        "um",
+        None,
+        None,
+        "Displacement of the rotor axis at the bearing 1 centre (z = -l1), x component (downward): x1 = x_G - l1*phi.",
+    ),
+    Var(
+        "bearing1.y",
+        "output",
+        "Real",
+        "m",
+        "um",
+        None,
+        None,
+        "Displacement of the rotor axis at the bearing 1 centre (z = -l1), y component: y1 = y_G + l1*zeta.",
+    ),
+    Var(
+        "bearing2.x",
+        "output",
+        "Real",
+        "m",
+        "um",
+        None,
+        None,
+        "Displacement of the rotor axis at the bearing 2 centre (z = +l2), x component (downward): x2 = x_G + l2*phi.",
+    ),
+    Var(
+        "bearing2.y",
+        "output",
+        "Real",
+        "m",
+        "um",
+        None,
+        None,
+        "Displacement of the rotor axis at the bearing 2 centre (z = +l2), y component: y2 = y_G - l2*zeta.",
+    ),
+    Var("bearing1.h_min", "output", "Real", "m", "um", 0.0, None, "Minimum (ridge) film thickness in bearing 1."),
+    Var("bearing2.h_min", "output", "Real", "m", "um", 0.0, None, "Minimum (ridge) film thickness in bearing 2."),
+    Var(
+        "rotor.x",
+        "output",
+        "Real",
+        "m",
+        "um",
+        None,
+        None,
+        "Displacement x_G of the rotor centre (centre-of-mass plane), x component (downward).",
+    ),
+    Var(
+        "rotor.y",
+        "output",
+        "Real",
+        "m",
+        "um",
+        None,
+        None,
+        "Displacement y_G of the rotor centre (centre-of-mass plane), y component (horizontal).",
+    ),
+    Var(
+        "rotor.tilt_x",
+        "output",
+        "Real",
+        "rad",
+        "deg",
+        None,
+        None,
+        "Rotor tilt zeta: small rotation about +x (right-hand rule).",
+    ),
+    Var(
+        "rotor.tilt_y",
+        "output",
+        "Real",
+        "rad",
+        "deg",
+        None,
+        None,
+        "Rotor tilt phi: small rotation about +y (right-hand rule).",
+    ),
+    Var(
+        "rotor.angle",
+        "output",
+        "Real",
+        "rad",
+        "deg",
+        None,
+        None,
         "Rotor spin angle, the integral of rotor.speed from the start (about +z, from +x towards +y); phase "
-        "reference of the imbalances."),
-    Var("ambient.pressure", "output", "Real", "Pa", "bar", 0.0, None,
+        "reference of the imbalances.",
+    ),
+    Var(
+        "ambient.pressure",
+        "output",
+        "Real",
+        "Pa",
+        "bar",
+        0.0,
+        None,
         "Ambient (lubricant) pressure implied by rotor.speed and bearing.Lambda of the last step: "
-        "p_a = 6 mu omega R^2 / (Lambda c^2)."),
-    Var("rom.in_domain", "output", "Boolean", None, None, None, None,
+        "p_a = 6 mu omega R^2 / (Lambda c^2).",
+    ),
+    Var(
+        "rom.in_domain",
+        "output",
+        "Boolean",
+        None,
+        None,
+        None,
+        None,
         "True while (rotor.speed, bearing.Lambda) lies inside the model's training box; false while the model "
-        "extrapolates."),
-    Var("rom.distance", "output", "Real", "1", None, 0.0, None,
+        "extrapolates.",
+    ),
+    Var(
+        "rom.distance",
+        "output",
+        "Real",
+        "1",
+        None,
+        0.0,
+        None,
         "Distance of (rotor.speed, bearing.Lambda) to the training box, in coordinates normalised by the box's "
-        "spans (0 inside)."),
+        "spans (0 inside).",
+    ),
 )
 
 INPUT_NAMES = tuple(v.name for v in VARIABLES if v.kind == "input")
@@ -214,8 +504,13 @@ def encode_state(obj: Any) -> Any:
         if obj.dtype.hasobject:
             raise TypeError("object arrays cannot be serialized")
         order = "F" if obj.flags.f_contiguous and not obj.flags.c_contiguous else "C"  # keep Fortran layout
-        return {_TAG: "ndarray", "dtype": obj.dtype.str, "shape": list(obj.shape), "order": order,
-                "data": base64.b64encode(obj.tobytes(order=order)).decode("ascii")}
+        return {
+            _TAG: "ndarray",
+            "dtype": obj.dtype.str,
+            "shape": list(obj.shape),
+            "order": order,
+            "data": base64.b64encode(obj.tobytes(order=order)).decode("ascii"),
+        }
     if isinstance(obj, np.generic):
         a = np.asarray(obj)
         if a.dtype.hasobject:
@@ -370,8 +665,11 @@ class GasBearingRotor(Fmi2Slave):
             values = {var.name: self._coerce(var, defaults[var.name]) for var in VARIABLES if var.kind != "output"}
         except Exception as exc:
             problem = problem or f"invalid FMU manifest: {exc}"
-            values = {var.name: self._coerce(var, dict(DEFAULT_START_VALUES)[var.name])
-                      for var in VARIABLES if var.kind != "output"}
+            values = {
+                var.name: self._coerce(var, dict(DEFAULT_START_VALUES)[var.name])
+                for var in VARIABLES
+                if var.kind != "output"
+            }
         self._manifest = manifest
         self._failure: str | None = problem  # set => every step is discarded with this reason
         self._init_problem = problem
@@ -435,8 +733,10 @@ class GasBearingRotor(Fmi2Slave):
             try:
                 if var.kind == "parameter" and self._phase not in ("instantiated", "initialization"):
                     if self._coerce(var, value) != self._values[var.name]:
-                        self._log(f"parameter {var.name} is fixed after initialization; the new value "
-                                  f"{value!r} is ignored", Fmi2Status.warning)
+                        self._log(
+                            f"parameter {var.name} is fixed after initialization; the new value {value!r} is ignored",
+                            Fmi2Status.warning,
+                        )
                     return
                 self._values[var.name] = self._coerce(var, value)
             except Exception as exc:  # never raise into pythonfmu (it would be Fatal)
@@ -518,8 +818,10 @@ class GasBearingRotor(Fmi2Slave):
         box = (self._manifest.get("describe") or {}) if isinstance(self._manifest, dict) else {}
         if spec.name == "rotor.speed" and box.get("speed"):
             lo, hi = box["speed"]
-            text += (f" Training range {lo:.6g} to {hi:.6g} rad/s ({lo * _RPM_PER_RAD_S:.6g} to "
-                     f"{hi * _RPM_PER_RAD_S:.6g} rpm).")
+            text += (
+                f" Training range {lo:.6g} to {hi:.6g} rad/s ({lo * _RPM_PER_RAD_S:.6g} to "
+                f"{hi * _RPM_PER_RAD_S:.6g} rpm)."
+            )
         if spec.name == "bearing.Lambda" and box.get("compressibility_number"):
             lo, hi = box["compressibility_number"]
             text += f" Training range {lo:.6g} to {hi:.6g}."
@@ -550,8 +852,7 @@ class GasBearingRotor(Fmi2Slave):
         try:
             return self._do_step(float(current_time), float(step_size))
         except BaseException as exc:  # never let anything reach pythonfmu (Fatal)
-            self._log(f"step from t = {_fmt_time(current_time)} s discarded: {self._explain(exc)}",
-                      Fmi2Status.discard)
+            self._log(f"step from t = {_fmt_time(current_time)} s discarded: {self._explain(exc)}", Fmi2Status.discard)
             return False
 
     # ---------------------------------------------------------------- set-up
@@ -680,14 +981,19 @@ class GasBearingRotor(Fmi2Slave):
         return outputs, None
 
     def _domain_message(self, outputs: dict[str, Any], verb: str) -> str:
-        return (f"(speed, Lambda) = ({self._values['rotor.speed']:.6g} rad/s, {self._values['bearing.Lambda']:.6g}) "
-                f"{verb} outside the training box at t = {_fmt_time(self._time)} s (normalised distance "
-                f"{outputs['rom.distance']:.3g}); the model extrapolates (rom.in_domain = false)")
+        return (
+            f"(speed, Lambda) = ({self._values['rotor.speed']:.6g} rad/s, {self._values['bearing.Lambda']:.6g}) "
+            f"{verb} outside the training box at t = {_fmt_time(self._time)} s (normalised distance "
+            f"{outputs['rom.distance']:.3g}); the model extrapolates (rom.in_domain = false)"
+        )
 
     # ---------------------------------------------------------------- stepping
     def _discard(self, t0: float, t1: float, reason: str) -> bool:
-        self._log(f"step from t = {_fmt_time(t0)} s to {_fmt_time(t1)} s discarded (state kept at t = "
-                  f"{_fmt_time(self._time)} s): {reason}", Fmi2Status.discard)
+        self._log(
+            f"step from t = {_fmt_time(t0)} s to {_fmt_time(t1)} s discarded (state kept at t = "
+            f"{_fmt_time(self._time)} s): {reason}",
+            Fmi2Status.discard,
+        )
         return False
 
     def _do_step(self, current_time: float, step_size: float) -> bool:
@@ -700,8 +1006,12 @@ class GasBearingRotor(Fmi2Slave):
         if not (math.isfinite(current_time) and math.isfinite(step_size)) or step_size < 0.0:
             return self._discard(current_time, t_end, f"invalid communication step size {step_size!r}")
         if abs(current_time - self._time) > 1e-9 * max(1.0, abs(self._time)):
-            return self._discard(current_time, t_end, f"currentCommunicationPoint {current_time!r} s differs from "
-                                 f"the FMU time {self._time!r} s (use setFMUstate to go back)")
+            return self._discard(
+                current_time,
+                t_end,
+                f"currentCommunicationPoint {current_time!r} s differs from "
+                f"the FMU time {self._time!r} s (use setFMUstate to go back)",
+            )
         if t_end <= self._time:
             return True  # zero-length step: nothing to integrate
         problem = self._check_inputs()
@@ -722,9 +1032,11 @@ class GasBearingRotor(Fmi2Slave):
                 )
                 outputs, problem = self._read_outputs()
                 if problem is None and strict and not outputs["rom.in_domain"]:
-                    problem = (f"(speed, Lambda) = ({v['rotor.speed']:.6g} rad/s, {v['bearing.Lambda']:.6g}) is "
-                               f"outside the training box (normalised distance {outputs['rom.distance']:.3g}) and "
-                               "rom.strict = true")
+                    problem = (
+                        f"(speed, Lambda) = ({v['rotor.speed']:.6g} rad/s, {v['bearing.Lambda']:.6g}) is "
+                        f"outside the training box (normalised distance {outputs['rom.distance']:.3g}) and "
+                        "rom.strict = true"
+                    )
             except BaseException as exc:
                 problem = self._explain(exc)
             if problem is not None:
@@ -735,8 +1047,7 @@ class GasBearingRotor(Fmi2Slave):
         in_domain = bool(outputs["rom.in_domain"])
         if in_domain != self._was_in_domain:
             if in_domain:
-                self._log(f"(speed, Lambda) back inside the training box at t = {_fmt_time(t_end)} s",
-                          Fmi2Status.ok)
+                self._log(f"(speed, Lambda) back inside the training box at t = {_fmt_time(t_end)} s", Fmi2Status.ok)
             else:
                 self._log(self._domain_message(outputs, "moved"), Fmi2Status.warning)
             self._was_in_domain = in_domain
@@ -755,8 +1066,10 @@ class GasBearingRotor(Fmi2Slave):
         errors = self._errors
         name = type(exc).__name__
         if errors is not None and isinstance(exc, errors.RotorContactError):
-            return (f"{name}: rotor contact in bearing {exc.bearing} at t = {_fmt_time(exc.time)} s, angle "
-                    f"{exc.angle * _DEG_PER_RAD:.1f} deg, minimum film {exc.min_film:.3g} m")
+            return (
+                f"{name}: rotor contact in bearing {exc.bearing} at t = {_fmt_time(exc.time)} s, angle "
+                f"{exc.angle * _DEG_PER_RAD:.1f} deg, minimum film {exc.min_film:.3g} m"
+            )
         if errors is not None and isinstance(exc, errors.SolverError):
             return f"{name}: solver failure at t = {_fmt_time(exc.time)} s: {exc.reason}"
         if errors is not None and isinstance(exc, errors.OutOfDomainError):

@@ -685,9 +685,14 @@ class FullOrderModel:
         solve time against SuperLU's default COLAMD (60 × 60: 1.3 ms vs 2.7 ms per solve)."""
         return {"splu_options": {"permc_spec": "MMD_AT_PLUS_A"}}
 
-    def absolute_tolerance(self, atol: float, rtol: float) -> float:
-        """Absolute integrator tolerance: the nodal values ψ are of order one, a scalar suffices."""
-        return atol
+    def tolerances(self, rtol: float, atol: float) -> tuple[float, float]:
+        """Integrator tolerances (rtol, atol) on the state: the nodal values ψ are of order one, scalars suffice."""
+        return rtol, atol
+
+    @property
+    def differential_size(self) -> int:
+        """Number of differential unknowns (the components of the integrator's error norm)."""
+        return int(self.layout.differential_mask().sum())
 
 
 def _check_duration(revolutions, outputs_per_revolution):
@@ -751,7 +756,7 @@ def run_transient(
 def _run_transient(model, rotor, y0, t_eval, revolutions, store_pressure, rtol, atol, max_step, setup_time):
     M = model.mass_diagonal(rotor)
     mask = model.layout.differential_mask()
-    atol = model.absolute_tolerance(atol, rtol)
+    rtol, atol = model.tolerances(rtol, atol)
     monitor = _ContactMonitor(model, rotor)
     max_h = np.inf if max_step is None else 2.0 * math.pi * float(max_step)
     t0 = _time.perf_counter()

@@ -120,6 +120,11 @@ class ReductionRanks:
         """Half of the paper's ranks, for one bearing of a block-diagonal (per-bearing) basis."""
         return cls(film=13, gamma=8, f_v=3, u=8, v=15, w=8, g=4)
 
+    @classmethod
+    def recommended(cls) -> ReductionRanks:
+        """gbrom's default per-bearing ranks (parametric study at 40 × 40: below 1 % at the paper's test points)."""
+        return cls(film=20, gamma=10, f_v=3, u=10, v=20, w=10, g=6)
+
 
 # =================================================================================================
 # snapshots
@@ -551,10 +556,17 @@ class HyperReducedModel:
                 rows += [2 * (b - 1), 2 * (b - 1) + 1]
             self._force_rows.append(np.array(rows))
         # flattened operators for single BLAS calls
-        self._cs2 = [g.cs.reshape(g.r, -1) for g in self.groups]
-        self._quad2 = [g.quadratic.reshape(g.r, -1) for g in self.groups]
-        self._if2 = [g.interface.reshape(g.r_gamma, -1) for g in self.groups]
-        self._force2 = [g.force.reshape(g.force.shape[0], -1) for g in self.groups]
+        # Operators flattened so that each term is two small matrix-vector products, ψ̄_r first, then the
+        # sampled coefficients: no outer product is ever formed online.
+        self._cs2 = [np.ascontiguousarray(g.cs.transpose(0, 1, 2).reshape(-1, g.nb)) for g in self.groups]
+        self._quad2 = [np.ascontiguousarray(g.quadratic.reshape(-1, g.quadratic.shape[2])) for g in self.groups]
+        self._if2 = [np.ascontiguousarray(g.interface.reshape(-1, g.nb)) for g in self.groups]
+        self._force2 = [np.ascontiguousarray(g.force.reshape(-1, g.nb)) for g in self.groups]
+        self._pair_flat = [iu * g.nb + ju for g, (iu, ju) in zip(self.groups, self._pairs, strict=True)]
+        nu = self._sampler.theta.size
+        self._flat = []
+        for sel in self._sampler.select:
+            self._flat.append({name: (f * nu + pos) for name, (f, pos, _b) in sel.items()})
 
     # ---------------------------------------------------------------------------------------------
     @property
@@ -573,20 +585,26 @@ class HyperReducedModel:
     def integrator_options(self) -> dict:
         return {}
 
-    def absolute_tolerance(self, atol: float, rtol: float) -> np.ndarray:
-        """Per-component absolute tolerances equivalent to the FOM's nodal control.
+    def tolerances(self, rtol: float, atol: float) -> tuple[np.ndarray, np.ndarray]:
+        """Per-component integrator tolerances that reproduce the FOM's error norm.
 
-        The FOM controls each nodal ψ_i to about rtol·|ψ_i|. For orthonormal V, ||δψ||_∞ <= ||δa||_2, and the
-        weighted RMS norm over the r coordinates of a group with scale s bounds ||δa||_2 <= sqrt(r) s; so
-        s = rtol·ψ_rms/sqrt(r) keeps the reduced model at least as accurate as the FOM in the max-norm, without
-        demanding relative accuracy from modes of tiny amplitude (which made the h-ROM take 2.4 times the FOM's
-        steps).
+        The FOM measures the local error in the RMS norm over its N differential unknowns with scales
+        atol + rtol|y_i|; its nodal values ψ_i have scale ≈ rtol ψ_rms. For orthonormal V, ||δψ|| = ||δa||, so the
+        same norm, written in the n reduced differential coordinates, has scale c·rtol·ψ_rms on the film
+        coordinates (no relative part: a dominant mode of large amplitude must not loosen its own tolerance) and
+        c·(atol + rtol|y|) on the rotor states, with c = sqrt(N/n). Both models thus integrate to the same
+        accuracy criterion (a per-coordinate criterion made the h-ROM take 1.6-2.4 times the FOM's steps).
         """
-        tol = np.full(self.layout.size, float(atol))
+        n_rom = int(self.layout.differential_mask().sum())
+        n_fom = int(self.info.get("fom_differential_size", n_rom))
+        c = math.sqrt(n_fom / n_rom)
+        rt = np.full(self.layout.size, c * rtol)
+        at = np.full(self.layout.size, c * atol)
         for k, g in enumerate(self.groups):
-            tol[self._film_slices[k]] = max(atol, rtol * g.psi_scale / math.sqrt(g.r))
-            tol[self._gamma_slices[k]] = max(atol, rtol * g.psi_scale / math.sqrt(g.r_gamma))
-        return tol
+            for sl in (self._film_slices[k], self._gamma_slices[k]):
+                rt[sl] = 0.0
+                at[sl] = c * rtol * g.psi_scale
+        return rt, at
 
     def rotor_model(self, operating_point: OperatingPoint, imbalance: bool = True) -> RotorModel:
         if not isinstance(operating_point, OperatingPoint):
@@ -652,18 +670,23 @@ class HyperReducedModel:
         L = self.layout
         f = np.empty(L.size)
         forces = np.zeros(4)
+        u_all, v_all, w_all = co.u.ravel(), co.v.ravel(), co.w.ravel()
         for k, g in enumerate(self.groups):
-            vals = self._values(co, self._sampler.select[k])
-            pb = self._psi_bar(g, vals, y, k, cond)
-            iu, ju = self._pairs[k]
-            film = -cond.couette * (g.linear @ pb)
-            film += cond.cs * (self._cs2[k] @ np.outer(vals["u"], pb).ravel())
-            film += self._quad2[k] @ np.outer(vals["v"], pb[iu] * pb[ju]).ravel()
+            fl = self._flat[k]
+            pb = np.empty(g.nb)
+            pb[: g.m_fv] = cond.edge_pressure * (g.edge @ co.f_v.take(fl["f_v"]))
+            pb[g.m_fv : g.m_fv + g.r] = y[self._film_slices[k]]
+            pb[g.m_fv + g.r :] = y[self._gamma_slices[k]]
+            pairs = np.multiply.outer(pb, pb).ravel().take(self._pair_flat[k])
+            film = (self._quad2[k] @ pairs).reshape(g.r, -1) @ v_all.take(fl["v"])
+            film += (cond.cs * (self._cs2[k] @ pb)).reshape(g.r, -1) @ u_all.take(fl["u"])
+            film -= cond.couette * (g.linear @ pb)
             f[self._film_slices[k]] = film
-            f[self._gamma_slices[k]] = self._if2[k] @ np.outer(vals["w"], pb).ravel() - cond.cs * (
-                g.interface_source @ vals["w"]
+            w_s = w_all.take(fl["w"])
+            f[self._gamma_slices[k]] = (self._if2[k] @ pb).reshape(g.r_gamma, -1) @ w_s - cond.cs * (
+                g.interface_source @ w_s
             )
-            forces[self._force_rows[k]] += self._force2[k] @ np.outer(vals["g"], pb).ravel()
+            forces[self._force_rows[k]] += (self._force2[k] @ pb).reshape(-1, g.force.shape[1]) @ co.g.take(fl["g"])
         f[StateLayout.position] = y[StateLayout.velocity]
         f[StateLayout.velocity] = rotor.generalized_forces(y[StateLayout.velocity], y[StateLayout.angle], forces, cond)
         f[StateLayout.angle] = cond.speed_ratio
@@ -676,7 +699,7 @@ class HyperReducedModel:
         for k, g in enumerate(self.groups):
             vals = self._values(co, self._sampler.select[k])
             pb = self._psi_bar(g, vals, y, k, cond)
-            forces[self._force_rows[k]] += self._force2[k] @ np.outer(vals["g"], pb).ravel()
+            forces[self._force_rows[k]] += (self._force2[k] @ pb).reshape(-1, g.force.shape[1]) @ vals["g"]
         return forces
 
     def jacobian(self, tau: float, y: np.ndarray, rotor: RotorModel) -> np.ndarray:
@@ -1020,6 +1043,7 @@ def build_hrom(
         "gamma_slices": L.gamma,
         "bases": bases,
     }
+    diag["fom_differential_size"] = fom.differential_size
     model = HyperReducedModel(fom.params, fom.grid.n_theta, groups, diag, rec)
     if operating_point is not None:
         rotor = fom.rotor_model(operating_point, imbalance=False)

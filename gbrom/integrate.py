@@ -62,6 +62,11 @@ NEWTON_FAIL_FACTOR = 0.3
 INCREASE_THRESHOLD = 1.2
 #: A remembered Newton rate is used against this fraction of the Newton tolerance (ode15s: 0.1).
 OLD_RATE_TOL_FACTOR = 0.1
+#: ... and only if it is at most this small, i.e. the Newton matrix was recently verified to be
+#: close to exact.  Larger remembered rates are not trusted: with a badly outdated Jacobian the
+#: corrections can be small although the iteration barely reduces the residual (observed on Van der
+#: Pol, mu = 1000, where trusting rates ~0.07 shifted the relaxation jumps by ~25 %).
+RATE_MEMORY_MAX = 1e-3
 #: Relative slack allowed to stretch a step so that it lands exactly on a stop time.
 STRETCH_TOL = 1e-6
 #: Near a stop time, the remaining interval is split into equal steps if it needs at most this many.
@@ -69,6 +74,9 @@ SPREAD_STEPS = 4
 #: Relative step-size differences below this are treated as round-off: the step size of the last
 #: step is kept for the formula (the step still ends exactly on the stop time).
 SNAP_TOL = 1e-10
+#: A stop time closer than this fraction of the last step is reached by interpolation, not by a
+#: step (see :meth:`StiffIntegrator._shift_to`).
+SLIVER_FRAC = 1e-3
 #: Safety factor of the step-size selection.
 SAFETY = 0.9
 
@@ -169,15 +177,37 @@ def _rescale_matrix(order: int, rho: float) -> np.ndarray:
     return (np.cumprod(a - rho * b, axis=0) @ u).T
 
 
+def _shift_matrix(order: int, theta: float) -> np.ndarray:
+    """Matrix ``S`` with ``D_new[:k+1] = S @ D[:k+1]`` for a time shift by ``theta h`` (same spacing).
+
+    With ``P(t_n + s h) = Σ_j D[j] φ_j(s)``, ``φ_j(s) = Π_{m<j} (s + m) / (m + 1)``, the values on
+    the shifted grid ``s_i = theta - i`` are ``V = Φ D`` with ``Φ[i, j] = φ_j(theta - i)``, and
+    their backward differences are ``D_new[j] = Σ_i (-1)^i C(j, i) V_i``.
+    """
+    k = order
+    s = theta - np.arange(k + 1, dtype=float)[:, None]  # rows: grid points i
+    m = np.arange(k, dtype=float)[None, :]
+    phi = np.ones((k + 1, k + 1))
+    phi[:, 1:] = np.cumprod((s + m) / (m + 1.0), axis=1)
+    binom = np.zeros((k + 1, k + 1))
+    for j in range(k + 1):
+        for i in range(j + 1):
+            binom[j, i] = (-1.0) ** i * math.comb(j, i)
+    return binom @ phi
+
+
 def _as_bool(x: Any) -> bool:
+    """Python bool from a bool, numpy scalar or 0-d array (e.g. after ``np.load``)."""
     return bool(np.asarray(x).item())
 
 
 def _as_int(x: Any) -> int:
+    """Python int from an int, numpy scalar or 0-d array."""
     return int(np.asarray(x).item())
 
 
 def _as_float(x: Any) -> float:
+    """Python float from a float, numpy scalar or 0-d array."""
     return float(np.asarray(x).item())
 
 
@@ -205,14 +235,16 @@ class StiffIntegrator:
         Default: identity.
     rtol, atol : float or array_like
         Relative and absolute tolerances; the weighted RMS norm uses the scale
-        ``atol + rtol * |y|``.  ``atol`` may be a per-component array.
+        ``atol + rtol * |y|``.  Both may be per-component arrays (``atol + rtol`` must be positive
+        wherever the error is measured).
     max_step : float
         Upper bound of the step size.
     first_step : float, optional
         Initial step size.  If omitted it is estimated (see Notes).
     min_step : float, optional
         Smallest step size allowed after failures; below it :class:`IntegrationError` is
-        raised.  Default ``1e4 * eps * |t|``.
+        raised.  Default ``1e4 * eps * |t|`` (near ``t = 0`` only ``max_failures`` applies).
+        Steps shortened to land on a stop time are exempt.
     error_mask : array_like of bool, shape (n,), optional
         Components included in the error norm and in the Newton convergence test (e.g. exclude
         algebraic components).  Default: all.
@@ -228,14 +260,21 @@ class StiffIntegrator:
     newton_tol : float
         Tolerance of the estimated Newton iteration error in the weighted RMS norm (in which the
         local error tolerance is 1).  The default 0.1 lies between SciPy's BDF
-        (``min(0.03, sqrt(rtol))``) and ode15s (0.5); it needs about 30 % fewer ``fun`` calls
-        than SciPy's rule at equal accuracy on the stiff test problems.
+        (``min(0.03, sqrt(rtol))``) and ode15s (0.5); on the benchmark problems it needs up to
+        a third fewer ``fun`` calls than SciPy's rule at comparable accuracy.
     max_failures : int
         Maximum number of consecutive failed attempts of one step before
         :class:`IntegrationError` is raised.
     splu_options : dict, optional
         Keyword arguments for :func:`scipy.sparse.linalg.splu` (e.g. ``permc_spec="NATURAL"``
         for banded problems, where it is about twice as fast as the default COLAMD ordering).
+    lu_reuse_tol : float
+        Keep the LU of ``M - c_LU J`` for a new ``c`` while ``|c / c_LU - 1| <= lu_reuse_tol``
+        (Newton corrections are then scaled by ``2 / (1 + c / c_LU)`` as in CVODE).  Saves
+        factorisations at the price of somewhat more Newton iterations: worth it for large
+        sparse systems (e.g. 0.3: -35 to -65 % LUs on the benchmarks), not for small dense ones,
+        where an extra ``fun`` call costs more than an LU.  Default 0: refactor whenever ``c``
+        changes, so that dense and sparse Jacobians of the same problem take the same steps.
     on_step : callable, optional
         ``on_step(t, y)`` called after every accepted step with a read-only view of ``y``.  An
         exception raised by it propagates out of :meth:`step`/:meth:`advance`/:meth:`solve`;
@@ -248,7 +287,9 @@ class StiffIntegrator:
     y : ndarray
         Solution at ``t`` (treat as read-only).
     h : float
-        Step size proposed for the next step.
+        Step size proposed for the next step (0 before the first step).
+    t_old : float
+        Start of the last accepted step (the interval of :meth:`dense`).
     order : int
         Order proposed for the next step.
     stats : IntegratorStats
@@ -260,15 +301,26 @@ class StiffIntegrator:
     until a Newton iteration fails to converge with it (then it is re-evaluated at the last
     accepted state and the step is retried with the same ``h``), or until
     :meth:`reset_jacobian` is called.  The LU factors of ``M - c J`` are kept as long as
-    ``c = h / α_k`` (step size and order) and ``J`` are unchanged.  Small step-size increases
-    (below a factor of 1.2) are not applied so that the LU survives longer.  For sparse
+    ``c = h / α_k`` (step size and order) and ``J`` are unchanged, or, with ``lu_reuse_tol > 0``,
+    while ``c`` stays within that relative distance.  Small
+    step-size increases (below a factor of 1.2) are not applied so that the LU survives
+    longer.  For sparse
     Jacobians the CSC pattern of ``M - c J`` (Jacobian pattern plus diagonal) is built once per
     Jacobian sparsity pattern and only its data array is refilled afterwards.
 
     *Newton iteration.*  At most 4 iterations; convergence is declared when the estimated
-    iteration error ``ρ/(1-ρ) ‖Δ‖`` is below ``newton_tol``.  As in ode15s, the contraction rate
-    ``ρ`` of the previous step is remembered (while the LU is unchanged), which allows
-    convergence after a single iteration.
+    iteration error ``ρ/(1-ρ) ‖Δ‖`` is below ``newton_tol`` (or the correction is at round-off
+    level); divergence or too slow contraction counts as a Newton failure.  As in ode15s, the
+    contraction rate ``ρ`` of the previous step is remembered while the LU is unchanged, which
+    allows convergence after one iteration, but only if that rate was tiny
+    (``RATE_MEMORY_MAX``, i.e. an almost exact Newton matrix, as for linear or nearly linear
+    problems): trusting moderate rates with an outdated Jacobian proved unsafe.
+
+    *Stop times* (:meth:`advance` with ``stop_at=True``, :meth:`solve`).  The remainder of the
+    interval is spread evenly over the last few steps, round-off-level step changes are
+    ignored (equal communication intervals keep the LU), a stop time a sliver ahead is reached
+    by interpolation instead of a tiny step, and a step shortened by a stop time or by
+    ``max_step`` does not lower the order nor the step-size proposal.
 
     *Algebraic rows.*  The same error estimate is applied to all components selected by
     ``error_mask``; excluding algebraic components removes them from error and Newton tests.
@@ -307,6 +359,7 @@ class StiffIntegrator:
         newton_tol: float = 0.1,
         max_failures: int = 40,
         splu_options: dict[str, Any] | None = None,
+        lu_reuse_tol: float = 0.0,
         on_step: Callable[[float, np.ndarray], Any] | None = None,
     ) -> None:
         if not callable(fun):
@@ -322,13 +375,23 @@ class StiffIntegrator:
         n = y0.size
         self._n = n
 
-        rtol = float(rtol)
-        if not (rtol > 0 and math.isfinite(rtol)):
-            raise ValueError("rtol must be positive and finite")
-        if rtol < 100 * EPS:
-            warnings.warn(f"rtol={rtol:g} is too small; using {100 * EPS:g}", RuntimeWarning, stacklevel=2)
-            rtol = 100 * EPS
-        self._rtol = rtol
+        rtol_arr = np.asarray(rtol, dtype=float)
+        if rtol_arr.ndim == 0:
+            rtol = float(rtol_arr)
+            if not (rtol > 0 and math.isfinite(rtol)):
+                raise ValueError("rtol must be positive and finite")
+            if rtol < 100 * EPS:
+                warnings.warn(f"rtol={rtol:g} is too small; using {100 * EPS:g}", RuntimeWarning, stacklevel=2)
+                rtol = 100 * EPS
+            self._rtol: float | np.ndarray = rtol
+        else:
+            # per-component relative tolerances (0 allowed where atol carries the scale, e.g. reduced
+            # coordinates whose error is measured in an absolute, full-order-equivalent norm)
+            if rtol_arr.shape != (n,):
+                raise ValueError(f"rtol must be a scalar or have shape ({n},), got {rtol_arr.shape}")
+            if not (np.all(rtol_arr >= 0) and np.all(np.isfinite(rtol_arr)) and np.any(rtol_arr > 0)):
+                raise ValueError("rtol must be non-negative and finite, and positive somewhere")
+            self._rtol = rtol_arr.copy()
         atol_arr = np.asarray(atol, dtype=float)
         if atol_arr.ndim == 0:
             if not (atol_arr >= 0 and np.isfinite(atol_arr)):
@@ -400,6 +463,12 @@ class StiffIntegrator:
         if not newton_tol > 0:
             raise ValueError("newton_tol must be positive")
         self._newton_tol = newton_tol
+        # corrections below this (weighted norm) are round-off: |y| / (atol + rtol |y|) <= 1 / rtol
+        self._min_norm = 100.0 * EPS / float(np.max(self._rtol))
+        lu_reuse_tol = float(lu_reuse_tol)
+        if not (0.0 <= lu_reuse_tol < 1.0):
+            raise ValueError("lu_reuse_tol must be in [0, 1)")
+        self._lu_reuse_tol = lu_reuse_tol
         max_failures = int(max_failures)
         if max_failures < 1:
             raise ValueError("max_failures must be >= 1")
@@ -461,6 +530,7 @@ class StiffIntegrator:
         self._D[0] = y0
         self._n_equal = 0
         self._rate = -1.0  # remembered Newton contraction rate (<0: unknown)
+        self._rate_c = 0.0  # c for which the rate was measured
         self._started = False
         self.stats = IntegratorStats()
 
@@ -479,19 +549,23 @@ class StiffIntegrator:
 
     @staticmethod
     def _wnorm(x: np.ndarray, inv_scale: np.ndarray) -> float:
+        """Masked weighted RMS norm ``sqrt(Σ (x_i inv_scale_i)²)`` (weights from :meth:`_inv_scale`)."""
         v = x * inv_scale
         return math.sqrt(float(v @ v))
 
     def _h_min(self, t: float) -> float:
+        """Smallest admissible step size after a failure at time ``t``."""
         floor = 4 * EPS * abs(t)
         if self._min_step is not None:
             return max(self._min_step, floor)
         return 1e4 * EPS * abs(t)
 
     def _fail(self, reason: str) -> IntegrationError:
+        """Build the :class:`IntegrationError` for a failure at the current (accepted) time."""
         return IntegrationError(f"integration failed at t={self.t!r}: {reason}", t=self.t, reason=reason)
 
     def _rescale(self, order: int, rho: float) -> np.ndarray:
+        """Cached :func:`_rescale_matrix` (repeated ratios such as failure factors are common)."""
         key = (order, rho)
         T = self._rescale_cache.get(key)
         if T is None:
@@ -643,6 +717,7 @@ class StiffIntegrator:
         return True
 
     def _lu_solve(self, b: np.ndarray) -> np.ndarray:
+        """Solve ``(M - c J) x = b`` with the current LU factors."""
         if self._jac_kind == 1:
             assert self._lu_dense is not None
             x, _ = _getrs(self._lu_dense[0], self._lu_dense[1], b)
@@ -667,11 +742,11 @@ class StiffIntegrator:
         diff = self._diff
         ydot[diff] = f0[diff] / self._mass_diag[diff]
 
-        span = np.inf if tcrit is None else tcrit - t0
+        span = math.inf if tcrit is None else tcrit - t0
         if self._first_step is not None:
             h = self._first_step
         else:
-            h = self._initial_step(t0, y0, f0, ydot, span)
+            h = self._initial_step(t0, y0, ydot, span, tcrit)
         h = min(h, self._max_step)
         if not self._fixed:
             h = min(h, span)
@@ -717,7 +792,7 @@ class StiffIntegrator:
             alg = ~self._diff
             self._D[1, alg] = (h / c) * z[alg]
 
-    def _initial_step(self, t0: float, y0: np.ndarray, f0: np.ndarray, ydot: np.ndarray, span: float) -> float:
+    def _initial_step(self, t0: float, y0: np.ndarray, ydot: np.ndarray, span: float, tcrit: float | None) -> float:
         """Hairer-Wanner first-step estimate (order 1) on the masked differential components."""
         sel = self._mask & self._diff
         if not sel.any():
@@ -733,7 +808,7 @@ class StiffIntegrator:
         h0 = 1e-6 if (d0 < 1e-5 or d1 < 1e-5) else 0.01 * d0 / d1
         h0 = min(h0, span, self._max_step)
         y1 = y0 + h0 * ydot
-        t1 = min(t0 + h0, t0 + span)
+        t1 = t0 + h0 if tcrit is None else min(t0 + h0, tcrit)
         try:
             f1 = np.asarray(self._fun(t1, y1), dtype=float)
         except StepRejected:
@@ -779,7 +854,13 @@ class StiffIntegrator:
             sparse_solve = self._lu_sparse.solve
         y = y_pred.copy()
         d = np.zeros(self._n)
-        rate = self._rate
+        rate = self._rate if c == self._rate_c else -1.0
+        self._rate_c = c
+        # Newton matrix factored for c_LU != c: scale the corrections by 2 / (1 + c / c_LU)
+        # (exact for stiff and non-stiff modes in the mean, as in CVODE)
+        ratio = c / self._lu_c
+        corr = 1.0 if ratio == 1.0 else 2.0 / (1.0 + ratio)
+        min_norm = self._min_norm
         dy_norm_old = 0.0
         it = 0
         for it in range(NEWTON_MAXITER):
@@ -794,6 +875,8 @@ class StiffIntegrator:
             else:
                 rhs = c * f - psi_m - mass * d
             dy = _getrs(lu, piv, rhs)[0] if dense else sparse_solve(rhs)
+            if corr != 1.0:
+                dy *= corr
             v = dy * inv_scale
             dy_norm = math.sqrt(v @ v)
             if not math.isfinite(dy_norm):
@@ -802,10 +885,12 @@ class StiffIntegrator:
                 return False, it + 1, y, d, "non-finite Newton correction"
             y += dy
             d += dy
+            if dy_norm <= min_norm:  # correction at round-off level (ode15s "minnrm")
+                if it > 0:
+                    self._rate = max(0.9 * rate, dy_norm / dy_norm_old)
+                break
             if it == 0:
-                if dy_norm == 0.0:
-                    break
-                if rate >= 0.0 and rate / (1.0 - rate) * dy_norm <= OLD_RATE_TOL_FACTOR * tol:
+                if 0.0 <= rate <= RATE_MEMORY_MAX and rate / (1.0 - rate) * dy_norm <= OLD_RATE_TOL_FACTOR * tol:
                     break
             else:
                 if dy_norm > 0.9 * dy_norm_old:
@@ -836,6 +921,7 @@ class StiffIntegrator:
         self._step(None)
 
     def _step(self, tcrit: float | None) -> None:
+        """One accepted step that does not pass ``tcrit`` (``None``: unbounded)."""
         if not self._started:
             self._initialize(tcrit)
         stats = self.stats
@@ -844,6 +930,9 @@ class StiffIntegrator:
         alpha, psi_w, econst = self._alpha_l, self._psi_w, self._econst_l
         h_last = self._h_last
         k = self.order
+        if tcrit is not None and stats.n_steps > 0 and tcrit - t <= SLIVER_FRAC * h_last:
+            self._shift_to(tcrit)
+            return
         h_prop = min(self.h, self._max_step)
         h = h_prop
         clipped = False
@@ -860,6 +949,7 @@ class StiffIntegrator:
                 h = h_last
         n_fail = 0
         jac_failed_here = False
+        lu_tol = self._lu_reuse_tol
         if self._jac_refresh:
             reason = self._evaluate_jacobian()
             if reason is not None:
@@ -885,7 +975,7 @@ class StiffIntegrator:
             reason = ""
             n_iter = NEWTON_MAXITER
             while True:
-                if not (self._lu_valid and self._lu_c == c):
+                if not (self._lu_valid and abs(c - self._lu_c) <= lu_tol * self._lu_c):
                     if not self._factor(c):
                         reason = "singular Newton matrix"
                         converged = False
@@ -940,8 +1030,8 @@ class StiffIntegrator:
             h_min = self._h_min(t)
             if new_h < h_min:
                 raise self._fail(f"step size {new_h:.3g} below min_step {h_min:.3g} ({fail_reason})")
+            clipped = clipped and new_h == h  # same h (order reduction only): still ends on tcrit
             h = new_h
-            clipped = False
 
         # ---- accept
         if rescaled:
@@ -963,35 +1053,74 @@ class StiffIntegrator:
         stats.n_steps += 1
 
         # ---- step size and order for the next step
-        new_k, new_h = k, h
+        # A step that was shortened (stop time, even spreading) or limited by max_step without
+        # any failure keeps the previous proposal; only error estimates may change it.
+        capped = n_fail == 0 and (h < h_prop or h >= self._max_step)
+        new_k = k
+        new_h = h_prop if n_fail == 0 else h
         if self._fixed:
             if self._n_equal >= k + 1 and k < self._max_order:
                 new_k = k + 1
-            new_h = h_prop if clipped else h
-        else:
-            if self._n_equal >= k + 1:
-                safety = SAFETY * (2 * NEWTON_MAXITER + 1) / (2 * NEWTON_MAXITER + n_iter)
-                f_k = safety * err ** (-1.0 / (k + 1)) if err > 0 else np.inf
-                f_m = f_p = 0.0
-                if k > 1:
-                    e_m = self._wnorm(D[k], inv_scale_new) * econst[k - 1]
-                    f_m = safety * e_m ** (-1.0 / k) if e_m > 0 else np.inf
-                if k < self._max_order:
-                    e_p = self._wnorm(D[k + 2], inv_scale_new) * econst[k + 1]
-                    f_p = safety * e_p ** (-1.0 / (k + 2)) if e_p > 0 else np.inf
-                if f_m > f_k and f_m >= f_p:
-                    new_k, factor = k - 1, f_m
-                elif f_p > f_k:
-                    new_k, factor = k + 1, f_p
+        elif self._n_equal >= k + 1:
+            safety = SAFETY * (2 * NEWTON_MAXITER + 1) / (2 * NEWTON_MAXITER + n_iter)
+            f_k = safety * err ** (-1.0 / (k + 1)) if err > 0 else np.inf
+            f_m = f_p = 0.0
+            e_p = np.inf
+            if k > 1:
+                e_m = self._wnorm(D[k], inv_scale_new) * econst[k - 1]
+                f_m = safety * e_m ** (-1.0 / k) if e_m > 0 else np.inf
+            if k < self._max_order:
+                e_p = self._wnorm(D[k + 2], inv_scale_new) * econst[k + 1]
+                f_p = safety * e_p ** (-1.0 / (k + 2)) if e_p > 0 else np.inf
+            if capped and f_k >= 1.0:
+                # A capped step says nothing about the step size an order could afford, and
+                # comparing affordable step sizes then makes the order oscillate (one LU per
+                # change).  While capped and accurate enough, the order is only raised, and only
+                # if that reduces the error estimate at the (fixed) step size.
+                if e_p < err:
+                    new_k, factor = k + 1, max(f_p, 1.0)
                 else:
                     factor = f_k
-                factor = min(MAX_FACTOR, factor)
-                if new_k != k or factor < 1.0 or factor >= INCREASE_THRESHOLD:
-                    new_h = h * factor
-            new_h = min(new_h, self._max_step)
+            elif f_m > f_k and f_m >= f_p:
+                new_k, factor = k - 1, f_m
+            elif f_p > f_k:
+                new_k, factor = k + 1, f_p
+            else:
+                factor = f_k
+            factor = min(MAX_FACTOR, factor)
+            if new_k != k or factor < 1.0 or factor >= INCREASE_THRESHOLD:
+                new_h = h * factor
+                if capped:
+                    new_h = max(new_h, h_prop) if factor >= 1.0 else new_h
+        new_h = min(new_h, self._max_step)
         self.h = new_h
         self.order = new_k
 
+        if self.on_step is not None:
+            yv = self.y.view()
+            yv.flags.writeable = False
+            self.on_step(self.t, yv)
+
+    def _shift_to(self, t_new: float) -> None:
+        """Reach a stop time a sliver ahead (``<= SLIVER_FRAC`` of the last step) without a step.
+
+        A BDF step of a tiny size would leave a difference array with a tiny spacing, and the
+        next normal step would amplify its round-off by ``(h / h_sliver)^k``.  Instead the
+        backward-difference polynomial is evaluated at ``t_new`` (its error there is about
+        ``SLIVER_FRAC`` times the local error of the last step) and the difference array is
+        re-expressed on the grid ``t_new - j h_last``, keeping the spacing.  ``fun`` is not
+        evaluated; the order-selection history restarts.
+        """
+        k = self._order_last
+        theta = (t_new - self.t) / self._h_last
+        D = self._D
+        D[: k + 1] = _shift_matrix(k, theta) @ D[: k + 1]
+        self.t_old = self.t
+        self.t = t_new
+        self.y = D[0].copy()
+        self._n_equal = 0
+        self._jac_current = self._jac_mode == "constant"
+        self.stats.n_steps += 1
         if self.on_step is not None:
             yv = self.y.view()
             yv.flags.writeable = False
@@ -1152,6 +1281,7 @@ class StiffIntegrator:
             "n_equal_steps": self._n_equal,
             "D": self._D.copy(),
             "newton_rate": self._rate,
+            "newton_rate_c": self._rate_c,
             "jac_kind": self._jac_kind,
             "jac_current": self._jac_current,
             "jac_refresh": self._jac_refresh,
@@ -1233,6 +1363,7 @@ class StiffIntegrator:
         if _as_bool(state["lu_valid"]) and kind != 0 and not self._factor(lu_c, count=False):
             raise ValueError("state: stored Newton matrix is singular")
         self._rate = _as_float(state["newton_rate"])
+        self._rate_c = _as_float(state.get("newton_rate_c", 0.0))  # absent in states of early versions
 
     # ------------------------------------------------------------------ misc
     @property
@@ -1246,6 +1377,7 @@ class StiffIntegrator:
         return self._h_last if self.stats.n_steps else 0.0
 
     def __repr__(self) -> str:
+        """Short summary: size, method, time, step size, order and number of steps."""
         return (
             f"StiffIntegrator(n={self._n}, method={self._method!r}, t={self.t:.6g}, h={self.h:.3g}, "
             f"order={self.order}, steps={self.stats.n_steps})"

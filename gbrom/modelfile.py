@@ -167,21 +167,11 @@ def load_model(path: str | Path, *, params: RotorBearingParameters | None = None
         raise ModelFileError(f"{path} was trained with other physical parameters: {diff} (file, requested)")
     if grid is not None and (grid.n_theta, grid.n_z) != (plan.grid.n_theta, plan.grid.n_z):
         raise ModelFileError(f"{path} was trained on grid {plan.grid.label()}, requested {grid.label()}")
-    points = []
+    from ._blas import single_threaded_blas
+
     try:
-        for i, (w, lam) in enumerate(plan.points):
-            film, gamma, deim, scale = [], [], [], []
-            for k in range(int(meta["n_groups"])):
-                pre = f"p{i}.g{k}."
-
-                def get(name, pre=pre):
-                    return _orthonormalize(arrays[pre + name]), arrays[pre + name + ".sv"]
-
-                film.append(get("film"))
-                gamma.append(get("gamma"))
-                deim.append({f: get(f"deim.{f}") for f in FAMILIES})
-                scale.append(float(arrays[pre + "psi_scale"]))
-            points.append(PointBases(w, lam, film, gamma, deim, scale))
+        with single_threaded_blas():  # bit-identical bases whatever the BLAS thread count
+            points = _read_points(arrays, plan, meta)
     except KeyError as exc:
         raise ModelFileError(f"{path}: missing array {exc}") from None
     model = ParametricModel(
@@ -205,3 +195,21 @@ def load_model(path: str | Path, *, params: RotorBearingParameters | None = None
             if pb.film[k][0].shape[1] < ranks.film or pb.gamma[k][0].shape[1] < ranks.gamma:
                 raise ModelFileError(f"{path}: stored bases have fewer modes than the online ranks")
     return model
+
+
+def _read_points(arrays, plan, meta) -> list[PointBases]:
+    points = []
+    for i, (w, lam) in enumerate(plan.points):
+        film, gamma, deim, scale = [], [], [], []
+        for k in range(int(meta["n_groups"])):
+            pre = f"p{i}.g{k}."
+
+            def get(name, pre=pre):
+                return _orthonormalize(arrays[pre + name]), arrays[pre + name + ".sv"]
+
+            film.append(get("film"))
+            gamma.append(get("gamma"))
+            deim.append({f: get(f"deim.{f}") for f in FAMILIES})
+            scale.append(float(arrays[pre + "psi_scale"]))
+        points.append(PointBases(w, lam, film, gamma, deim, scale))
+    return points

@@ -109,6 +109,9 @@ class OnlineSession:
         op = OperatingPoint(op.speed, op.compressibility_number, op.load, self.reference_speed, self.reference_pressure)
         return RotorModel(self.params, op, imbalance, groups=None)
 
+    def _tolerances(self):
+        return self.rom.tolerances(self.rtol, self.atol)
+
     def _new_integrator(self, tau, y):
         M = self.rom.mass_diagonal(self.rotor)
         max_h = np.inf if self.max_step is None else self.max_step * self.reference_speed
@@ -118,8 +121,8 @@ class OnlineSession:
             tau,
             y,
             mass=M,
-            rtol=self.rtol,
-            atol=self.rom.absolute_tolerance(self.atol, self.rtol),
+            rtol=self.rom.tolerances(self.rtol, self.atol)[0],
+            atol=self.rom.tolerances(self.rtol, self.atol)[1],
             max_step=max_h,
             error_mask=self.rom.layout.differential_mask(),
         )

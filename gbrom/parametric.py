@@ -207,6 +207,12 @@ class ParametricModel:
         if kind not in ("linear", "lagrange", "nearest"):
             raise ParameterError(f"weights must be 'linear', 'lagrange' or 'nearest', got {kind!r}")
         ranks = ranks or self.ranks
+        from ._blas import single_threaded_blas
+
+        with single_threaded_blas():  # also makes the adapted bases independent of the BLAS thread count
+            return self._adapt(speed, compressibility_number, method, kind, ranks, allow_extrapolation, strict)
+
+    def _adapt(self, speed, compressibility_number, method, kind, ranks, allow_extrapolation, strict):
         t0 = _time.perf_counter()
         dist = self.check_domain(speed, compressibility_number, allow_extrapolation=allow_extrapolation, strict=strict)
         wts = self._weights(speed, compressibility_number, "nearest" if method == "nearest" else kind)
@@ -216,10 +222,7 @@ class ParametricModel:
             b, ang = self._adapt_group(k, gb, wts, method, ranks, speed, compressibility_number)
             bases.append(b)
             max_angle = max(max_angle, ang)
-        from ._blas import single_threaded_blas
-
-        with single_threaded_blas():
-            groups = [assemble_group(fom, b) for b in bases]
+        groups = [assemble_group(fom, b) for b in bases]
         L = fom.layout
         rec = {
             "fom": fom,
@@ -239,6 +242,7 @@ class ParametricModel:
                 "grid": self.plan.grid.label(),
                 "coupling": self.coupling,
                 "ranks": ranks.to_dict(),
+                "fom_differential_size": fom.differential_size,
                 "adapted": adapted,
                 "adapt_time": elapsed,
             },
@@ -336,7 +340,7 @@ def train_parametric_model(
 
     params = params or RotorBearingParameters()
     if ranks is None:
-        ranks = ReductionRanks() if coupling == "joint" else ReductionRanks.per_bearing_default()
+        ranks = ReductionRanks() if coupling == "joint" else ReductionRanks.recommended()
     t0 = _time.perf_counter()
     pts = train_points(
         plan,

@@ -26,3 +26,22 @@ def coarse_fom(params):
 def tiny_fom(params):
     """A 13 × 7 grid for finite-difference Jacobian checks over every column."""
     return FullOrderModel(params, Grid(13, 7))
+
+
+COARSE_GRID = Grid(21, 11)
+
+
+@pytest.fixture(scope="session")
+def coarse_model_file(tmp_path_factory):
+    """A parametric model trained on the paper's (ω, Λ) grid with a coarse 21 × 11 grid and 12 revolutions,
+    saved as a model file (shared by the parametric, FMU and CLI tests)."""
+    from gbrom.hrom import ReductionRanks
+    from gbrom.modelfile import save_model
+    from gbrom.parametric import train_parametric_model
+    from gbrom.training import TrainingPlan
+
+    cache = tmp_path_factory.mktemp("snapshot-cache")
+    plan = TrainingPlan(grid=COARSE_GRID, revolutions=12, stored_rank=24)
+    ranks = ReductionRanks(film=16, gamma=8, f_v=3, u=8, v=16, w=8, g=5)
+    model = train_parametric_model(plan, ranks=ranks, coupling="per-bearing", cache_dir=cache, progress=False)
+    return save_model(model, tmp_path_factory.mktemp("model") / "coarse-21x11.npz")
