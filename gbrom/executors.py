@@ -348,11 +348,7 @@ def _resolve_executor(executor: Any, workers: int | None, scheduler: Any) -> tup
         return executor, None
     if isinstance(executor, str):
         return ExecutorSpec(kind=executor, workers=workers, scheduler=scheduler), None
-    if (
-        _is_dask_client(executor)
-        or isinstance(executor, cf.Executor)
-        or callable(getattr(executor, "submit", None))
-    ):
+    if _is_dask_client(executor) or isinstance(executor, cf.Executor) or callable(getattr(executor, "submit", None)):
         if workers is not None or scheduler is not None:
             raise ValueError("workers/scheduler cannot be combined with an executor object")
         return ExecutorSpec(kind="serial"), executor
@@ -363,9 +359,7 @@ def _resolve_executor(executor: Any, workers: int | None, scheduler: Any) -> tup
     )
 
 
-def _resolve_progress(
-    progress: bool | Progress | None, total: int, description: str
-) -> tuple[Progress, bool]:
+def _resolve_progress(progress: bool | Progress | None, total: int, description: str) -> tuple[Progress, bool]:
     """Return (reporter, owned_by_map_tasks)."""
     if isinstance(progress, Progress):
         return progress, False
@@ -535,15 +529,10 @@ def _import_distributed() -> Any:
 
 def _is_dask_client(obj: Any) -> bool:
     """True for a ``distributed.Client`` (or subclass), without importing dask."""
-    return any(
-        cls.__name__ == "Client" and cls.__module__.split(".")[0] == "distributed"
-        for cls in type(obj).__mro__
-    )
+    return any(cls.__name__ == "Client" and cls.__module__.split(".")[0] == "distributed" for cls in type(obj).__mro__)
 
 
-def _map_dask(
-    fn: Callable[[T], R], items: Sequence[T], spec: ExecutorSpec, report: Callable[[int], None]
-) -> list[R]:
+def _map_dask(fn: Callable[[T], R], items: Sequence[T], spec: ExecutorSpec, report: Callable[[int], None]) -> list[R]:
     distributed = _import_distributed()
     if spec.scheduler is not None and not isinstance(spec.scheduler, str):
         return _map_dask_client(fn, items, spec.scheduler, report)  # caller's client: leave it open
@@ -565,9 +554,7 @@ def _map_dask(
     return results
 
 
-def _map_dask_client(
-    fn: Callable[[T], R], items: Sequence[T], client: Any, report: Callable[[int], None]
-) -> list[R]:
+def _map_dask_client(fn: Callable[[T], R], items: Sequence[T], client: Any, report: Callable[[int], None]) -> list[R]:
     distributed = _import_distributed()
     # pure=False: one task per item even if items repeat (and a unique key each).
     futures = client.map(fn, list(items), pure=False)

@@ -229,6 +229,7 @@ def _jsonable(obj: Any) -> Any:
 
 def _describe(bundle: Path, package: str, model: Path) -> dict[str, Any]:
     """Import the staged runtime under its unique name, load the model and return ``describe()``."""
+
     def ours(name: str) -> bool:
         return name == package or name.startswith(package + ".")
 
@@ -241,8 +242,11 @@ def _describe(bundle: Path, package: str, model: Path) -> dict[str, Any]:
         spec.loader.exec_module(module)
         backend_cls = importlib.import_module(f"{package}.{BACKEND_MODULE}").Backend
         backend = backend_cls.load(str(model))
-        missing = [m for m in ("describe", "start", "advance", "outputs", "in_domain", "distance", "get_state",
-                               "set_state") if not callable(getattr(backend, m, None))]
+        missing = [
+            m
+            for m in ("describe", "start", "advance", "outputs", "in_domain", "distance", "get_state", "set_state")
+            if not callable(getattr(backend, m, None))
+        ]
         if missing:
             raise FmuBuildError(f"the bundled Backend lacks {', '.join(missing)}")
         description = _jsonable(backend.describe())
@@ -355,8 +359,10 @@ def check_runtime_imports(package_dir: str | Path, entry_modules: Sequence[str] 
                 if top == "gbrom":
                     problems.append(f"{line}: absolute import of {imported!r}; use a relative import")
                 elif not (in_function or guarded or top in sys.stdlib_module_names or top in RUNTIME_THIRD_PARTY):
-                    problems.append(f"{line}: module-level import of {imported!r} (the FMU runtime may only need "
-                                    f"the standard library, {', '.join(sorted(RUNTIME_THIRD_PARTY))})")
+                    problems.append(
+                        f"{line}: module-level import of {imported!r} (the FMU runtime may only need "
+                        f"the standard library, {', '.join(sorted(RUNTIME_THIRD_PARTY))})"
+                    )
     return problems
 
 
@@ -410,8 +416,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--no-validate", action="store_true", help="skip fmpy's validation")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
-    path = build_fmu(args.model, args.output, backend_module=args.backend,
-                     default_experiment=(0.0, args.stop_time, args.step_size), validate=not args.no_validate)
+    path = build_fmu(
+        args.model,
+        args.output,
+        backend_module=args.backend,
+        default_experiment=(0.0, args.stop_time, args.step_size),
+        validate=not args.no_validate,
+    )
     print(path)
     return 0
 

@@ -42,9 +42,7 @@ class TTYStringIO(io.StringIO):
 def dask_cluster():
     """In-process cluster with one single-threaded worker (for passed-in clients)."""
     distributed = pytest.importorskip("distributed")
-    cluster = distributed.LocalCluster(
-        n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0"
-    )
+    cluster = distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0")
     yield cluster
     cluster.close()
 

@@ -70,9 +70,7 @@ def test_principal_angles_known(pair) -> None:
     assert np.all(np.diff(ang) >= 0)
     # independent of the representative and of the column scaling
     rng = np.random.default_rng(0)
-    np.testing.assert_allclose(
-        principal_angles(U0 @ rng.standard_normal((theta.size,) * 2), U1), theta, atol=1e-8
-    )
+    np.testing.assert_allclose(principal_angles(U0 @ rng.standard_normal((theta.size,) * 2), U1), theta, atol=1e-8)
 
 
 def test_principal_angles_different_dimensions() -> None:
@@ -294,9 +292,7 @@ def _point(draw: st.DrawFn, axes: list[np.ndarray], outside: float) -> tuple[flo
     coords = []
     for a in axes:
         span = a[-1] - a[0]
-        coords.append(
-            draw(st.floats(a[0] - outside * span - 0.5 * outside, a[-1] + outside * span + 0.5 * outside))
-        )
+        coords.append(draw(st.floats(a[0] - outside * span - 0.5 * outside, a[-1] + outside * span + 0.5 * outside)))
     return tuple(coords)
 
 

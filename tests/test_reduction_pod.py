@@ -39,9 +39,7 @@ def test_basis_orthonormal_and_energy_identity(n: int, k: int, seed: int, data: 
     assert res.basis.shape == (n, rank)
     assert res.rank == rank
     np.testing.assert_allclose(res.basis.T @ res.basis, np.eye(rank), atol=1e-12)
-    np.testing.assert_allclose(
-        res.singular_values, np.linalg.svd(X, compute_uv=False), rtol=1e-10, atol=1e-12
-    )
+    np.testing.assert_allclose(res.singular_values, np.linalg.svd(X, compute_uv=False), rtol=1e-10, atol=1e-12)
     assert np.all(np.diff(res.singular_values) <= 0)
     # squared relative projection error of the snapshots = discarded energy fraction
     assert res.projection_error(X) ** 2 == pytest.approx(1.0 - res.energy, abs=1e-12)

@@ -388,9 +388,7 @@ class EmpiricalInterpolation:
         elif callable(method):
             func = method
         else:
-            raise ValueError(
-                f"method must be one of {sorted(SELECTION_METHODS)} or a callable, got {method!r}"
-            )
+            raise ValueError(f"method must be one of {sorted(SELECTION_METHODS)} or a callable, got {method!r}")
         idx, U, info = func(basis, oversampling=oversampling)
         return cls.from_indices(U, idx, info=info)
 
@@ -612,9 +610,7 @@ class StackedLayout:
         """
         idx = self._as_int(indices, "indices")
         if idx.size and (idx.min() < 0 or idx.max() >= self.size):
-            raise ValueError(
-                f"indices must be in [0, {self.size - 1}], got values in [{idx.min()}, {idx.max()}]"
-            )
+            raise ValueError(f"indices must be in [0, {self.size - 1}], got values in [{idx.min()}, {idx.max()}]")
         func = np.searchsorted(self._offsets, idx, side="right") - 1
         return func.astype(np.intp), (idx - self._offsets[func]).astype(np.intp)
 

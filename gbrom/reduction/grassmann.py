@@ -355,9 +355,7 @@ def interpolate_subspace(
         ``"reference"`` (int), ``"tangent_norm"`` (Frobenius norm of the combined tangent vector).
     """
     if isinstance(bases, np.ndarray) and bases.ndim != 3:
-        raise ValueError(
-            f"bases must be a sequence of (n, r) arrays or a (q, n, r) array, got ndim={bases.ndim}"
-        )
+        raise ValueError(f"bases must be a sequence of (n, r) arrays or a (q, n, r) array, got ndim={bases.ndim}")
     mats = [_as_stiefel(b, f"bases[{i}]") for i, b in enumerate(bases)]
     q = len(mats)
     if q == 0:
@@ -416,9 +414,7 @@ def interpolate_subspace(
 # ----------------------------------------------------------------------------------------------------------
 # weights on tensor grids
 # ----------------------------------------------------------------------------------------------------------
-def _check_axes_point(
-    axes: Sequence[np.ndarray], point: Sequence[float] | np.ndarray
-) -> tuple[list, np.ndarray]:
+def _check_axes_point(axes: Sequence[np.ndarray], point: Sequence[float] | np.ndarray) -> tuple[list, np.ndarray]:
     if isinstance(axes, np.ndarray) and axes.ndim == 1:
         raise ValueError("axes must be a sequence of 1-D arrays (one per parameter), got a single 1-D array")
     ax = []

@@ -110,9 +110,7 @@ class PODResult:
         """
         coef = np.asarray(coefficients, dtype=float)
         if coef.ndim not in (1, 2) or coef.shape[0] != self.rank:
-            raise ValueError(
-                f"coefficients must have shape ({self.rank},) or ({self.rank}, k), got {coef.shape}"
-            )
+            raise ValueError(f"coefficients must have shape ({self.rank},) or ({self.rank}, k), got {coef.shape}")
         out = self.basis @ coef
         return out + (self.mean if coef.ndim == 1 else self.mean[:, None])
 

@@ -155,8 +155,11 @@ class Backend:
         if not self.in_domain():
             if self._strict:
                 raise OutOfDomainError("(speed, Lambda) is outside the training box", self.distance())
-            warnings.warn("fake backend: (speed, Lambda) outside the training box, extrapolating",
-                          ExtrapolationWarning, stacklevel=2)
+            warnings.warn(
+                "fake backend: (speed, Lambda) outside the training box, extrapolating",
+                ExtrapolationWarning,
+                stacklevel=2,
+            )
         # the synthetic fault triggers do not act on the rotor (so that they, not a contact, happen)
         forcing = np.array([fx, fy, 0.0 if mx > NAN_MX else mx, 0.0 if my > SOLVER_FAILURE_MY else my])
         h_target = min(self._max_step, 2.0 * self._h_last)
@@ -171,10 +174,14 @@ class Backend:
             ecc = self._eccentricities(self._journal(self._y))
             worst = int(np.argmax(ecc))
             if ecc[worst] >= CONTACT_ECCENTRICITY:
-                d = self._journal(self._y)[2 * worst: 2 * worst + 2]
-                raise RotorContactError(time=self._time, bearing=worst + 1, angle=math.atan2(d[1], d[0]),
-                                        min_film=self._p["clearance"] * (1.0 - ecc[worst]),
-                                        eccentricity=ecc[worst])
+                d = self._journal(self._y)[2 * worst : 2 * worst + 2]
+                raise RotorContactError(
+                    time=self._time,
+                    bearing=worst + 1,
+                    angle=math.atan2(d[1], d[0]),
+                    min_film=self._p["clearance"] * (1.0 - ecc[worst]),
+                    eccentricity=ecc[worst],
+                )
             if my > SOLVER_FAILURE_MY:
                 raise SolverError("fake backend: synthetic Newton failure (load.My too large)", time=self._time)
         self._h_last = h
@@ -187,12 +194,24 @@ class Backend:
         forces = self._bearing_forces(self._y, self._film)
         ecc = self._eccentricities(d)
         out = {
-            "bearing1.Fx": forces[0], "bearing1.Fy": forces[1], "bearing2.Fx": forces[2], "bearing2.Fy": forces[3],
-            "bearing1.eps_x": d[0] / c, "bearing1.eps_y": d[1] / c, "bearing2.eps_x": d[2] / c,
+            "bearing1.Fx": forces[0],
+            "bearing1.Fy": forces[1],
+            "bearing2.Fx": forces[2],
+            "bearing2.Fy": forces[3],
+            "bearing1.eps_x": d[0] / c,
+            "bearing1.eps_y": d[1] / c,
+            "bearing2.eps_x": d[2] / c,
             "bearing2.eps_y": d[3] / c,
-            "bearing1.x": d[0], "bearing1.y": d[1], "bearing2.x": d[2], "bearing2.y": d[3],
-            "bearing1.h_min": c * (1.0 - ecc[0]), "bearing2.h_min": c * (1.0 - ecc[1]),
-            "rotor.x": self._y[0], "rotor.y": self._y[1], "rotor.tilt_x": self._y[2], "rotor.tilt_y": self._y[3],
+            "bearing1.x": d[0],
+            "bearing1.y": d[1],
+            "bearing2.x": d[2],
+            "bearing2.y": d[3],
+            "bearing1.h_min": c * (1.0 - ecc[0]),
+            "bearing2.h_min": c * (1.0 - ecc[1]),
+            "rotor.x": self._y[0],
+            "rotor.y": self._y[1],
+            "rotor.tilt_x": self._y[2],
+            "rotor.tilt_y": self._y[3],
             "rotor.angle": self._y[8],
             "ambient.pressure": 6.0 * p["viscosity"] * self._speed * p["radius"] ** 2 / (self._lambda * c * c),
         }
@@ -276,16 +295,28 @@ class Backend:
         f = self._bearing_forces(y, film)
         (u1, ph1), (u2, ph2) = self._imbalance
         theta = y[8]
-        im = np.array([u1 * math.cos(theta + ph1), u1 * math.sin(theta + ph1),
-                       u2 * math.cos(theta + ph2), u2 * math.sin(theta + ph2)]) * w * w
+        im = (
+            np.array(
+                [
+                    u1 * math.cos(theta + ph1),
+                    u1 * math.sin(theta + ph1),
+                    u2 * math.cos(theta + ph2),
+                    u2 * math.sin(theta + ph2),
+                ]
+            )
+            * w
+            * w
+        )
         tot = f + im
         l1, l2, m, it, ip = p["l1"], p["l2"], p["mass"], p["inertia_transverse"], p["inertia_polar"]
-        acc = np.array([
-            (m * p["gravity"] + tot[0] + tot[2] + forcing[0]) / m,
-            (tot[1] + tot[3] + forcing[1]) / m,
-            (-ip * w * y[7] + l1 * tot[1] - l2 * tot[3] + forcing[2]) / it,
-            (ip * w * y[6] - l1 * tot[0] + l2 * tot[2] + forcing[3]) / it,
-        ])
+        acc = np.array(
+            [
+                (m * p["gravity"] + tot[0] + tot[2] + forcing[0]) / m,
+                (tot[1] + tot[3] + forcing[1]) / m,
+                (-ip * w * y[7] + l1 * tot[1] - l2 * tot[3] + forcing[2]) / it,
+                (ip * w * y[6] - l1 * tot[0] + l2 * tot[2] + forcing[3]) / it,
+            ]
+        )
         dfilm = (self._journal(y) - film) / p["film_lag"]
         return np.concatenate([y[4:8], acc, [w], dfilm])
 

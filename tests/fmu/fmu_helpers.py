@@ -145,8 +145,9 @@ def subprocess_env() -> dict[str, str]:
     return env
 
 
-def run_fmu_script(body: str, fmu: Path, workdir: Path, timeout: float = 180.0,
-                   python: str | None = None) -> dict[str, Any]:
+def run_fmu_script(
+    body: str, fmu: Path, workdir: Path, timeout: float = 180.0, python: str | None = None
+) -> dict[str, Any]:
     """Run ``PRELUDE + body`` in ``python -I`` (default: this interpreter) on ``fmu``; return what ``done`` saved."""
     workdir.mkdir(parents=True, exist_ok=True)
     key = uuid.uuid4().hex[:8]
@@ -155,7 +156,12 @@ def run_fmu_script(body: str, fmu: Path, workdir: Path, timeout: float = 180.0,
     script.write_text(PRELUDE + "\n" + textwrap.dedent(body), encoding="utf-8")
     proc = subprocess.run(
         [python or sys.executable, "-I", str(script), str(fmu), str(out)],
-        cwd=workdir, env=subprocess_env(), capture_output=True, text=True, timeout=timeout, check=False,
+        cwd=workdir,
+        env=subprocess_env(),
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=False,
     )
     if not out.is_file():
         raise AssertionError(

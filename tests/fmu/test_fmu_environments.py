@@ -47,9 +47,20 @@ def test_fmu_runs_in_a_fresh_venv_with_numpy_scipy_fmpy_only(fake_fmu, tmp_path)
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=300)
     python = venv / ("Scripts/python.exe" if os.name == "nt" else "bin/python")
     subprocess.run(
-        [str(python), "-m", "pip", "install", "--quiet", "--disable-pip-version-check",
-         f"numpy=={np.__version__}", f"scipy=={scipy.__version__}", "fmpy==0.3.32"],
-        check=True, timeout=1500, env=subprocess_env(),
+        [
+            str(python),
+            "-m",
+            "pip",
+            "install",
+            "--quiet",
+            "--disable-pip-version-check",
+            f"numpy=={np.__version__}",
+            f"scipy=={scipy.__version__}",
+            "fmpy==0.3.32",
+        ],
+        check=True,
+        timeout=1500,
+        env=subprocess_env(),
     )
     r = run_fmu_script(SMOKE.format(stop=0.002, step=2e-5), fake_fmu, tmp_path / "run", python=str(python))
     assert r["python"].startswith(str(venv))
@@ -68,8 +79,10 @@ def _real_model() -> Path | None:
     return None
 
 
-@pytest.mark.skipif(not (REPO / "gbrom" / "fmu_backend.py").is_file() or _real_model() is None,
-                    reason="needs gbrom/fmu_backend.py and a trained model (models/ or GBROM_FMU_MODEL)")
+@pytest.mark.skipif(
+    not (REPO / "gbrom" / "fmu_backend.py").is_file() or _real_model() is None,
+    reason="needs gbrom/fmu_backend.py and a trained model (models/ or GBROM_FMU_MODEL)",
+)
 def test_fmu_with_the_real_backend(tmp_path):
     from fmpy.validation import validate_fmu
 

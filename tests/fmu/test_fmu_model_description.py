@@ -14,17 +14,39 @@ from fmu_helpers import FAKE_BACKEND, load_slave_module
 from gbrom.cosim import REAL_OUTPUT_NAMES
 
 INPUTS = ["rotor.speed", "bearing.Lambda", "load.Fx", "load.Fy", "load.Mx", "load.My"]
-PARAMETERS = ["init.eps_x", "init.eps_y", "init.zeta", "init.phi", "imbalance.U1", "imbalance.U2",
-              "imbalance.phase1", "imbalance.phase2", "model.file", "rom.strict", "solver.max_step"]
+PARAMETERS = [
+    "init.eps_x",
+    "init.eps_y",
+    "init.zeta",
+    "init.phi",
+    "imbalance.U1",
+    "imbalance.U2",
+    "imbalance.phase1",
+    "imbalance.phase2",
+    "model.file",
+    "rom.strict",
+    "solver.max_step",
+]
 OUTPUTS = [*REAL_OUTPUT_NAMES, "rom.in_domain", "rom.distance"]
 
 UNITS = {  # variable -> (unit, displayUnit)
-    "rotor.speed": ("rad/s", "rpm"), "bearing.Lambda": ("1", None), "load.Fx": ("N", None),
-    "load.Mx": ("N.m", None), "init.eps_x": ("1", None), "imbalance.U1": ("kg.m", None),
-    "imbalance.phase1": ("rad", "deg"), "solver.max_step": ("s", None), "bearing1.Fx": ("N", None),
-    "bearing1.eps_x": ("1", None), "bearing2.x": ("m", "um"), "bearing1.h_min": ("m", "um"),
-    "rotor.y": ("m", "um"), "rotor.tilt_x": ("rad", "deg"), "rotor.angle": ("rad", "deg"),
-    "ambient.pressure": ("Pa", "bar"), "rom.distance": ("1", None),
+    "rotor.speed": ("rad/s", "rpm"),
+    "bearing.Lambda": ("1", None),
+    "load.Fx": ("N", None),
+    "load.Mx": ("N.m", None),
+    "init.eps_x": ("1", None),
+    "imbalance.U1": ("kg.m", None),
+    "imbalance.phase1": ("rad", "deg"),
+    "solver.max_step": ("s", None),
+    "bearing1.Fx": ("N", None),
+    "bearing1.eps_x": ("1", None),
+    "bearing2.x": ("m", "um"),
+    "bearing1.h_min": ("m", "um"),
+    "rotor.y": ("m", "um"),
+    "rotor.tilt_x": ("rad", "deg"),
+    "rotor.angle": ("rad", "deg"),
+    "ambient.pressure": ("Pa", "bar"),
+    "rom.distance": ("1", None),
 }
 
 
@@ -67,8 +89,15 @@ def test_every_variable_has_a_description_with_frame_and_sign(md):
 def test_units_display_units_and_limits(md):
     units = {u.name: {d.name: d.factor for d in u.displayUnits} for u in md.unitDefinitions}
     assert units == {
-        "1": {}, "rad/s": {"rpm": pytest.approx(60 / (2 * math.pi), rel=1e-15)}, "m": {"um": 1e6},
-        "Pa": {"bar": 1e-5}, "N": {}, "N.m": {}, "s": {}, "kg.m": {}, "rad": {"deg": pytest.approx(180 / math.pi)},
+        "1": {},
+        "rad/s": {"rpm": pytest.approx(60 / (2 * math.pi), rel=1e-15)},
+        "m": {"um": 1e6},
+        "Pa": {"bar": 1e-5},
+        "N": {},
+        "N.m": {},
+        "s": {},
+        "kg.m": {},
+        "rad": {"deg": pytest.approx(180 / math.pi)},
     }
     base = {u.name: u.baseUnit for u in md.unitDefinitions}
     assert (base["Pa"].kg, base["Pa"].m, base["Pa"].s) == (1, -1, -2)

@@ -73,8 +73,15 @@ def test_input_changes_match_the_backend_driven_directly(fmu_run, fake_backend_m
 
     b = fake_backend_module.Backend.load(str(fake_model))
     speed, lam, *_ = inputs(0.0, False)
-    b.start(time=0.0, speed=speed, compressibility_number=lam, initial_position=(0.1, 0.0, 0.02, 0.0),
-            imbalance=((3e-8, 0.0), (3e-8, 1.0)), max_step=1e-5, strict=False)
+    b.start(
+        time=0.0,
+        speed=speed,
+        compressibility_number=lam,
+        initial_position=(0.1, 0.0, 0.02, 0.0),
+        imbalance=((3e-8, 0.0), (3e-8, 1.0)),
+        max_step=1e-5,
+        strict=False,
+    )
     direct = [b.outputs()]
     for k in range(len(t) - 1):
         speed, lam, fx, fy, mx, my = inputs(t[k], True)

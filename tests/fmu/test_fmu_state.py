@@ -163,8 +163,10 @@ def test_two_different_fmus_in_one_process(fmu_run, fake_fmu, fake_model, fake_b
     slaves = [m for m in r["modules"] if m.startswith("gbrom_gas_bearing_rotor_slave_")]
     runtimes = {m.split(".")[0] for m in r["modules"] if m.startswith("gbrom_rt_")}
     assert len(slaves) == 2 and len(runtimes) == 2
-    solo = fmu_run(f"OTHER = {str(other)!r}\n"
-                   'done({"b": result_to_json(simulate_fmu(OTHER, stop_time=0.002, output_interval=1e-4))})')
+    solo = fmu_run(
+        f"OTHER = {str(other)!r}\n"
+        'done({"b": result_to_json(simulate_fmu(OTHER, stop_time=0.002, output_interval=1e-4))})'
+    )
     assert solo["b"] == res["b"]
 
 

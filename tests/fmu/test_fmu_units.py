@@ -37,8 +37,7 @@ def _same(a, b) -> bool:
     if isinstance(a, list | tuple):
         return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
     if isinstance(a, dict):
-        return list(a) == list(b) and all(_same(a[k], b[k]) and type(k) is type(k2) for k, k2 in zip(a, b,
-                                                                                                     strict=True))
+        return list(a) == list(b) and all(_same(a[k], b[k]) and type(k) is type(k2) for k, k2 in zip(a, b, strict=True))
     return a == b
 
 
@@ -93,8 +92,15 @@ def test_fake_backend_follows_the_protocol(fake_backend_module, fake_model):
     assert isinstance(b, CoSimulationBackend)
     with pytest.raises(ModelFileError):
         fake_backend_module.Backend.load(str(fake_model.parent / "missing.json"))
-    b.start(time=0.0, speed=SPEED, compressibility_number=25.0, initial_position=(0.1, 0.0, 0.01, 0.0),
-            imbalance=((3e-8, 0.0), (3e-8, 1.0)), max_step=1e-5, strict=False)
+    b.start(
+        time=0.0,
+        speed=SPEED,
+        compressibility_number=25.0,
+        initial_position=(0.1, 0.0, 0.01, 0.0),
+        imbalance=((3e-8, 0.0), (3e-8, 1.0)),
+        max_step=1e-5,
+        strict=False,
+    )
     assert set(b.outputs()) == set(REAL_OUTPUT_NAMES)
     assert b.in_domain() and b.distance() == 0.0
     b.advance(1e-4, speed=SPEED, compressibility_number=25.0, load=(0.0, 0.0, 0.0, 0.0))
@@ -103,8 +109,15 @@ def test_fake_backend_follows_the_protocol(fake_backend_module, fake_model):
         b.advance(1e-4, speed=SPEED, compressibility_number=25.0, load=(0.0, 0.0, 0.0, 0.0))
     strict = fake_backend_module.Backend.load(str(fake_model))
     with pytest.raises(OutOfDomainError):
-        strict.start(time=0.0, speed=3 * SPEED, compressibility_number=25.0, initial_position=(0, 0, 0, 0),
-                     imbalance=((0, 0), (0, 0)), max_step=1e-5, strict=True)
+        strict.start(
+            time=0.0,
+            speed=3 * SPEED,
+            compressibility_number=25.0,
+            initial_position=(0, 0, 0, 0),
+            imbalance=((0, 0), (0, 0)),
+            max_step=1e-5,
+            strict=True,
+        )
 
 
 def _run(backend, t0, n, h=2e-5, load=(0.5, 0.0, 0.0, 0.0)):
@@ -119,8 +132,15 @@ def _run(backend, t0, n, h=2e-5, load=(0.5, 0.0, 0.0, 0.0)):
 def test_fake_backend_outputs_depend_on_hidden_state(fake_backend_module, fake_model):
     """An incomplete restore (film state or sub-step history missing) changes the outputs."""
     b = fake_backend_module.Backend.load(str(fake_model))
-    b.start(time=0.0, speed=SPEED, compressibility_number=25.0, initial_position=(0.2, 0.1, 0.0, 0.0),
-            imbalance=((3e-8, 0.0), (3e-8, 0.0)), max_step=1e-5, strict=False)
+    b.start(
+        time=0.0,
+        speed=SPEED,
+        compressibility_number=25.0,
+        initial_position=(0.2, 0.1, 0.0, 0.0),
+        imbalance=((3e-8, 0.0), (3e-8, 0.0)),
+        max_step=1e-5,
+        strict=False,
+    )
     _run(b, 0.0, 3)
     saved = b.get_state()
     t0 = saved["time"]
@@ -175,8 +195,13 @@ def test_build_refuses_a_backend_with_absolute_gbrom_imports(tmp_path, fake_mode
 def test_build_is_clean_and_tags_by_content(tmp_path, fake_fmu, fake_model, fake_backend_module):
     path_before, modules_before = list(sys.path), set(sys.modules)
     other_model = fake_backend_module.write_model(tmp_path / "fake_model.json", damping=250.0)
-    out = build_fmu(other_model, tmp_path / "other" / "GasBearingRotor.fmu", backend_module=FAKE_BACKEND,
-                    default_experiment=(0.0, 0.01, 1e-4), start_values={"solver.max_step": 5e-6})
+    out = build_fmu(
+        other_model,
+        tmp_path / "other" / "GasBearingRotor.fmu",
+        backend_module=FAKE_BACKEND,
+        default_experiment=(0.0, 0.01, 1e-4),
+        start_values={"solver.max_step": 5e-6},
+    )
     assert sys.path == path_before
     assert {m for m in set(sys.modules) - modules_before if "gbrom_rt_" in m or "slave" in m} == set()
 
@@ -192,5 +217,6 @@ def test_build_is_clean_and_tags_by_content(tmp_path, fake_fmu, fake_model, fake
 
 def test_build_refuses_start_values_of_unknown_variables(tmp_path, fake_model):
     with pytest.raises(RuntimeError, match=re.escape("unknown inputs or parameters bearing1.Fx, nope")):
-        build_fmu(fake_model, tmp_path / "x.fmu", backend_module=FAKE_BACKEND,
-                  start_values={"nope": 1.0, "bearing1.Fx": 2.0})
+        build_fmu(
+            fake_model, tmp_path / "x.fmu", backend_module=FAKE_BACKEND, start_values={"nope": 1.0, "bearing1.Fx": 2.0}
+        )
