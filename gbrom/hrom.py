@@ -416,8 +416,8 @@ def assemble_group(fom, bases: GroupBases) -> ReducedGroup:
         linear += np.einsum("zia,zij->aj", Vb, OV[LINEAR_TERM])
         Uu = dv["u"].basis
         for k, name in enumerate(LINEAR_CS_TERMS):
-            R = np.einsum("zia,zij->iaj", Vb, OV[name])  # (m, r, nb)
-            cs += np.einsum("il,iaj->alj", _family_rows(Uu, k, pos, nbear, m), R)
+            R = np.matmul(Vb.transpose(1, 2, 0), OV[name].transpose(1, 0, 2))  # (m, r, nb), sum over z
+            cs += np.tensordot(_family_rows(Uu, k, pos, nbear, m), R, axes=([0], [0])).transpose(1, 0, 2)
         Uv = dv["v"].basis
         # Σ_z V[z,i,a] Y[z,i,j] Z[z,i,k] as a batched product over the circumferential nodes i
         VT = np.ascontiguousarray(Vb.transpose(1, 0, 2))  # (m, nint, r)
@@ -428,7 +428,7 @@ def assemble_group(fom, bases: GroupBases) -> ReducedGroup:
             R = np.matmul(VY.transpose(0, 2, 1), Z).reshape(m, r, nb, nb)
             Rp = R[:, :, iu, ju]
             Rp[:, :, off] += R[:, :, ju[off], iu[off]]  # symmetric pairs: both orderings on i < j
-            quad += np.einsum("il,iap->alp", _family_rows(Uv, k, pos, nbear, m), Rp)
+            quad += np.tensordot(_family_rows(Uv, k, pos, nbear, m), Rp, axes=([0], [0])).transpose(1, 0, 2)
         # mid-plane rows
         Uw = dv["w"].basis
         VGb = VG[pos * m : (pos + 1) * m]  # (m, rg)
@@ -444,9 +444,9 @@ def assemble_group(fom, bases: GroupBases) -> ReducedGroup:
         force[2 * pos + 1] = -2.0 * np.einsum("i,il,ia->la", ops.sin_theta, Ug, colsum)
 
     # fold the DEIM pseudo-inverses: operators act on sampled values directly
-    cs = np.einsum("alj,ls->asj", cs, dv["u"].sampled_pinv)
-    quad = np.einsum("alp,ls->asp", quad, dv["v"].sampled_pinv)
-    interface = np.einsum("alj,ls->asj", interface, dv["w"].sampled_pinv)
+    cs = np.tensordot(cs, dv["u"].sampled_pinv, axes=([1], [0])).transpose(0, 2, 1)
+    quad = np.tensordot(quad, dv["v"].sampled_pinv, axes=([1], [0])).transpose(0, 2, 1)
+    interface = np.tensordot(interface, dv["w"].sampled_pinv, axes=([1], [0])).transpose(0, 2, 1)
     source = source @ dv["w"].sampled_pinv
     force = np.einsum("flj,ls->fsj", force, dv["g"].sampled_pinv)
     samples = {}
@@ -567,6 +567,7 @@ class HyperReducedModel:
         self._flat = []
         for sel in self._sampler.select:
             self._flat.append({name: (f * nu + pos) for name, (f, pos, _b) in sel.items()})
+        self._build_stacked()
 
     # ---------------------------------------------------------------------------------------------
     @property
@@ -664,10 +665,85 @@ class HyperReducedModel:
         ecc, co = self._sample(y[StateLayout.position], cond, derivatives)
         return cond, ecc, co
 
+    def _build_stacked(self) -> None:
+        """Batched operators when every group has the same shapes (per-bearing coupling): one BLAS call per
+        term for both bearings instead of a Python loop over the groups."""
+        self._stacked = None
+        g0 = self.groups[0]
+        if len(self.groups) < 2 or any(g.arrays().keys() != g0.arrays().keys() for g in self.groups):
+            return
+        if any(
+            any(a.shape != b.shape for a, b in zip(g.arrays().values(), g0.arrays().values(), strict=True))
+            for g in self.groups
+        ):
+            return
+        G = len(self.groups)
+        st = {
+            "edge": np.stack([g.edge for g in self.groups]),
+            "linear": np.stack([g.linear for g in self.groups]),
+            "cs": np.stack(self._cs2),
+            "quad": np.stack(self._quad2),
+            "interface": np.stack(self._if2),
+            "source": np.stack([g.interface_source for g in self.groups]),
+            "force": np.stack(self._force2),
+            "flat": {name: np.stack([fl[name] for fl in self._flat]) for name in FAMILIES},
+            "G": G,
+            "r": g0.r,
+            "rg": g0.r_gamma,
+            "m_fv": g0.m_fv,
+            "nb": g0.nb,
+            "s_g": g0.force.shape[1],
+            "film": slice(self._film_slices[0].start, self._film_slices[-1].stop),
+            "gamma": slice(self._gamma_slices[0].start, self._gamma_slices[-1].stop),
+            "force_rows": np.concatenate(self._force_rows),
+            "pair_flat": self._pair_flat[0],
+        }
+        contiguous = all(
+            self._film_slices[k].start == self._film_slices[k - 1].stop
+            and self._gamma_slices[k].start == self._gamma_slices[k - 1].stop
+            for k in range(1, G)
+        )
+        if contiguous:
+            self._stacked = st
+
+    def _rhs_stacked(self, cond, co, y, f) -> np.ndarray:
+        st = self._stacked
+        G, r, rg, m_fv, nb = st["G"], st["r"], st["rg"], st["m_fv"], st["nb"]
+        fl = st["flat"]
+        PB = np.empty((G, nb))
+        PB[:, :m_fv] = np.matmul(st["edge"], co.f_v.take(fl["f_v"])[:, :, None])[:, :, 0] * cond.edge_pressure
+        PB[:, m_fv : m_fv + r] = y[st["film"]].reshape(G, r)
+        PB[:, m_fv + r :] = y[st["gamma"]].reshape(G, rg)
+        pairs = (PB[:, :, None] * PB[:, None, :]).reshape(G, nb * nb).take(st["pair_flat"], axis=1)
+        v_s = co.v.ravel().take(fl["v"])
+        u_s = co.u.ravel().take(fl["u"])
+        w_s = co.w.ravel().take(fl["w"])
+        film = np.matmul(np.matmul(st["quad"], pairs[:, :, None]).reshape(G, r, -1), v_s[:, :, None])[:, :, 0]
+        film += cond.cs * np.matmul(np.matmul(st["cs"], PB[:, :, None]).reshape(G, r, -1), u_s[:, :, None])[:, :, 0]
+        film -= cond.couette * np.matmul(st["linear"], PB[:, :, None])[:, :, 0]
+        f[st["film"]] = film.ravel()
+        gam = np.matmul(np.matmul(st["interface"], PB[:, :, None]).reshape(G, rg, -1), w_s[:, :, None])[:, :, 0]
+        gam -= cond.cs * np.matmul(st["source"], w_s[:, :, None])[:, :, 0]
+        f[st["gamma"]] = gam.ravel()
+        g_s = co.g.take(fl["g"])
+        frc = np.matmul(np.matmul(st["force"], PB[:, :, None]).reshape(G, -1, st["s_g"]), g_s[:, :, None])[:, :, 0]
+        forces = np.zeros(4)
+        forces[st["force_rows"]] = frc.ravel()
+        return forces
+
     def rhs(self, tau: float, y: np.ndarray, rotor: RotorModel) -> np.ndarray:
         """Reduced right-hand side f_r(τ, y_r) of M_r y_r' = f_r."""
         cond, _ecc, co = self._evaluate(tau, y, rotor, False)
         L = self.layout
+        if self._stacked is not None:
+            f = np.empty(L.size)
+            forces = self._rhs_stacked(cond, co, y, f)
+            f[StateLayout.position] = y[StateLayout.velocity]
+            f[StateLayout.velocity] = rotor.generalized_forces(
+                y[StateLayout.velocity], y[StateLayout.angle], forces, cond
+            )
+            f[StateLayout.angle] = cond.speed_ratio
+            return f
         f = np.empty(L.size)
         forces = np.zeros(4)
         u_all, v_all, w_all = co.u.ravel(), co.v.ravel(), co.w.ravel()
