@@ -137,7 +137,10 @@ class Backend:
         if self.session is None or self._inputs is None:
             return 0.0
         w, lam, _ = self._inputs
-        return float(self.model.distance(w, lam))
+        if getattr(self, "_distance_key", None) != (w, lam):  # asked twice per step: computed once per input
+            self._distance_key = (w, lam)
+            self._distance = float(self.model.distance(w, lam))
+        return self._distance
 
     # ------------------------------------------------------------------------------------------------
     def get_state(self) -> dict[str, Any]:

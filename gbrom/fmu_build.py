@@ -165,7 +165,10 @@ def build_fmu(
             "gbrom_version": __version__,
             "describe": description,
             "default_experiment": [start, stop, step],
-            "start_values": _start_values(start_values, description),
+            "start_values": _start_values(
+                start_values if backend_module is not None else {"solver.max_step": 1e-3, **(start_values or {})},
+                description,
+            ),
         }
         (bundle / MANIFEST_NAME).write_text(json.dumps(manifest, indent=2, allow_nan=False), encoding="utf-8")
         # 5. the slave under a unique module name, then pythonfmu

@@ -910,6 +910,9 @@ class HyperReducedModel:
         return SteadyState(y, y[:4].copy(), ecc, forces.reshape(2, 2) * rotor.groups.force_scale, float(rn), it)
 
     def outputs(self, tau, y, rotor, store_pressure=False) -> dict:
+        if not store_pressure:  # g and f_v in closed form at the sampled nodes: no coefficient functions needed
+            out = self.outputs_batch(np.array([tau]), np.asarray(y)[None, :], rotor)
+            return {k: v[0] for k, v in out.items()}
         cond = rotor.conditions(tau)
         forces = self.bearing_forces(tau, y, rotor)
         ecc = bearing_eccentricities(y[StateLayout.position], *self._arms)

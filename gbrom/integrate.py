@@ -31,7 +31,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -146,6 +146,9 @@ class IntegratorStats:
     n_jev: int = 0
     n_lu: int = 0
     n_newton_failures: int = 0
+
+
+_STATS_FIELDS = ("n_steps", "n_rejected", "n_fev", "n_jev", "n_lu", "n_newton_failures")
 
 
 def _rescale_tables(order: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -1293,8 +1296,8 @@ class StiffIntegrator:
             "jac_indptr": self._Jindptr.copy() if self._jac_kind == 2 else empty_i,
             "jac_shape": np.array([self._n, self._n] if self._jac_kind == 2 else [0, 0], dtype=np.int64),
         }
-        for key, value in asdict(self.stats).items():
-            state[f"stats_{key}"] = int(value)
+        for f in _STATS_FIELDS:  # (dataclasses.asdict is slow: this runs before every co-simulation step)
+            state[f"stats_{f}"] = int(getattr(self.stats, f))
         return state
 
     def set_state(self, state: dict[str, Any]) -> None:
