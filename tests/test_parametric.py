@@ -158,3 +158,43 @@ def test_bad_training_plan():
     with pytest.raises(ValueError, match="initial_positions"):
         TrainingPlan(initial_positions=((0.0, 0.0),))
     _ = math
+
+
+def test_run_up_across_the_training_box(model):
+    """A speed run-up 60 -> 140 krpm in one simulation: one path model, and re-adaptation with projection."""
+    from gbrom.parameters import PiecewiseLinear
+
+    op = OperatingPoint(PiecewiseLinear((0.0, 0.006), (krpm(60), krpm(140))), 25.0)
+    ref = FullOrderModel(grid=GRID).simulate(op, revolutions=12, outputs_per_revolution=20)
+    path = model.simulate(op, revolutions=12, outputs_per_revolution=20, strategy="path")
+    readapt = model.simulate(op, revolutions=12, outputs_per_revolution=20, strategy="readapt", adapt_tolerance=0.2)
+    assert np.allclose(path.time, ref.time) and np.allclose(readapt.time, ref.time)
+    assert np.all(orbit_error(path, ref) < 0.03)
+    assert np.all(orbit_error(readapt, ref) < 0.03)
+    assert 1 <= readapt.stats["n_adaptations"] <= 10  # bounded online cost
+    assert readapt.speed[-1] == pytest.approx(krpm(140))
+
+
+def test_online_session_state_round_trip_is_bit_identical(model):
+    from gbrom.online import OnlineSession
+
+    s = OnlineSession(model)
+    s.start(speed=krpm(95), compressibility_number=30.0, initial_position=(0.1, 0.0, 0.0, 0.0))
+    s.advance(1e-3)
+    state = s.get_state()
+    s.advance(2e-3)
+    a = s.outputs()["force"].copy()
+    s.set_state(state)
+    s.advance(2e-3)
+    np.testing.assert_array_equal(s.outputs()["force"], a)
+    fresh = OnlineSession(model)
+    fresh.set_state(state, OperatingPoint(krpm(95), 30.0))
+    fresh.advance(2e-3)
+    np.testing.assert_array_equal(fresh.outputs()["force"], a)
+
+
+def test_box_edge_round_off_counts_as_inside(model):
+    edge = np.linspace(krpm(140), krpm(160), 3)[1]  # one ulp away from krpm(150)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert model.check_domain(edge, 25.0) == 0.0
