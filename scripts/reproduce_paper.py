@@ -42,8 +42,10 @@ def machine() -> str:
     import numpy
     import scipy
 
-    return (f"{platform.system()} {platform.machine()}, {os.cpu_count()} cores ({cpu}), Python "
-            f"{platform.python_version()}, NumPy {numpy.__version__}, SciPy {scipy.__version__}, gbrom {__version__}")
+    return (
+        f"{platform.system()} {platform.machine()}, {os.cpu_count()} cores ({cpu}), Python "
+        f"{platform.python_version()}, NumPy {numpy.__version__}, SciPy {scipy.__version__}, gbrom {__version__}"
+    )
 
 
 def _fmt_err(e) -> str:
@@ -80,20 +82,40 @@ def main(argv=None) -> None:
     w, lam, e0 = reproduce_table2.TEST_POINTS[key]
     rom = model.adapt(krpm(w), lam)
     res_rom = rom.simulate(OperatingPoint(krpm(w), lam), initial_position=e0)
-    plots.plot_comparison(fom_refs[key][0], [res_rom], figdir / "test_point_4_comparison.png",
-                          labels=["union adaptation"], title="Test point #4 (87 krpm, Λ = 38, ε₀ = [0.2, 0.2, 3°, −3°])")
-    plots.plot_orbits([fom_refs[key][0], res_rom], figdir / "test_point_4_orbits.png",
-                      title="Test point #4: orbits, FOM and h-ROM")
-    plots.plot_stability_map(smap, figdir / "stability_map.png",
-                             title=f"Leading eigenvalue, FOM {smap_grid.label()} (paper Fig. 3)")
-    rows1 = [{"label": f"{r['grid']} {'paper cfg' if r['config'].startswith('paper') else 'gbrom'}",
-              "error": tuple(e / 100 for e in r["error_percent"]), "speedup": r["speedup_integration"],
-              "paper_error": tuple(e / 100 for e in r["paper_error_percent"]) if r["paper_error_percent"] else None,
-              "paper_speedup": r["paper_speedup"]} for r in t1]
+    plots.plot_comparison(
+        fom_refs[key][0],
+        [res_rom],
+        figdir / "test_point_4_comparison.png",
+        labels=["union adaptation"],
+        title="Test point #4 (87 krpm, Λ = 38, ε₀ = [0.2, 0.2, 3°, −3°])",
+    )
+    plots.plot_orbits(
+        [fom_refs[key][0], res_rom], figdir / "test_point_4_orbits.png", title="Test point #4: orbits, FOM and h-ROM"
+    )
+    plots.plot_stability_map(
+        smap, figdir / "stability_map.png", title=f"Leading eigenvalue, FOM {smap_grid.label()} (paper Fig. 3)"
+    )
+    rows1 = [
+        {
+            "label": f"{r['grid']} {'paper cfg' if r['config'].startswith('paper') else 'gbrom'}",
+            "error": tuple(e / 100 for e in r["error_percent"]),
+            "speedup": r["speedup_integration"],
+            "paper_error": tuple(e / 100 for e in r["paper_error_percent"]) if r["paper_error_percent"] else None,
+            "paper_speedup": r["paper_speedup"],
+        }
+        for r in t1
+    ]
     plots.plot_error_speedup(rows1, figdir / "table1_bars.png", title="Table 1: set #1, h-ROM vs FOM per grid")
-    rows2 = [{"label": f"{r['point']} {r['method']}", "error": tuple(e / 100 for e in r["error_percent"]),
-              "speedup": r["speedup"], "paper_error": tuple(e / 100 for e in r["paper_error_percent"]),
-              "paper_speedup": r["paper_speedup"]} for r in t2]
+    rows2 = [
+        {
+            "label": f"{r['point']} {r['method']}",
+            "error": tuple(e / 100 for e in r["error_percent"]),
+            "speedup": r["speedup"],
+            "paper_error": tuple(e / 100 for e in r["paper_error_percent"]),
+            "paper_speedup": r["paper_speedup"],
+        }
+        for r in t2
+    ]
     plots.plot_error_speedup(rows2, figdir / "table2_bars.png", title="Table 2: test points, 40×40, imbalance on")
 
     (out / "results.json").write_text(json.dumps({"table1": t1, "table2": t2}, indent=1, default=float))
@@ -114,10 +136,12 @@ def main(argv=None) -> None:
     ]
     for r in t1:
         pe = r["paper_error_percent"]
-        lines.append(f"| {r['grid']} | {r['config']} | {_fmt_err(r['error_percent'])} | "
-                     f"{_fmt_err(pe) if pe else '—'} | ×{r['speedup_integration']:.1f} | ×{r['paper_speedup']:g} | "
-                     f"{r['fom_integration_s']:.2f} / {r['rom_integration_s']:.3f} | {r['fom_steps']} / "
-                     f"{r['rom_steps']} | {r['assembly_s']:.2f} |")
+        lines.append(
+            f"| {r['grid']} | {r['config']} | {_fmt_err(r['error_percent'])} | "
+            f"{_fmt_err(pe) if pe else '—'} | ×{r['speedup_integration']:.1f} | ×{r['paper_speedup']:g} | "
+            f"{r['fom_integration_s']:.2f} / {r['rom_integration_s']:.3f} | {r['fom_steps']} / "
+            f"{r['rom_steps']} | {r['assembly_s']:.2f} |"
+        )
     lines += [
         "",
         "![Table 1](figures/table1_bars.png)",
@@ -133,9 +157,11 @@ def main(argv=None) -> None:
         "|---|---|---|---|---|---|---|---|",
     ]
     for r in t2:
-        lines.append(f"| {r['point']} | {r['method']} | {_fmt_err(r['error_percent'])} | "
-                     f"{_fmt_err(r['paper_error_percent'])} | ×{r['speedup']:.1f} | ×{r['paper_speedup']:g} | "
-                     f"{r['adapt_s']:.2f} | {r['fom_s']:.2f} / {r['rom_total_s']:.2f} |")
+        lines.append(
+            f"| {r['point']} | {r['method']} | {_fmt_err(r['error_percent'])} | "
+            f"{_fmt_err(r['paper_error_percent'])} | ×{r['speedup']:.1f} | ×{r['paper_speedup']:g} | "
+            f"{r['adapt_s']:.2f} | {r['fom_s']:.2f} / {r['rom_total_s']:.2f} |"
+        )
     worst_union = max(max(r["error_percent"]) for r in t2 if r["method"] == "union")
     lines += [
         "",
