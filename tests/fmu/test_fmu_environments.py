@@ -42,7 +42,16 @@ def _check_smoke(r: dict, stop: float) -> None:
     assert not [m for _, s, _, m in r["log"] if s >= 2]
 
 
-def test_fmu_runs_in_a_fresh_venv_with_numpy_scipy_fmpy_only(fake_fmu, tmp_path):
+@pytest.fixture(scope="module")
+def real_coarse_fmu(coarse_model_file, tmp_path_factory):
+    from gbrom.fmu_build import build_fmu
+
+    return build_fmu(coarse_model_file, tmp_path_factory.mktemp("real-venv-fmu") / "GasBearingRotor.fmu")
+
+
+@pytest.mark.parametrize("which", ["fake", "real"])
+def test_fmu_runs_in_a_fresh_venv_with_numpy_scipy_fmpy_only(which, request, tmp_path):
+    fmu = request.getfixturevalue("fake_fmu" if which == "fake" else "real_coarse_fmu")
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=300)
     python = venv / ("Scripts/python.exe" if os.name == "nt" else "bin/python")
@@ -62,7 +71,7 @@ def test_fmu_runs_in_a_fresh_venv_with_numpy_scipy_fmpy_only(fake_fmu, tmp_path)
         timeout=1500,
         env=subprocess_env(),
     )
-    r = run_fmu_script(SMOKE.format(stop=0.002, step=2e-5), fake_fmu, tmp_path / "run", python=str(python))
+    r = run_fmu_script(SMOKE.format(stop=0.002, step=2e-5), fmu, tmp_path / "run", python=str(python), timeout=900)
     assert r["python"].startswith(str(venv))
     assert r["gbrom_hidden"] and not r["pythonfmu_installed"]  # the FMU brings pythonfmu and its runtime
     _check_smoke(r, 0.002)

@@ -145,3 +145,30 @@ def test_contact_is_a_discard_and_rollback_is_bit_identical(real_fmu, tmp_path):
     assert 2 in r["statuses"]  # fmi2Discard: the rotor hits the bush under a 500 N load
     assert any("contact" in m for m in messages(r["log"]))
     assert not messages(r["log"], status=4)  # never Fatal
+
+
+@pytest.mark.slow
+def test_set1_with_the_shipped_40x40_model_matches_the_fom(tmp_path):
+    """The shipped model's FMU through fmpy over the paper's 20 revolutions, against the 40 × 40 FOM."""
+    from pathlib import Path
+
+    from gbrom.fmu_build import build_fmu
+
+    model = Path(__file__).parents[2] / "models" / "default-40x40.npz"
+    fmu = build_fmu(model, tmp_path / "GasBearingRotor.fmu")
+    revs = 20
+    r = run_fmu_script(
+        f"""
+        res = simulate_fmu(FMU, start_time=0.0, stop_time={revs * PERIOD!r}, output_interval={PERIOD / 50!r},
+                           start_values={{"rotor.speed": {SPEED!r}, "bearing.Lambda": 25.0}}, output={ORBITS!r})
+        done({{"result": result_to_json(res)}})
+    """,
+        fmu,
+        tmp_path,
+        timeout=900,
+    )
+    res = r["result"]
+    assert math.isclose(res["time"][-1], revs * PERIOD, rel_tol=1e-9), "the run did not reach stop_time"
+    ref = FullOrderModel(grid=Grid(40, 40)).simulate(OperatingPoint(SPEED, 25.0), revolutions=revs)
+    ecc = np.stack([np.array(res[n]) for n in ORBITS], axis=1).reshape(-1, 2, 2)
+    assert np.all(orbit_error(ecc, ref.eccentricity) < 0.01)
