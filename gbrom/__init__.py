@@ -5,7 +5,7 @@ The package's top level imports only NumPy/SciPy-based modules (it is also the F
 
 __version__ = "0.1.0"
 
-from .errors import (  # noqa: E402
+from .errors import (
     ExtrapolationWarning,
     GbromError,
     ModelFileError,
@@ -14,8 +14,8 @@ from .errors import (  # noqa: E402
     RotorContactError,
     SolverError,
 )
-from .fom import FullOrderModel  # noqa: E402
-from .parameters import (  # noqa: E402
+from .fom import FullOrderModel
+from .parameters import (
     ExternalLoad,
     Grid,
     OperatingPoint,

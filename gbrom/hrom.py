@@ -48,6 +48,7 @@ from .physics.film_coefficients import NGTGeometry, film_coefficients
 from .physics.rotor import RotorModel
 from .reduction import EmpiricalInterpolation, pod
 from .results import SimulationResult
+from .simulation import TransientModel, damped_newton
 from .state import ROTOR_SIZE, StateLayout
 
 __all__ = [
@@ -500,7 +501,7 @@ class _Sampler:
             self.select.append(sel)
 
 
-class HyperReducedModel:
+class HyperReducedModel(TransientModel):
     """Online hyper-reduced model of the rotor on two HGJBs.
 
     Parameters
@@ -879,32 +880,15 @@ class HyperReducedModel:
         L = self.layout
         unk = np.r_[np.arange(4), np.arange(ROTOR_SIZE, L.size)]
         eqs = np.r_[np.arange(4, 8), np.arange(ROTOR_SIZE, L.size)]
-        res = self.rhs(0.0, y, rotor)[eqs]
-        rn = np.max(np.abs(res))
-        it = 0
-        step = np.inf
-        while rn > tol and step > 1e-13 * max(1.0, np.max(np.abs(y))):
-            if it >= max_iterations:
-                from .errors import SolverError
-
-                raise SolverError(f"reduced steady-state Newton did not converge (residual {rn:.3e})")
-            J = self.jacobian(0.0, y, rotor)[np.ix_(eqs, unk)]
-            dx = np.linalg.solve(J, -res)
-            lam = 1.0
-            while True:
-                y_new = y.copy()
-                y_new[unk] += lam * dx
-                try:
-                    r_new = self.rhs(0.0, y_new, rotor)[eqs]
-                    rn_new = np.max(np.abs(r_new))
-                except StepRejected:
-                    rn_new = np.inf
-                if rn_new < (1.0 - 1e-4 * lam) * rn or lam < 1e-3:
-                    break
-                lam *= 0.5
-            step = lam * np.max(np.abs(dx))
-            y, res, rn = y_new, r_new, rn_new
-            it += 1
+        y, rn, it = damped_newton(
+            lambda y: self.rhs(0.0, y, rotor)[eqs],
+            lambda y, r: np.linalg.solve(self.jacobian(0.0, y, rotor)[np.ix_(eqs, unk)], r),
+            y,
+            unk,
+            tol=tol,
+            max_iterations=max_iterations,
+            what="reduced steady-state Newton",
+        )
         forces = self.bearing_forces(0.0, y, rotor)
         ecc = bearing_eccentricities(y[:4], *self._arms)
         return SteadyState(y, y[:4].copy(), ecc, forces.reshape(2, 2) * rotor.groups.force_scale, float(rn), it)
@@ -1021,46 +1005,6 @@ class HyperReducedModel:
         y[StateLayout.velocity] = 0.0
         y[StateLayout.angle] = 0.0
         return self.consistent_gamma(0.0, y, rotor)
-
-    def simulate(
-        self,
-        operating_point: OperatingPoint,
-        *,
-        revolutions: float = 20.0,
-        outputs_per_revolution: int = 50,
-        initial_position=(0.0, 0.0, 0.0, 0.0),
-        imbalance: bool = True,
-        load=None,
-        store_pressure: bool = False,
-        rtol: float = 1e-6,
-        atol: float = 1e-8,
-        max_step: float | None = None,
-        initial_state: np.ndarray | None = None,
-    ) -> SimulationResult:
-        """Transient simulation; same interface and result as :meth:`gbrom.fom.FullOrderModel.simulate`."""
-        from .fom import _check_duration, run_transient
-
-        if load is not None:
-            operating_point = OperatingPoint(
-                operating_point.speed,
-                operating_point.compressibility_number,
-                load,
-                operating_point.reference_speed,
-                operating_point.reference_pressure,
-            )
-        _check_duration(revolutions, outputs_per_revolution)
-        rotor = self.rotor_model(operating_point, imbalance=imbalance)
-        t0 = _time.perf_counter()
-        if initial_state is None:
-            y0 = self.initial_state(operating_point, initial_position)
-        else:
-            y0 = np.array(initial_state, dtype=float)
-            if y0.shape != (self.layout.size,):
-                raise ParameterError(f"initial_state must have length {self.layout.size}")
-        setup = _time.perf_counter() - t0
-        return run_transient(
-            self, rotor, y0, revolutions, outputs_per_revolution, store_pressure, rtol, atol, max_step, setup_time=setup
-        )
 
 
 # =================================================================================================

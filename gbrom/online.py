@@ -369,8 +369,8 @@ def simulate_varying(
     """
     import time as _time
 
-    from .fom import _check_duration
     from .results import SimulationResult
+    from .simulation import _check_duration
 
     if unused.get("store_pressure"):
         raise ParameterError("store_pressure is not available for time-varying parametric runs")
