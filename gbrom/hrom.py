@@ -893,10 +893,41 @@ class HyperReducedModel(TransientModel):
         ecc = bearing_eccentricities(y[:4], *self._arms)
         return SteadyState(y, y[:4].copy(), ecc, forces.reshape(2, 2) * rotor.groups.force_scale, float(rn), it)
 
+    def _forces_closed_form(self, y, cond) -> np.ndarray | None:
+        """Bearing forces [F̄x¹, F̄y¹, F̄x², F̄y²] with g and f_v in closed form at their sampled nodes (no
+        coefficient functions; batched groups only, else None)."""
+        st = self._stacked
+        if st is None:
+            return None
+        ecc = bearing_eccentricities(y[StateLayout.position], *self._arms)
+        s = self._sampler
+        fl = st["flat"]
+        H = 1.0 - cond.growth_ratio - ecc[s.bearing, 0] * s.cos_sin[0] - ecc[s.bearing, 1] * s.cos_sin[1]
+        fv = H + self.params.groove_fraction * self.params.groove_depth_ratio
+        G, r, m_fv, nb = st["G"], st["r"], st["m_fv"], st["nb"]
+        PB = np.empty((G, nb))
+        PB[:, :m_fv] = np.matmul(st["edge"], fv.take(fl["f_v"])[:, :, None])[:, :, 0] * cond.edge_pressure
+        PB[:, m_fv : m_fv + r] = y[st["film"]].reshape(G, r)
+        PB[:, m_fv + r :] = y[st["gamma"]].reshape(G, st["rg"])
+        g_s = 1.0 / fv.take(fl["g"])
+        frc = np.matmul(np.matmul(st["force"], PB[:, :, None]).reshape(G, -1, st["s_g"]), g_s[:, :, None])[:, :, 0]
+        forces = np.zeros(4)
+        forces[st["force_rows"]] = frc.ravel()
+        return forces
+
     def outputs(self, tau, y, rotor, store_pressure=False) -> dict:
         if not store_pressure:  # g and f_v in closed form at the sampled nodes: no coefficient functions needed
-            out = self.outputs_batch(np.array([tau]), np.asarray(y)[None, :], rotor)
-            return {k: v[0] for k, v in out.items()}
+            cond = rotor.conditions(tau)
+            forces = self._forces_closed_form(y, cond)
+            if forces is None:
+                out = self.outputs_batch(np.array([tau]), np.asarray(y)[None, :], rotor)
+                return {k: v[0] for k, v in out.items()}
+            ecc = bearing_eccentricities(y[StateLayout.position], *self._arms)
+            return {
+                "eccentricity": ecc,
+                "force": forces.reshape(2, 2) * rotor.groups.force_scale,
+                "min_film": (1.0 - cond.growth_ratio - np.hypot(ecc[:, 0], ecc[:, 1])) * self.params.ridge_clearance,
+            }
         cond = rotor.conditions(tau)
         forces = self.bearing_forces(tau, y, rotor)
         ecc = bearing_eccentricities(y[StateLayout.position], *self._arms)

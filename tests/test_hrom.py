@@ -114,3 +114,16 @@ def test_training_point_error_below_one_percent(trained):
         r = rom.simulate(OP, revolutions=20, imbalance=False)
         err = orbit_error(r, res)
         assert np.all(err < 0.01), (coupling, err)
+
+
+def test_single_state_outputs_equal_the_batched_ones(trained):
+    fom, res, snaps = trained
+    rom = build_hrom(fom, snaps, coupling="per-bearing", operating_point=OP)
+    rotor = rom.rotor_model(OP)
+    r = rom.simulate(OP, revolutions=2, outputs_per_revolution=5)
+    taus = r.time * OP.speed_at(0)
+    batch = rom.outputs_batch(taus, r.states, rotor)
+    for k, (t, y) in enumerate(zip(taus, r.states, strict=True)):
+        one = rom.outputs(t, y, rotor)
+        for name in ("eccentricity", "force", "min_film"):
+            np.testing.assert_allclose(one[name], batch[name][k], rtol=1e-12, atol=1e-14)
