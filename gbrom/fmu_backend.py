@@ -10,8 +10,6 @@ from __future__ import annotations
 import math
 from typing import Any
 
-import numpy as np
-
 from .cosim import PROTOCOL_VERSION, REAL_OUTPUT_NAMES
 from .errors import ModelFileError, ParameterError
 from .parameters import ExternalLoad, OperatingPoint
@@ -171,5 +169,3 @@ class Backend:
             state["session"], OperatingPoint(self._inputs[0], self._inputs[1], ExternalLoad(*self._inputs[2]))
         )
 
-
-_ = np

@@ -33,10 +33,9 @@ from __future__ import annotations
 
 import math
 import time as _time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 
 import numpy as np
-import scipy.linalg as sla
 
 from ._blas import single_threaded_blas
 from .discretization.film import INTERFACE_TERMS, LINEAR_CS_TERMS, LINEAR_TERM, QUADRATIC_TERMS
@@ -1103,11 +1102,3 @@ def build_hrom(
         rotor = fom.rotor_model(operating_point, imbalance=False)
         model.info["concentric_state"] = model.project_state(fom.concentric_state(rotor))
     return model
-
-
-def rank_summary(model: HyperReducedModel) -> str:
-    return ", ".join(f"{k}={v}" for k, v in model.describe()["ranks"][0].items())
-
-
-_ = field  # keep dataclasses.field import for subclasses
-_ = sla

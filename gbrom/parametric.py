@@ -463,7 +463,3 @@ def train_parametric_model(
     }
     return ParametricModel(params, plan, ranks, coupling, pts, method=method, weights=weights, info=info)
 
-
-_ = GroupBases
-_ = TrainingPlan
-_ = PointBases
