@@ -162,3 +162,28 @@ def test_parameters_round_trip(params):
     assert RotorBearingParameters.from_dict(params.to_dict()) == params
     with pytest.raises(ParameterError, match="unknown"):
         RotorBearingParameters.from_dict({**params.to_dict(), "colour": 1})
+
+
+def test_imbalance_force_is_the_inertia_of_the_imbalance_mass(params):
+    """During a speed ramp the imbalance force equals −U d²/dt²(cos Θ, sin Θ), computed here by finite
+    differences of the imbalance position with Θ(t) = ∫ω dt (independent of the code's closed form)."""
+    from gbrom.physics.rotor import RotorModel
+
+    w0, a = krpm(80), 2.0e6  # rad/s, rad/s²
+    op = OperatingPoint(PiecewiseLinear((0.0, 1.0), (w0, w0 + a)), 25.0)
+    rotor = RotorModel(params, op, imbalance=True)
+    g = rotor.groups
+    t = 3e-4
+    theta = w0 * t + 0.5 * a * t**2
+    cond = rotor.conditions(t * g.reference_speed)
+    f = rotor.imbalance_forces(theta, cond) * g.force_scale  # N
+
+    def position(tt):
+        th = w0 * tt + 0.5 * a * tt**2
+        return np.array([np.cos(th), np.sin(th)])
+
+    h = 1e-7
+    accel = (position(t + h) - 2 * position(t) + position(t - h)) / h**2
+    expected = -params.imbalance1 * accel
+    np.testing.assert_allclose(f[:2], expected, rtol=1e-5)
+    np.testing.assert_allclose(f[2:], -params.imbalance2 * accel, rtol=1e-5)

@@ -11,7 +11,9 @@ with s = ω/ω_ref. The generalised force of the bearing forces F = [F̄_x¹, F�
 bearing-eccentricity matrix of :func:`~gbrom.physics.clearance.bearing_eccentricity_jacobian` (virtual work).
 The imbalance U_i sits in the plane of bearing i and rotates with the rotor angle Θ (Θ' = s):
 
-    F̄_im^i = U_i/(p_ref R²) [ω² (cos, sin)(Θ + φ_i) + ω̇ (−sin, cos)(Θ + φ_i)].
+    F̄_im^i = U_i/(p_ref R²) [ω² (cos, sin)(Θ + φ_i) + ω̇ (sin, −cos)(Θ + φ_i)]
+
+(the inertia −U d²/dt²(cos, sin)(Θ + φ_i) of the imbalance mass; the tangential part opposes a speed-up).
 """
 
 from __future__ import annotations
@@ -143,18 +145,23 @@ class RotorModel:
         return cond
 
     def imbalance_forces(self, angle: float, cond: InstantConditions) -> np.ndarray:
-        """Imbalance forces in the bearing planes [F̄x¹, F̄y¹, F̄x², F̄y²] at rotor angle Θ [rad]."""
+        """Imbalance forces in the bearing planes [F̄x¹, F̄y¹, F̄x², F̄y²] at rotor angle Θ [rad].
+
+        The imbalance mass sits at e (cos φ, sin φ) from the axis, φ = Θ + φ_i: its inertia on the rotor is
+        −U d²/dt²(cos φ, sin φ) = U [ω² (cos φ, sin φ) + ω̇ (sin φ, −cos φ)] (the tangential part resists a
+        speed-up).
+        """
         ph = angle + self.imbalance_phases
         c, s = np.cos(ph), np.sin(ph)
-        fx = cond.imbalance_radial * c - cond.imbalance_tangential * s
-        fy = cond.imbalance_radial * s + cond.imbalance_tangential * c
+        fx = cond.imbalance_radial * c + cond.imbalance_tangential * s
+        fy = cond.imbalance_radial * s - cond.imbalance_tangential * c
         return np.array([fx[0], fy[0], fx[1], fy[1]])
 
     def imbalance_forces_angle_derivative(self, angle: float, cond: InstantConditions) -> np.ndarray:
         ph = angle + self.imbalance_phases
         c, s = np.cos(ph), np.sin(ph)
-        dfx = -cond.imbalance_radial * s - cond.imbalance_tangential * c
-        dfy = cond.imbalance_radial * c - cond.imbalance_tangential * s
+        dfx = -cond.imbalance_radial * s + cond.imbalance_tangential * c
+        dfy = cond.imbalance_radial * c + cond.imbalance_tangential * s
         return np.array([dfx[0], dfy[0], dfx[1], dfy[1]])
 
     def generalized_forces(self, velocity, angle, bearing_forces, cond) -> np.ndarray:
