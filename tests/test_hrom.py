@@ -117,7 +117,7 @@ def test_training_point_error_below_one_percent(trained):
 
 
 def test_single_state_outputs_equal_the_batched_ones(trained):
-    fom, res, snaps = trained
+    fom, _res, snaps = trained
     rom = build_hrom(fom, snaps, coupling="per-bearing", operating_point=OP)
     rotor = rom.rotor_model(OP)
     r = rom.simulate(OP, revolutions=2, outputs_per_revolution=5)
