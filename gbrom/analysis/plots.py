@@ -939,7 +939,9 @@ def plot_error_speedup(
             linewidth=1.2,
         )
         _annotate_bars(ax_e, pos, vals, _bar_pct, rotation, floor)
-    ax_e.set_xticks(x, [r["label"] for r in rows])
+    labels = [r["label"] for r in rows]
+    crowded = len(rows) * max(len(t) for t in labels) > 40  # long or many labels: slant them
+    ax_e.set_xticks(x, labels, rotation=35 if crowded else 0, ha="right" if crowded else "center")
     ax_e.set_ylabel("relative orbit error [%]")
     ax_e.set_title("relative orbit error per bearing", fontsize=10)
     handles = [Patch(color=colors[0], label="bearing 1"), Patch(color=colors[1], label="bearing 2")]
@@ -978,7 +980,7 @@ def plot_error_speedup(
         )
         _annotate_bars(ax_s, pos_p, paper, _bar_speedup, rot_s, floor_s)
     ax_s.axhline(1.0, color="0.4", linewidth=0.9, linestyle="--")
-    ax_s.set_xticks(x, [r["label"] for r in rows])
+    ax_s.set_xticks(x, labels, rotation=35 if crowded else 0, ha="right" if crowded else "center")
     ax_s.set_ylabel("speed-up over the reference [-]")
     ax_s.set_title("speed-up", fontsize=10)
     ax_s.legend(fontsize=8.5, loc="upper left")
