@@ -72,7 +72,7 @@ def main(argv=None) -> None:
     print("stability map ...", flush=True)
     speeds = np.linspace(50, 150, 6 if args.quick else 11)
     lams = [10.0, 25.0, 50.0]
-    smap_grid = Grid(21, 15)
+    smap_grid = Grid(40, 40)  # the paper's grid (shift-invert Arnoldi above 2500 unknowns)
     smap = stability_map(FullOrderModel(grid=smap_grid), [krpm(w) for w in speeds], lams)
     onset = smap.onset_speed(50.0)
     stable_elsewhere = bool(np.all(smap.stable[:, :2]))
