@@ -1021,7 +1021,9 @@ class GasBearingRotor(Fmi2Slave):
         v = self._values
         strict = bool(v["rom.strict"])
         with self._forward_warnings():
-            snapshot = copy_state(self._backend.get_state())  # restored if the step fails
+            # restored if the step fails; a backend that declares STATE_IS_FRESH returns new objects every time
+            state = self._backend.get_state()
+            snapshot = state if getattr(self._backend, "STATE_IS_FRESH", False) else copy_state(state)
             try:
                 self._numerics(
                     "advance",

@@ -20,6 +20,10 @@ __all__ = ["Backend"]
 class Backend:
     """Parametric h-ROM co-simulation backend (see :mod:`gbrom.cosim` for the protocol)."""
 
+    #: :meth:`get_state` returns newly built containers and array copies every call (the integrator copies its
+    #: arrays), so the FMU adapter need not deep-copy the per-step rollback snapshot.
+    STATE_IS_FRESH = True
+
     def __init__(self, model, path: str):
         self.model = model
         self.path = str(path)

@@ -67,8 +67,8 @@ def main(argv=None) -> None:
     if not math.isclose(r_fmu["t_end"], stop, rel_tol=1e-9):
         raise SystemExit(f"the FMU run stopped at {r_fmu['t_end']} s instead of {stop} s")
 
-    model = load_model(args.model)
     t0 = time.perf_counter()
+    model = load_model(args.model)
     b = Backend(model, args.model)
     b.start(time=0.0, speed=speed, compressibility_number=25.0, initial_position=(0.0, 0.0, 0.0, 0.0),
             imbalance=((3e-8, 0.0), (3e-8, 0.0)), max_step=1e-3, strict=False)
@@ -80,6 +80,7 @@ def main(argv=None) -> None:
 
     op = OperatingPoint(speed, 25.0)
     t0 = time.perf_counter()
+    model = load_model(args.model)  # the FMU loads its model too: equal work on both sides
     rom = model.adapt(speed, 25.0)
     rom.simulate(op, revolutions=args.revolutions, imbalance=True)
     t_rom = time.perf_counter() - t0
@@ -92,8 +93,8 @@ def main(argv=None) -> None:
     print(f"set #1, {args.revolutions:g} revolutions, {n_steps} communication steps of T/50 = {h * 1e6:.2f} µs, "
           f"grid {model.plan.grid.label()}")
     print(f"  FMU through fmpy      {r_fmu['wall']:8.3f} s")
-    print(f"  library backend loop  {t_backend:8.3f} s   (same communication steps, no FMI layer)")
-    print(f"  bare h-ROM            {t_rom:8.3f} s   (adapt + simulate)")
+    print(f"  library backend loop  {t_backend:8.3f} s   (load + same communication steps, no FMI layer)")
+    print(f"  bare h-ROM            {t_rom:8.3f} s   (load + adapt + simulate)")
     print(f"  FOM                   {t_fom:8.3f} s")
     print(f"  FMU overhead over the bare h-ROM:     {100 * (r_fmu['wall'] / t_rom - 1):+.1f} %")
     print(f"  FMU overhead over the backend loop:   {100 * (r_fmu['wall'] / t_backend - 1):+.1f} %")
