@@ -245,13 +245,6 @@ class GroupBases:
         scale = float(np.sqrt(np.mean(mats["film"] ** 2)))  # RMS nodal ψ: sets the integrator tolerance
         return cls(tuple(bearings), V, VG, deim, scale)
 
-    def with_deim_bases(self, bases: dict[str, np.ndarray], ranks: ReductionRanks) -> GroupBases:
-        """Same POD bases, new DEIM bases (indices re-selected), e.g. after interpolation."""
-        deim = {
-            k: EmpiricalInterpolation.from_basis(U, method=ranks.method, oversampling=ranks.oversampling)
-            for k, U in bases.items()
-        }
-        return GroupBases(self.bearings, self.film, self.gamma, deim, self.psi_scale)
 
 
 def _pod_basis(X, rank, name, info):

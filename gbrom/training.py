@@ -22,7 +22,7 @@ import numpy as np
 from . import __version__
 from .errors import ParameterError
 from .fom import FullOrderModel
-from .hrom import FAMILIES, FilmSnapshots, GroupBases, ReductionRanks
+from .hrom import FAMILIES, FilmSnapshots, ReductionRanks
 from .parameters import Grid, OperatingPoint, RotorBearingParameters, krpm, to_rpm
 from .reduction import pod
 
@@ -324,19 +324,4 @@ def train_points(
         progress=progress,
         description="training points",
         label=lambda it: it[0][0].label(),
-    )
-
-
-def group_bases_from_point(pb: PointBases, k: int, groups, ranks: ReductionRanks) -> GroupBases:
-    """The GroupBases of one training point at the online ranks (truncated stored bases)."""
-    from .reduction import EmpiricalInterpolation
-
-    deim = {
-        name: EmpiricalInterpolation.from_basis(
-            U[:, : ranks.deim_rank(name)], method=ranks.method, oversampling=ranks.oversampling
-        )
-        for name, (U, _) in pb.deim[k].items()
-    }
-    return GroupBases(
-        tuple(groups[k]), pb.film[k][0][:, : ranks.film], pb.gamma[k][0][:, : ranks.gamma], deim, pb.psi_scale[k]
     )
