@@ -207,3 +207,35 @@ def test_zero_groove_depth_reproduces_plain_reynolds():
     lim_ref = ref[1] + (ref[1] - ref[0]) / r
     assert np.linalg.norm(lim_ours - lim_ref) / np.linalg.norm(lim_ref) < 3e-3
     assert np.linalg.norm(ours[1] - ref[1]) / np.linalg.norm(ref[1]) < 2e-2
+
+
+def _edge_mass_flux(n_theta, eps=(0.4, 0.1), lam=25.0):
+    """Net axial mass flux through the bearing edge of a steady film, relative to its Poiseuille part.
+
+    In steady state no mass enters or leaves a half bearing (the mid-plane flux is zero), so the exact net edge
+    flux vanishes; the ψ-form central scheme is not conservative, and its defect must vanish under refinement."""
+    from gbrom.physics.ngt import ngt_coefficients
+
+    params = RotorBearingParameters()
+    fom = FullOrderModel(params, Grid(n_theta + 1, n_theta // 2 + 1))
+    ops = fom.ops
+    P = fom.steady_bearing(lam, *eps).pressure
+    co = film_coefficients(ops.theta, *eps, 0.0, fom.geometry)
+    n = ngt_coefficients(
+        co.H,
+        groove_fraction=params.groove_fraction,
+        groove_depth_ratio=params.groove_depth_ratio,
+        signed_groove_angle=params.signed_groove_angle,
+    )
+    dz, dth = ops.spacing.d_z, ops.spacing.d_theta
+    Pz = (-3 * P[0] + 4 * P[1] - P[2]) / (2 * dz)
+    Pth = (np.roll(P[0], -1) - np.roll(P[0], 1)) / (2 * dth)
+    cs = params.member_sign * lam
+    Qz = P[0] * (n.f_c.value * Pth + n.f_z.value * Pz) - cs * math.cos(params.signed_groove_angle) * n.f_s.value * P[0]
+    return abs(np.sum(Qz)) / np.sum(np.abs(P[0] * n.f_z.value * Pz))
+
+
+def test_mass_conservation_defect_vanishes_under_refinement():
+    d = [_edge_mass_flux(n) for n in (24, 48)]
+    assert d[1] < 0.005
+    assert d[0] / d[1] > 2.8  # better than first order (measured 3.0 from 24 to 48 nodes)
