@@ -172,4 +172,3 @@ class Backend:
         self.session.set_state(
             state["session"], OperatingPoint(self._inputs[0], self._inputs[1], ExternalLoad(*self._inputs[2]))
         )
-

@@ -184,16 +184,6 @@ class FullOrderModel(TransientModel):
             f[L.gamma[b + 1]] = ops.interface(ev.psi_bar[b], co.w[:, sl], cond.cs, fields=ev.ifields[b])
         return f
 
-    def mass_diagonal(self, rotor: RotorModel) -> np.ndarray:
-        """Diagonal of the mass matrix M (zeros on the algebraic mid-plane rows)."""
-        L = self.layout
-        M = np.zeros(L.size)
-        M[StateLayout.position] = 1.0
-        M[StateLayout.velocity] = rotor.mass_diagonal
-        M[StateLayout.angle] = 1.0
-        M[L.films] = rotor.groups.squeeze_number
-        return M
-
     # =============================================================================================
     # sparse analytic Jacobian
     # =============================================================================================

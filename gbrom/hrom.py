@@ -246,7 +246,6 @@ class GroupBases:
         return cls(tuple(bearings), V, VG, deim, scale)
 
 
-
 def _pod_basis(X, rank, name, info):
     kmax = min(X.shape)
     if rank > kmax:
@@ -604,15 +603,6 @@ class HyperReducedModel(TransientModel):
         if not isinstance(operating_point, OperatingPoint):
             raise ParameterError("operating_point must be an OperatingPoint")
         return RotorModel(self.params, operating_point, imbalance)
-
-    def mass_diagonal(self, rotor: RotorModel) -> np.ndarray:
-        L = self.layout
-        M = np.zeros(L.size)
-        M[StateLayout.position] = 1.0
-        M[StateLayout.velocity] = rotor.mass_diagonal
-        M[StateLayout.angle] = 1.0
-        M[L.films] = rotor.groups.squeeze_number
-        return M
 
     # ---------------------------------------------------------------------------------------------
     def _sample(self, q, cond, derivatives):
@@ -1033,6 +1023,18 @@ class HyperReducedModel(TransientModel):
 # =================================================================================================
 # construction from one FOM run
 # =================================================================================================
+def reconstruction_data(fom, bases: list[GroupBases]) -> dict:
+    """What a reduced model keeps of its offline set-up to project FOM states and rebuild pressure fields."""
+    return {
+        "fom": fom,
+        "film": [b.film for b in bases],
+        "gamma": [b.gamma for b in bases],
+        "film_slices": fom.layout.film,
+        "gamma_slices": fom.layout.gamma,
+        "bases": bases,
+    }
+
+
 def build_hrom(
     fom,
     snapshots: FilmSnapshots,
@@ -1080,15 +1082,7 @@ def build_hrom(
             "assembly_time": t2 - t1,
         }
     )
-    L = fom.layout
-    rec = {
-        "fom": fom,
-        "film": [gb.film for gb in bases],
-        "gamma": [gb.gamma for gb in bases],
-        "film_slices": L.film,
-        "gamma_slices": L.gamma,
-        "bases": bases,
-    }
+    rec = reconstruction_data(fom, bases)
     diag["fom_differential_size"] = fom.differential_size
     model = HyperReducedModel(fom.params, fom.grid.n_theta, groups, diag, rec)
     if operating_point is not None:

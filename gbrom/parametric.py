@@ -30,7 +30,7 @@ from datetime import UTC
 import numpy as np
 
 from .errors import ExtrapolationWarning, OutOfDomainError, ParameterError
-from .hrom import FAMILIES, GroupBases, HyperReducedModel, ReductionRanks, assemble_group
+from .hrom import FAMILIES, GroupBases, HyperReducedModel, ReductionRanks, assemble_group, reconstruction_data
 from .parameters import OperatingPoint, RotorBearingParameters, to_rpm
 from .reduction import (
     EmpiricalInterpolation,
@@ -285,15 +285,7 @@ class ParametricModel:
             bases.append(b)
             max_angle = max(max_angle, ang)
         groups = [assemble_group(fom, b) for b in bases]
-        L = fom.layout
-        rec = {
-            "fom": fom,
-            "film": [b.film for b in bases],
-            "gamma": [b.gamma for b in bases],
-            "film_slices": L.film,
-            "gamma_slices": L.gamma,
-            "bases": bases,
-        }
+        rec = reconstruction_data(fom, bases)
         elapsed = _time.perf_counter() - t0
         adapted = AdaptedPoint(float(speed), float(compressibility_number), method, dist, wts, elapsed, max_angle)
         model = HyperReducedModel(
@@ -462,4 +454,3 @@ def train_parametric_model(
         "point_stats": [p.stats for p in pts],
     }
     return ParametricModel(params, plan, ranks, coupling, pts, method=method, weights=weights, info=info)
-

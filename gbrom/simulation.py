@@ -76,6 +76,16 @@ class TransientModel:
     """Mixin with the transient simulation shared by :class:`~gbrom.fom.FullOrderModel` and
     :class:`~gbrom.hrom.HyperReducedModel`."""
 
+    def mass_diagonal(self, rotor: RotorModel) -> np.ndarray:
+        """Diagonal of the mass matrix M (zeros on the algebraic mid-plane rows); same layout in both models."""
+        L = self.layout
+        M = np.zeros(L.size)
+        M[StateLayout.position] = 1.0
+        M[StateLayout.velocity] = rotor.mass_diagonal
+        M[StateLayout.angle] = 1.0
+        M[L.films] = rotor.groups.squeeze_number
+        return M
+
     def simulate(
         self,
         operating_point: OperatingPoint,
