@@ -1,9 +1,10 @@
 """pythonfmu slave of the gas-bearing rotor h-ROM: FMI 2.0 co-simulation adapter around a backend.
 
-This module is the FMU's "script". The build (:func:`gbrom.fmu_build.build_fmu`) bundles it under a unique module
+This module is the FMU's "script". The build (:func:`gbrom.fmu.build.build_fmu`) bundles it under a unique module
 name together with a renamed copy of the ``gbrom`` package (``gbrom_rt_<version>_<hash>``), the trained model file
 and a manifest ``gbrom_fmu.json`` in the FMU's ``resources/``. At run time the slave imports
-``<package>.fmu_backend.Backend`` (the :class:`gbrom.cosim.CoSimulationBackend` protocol) from ``self.resources``.
+``<package>.fmu.backend.Backend`` (the :class:`gbrom.fmu.protocol.CoSimulationBackend` protocol) from
+``self.resources``.
 
 The adapter holds no physics and no numerics: FMI variables, units and descriptions, input checks, error mapping
 (every failure of a step becomes a logged Discard with the state rolled back to the start of the step; nothing is
@@ -872,8 +873,8 @@ class GasBearingRotor(Fmi2Slave):
     def _load_backend(self, model_path: str) -> None:
         package = self._manifest["package"]
         _import_runtime_package(Path(self.resources), package)
-        self._errors = importlib.import_module(package + ".cosim")
-        module = importlib.import_module(self._manifest.get("backend_module", package + ".fmu_backend"))
+        self._errors = importlib.import_module(package + ".fmu.protocol")
+        module = importlib.import_module(self._manifest.get("backend_module", package + ".fmu.backend"))
         backend_class = module.Backend
         backend = backend_class.load(model_path)
         missing = [m for m in _BACKEND_METHODS if not callable(getattr(backend, m, None))]

@@ -14,7 +14,7 @@ from .errors import (
     RotorContactError,
     SolverError,
 )
-from .fom import FullOrderModel
+from .model.fom import FullOrderModel
 from .parameters import (
     ExternalLoad,
     Grid,

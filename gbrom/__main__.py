@@ -1,4 +1,4 @@
-"""``python -m gbrom ...``: the command-line interface (:mod:`gbrom.cli`)."""
+"""``python -m gbrom ...``: the command-line interface (:mod:`gbrom.cli.commands`)."""
 
 from .cli import main
 

@@ -46,11 +46,11 @@ def main(argv=None) -> None:
     ap.add_argument("--revolutions", type=float, default=20.0)
     args = ap.parse_args(argv)
 
-    from gbrom.fmu_backend import Backend
-    from gbrom.fmu_build import build_fmu
-    from gbrom.fom import FullOrderModel
-    from gbrom.modelfile import load_model
+    from gbrom.fmu.backend import Backend
+    from gbrom.fmu.build import build_fmu
+    from gbrom.model.fom import FullOrderModel
     from gbrom.parameters import OperatingPoint, krpm
+    from gbrom.parametric.modelfile import load_model
 
     speed = krpm(100)
     period = 2 * math.pi / speed
@@ -61,8 +61,9 @@ def main(argv=None) -> None:
         fmu = build_fmu(args.model, Path(tmp) / "GasBearingRotor.fmu")
         out = Path(tmp) / "fmu.json"
         env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
-        subprocess.run([sys.executable, "-c", SCRIPT, str(fmu), repr(stop), repr(h), repr(speed), str(out)],
-                       check=True, env=env)
+        subprocess.run(
+            [sys.executable, "-c", SCRIPT, str(fmu), repr(stop), repr(h), repr(speed), str(out)], check=True, env=env
+        )
         r_fmu = json.loads(out.read_text())
     if not math.isclose(r_fmu["t_end"], stop, rel_tol=1e-9):
         raise SystemExit(f"the FMU run stopped at {r_fmu['t_end']} s instead of {stop} s")
@@ -70,8 +71,15 @@ def main(argv=None) -> None:
     t0 = time.perf_counter()
     model = load_model(args.model)
     b = Backend(model, args.model)
-    b.start(time=0.0, speed=speed, compressibility_number=25.0, initial_position=(0.0, 0.0, 0.0, 0.0),
-            imbalance=((3e-8, 0.0), (3e-8, 0.0)), max_step=1e-3, strict=False)
+    b.start(
+        time=0.0,
+        speed=speed,
+        compressibility_number=25.0,
+        initial_position=(0.0, 0.0, 0.0, 0.0),
+        imbalance=((3e-8, 0.0), (3e-8, 0.0)),
+        max_step=1e-3,
+        strict=False,
+    )
     for k in range(n_steps):
         b.get_state()
         b.advance((k + 1) * h, speed=speed, compressibility_number=25.0, load=(0.0, 0.0, 0.0, 0.0))
@@ -90,8 +98,10 @@ def main(argv=None) -> None:
     fom.simulate(op, revolutions=args.revolutions, imbalance=True)
     t_fom = time.perf_counter() - t0
 
-    print(f"set #1, {args.revolutions:g} revolutions, {n_steps} communication steps of T/50 = {h * 1e6:.2f} µs, "
-          f"grid {model.plan.grid.label()}")
+    print(
+        f"set #1, {args.revolutions:g} revolutions, {n_steps} communication steps of T/50 = {h * 1e6:.2f} µs, "
+        f"grid {model.plan.grid.label()}"
+    )
     print(f"  FMU through fmpy      {r_fmu['wall']:8.3f} s")
     print(f"  library backend loop  {t_backend:8.3f} s   (load + same communication steps, no FMI layer)")
     print(f"  bare h-ROM            {t_rom:8.3f} s   (load + adapt + simulate)")

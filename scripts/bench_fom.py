@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from gbrom.fom import FullOrderModel
+from gbrom.model.fom import FullOrderModel
 from gbrom.parameters import Grid, OperatingPoint, krpm
 
 

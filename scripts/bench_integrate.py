@@ -1,4 +1,4 @@
-"""Benchmark :class:`gbrom.integrate.StiffIntegrator` against ``scipy.integrate.solve_ivp(method="BDF")``.
+"""Benchmark :class:`gbrom.numerics.integrate.StiffIntegrator` against ``scipy.integrate.solve_ivp(method="BDF")``.
 
 Prints, side by side, wall time, accepted steps, f/J evaluations, LU factorisations, the error
 against a tight Radau reference, and the integrator overhead per step (wall time minus the time
@@ -25,7 +25,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.integrate import solve_ivp
 
-from gbrom.integrate import StiffIntegrator
+from gbrom.numerics.integrate import StiffIntegrator
 
 
 class Timed:

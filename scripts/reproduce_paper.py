@@ -29,9 +29,9 @@ import reproduce_table2
 from gbrom import __version__
 from gbrom.analysis import plots
 from gbrom.analysis.stability import stability_map
-from gbrom.fom import FullOrderModel
-from gbrom.modelfile import load_model
+from gbrom.model.fom import FullOrderModel
 from gbrom.parameters import Grid, OperatingPoint, krpm, to_rpm
+from gbrom.parametric.modelfile import load_model
 
 
 def machine() -> str:

@@ -17,9 +17,9 @@ import time
 from pathlib import Path
 
 from gbrom.analysis.metrics import orbit_error
-from gbrom.fom import FullOrderModel
-from gbrom.hrom import FilmSnapshots, ReductionRanks, build_hrom
+from gbrom.model.fom import FullOrderModel
 from gbrom.parameters import Grid, OperatingPoint, krpm
+from gbrom.rom.hrom import FilmSnapshots, ReductionRanks, build_hrom
 
 PAPER = {20: ((0.0576, 0.0473), 4.0), 40: ((0.429, 0.391), 50.0), 60: ((0.273, 0.271), 391.0)}
 CONFIGS = {

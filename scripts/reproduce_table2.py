@@ -21,10 +21,10 @@ import warnings
 from pathlib import Path
 
 from gbrom.analysis.metrics import orbit_error
-from gbrom.fom import FullOrderModel
-from gbrom.hrom import ReductionRanks
-from gbrom.modelfile import load_model
+from gbrom.model.fom import FullOrderModel
 from gbrom.parameters import OperatingPoint, krpm
+from gbrom.parametric.modelfile import load_model
+from gbrom.rom.hrom import ReductionRanks
 
 D3 = math.radians(3.0)
 TEST_POINTS = {

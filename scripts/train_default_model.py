@@ -12,10 +12,10 @@ from __future__ import annotations
 import argparse
 import time
 
-from gbrom.modelfile import save_model
 from gbrom.parameters import Grid
-from gbrom.parametric import train_parametric_model
-from gbrom.training import TrainingPlan
+from gbrom.parametric.modelfile import save_model
+from gbrom.parametric.parametric_model import train_parametric_model
+from gbrom.parametric.training import TrainingPlan
 
 
 def main(argv=None) -> None:

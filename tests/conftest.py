@@ -7,7 +7,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import pytest
 
-from gbrom.fom import FullOrderModel
+from gbrom.model.fom import FullOrderModel
 from gbrom.parameters import Grid, RotorBearingParameters
 
 
@@ -35,10 +35,10 @@ COARSE_GRID = Grid(21, 11)
 def coarse_model_file(tmp_path_factory):
     """A parametric model trained on the paper's (ω, Λ) grid with a coarse 21 × 11 grid and 12 revolutions,
     saved as a model file (shared by the parametric, FMU and CLI tests)."""
-    from gbrom.hrom import ReductionRanks
-    from gbrom.modelfile import save_model
-    from gbrom.parametric import train_parametric_model
-    from gbrom.training import TrainingPlan
+    from gbrom.parametric.modelfile import save_model
+    from gbrom.parametric.parametric_model import train_parametric_model
+    from gbrom.parametric.training import TrainingPlan
+    from gbrom.rom.hrom import ReductionRanks
 
     cache = tmp_path_factory.mktemp("snapshot-cache")
     plan = TrainingPlan(grid=COARSE_GRID, revolutions=12, stored_rank=24)

@@ -7,9 +7,9 @@ import pytest
 
 from gbrom.analysis.metrics import orbit_error
 from gbrom.analysis.stability import linear_stability
-from gbrom.fom import FullOrderModel
-from gbrom.hrom import FilmSnapshots, ReductionRanks, build_hrom
+from gbrom.model.fom import FullOrderModel
 from gbrom.parameters import Grid, OperatingPoint, krpm
+from gbrom.rom.hrom import FilmSnapshots, ReductionRanks, build_hrom
 
 pytestmark = pytest.mark.slow
 
@@ -44,8 +44,9 @@ def test_table1_pipeline_on_20x20(coupling, ranks):
     fom = FullOrderModel(grid=Grid(20, 20))
     op = OperatingPoint(krpm(100), 25)
     ref = fom.simulate(op, revolutions=20, imbalance=False)
-    rom = build_hrom(fom, FilmSnapshots.from_result(fom, ref, fom.params), ranks=ranks, coupling=coupling,
-                     operating_point=op)
+    rom = build_hrom(
+        fom, FilmSnapshots.from_result(fom, ref, fom.params), ranks=ranks, coupling=coupling, operating_point=op
+    )
     res = rom.simulate(op, revolutions=20, imbalance=False)
     assert np.all(orbit_error(res, ref) < 0.005)
     _ = math
@@ -55,7 +56,7 @@ def test_shipped_model_at_test_points_3_and_4(fom40):
     """The shipped 40 × 40 model beats the paper's weak spot (11-12 %) at test points #3 and #4."""
     from pathlib import Path
 
-    from gbrom.modelfile import load_model
+    from gbrom.parametric.modelfile import load_model
 
     model = load_model(Path(__file__).parents[1] / "models" / "default-40x40.npz", grid=Grid(40, 40))
     op = OperatingPoint(krpm(87), 38.0)

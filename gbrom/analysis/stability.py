@@ -248,9 +248,9 @@ def stability_map(
         Rotor speeds [rad/s].
     compressibility_numbers : array_like
         Λ values.
-    executor, workers : see :func:`gbrom.executors.map_tasks`.
+    executor, workers : see :func:`gbrom.execution.executors.map_tasks`.
     """
-    from ..executors import map_tasks
+    from ..execution.executors import map_tasks
 
     speeds = np.asarray(speeds, dtype=float)
     lams = np.asarray(compressibility_numbers, dtype=float)

@@ -25,7 +25,7 @@ def fake_model(tmp_path_factory, fake_backend_module) -> Path:
 
 @pytest.fixture(scope="session")
 def fake_fmu(tmp_path_factory, fake_model) -> Path:
-    from gbrom.fmu_build import build_fmu
+    from gbrom.fmu.build import build_fmu
 
     out = tmp_path_factory.mktemp("fmu") / "GasBearingRotor.fmu"
     return build_fmu(fake_model, out, backend_module=FAKE_BACKEND)

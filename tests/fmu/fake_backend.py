@@ -1,6 +1,7 @@
-"""A fake co-simulation backend for the FMU adapter tests (bundled as ``<runtime>/fmu_backend.py``).
+"""A fake co-simulation backend for the FMU adapter tests (bundled as ``<runtime>/fmu/backend.py``).
 
-It follows :class:`gbrom.cosim.CoSimulationBackend` with a cheap deterministic model instead of the h-ROM: a rigid
+It follows :class:`gbrom.fmu.protocol.CoSimulationBackend` with a
+cheap deterministic model instead of the h-ROM: a rigid
 rotor (4 DOF + spin angle, the frame and kinematics of the spec) on two linear "bearings" whose force comes from a
 hidden first-order film state lagging the journal displacement, driven by gravity, the external load and the
 imbalances, integrated with RK4 sub-steps whose length depends on the sub-step history. The outputs depend on the
@@ -18,7 +19,7 @@ Fault hooks (all raised or triggered inside :meth:`Backend.advance`):
 * (speed, Lambda) outside the training box: :class:`ExtrapolationWarning` (non-strict) or
   :class:`OutOfDomainError` (strict).
 
-Relative imports only (``from .cosim import ...``): in the FMU it is a module of the renamed runtime package; tests
+Relative imports only (``from .protocol import ...``): in the FMU it is a module of the renamed runtime package; tests
 load it as ``gbrom.<name>`` (see ``fmu_helpers.load_fake_backend``).
 """
 
@@ -32,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from .cosim import (
+from .protocol import (
     PROTOCOL_VERSION,
     REAL_OUTPUT_NAMES,
     ExtrapolationWarning,

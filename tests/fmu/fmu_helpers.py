@@ -172,8 +172,8 @@ def run_fmu_script(
 
 
 def load_fake_backend() -> ModuleType:
-    """The fake backend as a module of the installed gbrom (its relative imports resolve to gbrom.cosim)."""
-    spec = importlib.util.spec_from_file_location("gbrom._fmu_test_fake_backend", FAKE_BACKEND)
+    """The fake backend as a module of the installed gbrom (its relative imports resolve to gbrom.fmu.protocol)."""
+    spec = importlib.util.spec_from_file_location("gbrom.fmu._fmu_test_fake_backend", FAKE_BACKEND)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module

@@ -44,7 +44,7 @@ def _check_smoke(r: dict, stop: float) -> None:
 
 @pytest.fixture(scope="module")
 def real_coarse_fmu(coarse_model_file, tmp_path_factory):
-    from gbrom.fmu_build import build_fmu
+    from gbrom.fmu.build import build_fmu
 
     return build_fmu(coarse_model_file, tmp_path_factory.mktemp("real-venv-fmu") / "GasBearingRotor.fmu")
 
@@ -89,13 +89,13 @@ def _real_model() -> Path | None:
 
 
 @pytest.mark.skipif(
-    not (REPO / "gbrom" / "fmu_backend.py").is_file() or _real_model() is None,
-    reason="needs gbrom/fmu_backend.py and a trained model (models/ or GBROM_FMU_MODEL)",
+    not (REPO / "gbrom" / "fmu" / "backend.py").is_file() or _real_model() is None,
+    reason="needs gbrom/fmu/backend.py and a trained model (models/ or GBROM_FMU_MODEL)",
 )
 def test_fmu_with_the_real_backend(tmp_path):
     from fmpy.validation import validate_fmu
 
-    from gbrom.fmu_build import build_fmu
+    from gbrom.fmu.build import build_fmu
 
     fmu = build_fmu(_real_model(), tmp_path / "GasBearingRotor.fmu")
     assert validate_fmu(str(fmu)) == []

@@ -9,8 +9,8 @@ import pytest
 from fmu_helpers import messages, run_fmu_script
 
 from gbrom.analysis.metrics import orbit_error
-from gbrom.fmu_backend import Backend
-from gbrom.fom import FullOrderModel
+from gbrom.fmu.backend import Backend
+from gbrom.model.fom import FullOrderModel
 from gbrom.parameters import Grid, OperatingPoint, krpm
 
 SPEED = krpm(100)
@@ -21,7 +21,7 @@ ORBITS = ["bearing1.eps_x", "bearing1.eps_y", "bearing2.eps_x", "bearing2.eps_y"
 
 @pytest.fixture(scope="module")
 def real_fmu(coarse_model_file, tmp_path_factory):
-    from gbrom.fmu_build import build_fmu
+    from gbrom.fmu.build import build_fmu
 
     return build_fmu(coarse_model_file, tmp_path_factory.mktemp("real-fmu") / "GasBearingRotor.fmu")
 
@@ -152,7 +152,7 @@ def test_set1_with_the_shipped_40x40_model_matches_the_fom(tmp_path):
     """The shipped model's FMU through fmpy over the paper's 20 revolutions, against the 40 × 40 FOM."""
     from pathlib import Path
 
-    from gbrom.fmu_build import build_fmu
+    from gbrom.fmu.build import build_fmu
 
     model = Path(__file__).parents[2] / "models" / "default-40x40.npz"
     fmu = build_fmu(model, tmp_path / "GasBearingRotor.fmu")

@@ -145,7 +145,7 @@ def test_two_different_fmus_in_one_process(fmu_run, fake_fmu, fake_model, fake_b
     """Two builds (other model => other slave and runtime module names) coexist in one process."""
     from fmu_helpers import FAKE_BACKEND
 
-    from gbrom.fmu_build import build_fmu
+    from gbrom.fmu.build import build_fmu
 
     stiff = fake_backend_module.write_model(tmp_path / "stiff_model.json", stiffness=2.0e6)
     other = build_fmu(stiff, tmp_path / "other" / "GasBearingRotor.fmu", backend_module=FAKE_BACKEND)

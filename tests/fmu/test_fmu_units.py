@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from fmu_helpers import FAKE_BACKEND, load_slave_module
 
-from gbrom.cosim import REAL_OUTPUT_NAMES, CoSimulationBackend, ModelFileError, OutOfDomainError
-from gbrom.fmu_build import FmuBuildError, build_fmu, check_runtime_imports
+from gbrom.fmu.build import FmuBuildError, build_fmu, check_runtime_imports
+from gbrom.fmu.protocol import REAL_OUTPUT_NAMES, CoSimulationBackend, ModelFileError, OutOfDomainError
 
 SPEED = 100_000.0 * 2 * math.pi / 60
 
@@ -163,12 +163,12 @@ def test_check_runtime_imports(tmp_path):
         "try:\n    import matplotlib\nexcept ImportError:\n    matplotlib = None\n"
         "def lazy():\n    import pandas\n"
     )
-    (pkg / "helper.py").write_text("import gbrom.cosim\nfrom gbrom import errors\nimport dask\n")
+    (pkg / "helper.py").write_text("import gbrom.fmu.protocol\nfrom gbrom import errors\nimport dask\n")
     (pkg / "unused.py").write_text("import torch\n")
     (pkg / "fmu_backend.py").write_text("from . import helper\nfrom .sub.thing import lazy\n")
     problems = check_runtime_imports(pkg, entry_modules=("", "fmu_backend"))
     text = "\n".join(problems)
-    assert "helper.py:1: absolute import of 'gbrom.cosim'" in text
+    assert "helper.py:1: absolute import of 'gbrom.fmu.protocol'" in text
     assert "helper.py:2: absolute import of 'gbrom'" in text
     assert "helper.py:3: module-level import of 'dask'" in text
     assert "relative import of 'missing' does not resolve" in text
@@ -180,14 +180,14 @@ def test_the_gbrom_runtime_closure_is_clean():
     import gbrom
 
     root = Path(gbrom.__path__[0])
-    entries = ("", "cosim", *(("fmu_backend",) if (root / "fmu_backend.py").is_file() else ()))
+    entries = ("", "fmu.protocol", *(("fmu.backend",) if (root / "fmu" / "backend.py").is_file() else ()))
     assert check_runtime_imports(root, entry_modules=entries) == []
 
 
 def test_build_refuses_a_backend_with_absolute_gbrom_imports(tmp_path, fake_model):
     bad = tmp_path / "bad_backend.py"
-    bad.write_text(FAKE_BACKEND.read_text().replace("from .cosim import", "from gbrom.cosim import"))
-    with pytest.raises(FmuBuildError, match=re.escape("absolute import of 'gbrom.cosim'")):
+    bad.write_text(FAKE_BACKEND.read_text().replace("from .protocol import", "from gbrom.fmu.protocol import"))
+    with pytest.raises(FmuBuildError, match=re.escape("absolute import of 'gbrom.fmu.protocol'")):
         build_fmu(fake_model, tmp_path / "bad.fmu", backend_module=bad)
     assert not (tmp_path / "bad.fmu").exists()
 

@@ -20,8 +20,8 @@ import pytest
 from click.testing import CliRunner
 
 from gbrom import __version__
-from gbrom import cli as gcli
-from gbrom.cli import (
+from gbrom.cli import commands as gcli
+from gbrom.cli.commands import (
     cli,
     parse_eps0,
     parse_grid,
@@ -35,7 +35,7 @@ from gbrom.cli import (
 
 KRPM = 1e3 * 2 * math.pi / 60
 SUBCOMMANDS = ["simulate", "compare", "train", "build-fmu", "stability", "info", "demo"]
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 
 
 # ---------------------------------------------------------------------------------------------------------------------
@@ -48,11 +48,11 @@ def model_file(request, tmp_path_factory) -> Path:
         return Path(request.getfixturevalue("coarse_model_file"))
     except pytest.FixtureLookupError:
         pass
-    from gbrom.hrom import ReductionRanks
-    from gbrom.modelfile import save_model
     from gbrom.parameters import Grid
-    from gbrom.parametric import train_parametric_model
-    from gbrom.training import TrainingPlan
+    from gbrom.parametric.modelfile import save_model
+    from gbrom.parametric.parametric_model import train_parametric_model
+    from gbrom.parametric.training import TrainingPlan
+    from gbrom.rom.hrom import ReductionRanks
 
     plan = TrainingPlan(grid=Grid(21, 11), revolutions=12, stored_rank=24)
     ranks = ReductionRanks(film=16, gamma=8, f_v=3, u=8, v=16, w=8, g=5)
@@ -457,7 +457,7 @@ def test_compare_without_fmu_on_another_grid(model_file, tmp_path):
 # train
 # ---------------------------------------------------------------------------------------------------------------------
 def test_train_writes_loadable_model(tmp_path):
-    from gbrom.modelfile import load_model
+    from gbrom.parametric.modelfile import load_model
 
     out = tmp_path / "models" / "tiny.npz"
     args = [
@@ -479,7 +479,7 @@ def test_train_writes_loadable_model(tmp_path):
         "--output",
         out,
     ]
-    from gbrom.training import code_version
+    from gbrom.parametric.training import code_version
 
     version = code_version()  # the snapshot cache key includes a hash of the FOM sources
     result = run(args)

@@ -1,4 +1,4 @@
-"""Tests of the BDF/NDF integrator :mod:`gbrom.integrate`."""
+"""Tests of the BDF/NDF integrator :mod:`gbrom.numerics.integrate`."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
-from gbrom.integrate import (
+from gbrom.numerics.integrate import (
     IntegrationError,
     IntegratorStats,
     StepRejected,
@@ -923,7 +923,7 @@ def test_lu_reuse_tolerance_saves_factorisations_and_keeps_accuracy():
 
 @pytest.mark.parametrize("order", [1, 2, 3, 4, 5])
 def test_difference_array_transformations_are_exact_for_polynomials(order):
-    from gbrom.integrate import _rescale_matrix, _shift_matrix
+    from gbrom.numerics.integrate import _rescale_matrix, _shift_matrix
 
     rng = np.random.default_rng(order)
     coef = rng.standard_normal(order + 1)

@@ -8,13 +8,13 @@ import pytest
 
 from gbrom.analysis.metrics import orbit_error
 from gbrom.errors import ExtrapolationWarning, ModelFileError, OutOfDomainError
-from gbrom.fom import FullOrderModel
-from gbrom.hrom import ReductionRanks
-from gbrom.modelfile import FORMAT_VERSION, load_model, read_metadata, save_model
+from gbrom.model.fom import FullOrderModel
 from gbrom.parameters import Grid, OperatingPoint, RotorBearingParameters, krpm
-from gbrom.parametric import train_parametric_model
+from gbrom.parametric.modelfile import FORMAT_VERSION, load_model, read_metadata, save_model
+from gbrom.parametric.parametric_model import train_parametric_model
+from gbrom.parametric.training import TrainingPlan
 from gbrom.reduction import principal_angles
-from gbrom.training import TrainingPlan
+from gbrom.rom.hrom import ReductionRanks
 
 GRID = Grid(21, 11)
 RANKS = ReductionRanks(film=16, gamma=8, f_v=3, u=8, v=16, w=8, g=5)
@@ -176,7 +176,7 @@ def test_run_up_across_the_training_box(model):
 
 
 def test_online_session_state_round_trip_is_bit_identical(model):
-    from gbrom.online import OnlineSession
+    from gbrom.online.session import OnlineSession
 
     s = OnlineSession(model)
     s.start(speed=krpm(95), compressibility_number=30.0, initial_position=(0.1, 0.0, 0.0, 0.0))

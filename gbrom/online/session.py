@@ -1,14 +1,14 @@
 """Online session of a parametric h-ROM: stepping with inputs that change, re-adaptation, complete state.
 
 :class:`OnlineSession` is what a co-simulation step or a time-varying run needs on top of a
-:class:`~gbrom.hrom.HyperReducedModel`: fixed reference scales (ω_ref, p_ref) chosen at start, inputs (ω, Λ,
+:class:`~gbrom.rom.hrom.HyperReducedModel`: fixed reference scales (ω_ref, p_ref) chosen at start, inputs (ω, Λ,
 external load) that may change between steps, re-adaptation of the reduced bases when (ω, Λ) has moved by more
 than ``adapt_tolerance`` (normalised distance on the training grid) with the reduced state carried across by
 projection (a_new = V_newᵀ V_old a_old, mid-plane coordinates re-solved), and a complete, plain-data numerical
 state (:meth:`get_state`/:meth:`set_state`) for rollback: adaptation is deterministic, so restoring the adapted
 point and the integrator history reproduces a run bit for bit.
 
-The FMU backend (:mod:`gbrom.fmu_backend`) is a thin wrapper of this class; :func:`simulate_varying` drives it
+The FMU backend (:mod:`gbrom.fmu.backend`) is a thin wrapper of this class; :func:`simulate_varying` drives it
 along prescribed schedules ω(t), Λ(t).
 """
 
@@ -19,12 +19,12 @@ import warnings
 
 import numpy as np
 
-from ._blas import single_threaded_blas
-from .errors import ParameterError, RotorContactError, SolverError
-from .integrate import IntegrationError, StiffIntegrator
-from .parameters import ExternalLoad, OperatingPoint, ambient_pressure
-from .physics.clearance import bearing_eccentricities
-from .state import ROTOR_SIZE, StateLayout
+from ..errors import ParameterError, RotorContactError, SolverError
+from ..numerics.blas import single_threaded_blas
+from ..numerics.integrate import IntegrationError, StiffIntegrator
+from ..parameters import ExternalLoad, OperatingPoint, ambient_pressure
+from ..physics.clearance import bearing_eccentricities
+from ..state import ROTOR_SIZE, StateLayout
 
 __all__ = ["OnlineSession", "simulate_varying"]
 
@@ -104,7 +104,7 @@ class OnlineSession:
         return rom
 
     def _rotor(self, op: OperatingPoint, imbalance=True):
-        from .physics.rotor import RotorModel
+        from ..physics.rotor import RotorModel
 
         op = OperatingPoint(op.speed, op.compressibility_number, op.load, self.reference_speed, self.reference_pressure)
         return RotorModel(self.params, op, imbalance, groups=None)
@@ -365,12 +365,12 @@ def simulate_varying(
     """Simulate a parametric model along time-varying ω(t), Λ(t) with re-adaptation of the bases.
 
     The duration counts revolutions at the reference speed ω(0). Returns a
-    :class:`~gbrom.results.SimulationResult` with the number of adaptations in ``stats``.
+    :class:`~gbrom.model.results.SimulationResult` with the number of adaptations in ``stats``.
     """
     import time as _time
 
-    from .results import SimulationResult
-    from .simulation import _check_duration
+    from ..model.results import SimulationResult
+    from ..model.transient import _check_duration
 
     if unused.get("store_pressure"):
         raise ParameterError("store_pressure is not available for time-varying parametric runs")

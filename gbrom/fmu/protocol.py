@@ -2,7 +2,7 @@
 
 The FMU slave (``fmu_src/gbrom_gas_bearing_rotor_slave.py``) knows no physics and no numerics. It drives an
 object that follows :class:`CoSimulationBackend`, which the bundled runtime provides as
-``<package>.fmu_backend.Backend`` (``gbrom/fmu_backend.py`` in this repository; a fake one in
+``<package>.fmu.backend.Backend`` (``gbrom/fmu/backend.py`` in this repository; a fake one in
 ``tests/fmu/fake_backend.py``). This module states that contract and re-exports the error types the adapter maps
 to FMI statuses. It imports only the standard library and :mod:`gbrom.errors`, with relative imports, so that a
 renamed copy of the package (as bundled in an FMU's resources) works.
@@ -31,7 +31,7 @@ from __future__ import annotations
 
 from typing import Any, Protocol, runtime_checkable
 
-from .errors import (
+from ..errors import (
     ExtrapolationWarning,
     GbromError,
     ModelFileError,

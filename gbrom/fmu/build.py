@@ -5,8 +5,8 @@ The FMU carries everything a partner needs besides Python, NumPy and SciPy:
 * the pythonfmu slave ``fmu_src/gbrom_gas_bearing_rotor_slave.py``, bundled as
   ``gbrom_gas_bearing_rotor_slave_<tag>.py`` (a unique module name: two FMUs in one process do not clash);
 * a copy of the ``gbrom`` package renamed ``gbrom_rt_<tag>`` (gbrom imports itself relatively, so the copy works
-  without gbrom installed and never picks up an installed gbrom), whose ``fmu_backend`` module provides
-  ``Backend`` (the :class:`gbrom.cosim.CoSimulationBackend` protocol); tests bundle a fake backend instead;
+  without gbrom installed and never picks up an installed gbrom), whose ``fmu/backend.py`` module provides
+  ``Backend`` (the :class:`gbrom.fmu.protocol.CoSimulationBackend` protocol); tests bundle a fake backend instead;
 * the trained model file (or folder) and a manifest ``gbrom_fmu.json`` naming all of them.
 
 ``<tag>`` is ``<version>_<hash>``, the hash over the slave, the package files and the model, so equal content
@@ -15,7 +15,7 @@ no third-party package other than NumPy and SciPy, asks the backend to describe 
 the variable descriptions), builds with ``pythonfmu.builder.FmuBuilder.build_FMU`` and validates the result with
 ``fmpy.validation.validate_fmu`` when fmpy is installed.
 
-Usage: :func:`build_fmu` (the ``gbrom build-fmu`` command calls it) or ``python -m gbrom.fmu_build MODEL``.
+Usage: :func:`build_fmu` (the ``gbrom build-fmu`` command calls it) or ``python -m gbrom.fmu.build MODEL``.
 
 This module lives in the package (not in ``fmu_src/``) so that the CLI can import it; it needs the source tree
 for the slave script (``slave_source`` overrides that) and pythonfmu at build time only.
@@ -38,7 +38,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from . import __version__
+from .. import __version__
 
 __all__ = ["DEFAULT_OUTPUT", "FmuBuildError", "build_fmu", "check_runtime_imports", "main"]
 
@@ -48,11 +48,13 @@ DEFAULT_OUTPUT = Path("dist/GasBearingRotor.fmu")
 SLAVE_STEM = "gbrom_gas_bearing_rotor_slave"
 MANIFEST_NAME = "gbrom_fmu.json"
 MANIFEST_FORMAT = "gbrom-fmu-manifest/1"
-BACKEND_MODULE = "fmu_backend"
+BACKEND_MODULE = "fmu.backend"
+PROTOCOL_MODULE = "fmu.protocol"
+BACKEND_FILE = Path("fmu", "backend.py")
 #: Third-party packages the FMU runtime may import at module level (besides the standard library).
 RUNTIME_THIRD_PARTY = frozenset({"numpy", "scipy"})
 
-_PACKAGE_DIR = Path(__file__).resolve().parent
+_PACKAGE_DIR = Path(__file__).resolve().parents[1]  # the gbrom package
 _DEFAULT_SLAVE = _PACKAGE_DIR.parent / "fmu_src" / f"{SLAVE_STEM}.py"
 _IGNORED = shutil.ignore_patterns("__pycache__", "*.pyc", "*.pyo", ".*")
 _FMU_OPTIONS = {
@@ -90,8 +92,8 @@ def build_fmu(
     output
         Path of the ``.fmu`` to write (its folder is created).
     backend_module
-        Python file bundled as ``<runtime>/fmu_backend.py`` instead of the package's own ``fmu_backend.py``
-        (tests bundle a fake backend). It may use relative imports of the package (``from .cosim import ...``).
+        Python file bundled as ``<runtime>/fmu/backend.py`` instead of the package's own ``fmu/backend.py``
+        (tests bundle a fake backend). It may use relative imports of the package (``from .protocol import ...``).
     default_experiment
         (start, stop, communication step) [s] of ``<DefaultExperiment>``.
     start_values
@@ -122,7 +124,7 @@ def build_fmu(
         raise FileNotFoundError(f"FMU slave script {slave_source} not found (pass slave_source=...)")
     if not (package_dir / "__init__.py").is_file():
         raise FileNotFoundError(f"{package_dir} is not a Python package")
-    backend_file = Path(backend_module).resolve() if backend_module else package_dir / f"{BACKEND_MODULE}.py"
+    backend_file = Path(backend_module).resolve() if backend_module else package_dir / BACKEND_FILE
     if not backend_file.is_file():
         raise FileNotFoundError(f"backend module {backend_file} not found (pass backend_module=...)")
     if output.suffix != ".fmu":
@@ -138,12 +140,12 @@ def build_fmu(
         # 1. the runtime package with its backend, under a content-tagged name
         staged_pkg = stage / "pkg"
         shutil.copytree(package_dir, staged_pkg, ignore=_IGNORED)
-        shutil.copy2(backend_file, staged_pkg / f"{BACKEND_MODULE}.py")
+        shutil.copy2(backend_file, staged_pkg / BACKEND_FILE)
         tag = _tag(slave_source, staged_pkg, model_path)
         package = f"gbrom_rt_{tag}"
         runtime = bundle / package
         shutil.move(staged_pkg, runtime)
-        problems = check_runtime_imports(runtime, entry_modules=("", "cosim", BACKEND_MODULE))
+        problems = check_runtime_imports(runtime, entry_modules=("", PROTOCOL_MODULE, BACKEND_MODULE))
         if problems:
             raise FmuBuildError("the FMU runtime cannot be bundled:\n  " + "\n  ".join(problems))
         # 2. the model
@@ -410,7 +412,7 @@ def _catches_import_error(handler: ast.ExceptHandler) -> bool:
 
 # ------------------------------------------------------------------------------------------------------------------
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m gbrom.fmu_build", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m gbrom.fmu.build", description=__doc__.split("\n")[0])
     parser.add_argument("model", type=Path, help="trained model file to bundle")
     parser.add_argument("-o", "--output", type=Path, default=DEFAULT_OUTPUT, help=f"default {DEFAULT_OUTPUT}")
     parser.add_argument("--backend", type=Path, default=None, help="bundle this file as the backend module")

@@ -1,6 +1,6 @@
 """Parametric h-ROM over (rotor speed, compressibility number): adaptation of the reduced bases to any point.
 
-:meth:`ParametricModel.adapt` returns a ready :class:`~gbrom.hrom.HyperReducedModel` at (ω, Λ) by one of
+:meth:`ParametricModel.adapt` returns a ready :class:`~gbrom.rom.hrom.HyperReducedModel` at (ω, Λ) by one of
 
 * ``"grassmann"``: ITSGM (the paper's §4, Amsallem & Farhat 2008): every training basis is mapped to the tangent
   space of the Grassmann manifold at a reference basis by the log map, the tangent vectors are combined with the
@@ -29,16 +29,16 @@ from datetime import UTC
 
 import numpy as np
 
-from .errors import ExtrapolationWarning, OutOfDomainError, ParameterError
-from .hrom import FAMILIES, GroupBases, HyperReducedModel, ReductionRanks, assemble_group, reconstruction_data
-from .parameters import OperatingPoint, RotorBearingParameters, to_rpm
-from .reduction import (
+from ..errors import ExtrapolationWarning, OutOfDomainError, ParameterError
+from ..parameters import OperatingPoint, RotorBearingParameters, to_rpm
+from ..reduction import (
     EmpiricalInterpolation,
     interpolate_subspace,
     normalized_distance_outside,
     pod,
     tensor_grid_weights,
 )
+from ..rom.hrom import FAMILIES, GroupBases, HyperReducedModel, ReductionRanks, assemble_group, reconstruction_data
 from .training import PointBases, TrainingPlan
 
 __all__ = ["ADAPT_METHODS", "AdaptedPoint", "ParametricModel"]
@@ -119,7 +119,7 @@ class ParametricModel:
     def fom(self):
         """The full-order model of the training grid (its sparse operators serve the online assembly)."""
         if self._fom is None:
-            from .fom import FullOrderModel
+            from ..model.fom import FullOrderModel
 
             self._fom = FullOrderModel(self.params, self.plan.grid)
         return self._fom
@@ -212,7 +212,7 @@ class ParametricModel:
         if kind not in ("linear", "lagrange", "nearest"):
             raise ParameterError(f"weights must be 'linear', 'lagrange' or 'nearest', got {kind!r}")
         ranks = ranks or self.ranks
-        from ._blas import single_threaded_blas
+        from ..numerics.blas import single_threaded_blas
 
         with single_threaded_blas():  # also makes the adapted bases independent of the BLAS thread count
             return self._adapt(speed, compressibility_number, method, kind, ranks, allow_extrapolation, strict)
@@ -241,7 +241,7 @@ class ParametricModel:
                 total[i] = total.get(i, 0.0) + abs(wi) / sp.size
         norm = sum(total.values())
         wts = {i: v / norm for i, v in total.items() if v > 0}
-        from ._blas import single_threaded_blas
+        from ..numerics.blas import single_threaded_blas
 
         mid = int(np.argmax([wts.get(i, 0.0) for i in range(len(self.points))]))
         w_mid, l_mid = self.plan.points[mid]
@@ -365,7 +365,8 @@ class ParametricModel:
         strategy : {"path", "readapt"}
             For a time-varying point: "path" builds one model from the union of the bases of every training point
             the trajectory touches (:meth:`adapt_path`; no restarts); "readapt" re-adapts whenever the point has
-            moved by more than ``adapt_tolerance`` and projects the state (:func:`gbrom.online.simulate_varying`).
+            moved by more than ``adapt_tolerance`` and projects the state
+            (:func:`gbrom.online.session.simulate_varying`).
             Measured on a 60 → 140 krpm run-up (21 × 11 training grid): "path" 0.9 s with 0.45/0.64 % error,
             "readapt" 3.5 s (16 adaptations) with 1.2/1.0 %, the FOM 3.1 s. "path" is the default.
         path_samples : int
@@ -381,7 +382,7 @@ class ParametricModel:
         if strategy not in ("path", "readapt"):
             raise ParameterError(f"strategy must be 'path' or 'readapt', got {strategy!r}")
         if strategy == "readapt":
-            from .online import simulate_varying
+            from ..online.session import simulate_varying
 
             return simulate_varying(self, operating_point, revolutions=revolutions, **kwargs)
         g = operating_point.groups(self.params)

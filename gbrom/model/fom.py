@@ -21,15 +21,15 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .discretization.film import FilmOperators
-from .errors import ParameterError, SolverError
-from .integrate import StepRejected
-from .parameters import Grid, OperatingPoint, RotorBearingParameters
-from .physics.clearance import bearing_eccentricities
-from .physics.film_coefficients import NGTGeometry, film_coefficients
-from .physics.rotor import InstantConditions, RotorModel
-from .simulation import TransientModel, damped_newton
-from .state import ROTOR_SIZE, StateLayout
+from ..discretization.film import FilmOperators
+from ..errors import ParameterError, SolverError
+from ..numerics.integrate import StepRejected
+from ..parameters import Grid, OperatingPoint, RotorBearingParameters
+from ..physics.clearance import bearing_eccentricities
+from ..physics.film_coefficients import NGTGeometry, film_coefficients
+from ..physics.rotor import InstantConditions, RotorModel
+from ..state import ROTOR_SIZE, StateLayout
+from .transient import TransientModel, damped_newton
 
 __all__ = ["FullOrderModel", "SteadyBearingSolution", "SteadyState"]
 

@@ -275,7 +275,7 @@ def map_tasks(
         here) or an existing client (left open). ``None``: the current default
         client if there is one, else a temporary ``LocalCluster``.
     progress : bool, Progress or None
-        ``True`` for a :class:`~gbrom.progress.Progress` on ``sys.stderr``
+        ``True`` for a :class:`~gbrom.execution.progress.Progress` on ``sys.stderr``
         (closed at the end), ``False``/``None`` for none, or a reporter owned by
         the caller (updated, not closed).
     description : str

@@ -2,7 +2,7 @@
 
 For each training point a FOM run (the paper's §5.2: ε₀ = 0, 20 revolutions, 50 snapshots per revolution,
 imbalance on) gives snapshots, from which the POD bases (films, mid-planes) and the DEIM bases of the coefficient
-families are computed. Snapshot runs go through the executor seam (:func:`gbrom.executors.map_tasks`: serial,
+families are computed. Snapshot runs go through the executor seam (:func:`gbrom.execution.executors.map_tasks`: serial,
 local processes or Dask) and are cached on disk under a key of their parameters and of the code version, so an
 interrupted training resumes where it stopped.
 """
@@ -19,12 +19,12 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
-from .errors import ParameterError
-from .fom import FullOrderModel
-from .hrom import FAMILIES, FilmSnapshots, ReductionRanks
-from .parameters import Grid, OperatingPoint, RotorBearingParameters, krpm, to_rpm
-from .reduction import pod
+from .. import __version__
+from ..errors import ParameterError
+from ..model.fom import FullOrderModel
+from ..parameters import Grid, OperatingPoint, RotorBearingParameters, krpm, to_rpm
+from ..reduction import pod
+from ..rom.hrom import FAMILIES, FilmSnapshots, ReductionRanks
 
 __all__ = [
     "PointBases",
@@ -37,9 +37,9 @@ __all__ = [
 ]
 
 _SOURCE_FILES = (
-    "fom.py",
+    "model/fom.py",
     "parameters.py",
-    "integrate.py",
+    "numerics/integrate.py",
     "state.py",
     "physics/ngt.py",
     "physics/film_coefficients.py",
@@ -52,7 +52,7 @@ _SOURCE_FILES = (
 def code_version() -> str:
     """gbrom version plus a hash of the sources the snapshots depend on (cache key component)."""
     h = hashlib.sha256(__version__.encode())
-    root = Path(__file__).parent
+    root = Path(__file__).resolve().parents[1]
     for name in _SOURCE_FILES:
         p = root / name
         if p.exists():
@@ -292,7 +292,7 @@ def train_points(
     list of PointBases
         In the order of :attr:`TrainingPlan.points`.
     """
-    from .executors import map_tasks
+    from ..execution.executors import map_tasks
 
     groups = [(1, 2)] if coupling == "joint" else [(1,), (2,)]
     items = []

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from gbrom.fom import FullOrderModel
-from gbrom.hrom import FAMILIES, FilmSnapshots, GroupBases, ReductionRanks, build_hrom
+from gbrom.model.fom import FullOrderModel
 from gbrom.parameters import Grid, OperatingPoint, krpm
 from gbrom.reduction import EmpiricalInterpolation
+from gbrom.rom.hrom import FAMILIES, FilmSnapshots, GroupBases, ReductionRanks, build_hrom
 from gbrom.state import StateLayout
 
 OP = OperatingPoint(krpm(100), 25)

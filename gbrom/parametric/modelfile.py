@@ -23,10 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
-from .errors import ModelFileError
-from .hrom import FAMILIES, ReductionRanks
-from .parameters import RotorBearingParameters
+from .. import __version__
+from ..errors import ModelFileError
+from ..parameters import RotorBearingParameters
+from ..rom.hrom import FAMILIES, ReductionRanks
 from .training import PointBases, TrainingPlan
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "load_model", "read_metadata", "save_model"]
@@ -54,7 +54,7 @@ def _trim(U: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def save_model(model, path: str | Path, *, compress: bool = True) -> Path:
-    """Write a :class:`~gbrom.parametric.ParametricModel` to ``path`` (``.npz``).
+    """Write a :class:`~gbrom.parametric.parametric_model.ParametricModel` to ``path`` (``.npz``).
 
     Returns
     -------
@@ -142,7 +142,7 @@ def load_model(path: str | Path, *, params: RotorBearingParameters | None = None
     ModelFileError
         Missing file, another format version, corrupted payload (checksum), or a mismatch with ``params``/``grid``.
     """
-    from .parametric import ParametricModel
+    from .parametric_model import ParametricModel
 
     path = Path(path)
     meta = read_metadata(path)
@@ -169,7 +169,7 @@ def load_model(path: str | Path, *, params: RotorBearingParameters | None = None
         raise ModelFileError(f"{path} was trained with other physical parameters: {diff} (file, requested)")
     if grid is not None and (grid.n_theta, grid.n_z) != (plan.grid.n_theta, plan.grid.n_z):
         raise ModelFileError(f"{path} was trained on grid {plan.grid.label()}, requested {grid.label()}")
-    from ._blas import single_threaded_blas
+    from ..numerics.blas import single_threaded_blas
 
     try:
         with single_threaded_blas():  # bit-identical bases whatever the BLAS thread count

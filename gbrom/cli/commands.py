@@ -40,8 +40,8 @@ from typing import Any
 import click
 import numpy as np
 
-from . import __version__
-from .errors import GbromError, ModelFileError, ParameterError
+from .. import __version__
+from ..errors import GbromError, ModelFileError, ParameterError
 
 __all__ = [
     "DEFAULT_MODEL_NAME",
@@ -129,7 +129,7 @@ def _canonical_speed(k: float) -> float:
     """ω [rad/s] of ``k`` krpm rounded to 12 significant digits, computed as :func:`gbrom.parameters.krpm` does:
     100krpm, 100000rpm and 10471.975511965977rad/s give the same float as the training plan's ``krpm(100)``
     (a point on the edge of a training box must not look outside it by one ulp)."""
-    from .parameters import krpm
+    from ..parameters import krpm
 
     return krpm(float(f"{k:.12g}"))
 
@@ -187,7 +187,7 @@ def parse_eps0(values) -> tuple[float, float, float, float]:
 
 def parse_grid(text: str):
     """``N`` (an N × N grid) or ``NxM`` (n_θ × n_z) -> :class:`~gbrom.parameters.Grid`."""
-    from .parameters import Grid
+    from ..parameters import Grid
 
     m = re.fullmatch(r"\s*(\d+)\s*(?:[xX×]\s*(\d+))?\s*", str(text))
     if not m:
@@ -243,10 +243,10 @@ def parse_lambda_list(text: str) -> list[float]:
 
 
 def parse_ranks(text: str) -> dict[str, Any]:
-    """``film=20,gamma=10,...`` -> keyword arguments of :class:`~gbrom.hrom.ReductionRanks`."""
+    """``film=20,gamma=10,...`` -> keyword arguments of :class:`~gbrom.rom.hrom.ReductionRanks`."""
     from dataclasses import fields
 
-    from .hrom import ReductionRanks
+    from ..rom.hrom import ReductionRanks
 
     names = [f.name for f in fields(ReductionRanks)]
     out: dict[str, Any] = {}
@@ -317,7 +317,7 @@ def default_model_path() -> Path:
     """The shipped model: ``models/default-40x40.npz`` next to the package's parent directory (editable install /
     source tree), else in the current directory; the first candidate when neither exists."""
     candidates = [
-        Path(__file__).resolve().parent.parent / "models" / DEFAULT_MODEL_NAME,
+        Path(__file__).resolve().parents[2] / "models" / DEFAULT_MODEL_NAME,
         Path.cwd() / "models" / DEFAULT_MODEL_NAME,
     ]
     for c in candidates:
@@ -356,9 +356,9 @@ def _model_path_if_any(option: Path | None) -> Path | None:
 def _fom_setup(option: Path | None):
     """Physical parameters and training grid of the model file for a FOM run (``--model-file``, ``$GBROM_MODEL``
     or the shipped model when it exists), else the defaults (the paper's parameters, 40 × 40)."""
-    from .modelfile import read_metadata
-    from .parameters import Grid, RotorBearingParameters
-    from .training import TrainingPlan
+    from ..parameters import Grid, RotorBearingParameters
+    from ..parametric.modelfile import read_metadata
+    from ..parametric.training import TrainingPlan
 
     path = _model_path_if_any(option)
     if path is None:
@@ -373,7 +373,7 @@ def _fom_setup(option: Path | None):
 
 
 def _load(path: Path):
-    from .modelfile import load_model
+    from ..parametric.modelfile import load_model
 
     return load_model(path)
 
@@ -403,8 +403,8 @@ class _GbromGroup(click.Group):
     """Maps gbrom's run-time errors to ``error: ...`` (exit 1) and parameter errors to usage errors (exit 2)."""
 
     def invoke(self, ctx):
-        from .executors import TaskError
-        from .fmu_build import FmuBuildError
+        from ..execution.executors import TaskError
+        from ..fmu.build import FmuBuildError
 
         with warnings.catch_warnings():
             warnings.showwarning = _warning_printer()
@@ -495,8 +495,8 @@ def _sim_kwargs(eps0, imbalance, revolutions, opr) -> dict:
 
 def run_fom_point(params, grid, speed, lam, **kw) -> Run:
     """FOM at one point; total = model construction + simulation (steady state included)."""
-    from .fom import FullOrderModel
-    from .parameters import OperatingPoint
+    from ..model.fom import FullOrderModel
+    from ..parameters import OperatingPoint
 
     t0 = time.perf_counter()
     fom = FullOrderModel(params, grid)
@@ -508,7 +508,7 @@ def run_fom_point(params, grid, speed, lam, **kw) -> Run:
 
 def run_hrom_point(model, speed, lam, *, allow_extrapolation=False, **kw) -> Run:
     """h-ROM at one point; total = adaptation + simulation."""
-    from .parameters import OperatingPoint
+    from ..parameters import OperatingPoint
 
     t0 = time.perf_counter()
     rom = model.adapt(speed, lam, allow_extrapolation=allow_extrapolation)
@@ -528,7 +528,7 @@ _FMU_OUTPUTS = (
     "rom.distance",
 )
 
-_WORKER_CODE = "import sys; from gbrom.cli import _fmu_worker; _fmu_worker(sys.argv[1])"
+_WORKER_CODE = "import sys; from gbrom.cli.commands import _fmu_worker; _fmu_worker(sys.argv[1])"
 
 
 def _fmu_worker(request_path: str) -> None:
@@ -594,8 +594,8 @@ def run_fmu(
     FmuRunError
         The child failed, or the FMU stopped (Discard) before the stop time.
     """
-    from .parameters import OperatingPoint
-    from .results import SimulationResult
+    from ..model.results import SimulationResult
+    from ..parameters import OperatingPoint
 
     period = 2.0 * math.pi / speed
     stop = float(revolutions) * period
@@ -616,7 +616,7 @@ def run_fmu(
     env = dict(os.environ)
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         env.setdefault(var, "1")
-    root = str(Path(__file__).resolve().parent.parent)
+    root = str(Path(__file__).resolve().parents[2])
     env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     with tempfile.TemporaryDirectory(prefix="gbrom_fmu_run_") as tmp:
         req = {
@@ -695,7 +695,7 @@ def run_fmu(
 
 def _build_fmu(model_path: Path, output: Path) -> tuple[Path, float]:
     try:
-        from .fmu_build import build_fmu
+        from ..fmu.build import build_fmu
     except ImportError as exc:  # pragma: no cover - fmu_build imports nothing heavy
         raise FmuRunError(f"cannot import the FMU builder: {exc}") from None
     t0 = time.perf_counter()
@@ -906,7 +906,7 @@ def simulate(
     Example:
       gbrom simulate --model hrom --speed 87krpm --lambda 38 --eps0 0.2 0.2 3deg -3deg
     """
-    from .analysis.plots import plot_orbits
+    from ..analysis.plots import plot_orbits
 
     if grid is not None and kind != "fom":
         raise click.BadParameter("applies to --model fom only", param_hint="'--grid'")
@@ -968,7 +968,7 @@ def simulate(
 # compare
 # =====================================================================================================================
 def _comparison_table(runs: list[Run], reference: Run) -> tuple[list[str], dict]:
-    from .analysis.metrics import orbit_error
+    from ..analysis.metrics import orbit_error
 
     rows = []
     figures: dict[str, Any] = {}
@@ -1040,7 +1040,7 @@ def compare(
     Example:
       gbrom compare --speed 87krpm --lambda 38 --eps0 0.2 0.2 3deg -3deg --fmu
     """
-    from .analysis.plots import plot_comparison
+    from ..analysis.plots import plot_comparison
 
     if fmu_file is not None:
         with_fmu = True
@@ -1204,11 +1204,11 @@ def train(
     Example (the shipped model):
       gbrom train --grid 40 --speeds 50,100,150 --lambdas 10,25,50 --output models/default-40x40.npz
     """
-    from .executors import ExecutorSpec
-    from .hrom import ReductionRanks
-    from .modelfile import load_model, save_model
-    from .parametric import train_parametric_model
-    from .training import TrainingPlan
+    from ..execution.executors import ExecutorSpec
+    from ..parametric.modelfile import load_model, save_model
+    from ..parametric.parametric_model import train_parametric_model
+    from ..parametric.training import TrainingPlan
+    from ..rom.hrom import ReductionRanks
 
     try:
         spec = ExecutorSpec.from_cli(workers, scheduler)
@@ -1291,7 +1291,7 @@ def build_fmu_cmd(model, output):
     path = model if model is not None else resolve_model_path(None, "MODEL")
     if output.suffix != ".fmu":
         raise click.BadParameter(f"{output} must end in .fmu", param_hint="'--output'")
-    from .modelfile import read_metadata
+    from ..parametric.modelfile import read_metadata
 
     read_metadata(path)  # a clear ModelFileError for a file that is not a gbrom model
     fmu, seconds = _build_fmu(path, output)
@@ -1351,15 +1351,15 @@ def stability(
       gbrom stability --speed 100krpm --lambda 25
       gbrom stability --map --speeds 50:150:11 --lambdas 10,25,50 --model hrom
     """
-    from .analysis.stability import linear_stability, stability_map
-    from .parameters import Grid, OperatingPoint
+    from ..analysis.stability import linear_stability, stability_map
+    from ..parameters import Grid, OperatingPoint
 
     if grid is not None and kind != "fom":
         raise click.BadParameter("applies to --model fom only", param_hint="'--grid'")
     if workers is not None and not do_map:
         raise click.BadParameter("applies to --map only", param_hint="'--workers'")
     if kind == "fom":
-        from .fom import FullOrderModel
+        from ..model.fom import FullOrderModel
 
         params, _, _ = _fom_setup(model_file)
         grid = grid or Grid(20, 20)
@@ -1397,7 +1397,7 @@ def stability(
     elapsed = time.perf_counter() - t0
     output_dir.mkdir(parents=True, exist_ok=True)
     base = name or f"stability_map_{kind}"
-    from .analysis.plots import plot_stability_map
+    from ..analysis.plots import plot_stability_map
 
     png = plot_stability_map(smap, output_dir / f"{base}.png", title=f"Linear stability ({label})")
     csv_path = output_dir / f"{base}.csv"
@@ -1450,7 +1450,7 @@ def stability(
 # info
 # =====================================================================================================================
 def _info_model(path: Path) -> None:
-    from .modelfile import read_metadata
+    from ..parametric.modelfile import read_metadata
 
     meta = read_metadata(path)
     plan = meta.get("plan", {})
@@ -1625,7 +1625,7 @@ def demo(model_file, grid, revolutions, opr, fmu_output, output_dir):
     the speed-ups; writes out/demo_orbits.png, out/demo_comparison.png and out/demo.json. Exit status 1 if the
     FMU run does not reach its stop time.
     """
-    from .analysis.plots import plot_comparison, plot_orbits
+    from ..analysis.plots import plot_comparison, plot_orbits
 
     if fmu_output.suffix != ".fmu":
         raise click.BadParameter(f"{fmu_output} must end in .fmu", param_hint="'--fmu-output'")
@@ -1682,7 +1682,7 @@ def demo(model_file, grid, revolutions, opr, fmu_output, output_dir):
     click.echo("orbit error vs FOM (paper metric: ||X_i − X_i,FOM||_F / ||X_i,FOM||_F per bearing) and wall times:")
     for row in rows:
         click.echo(row)
-    from .analysis.metrics import orbit_error
+    from ..analysis.metrics import orbit_error
 
     e_fh = orbit_error(fmu_run.result, hrom_run.result)
     click.echo(

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from gbrom.errors import RotorContactError, SolverError
-from gbrom.integrate import StepRejected
+from gbrom.numerics.integrate import StepRejected
 from gbrom.parameters import ExternalLoad, OperatingPoint, PiecewiseLinear, krpm
 
 OP = OperatingPoint(krpm(100), 25)

@@ -37,18 +37,18 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ._blas import single_threaded_blas
-from .discretization.film import INTERFACE_TERMS, LINEAR_CS_TERMS, LINEAR_TERM, QUADRATIC_TERMS
-from .errors import ParameterError
-from .integrate import StepRejected
-from .parameters import OperatingPoint, RotorBearingParameters
-from .physics.clearance import bearing_eccentricities, bearing_eccentricity_jacobian
-from .physics.film_coefficients import NGTGeometry, film_coefficients
-from .physics.rotor import RotorModel
-from .reduction import EmpiricalInterpolation, pod
-from .results import SimulationResult
-from .simulation import TransientModel, damped_newton
-from .state import ROTOR_SIZE, StateLayout
+from ..discretization.film import INTERFACE_TERMS, LINEAR_CS_TERMS, LINEAR_TERM, QUADRATIC_TERMS
+from ..errors import ParameterError
+from ..model.results import SimulationResult
+from ..model.transient import TransientModel, damped_newton
+from ..numerics.blas import single_threaded_blas
+from ..numerics.integrate import StepRejected
+from ..parameters import OperatingPoint, RotorBearingParameters
+from ..physics.clearance import bearing_eccentricities, bearing_eccentricity_jacobian
+from ..physics.film_coefficients import NGTGeometry, film_coefficients
+from ..physics.rotor import RotorModel
+from ..reduction import EmpiricalInterpolation, pod
+from ..state import ROTOR_SIZE, StateLayout
 
 __all__ = [
     "FAMILIES",
@@ -848,7 +848,7 @@ class HyperReducedModel(TransientModel):
     ):
         """Static equilibrium of the reduced model (no imbalance), by damped Newton from ``initial`` or the
         reduced image of the concentric state."""
-        from .fom import SteadyState
+        from ..model.fom import SteadyState
 
         rotor = self.rotor_model(operating_point, imbalance=False)
         if initial is None:

@@ -1,6 +1,7 @@
-"""The real co-simulation backend of the FMU: the parametric h-ROM behind :class:`gbrom.cosim.CoSimulationBackend`.
+"""The real co-simulation backend of the FMU: the parametric h-ROM behind
+:class:`gbrom.fmu.protocol.CoSimulationBackend`.
 
-A thin wrapper of :class:`gbrom.online.OnlineSession`: it maps the FMU's SI inputs (held over each communication
+A thin wrapper of :class:`gbrom.online.session.OnlineSession`: it maps the FMU's SI inputs (held over each communication
 step) to operating points, and the reduced state to the FMU's outputs. Only relative imports and NumPy/SciPy at
 module level (the build checks it): the FMU runs with gbrom not installed.
 """
@@ -10,15 +11,15 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from .cosim import PROTOCOL_VERSION, REAL_OUTPUT_NAMES
-from .errors import ModelFileError, ParameterError
-from .parameters import ExternalLoad, OperatingPoint
+from ..errors import ModelFileError, ParameterError
+from ..parameters import ExternalLoad, OperatingPoint
+from .protocol import PROTOCOL_VERSION, REAL_OUTPUT_NAMES
 
 __all__ = ["Backend"]
 
 
 class Backend:
-    """Parametric h-ROM co-simulation backend (see :mod:`gbrom.cosim` for the protocol)."""
+    """Parametric h-ROM co-simulation backend (see :mod:`gbrom.fmu.protocol` for the protocol)."""
 
     #: :meth:`get_state` returns newly built containers and array copies every call (the integrator copies its
     #: arrays), so the FMU adapter need not deep-copy the per-step rollback snapshot.
@@ -35,7 +36,7 @@ class Backend:
 
     @classmethod
     def load(cls, model_path: str) -> Backend:
-        from .modelfile import load_model
+        from ..parametric.modelfile import load_model
 
         try:
             model = load_model(model_path)
@@ -60,7 +61,7 @@ class Backend:
 
     # ------------------------------------------------------------------------------------------------
     def _session(self):
-        from .online import OnlineSession
+        from ..online.session import OnlineSession
 
         return OnlineSession(
             self.model,

@@ -7,7 +7,7 @@ import pytest
 import scipy.optimize as so
 
 from gbrom.discretization.film import LINEAR_CS_TERMS, QUADRATIC_TERMS, STENCILS, FilmOperators, PatternedSum
-from gbrom.fom import FullOrderModel
+from gbrom.model.fom import FullOrderModel
 from gbrom.parameters import Grid, RotorBearingParameters
 from gbrom.physics.film_coefficients import NGTGeometry, film_coefficients
 

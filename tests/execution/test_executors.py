@@ -1,4 +1,4 @@
-"""Tests for gbrom.executors (map_tasks, ExecutorSpec, TaskError) and gbrom.progress."""
+"""Tests for gbrom.execution.executors (map_tasks, ExecutorSpec, TaskError) and gbrom.execution.progress."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
-from gbrom.executors import BLAS_THREAD_ENV_VARS, EXECUTOR_KINDS, ExecutorSpec, TaskError, map_tasks
-from gbrom.progress import NullProgress, Progress, format_duration, progress_from_flag
+from gbrom.execution.executors import BLAS_THREAD_ENV_VARS, EXECUTOR_KINDS, ExecutorSpec, TaskError, map_tasks
+from gbrom.execution.progress import NullProgress, Progress, format_duration, progress_from_flag
 
 try:  # tests/ as a package or as a plain directory on sys.path (pytest "prepend" mode)
     from . import _executor_tasks as tasks
@@ -299,7 +299,7 @@ def test_dask_missing_gives_clear_error(monkeypatch):
 
 def test_module_import_does_not_import_dask():
     code = (
-        "import sys, gbrom.executors, gbrom.progress; "
+        "import sys, gbrom.execution.executors, gbrom.execution.progress; "
         "bad = [m for m in ('dask', 'distributed') if m in sys.modules]; "
         "assert not bad, bad"
     )

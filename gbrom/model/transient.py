@@ -13,14 +13,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._blas import single_threaded_blas
-from .errors import ParameterError, RotorContactError, SolverError
-from .integrate import IntegrationError, StepRejected, StiffIntegrator
-from .parameters import ExternalLoad, OperatingPoint
-from .physics.clearance import bearing_eccentricities
-from .physics.rotor import RotorModel
+from ..errors import ParameterError, RotorContactError, SolverError
+from ..numerics.blas import single_threaded_blas
+from ..numerics.integrate import IntegrationError, StepRejected, StiffIntegrator
+from ..parameters import ExternalLoad, OperatingPoint
+from ..physics.clearance import bearing_eccentricities
+from ..physics.rotor import RotorModel
+from ..state import StateLayout
 from .results import SimulationResult
-from .state import StateLayout
 
 __all__ = ["TransientModel", "damped_newton", "run_transient"]
 
@@ -73,8 +73,8 @@ def damped_newton(residual, solve, y, unknowns, *, tol: float, max_iterations: i
 
 
 class TransientModel:
-    """Mixin with the transient simulation shared by :class:`~gbrom.fom.FullOrderModel` and
-    :class:`~gbrom.hrom.HyperReducedModel`."""
+    """Mixin with the transient simulation shared by :class:`~gbrom.model.fom.FullOrderModel` and
+    :class:`~gbrom.rom.hrom.HyperReducedModel`."""
 
     def mass_diagonal(self, rotor: RotorModel) -> np.ndarray:
         """Diagonal of the mass matrix M (zeros on the algebraic mid-plane rows); same layout in both models."""

@@ -10,7 +10,7 @@ import pytest
 
 from gbrom.analysis import plots
 from gbrom.analysis.stability import StabilityMap
-from gbrom.results import SimulationResult
+from gbrom.model.results import SimulationResult
 
 matplotlib = pytest.importorskip("matplotlib")
 from matplotlib.image import imread  # noqa: E402
@@ -217,7 +217,7 @@ def test_error_speedup_bad_input(tmp_path):
 
 def test_real_fom_results_and_map(tmp_path):
     from gbrom.analysis.stability import stability_map
-    from gbrom.fom import FullOrderModel
+    from gbrom.model.fom import FullOrderModel
     from gbrom.parameters import Grid, OperatingPoint, krpm
 
     fom = FullOrderModel(grid=Grid(13, 7))

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from gbrom.analysis.stability import linear_stability, stability_map
-from gbrom.fom import FullOrderModel
+from gbrom.model.fom import FullOrderModel
 from gbrom.parameters import Grid, OperatingPoint, krpm
 
 

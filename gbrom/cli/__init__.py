@@ -1,0 +1,5 @@
+"""The ``gbrom`` command line."""
+
+from .commands import main
+
+__all__ = ["main"]
