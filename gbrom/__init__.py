@@ -1,6 +1,7 @@
 """gbrom: parametric hyper-reduced order model of a rigid rotor on two herringbone-grooved gas bearings.
 
-The package's top level imports only NumPy/SciPy-based modules (it is also the FMU's bundled runtime).
+The package's top level imports only NumPy/SciPy-based modules (it is also the FMU's bundled runtime): the
+full-order model is loaded on first use of ``gbrom.FullOrderModel`` (the FMU runtime never needs it).
 """
 
 __version__ = "0.1.0"
@@ -14,7 +15,6 @@ from .errors import (
     RotorContactError,
     SolverError,
 )
-from .model.fom import FullOrderModel
 from .parameters import (
     ExternalLoad,
     Grid,
@@ -25,6 +25,9 @@ from .parameters import (
     rpm,
     to_rpm,
 )
+
+#: Public names imported on first access (name -> module relative to this package).
+_LAZY = {"FullOrderModel": ".model.fom"}
 
 __all__ = [
     "ExternalLoad",
@@ -45,3 +48,17 @@ __all__ = [
     "rpm",
     "to_rpm",
 ]
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        value = getattr(importlib.import_module(_LAZY[name], __name__), name)
+        globals()[name] = value  # later look-ups skip this hook
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))

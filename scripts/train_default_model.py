@@ -14,8 +14,7 @@ import time
 
 from gbrom.parameters import Grid
 from gbrom.parametric.modelfile import save_model
-from gbrom.parametric.parametric_model import train_parametric_model
-from gbrom.parametric.training import TrainingPlan
+from gbrom.parametric.training import TrainingPlan, train_parametric_model
 
 
 def main(argv=None) -> None:

@@ -27,7 +27,7 @@ from .. import __version__
 from ..errors import ModelFileError
 from ..parameters import RotorBearingParameters
 from ..rom.hrom import FAMILIES, ReductionRanks
-from .training import PointBases, TrainingPlan
+from .pointdata import PointBases, TrainingPlan
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "load_model", "read_metadata", "save_model"]
 

@@ -25,7 +25,6 @@ import math
 import time as _time
 import warnings
 from dataclasses import dataclass, field
-from datetime import UTC
 
 import numpy as np
 
@@ -39,7 +38,7 @@ from ..reduction import (
     tensor_grid_weights,
 )
 from ..rom.hrom import FAMILIES, GroupBases, HyperReducedModel, ReductionRanks, assemble_group, reconstruction_data
-from .training import PointBases, TrainingPlan
+from .pointdata import PointBases, TrainingPlan
 
 __all__ = ["ADAPT_METHODS", "AdaptedPoint", "ParametricModel"]
 
@@ -414,44 +413,11 @@ class ParametricModel:
         }
 
 
-def train_parametric_model(
-    plan: TrainingPlan,
-    params: RotorBearingParameters | None = None,
-    *,
-    ranks: ReductionRanks | None = None,
-    coupling: str = "per-bearing",
-    method: str = "union",
-    weights: str = "linear",
-    executor="serial",
-    workers=None,
-    scheduler=None,
-    cache_dir=None,
-    progress: bool = True,
-) -> ParametricModel:
-    """Train a parametric model over the plan's tensor grid (FOM snapshots, POD and DEIM bases per point)."""
-    from datetime import datetime
+def __getattr__(name: str):
+    # train_parametric_model lived here; it is offline (FOM, executors) and moved to .training so that loading a
+    # model imports no training code. Resolved lazily (importlib: invisible to the runtime's import closure).
+    if name == "train_parametric_model":
+        import importlib
 
-    from .training import code_version, train_points
-
-    params = params or RotorBearingParameters()
-    if ranks is None:
-        ranks = ReductionRanks() if coupling == "joint" else ReductionRanks.recommended()
-    t0 = _time.perf_counter()
-    pts = train_points(
-        plan,
-        params,
-        ranks=ranks,
-        coupling=coupling,
-        executor=executor,
-        workers=workers,
-        scheduler=scheduler,
-        cache_dir=cache_dir,
-        progress=progress,
-    )
-    info = {
-        "training_time": _time.perf_counter() - t0,
-        "code_version": code_version(),
-        "created": datetime.now(UTC).isoformat(timespec="seconds"),
-        "point_stats": [p.stats for p in pts],
-    }
-    return ParametricModel(params, plan, ranks, coupling, pts, method=method, weights=weights, info=info)
+        return importlib.import_module(".training", __package__).train_parametric_model
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

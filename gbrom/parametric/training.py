@@ -4,27 +4,31 @@ For each training point a FOM run (the paper's §5.2: ε₀ = 0, 20 revolutions,
 imbalance on) gives snapshots, from which the POD bases (films, mid-planes) and the DEIM bases of the coefficient
 families are computed. Snapshot runs go through the executor seam (:func:`gbrom.execution.executors.map_tasks`: serial,
 local processes or Dask) and are cached on disk under a key of their parameters and of the code version, so an
-interrupted training resumes where it stopped.
+interrupted training resumes where it stopped. :func:`train_parametric_model` assembles the
+:class:`~gbrom.parametric.parametric_model.ParametricModel`.
+
+Offline only: the online runtime (model files, the parametric model, the FMU) never imports this module; what it
+needs of a training (the plan, the bases per point) is plain data in :mod:`gbrom.parametric.pointdata`.
 """
 
 from __future__ import annotations
 
 import hashlib
-import itertools
 import json
-import math
 import time as _time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
+from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
 
 from .. import __version__
-from ..errors import ParameterError
 from ..model.fom import FullOrderModel
-from ..parameters import Grid, OperatingPoint, RotorBearingParameters, krpm, to_rpm
+from ..parameters import Grid, OperatingPoint, RotorBearingParameters, to_rpm
 from ..reduction import pod
 from ..rom.hrom import FAMILIES, FilmSnapshots, ReductionRanks
+from .parametric_model import ParametricModel
+from .pointdata import PointBases, TrainingPlan
 
 __all__ = [
     "PointBases",
@@ -33,6 +37,7 @@ __all__ = [
     "code_version",
     "compute_point",
     "run_snapshot_task",
+    "train_parametric_model",
     "train_points",
 ]
 
@@ -58,80 +63,6 @@ def code_version() -> str:
         if p.exists():
             h.update(p.read_bytes())
     return f"{__version__}+{h.hexdigest()[:12]}"
-
-
-@dataclass(frozen=True)
-class TrainingPlan:
-    """What to train: the (ω, Λ) tensor grid and the FOM runs that provide the snapshots.
-
-    Attributes
-    ----------
-    speeds : tuple of float
-        Training rotor speeds [rad/s], strictly increasing (default the paper's 50, 100, 150 krpm).
-    compressibility_numbers : tuple of float
-        Training Λ values, strictly increasing (default 10, 25, 50).
-    grid : Grid
-        FOM grid of each half bearing.
-    revolutions : float
-        Duration of each snapshot run [revolutions].
-    outputs_per_revolution : int
-        Snapshots per revolution.
-    imbalance : bool
-        Imbalance on during the snapshot runs.
-    initial_positions : tuple of 4-tuples
-        ε₀ of the snapshot runs (nondimensional); one FOM run per entry and training point, their snapshots
-        concatenated. Default: the paper's single run from ε₀ = 0.
-    rtol, atol : float
-        FOM integrator tolerances.
-    stored_rank : int
-        Number of POD modes kept per training point in the model file (>= the online ranks; the extra modes
-        serve the union-of-neighbours basis).
-    """
-
-    speeds: tuple[float, ...] = (krpm(50), krpm(100), krpm(150))
-    compressibility_numbers: tuple[float, ...] = (10.0, 25.0, 50.0)
-    grid: Grid = field(default_factory=Grid)
-    revolutions: float = 20.0
-    outputs_per_revolution: int = 50
-    imbalance: bool = True
-    initial_positions: tuple[tuple[float, float, float, float], ...] = ((0.0, 0.0, 0.0, 0.0),)
-    rtol: float = 1e-6
-    atol: float = 1e-8
-    stored_rank: int = 40
-
-    def __post_init__(self) -> None:
-        for name in ("speeds", "compressibility_numbers"):
-            vals = tuple(float(v) for v in getattr(self, name))
-            if len(vals) < 1 or any(not (math.isfinite(v) and v > 0) for v in vals):
-                raise ParameterError(f"{name} must be positive finite numbers, got {vals}")
-            if any(b <= a for a, b in itertools.pairwise(vals)):
-                raise ParameterError(f"{name} must be strictly increasing, got {vals}")
-            object.__setattr__(self, name, vals)
-        ips = tuple(tuple(float(v) for v in ip) for ip in self.initial_positions)
-        if len(ips) < 1 or any(len(ip) != 4 for ip in ips):
-            raise ParameterError("initial_positions must be a non-empty sequence of 4-tuples (ε_x, ε_y, ζ̄, φ̄)")
-        object.__setattr__(self, "initial_positions", ips)
-        if not (isinstance(self.stored_rank, int) and self.stored_rank >= 1):
-            raise ParameterError(f"stored_rank must be an integer >= 1, got {self.stored_rank!r}")
-
-    @property
-    def points(self) -> list[tuple[float, float]]:
-        """Training points (ω [rad/s], Λ), speed-major."""
-        return [(w, lam) for w in self.speeds for lam in self.compressibility_numbers]
-
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        d["grid"] = {"n_theta": self.grid.n_theta, "n_z": self.grid.n_z}
-        return d
-
-    @classmethod
-    def from_dict(cls, d: dict) -> TrainingPlan:
-        d = dict(d)
-        d["grid"] = Grid(int(d["grid"]["n_theta"]), int(d["grid"]["n_z"]))
-        d["speeds"] = tuple(d["speeds"])
-        d["compressibility_numbers"] = tuple(d["compressibility_numbers"])
-        d["initial_positions"] = tuple(tuple(ip) for ip in d["initial_positions"])
-        return cls(**d)
 
 
 @dataclass(frozen=True)
@@ -211,30 +142,6 @@ def run_snapshot_task(task: SnapshotTask) -> tuple[FilmSnapshots, dict]:
         np.savez(tmp, **_snapshot_arrays(snaps), stats_json=np.array(json.dumps(stats)))
         tmp.replace(path)  # atomic: an interrupted write never leaves a half file under the final name
     return snaps, stats
-
-
-@dataclass
-class PointBases:
-    """What the parametric model keeps of one training point.
-
-    Attributes
-    ----------
-    speed, compressibility_number : float
-        The training point (ω [rad/s], Λ).
-    film, gamma : list of (basis, singular values) per group
-        POD bases with ``stored_rank`` modes (or fewer) and their singular values.
-    deim : list of dict family -> (basis, singular values) per group
-    psi_scale : list of float
-        RMS nodal ψ per group (integrator tolerance scale).
-    """
-
-    speed: float
-    compressibility_number: float
-    film: list[tuple[np.ndarray, np.ndarray]]
-    gamma: list[tuple[np.ndarray, np.ndarray]]
-    deim: list[dict[str, tuple[np.ndarray, np.ndarray]]]
-    psi_scale: list[float]
-    stats: dict = field(default_factory=dict)
 
 
 def _pod_keep(X: np.ndarray, rank: int) -> tuple[np.ndarray, np.ndarray]:
@@ -325,3 +232,42 @@ def train_points(
         description="training points",
         label=lambda it: it[0][0].label(),
     )
+
+
+def train_parametric_model(
+    plan: TrainingPlan,
+    params: RotorBearingParameters | None = None,
+    *,
+    ranks: ReductionRanks | None = None,
+    coupling: str = "per-bearing",
+    method: str = "union",
+    weights: str = "linear",
+    executor="serial",
+    workers=None,
+    scheduler=None,
+    cache_dir=None,
+    progress: bool = True,
+) -> ParametricModel:
+    """Train a parametric model over the plan's tensor grid (FOM snapshots, POD and DEIM bases per point)."""
+    params = params or RotorBearingParameters()
+    if ranks is None:
+        ranks = ReductionRanks() if coupling == "joint" else ReductionRanks.recommended()
+    t0 = _time.perf_counter()
+    pts = train_points(
+        plan,
+        params,
+        ranks=ranks,
+        coupling=coupling,
+        executor=executor,
+        workers=workers,
+        scheduler=scheduler,
+        cache_dir=cache_dir,
+        progress=progress,
+    )
+    info = {
+        "training_time": _time.perf_counter() - t0,
+        "code_version": code_version(),
+        "created": datetime.now(UTC).isoformat(timespec="seconds"),
+        "point_stats": [p.stats for p in pts],
+    }
+    return ParametricModel(params, plan, ranks, coupling, pts, method=method, weights=weights, info=info)

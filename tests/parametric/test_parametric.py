@@ -11,8 +11,7 @@ from gbrom.errors import ExtrapolationWarning, ModelFileError, OutOfDomainError
 from gbrom.model.fom import FullOrderModel
 from gbrom.parameters import Grid, OperatingPoint, RotorBearingParameters, krpm
 from gbrom.parametric.modelfile import FORMAT_VERSION, load_model, read_metadata, save_model
-from gbrom.parametric.parametric_model import train_parametric_model
-from gbrom.parametric.training import TrainingPlan
+from gbrom.parametric.training import TrainingPlan, train_parametric_model
 from gbrom.reduction import principal_angles
 from gbrom.rom.hrom import ReductionRanks
 
