@@ -14,9 +14,9 @@ Extrapolation: outside the training box a warning (:class:`~gbrom.errors.Extrapo
 normalised distance to the box; beyond ``max_extrapolation`` an :class:`~gbrom.errors.OutOfDomainError` is raised
 unless the caller allows it.
 
-Time-varying operating points (:meth:`ParametricModel.simulate`): the integration is split into segments; when
-the operating point has moved by more than ``adapt_tolerance`` (normalised distance) the model is re-adapted and
-the reduced state is carried across by projection, a_new = V_newᵀ V_old a_old.
+Time-varying operating points: :meth:`ParametricModel.simulate` builds one model for the whole path; re-adapting
+along the way (the state carried across by projection, a_new = V_newᵀ V_old a_old) is done by the online stage,
+:func:`gbrom.online.session.simulate_varying`. This module imports nothing from ``gbrom.online``.
 """
 
 from __future__ import annotations
@@ -361,29 +361,31 @@ class ParametricModel:
         Parameters
         ----------
         operating_point : OperatingPoint
-        strategy : {"path", "readapt"}
+        strategy : {"path"}
             For a time-varying point: "path" builds one model from the union of the bases of every training point
-            the trajectory touches (:meth:`adapt_path`; no restarts); "readapt" re-adapts whenever the point has
-            moved by more than ``adapt_tolerance`` and projects the state
-            (:func:`gbrom.online.session.simulate_varying`).
+            the trajectory touches (:meth:`adapt_path`; no restarts). Re-adapting along the way (re-adapt whenever
+            the point has moved by more than a tolerance, project the state) is the online stage's job:
+            :func:`gbrom.online.session.simulate_varying` (``strategy="readapt"`` raises a ParameterError saying so).
             Measured on a 60 → 140 krpm run-up (21 × 11 training grid): "path" 0.9 s with 0.45/0.64 % error,
-            "readapt" 3.5 s (16 adaptations) with 1.2/1.0 %, the FOM 3.1 s. "path" is the default.
+            re-adaptation 3.5 s (16 adaptations) with 1.2/1.0 %, the FOM 3.1 s.
         path_samples : int
             Samples of the schedule used to weight the training points for "path".
         revolutions : float
             Duration in revolutions at the reference speed ω(0).
         **kwargs
-            Passed on to :meth:`HyperReducedModel.simulate` (or :func:`simulate_varying`).
+            Passed on to :meth:`HyperReducedModel.simulate`.
         """
+        if strategy == "readapt":  # the driver lives in the stage above (it steps an OnlineSession)
+            raise ParameterError(
+                "strategy='readapt' is not a ParametricModel strategy: call "
+                "gbrom.online.session.simulate_varying(model, operating_point, ...) to re-adapt the bases along a "
+                "time-varying operating point"
+            )
+        if strategy != "path":
+            raise ParameterError(f"strategy must be 'path', got {strategy!r}")
         if operating_point.is_constant:
             rom = self.adapt(operating_point.speed_at(0.0), operating_point.compressibility_number_at(0.0), ranks=ranks)
             return rom.simulate(operating_point, revolutions=revolutions, **kwargs)
-        if strategy not in ("path", "readapt"):
-            raise ParameterError(f"strategy must be 'path' or 'readapt', got {strategy!r}")
-        if strategy == "readapt":
-            from ..online.session import simulate_varying
-
-            return simulate_varying(self, operating_point, revolutions=revolutions, **kwargs)
         g = operating_point.groups(self.params)
         t_end = 2.0 * math.pi * revolutions / g.reference_speed
         ts = np.linspace(0.0, t_end, max(2, int(path_samples)))

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from gbrom.analysis.metrics import orbit_error
-from gbrom.errors import ExtrapolationWarning, ModelFileError, OutOfDomainError
+from gbrom.errors import ExtrapolationWarning, ModelFileError, OutOfDomainError, ParameterError
 from gbrom.model.fom import FullOrderModel
 from gbrom.parameters import Grid, OperatingPoint, RotorBearingParameters, krpm
 from gbrom.parametric.modelfile import FORMAT_VERSION, load_model, read_metadata, save_model
@@ -161,17 +161,29 @@ def test_bad_training_plan():
 
 def test_run_up_across_the_training_box(model):
     """A speed run-up 60 -> 140 krpm in one simulation: one path model, and re-adaptation with projection."""
+    from gbrom.online.session import simulate_varying
     from gbrom.parameters import PiecewiseLinear
 
     op = OperatingPoint(PiecewiseLinear((0.0, 0.006), (krpm(60), krpm(140))), 25.0)
     ref = FullOrderModel(grid=GRID).simulate(op, revolutions=12, outputs_per_revolution=20)
     path = model.simulate(op, revolutions=12, outputs_per_revolution=20, strategy="path")
-    readapt = model.simulate(op, revolutions=12, outputs_per_revolution=20, strategy="readapt", adapt_tolerance=0.2)
+    readapt = simulate_varying(model, op, revolutions=12, outputs_per_revolution=20, adapt_tolerance=0.2)
     assert np.allclose(path.time, ref.time) and np.allclose(readapt.time, ref.time)
     assert np.all(orbit_error(path, ref) < 0.03)
     assert np.all(orbit_error(readapt, ref) < 0.03)
     assert 1 <= readapt.stats["n_adaptations"] <= 10  # bounded online cost
     assert readapt.speed[-1] == pytest.approx(krpm(140))
+
+
+def test_readapt_is_the_online_stage_job(model):
+    """ParametricModel.simulate has no re-adapting driver (that would make parametric import online)."""
+    from gbrom.parameters import PiecewiseLinear
+
+    op = OperatingPoint(PiecewiseLinear((0.0, 0.006), (krpm(60), krpm(140))), 25.0)
+    with pytest.raises(ParameterError, match=r"gbrom\.online\.session\.simulate_varying"):
+        model.simulate(op, strategy="readapt")
+    with pytest.raises(ParameterError, match="strategy must be 'path'"):
+        model.simulate(op, strategy="segments")
 
 
 def test_online_session_state_round_trip_is_bit_identical(model):

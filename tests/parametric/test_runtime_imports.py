@@ -62,3 +62,10 @@ def test_runtime_closure_contains_no_training():
 def test_loading_and_stepping_a_model_imports_no_training(modules_after_a_run):
     assert "parametric.modelfile" in modules_after_a_run and "rom.hrom" in modules_after_a_run
     assert [m for m in OFFLINE_MODULES if m in modules_after_a_run] == []
+
+
+def test_parametric_does_not_import_online():
+    """Layering: the parametric stage sits below the online one (no call back into it, even inside a function)."""
+    closure = import_closure(PACKAGE, ["parametric.parametric_model", "parametric.modelfile", "parametric.training"])
+    assert "parametric.parametric_model" in closure
+    assert [m for m in closure if m == "online" or m.startswith("online.")] == []
