@@ -89,10 +89,7 @@ class OnlineSession:
 
     # ------------------------------------------------------------------------------------------------
     def _norm_distance(self, a, b) -> float:
-        s, lam = self.model.axes
-        sw = max(float(np.ptp(s)), 1e-12 * max(s[0], 1.0)) if s.size > 1 else max(s[0], 1.0)
-        sl = max(float(np.ptp(lam)), 1e-12) if lam.size > 1 else max(lam[0], 1.0)
-        return math.hypot((a[0] - b[0]) / sw, (a[1] - b[1]) / sl)
+        return self.model.point_distance(a, b)
 
     def _adapt(self, speed, lam):
         with warnings.catch_warnings():

@@ -33,6 +33,7 @@ from ..parameters import OperatingPoint, RotorBearingParameters, to_rpm
 from ..reduction import (
     EmpiricalInterpolation,
     interpolate_subspace,
+    normalized_distance,
     normalized_distance_outside,
     pod,
     tensor_grid_weights,
@@ -128,9 +129,18 @@ class ParametricModel:
     EDGE_TOLERANCE = 1e-9
 
     def distance(self, speed: float, compressibility_number: float) -> float:
-        """Normalised distance of (ω, Λ) to the training box (0 inside, round-off at the edge included)."""
+        """Normalised distance of (ω, Λ) to the training box (0 inside, round-off at the edge included).
+
+        The one box distance of gbrom (the FMU's ``rom.distance``, the extrapolation checks): each coordinate is
+        divided by the span of its training axis, or by the trained value for a single-node axis
+        (:func:`~gbrom.reduction.parameter_grid.axis_scales`).
+        """
         d = float(normalized_distance_outside(self.axes, (float(speed), float(compressibility_number))))
         return 0.0 if d < self.EDGE_TOLERANCE else d
+
+    def point_distance(self, a: tuple[float, float], b: tuple[float, float]) -> float:
+        """Normalised distance between two operating points a, b = (ω [rad/s], Λ), scaled as :meth:`distance`."""
+        return normalized_distance(self.axes, a, b)
 
     def check_domain(
         self, speed: float, compressibility_number: float, *, allow_extrapolation: bool = False, strict: bool = False
@@ -161,10 +171,7 @@ class ParametricModel:
     def _weights(self, speed, lam, kind):
         s, l = self.axes
         if kind == "nearest" or (s.size == 1 and l.size == 1):
-            d = [
-                ((w - speed) / max(np.ptp(s), 1.0)) ** 2 + ((x - lam) / max(np.ptp(l), 1.0)) ** 2
-                for w, x in self.plan.points
-            ]
+            d = [self.point_distance(p, (speed, lam)) for p in self.plan.points]
             return {int(np.argmin(d)): 1.0}
         axes = [a for a in (s, l)]
         idx, w = tensor_grid_weights(axes, (speed, lam), kind=kind)
@@ -339,11 +346,7 @@ class ParametricModel:
         return GroupBases(tuple(gb), V, VG, deim, float(scale)), float(np.nanmax(angs)) if angs else 0.0
 
     def _reference(self, speed, lam, ids):
-        s, l = self.axes
-        sw, sl = max(np.ptp(s), 1e-12), max(np.ptp(l), 1e-12)
-        return min(
-            ids, key=lambda i: ((self.plan.points[i][0] - speed) / sw) ** 2 + ((self.plan.points[i][1] - lam) / sl) ** 2
-        )
+        return min(ids, key=lambda i: self.point_distance(self.plan.points[i], (speed, lam)))
 
     # ---------------------------------------------------------------------------------------------
     def simulate(

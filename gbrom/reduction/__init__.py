@@ -1,5 +1,5 @@
-"""Generic model-reduction linear algebra: POD, empirical interpolation (DEIM / Q-DEIM / gappy POD) and
-Grassmann-manifold interpolation of bases.
+"""Generic model-reduction linear algebra: POD, empirical interpolation (DEIM / Q-DEIM / gappy POD),
+Grassmann-manifold interpolation of bases and weights and distances on a tensor grid of parameter points.
 
 Only numpy, scipy and the standard library are used, and nothing here knows about the physics of the
 model being reduced.
@@ -22,12 +22,11 @@ from .grassmann import (
     grassmann_geodesic,
     grassmann_log,
     interpolate_subspace,
-    normalized_distance_outside,
     principal_angles,
     procrustes_align,
     procrustes_rotation,
-    tensor_grid_weights,
 )
+from .parameter_grid import axis_scales, normalized_distance, normalized_distance_outside, tensor_grid_weights
 from .pod import PODResult, pod, thin_svd
 
 __all__ = [
@@ -37,12 +36,14 @@ __all__ = [
     "GrassmannWarning",
     "PODResult",
     "StackedLayout",
+    "axis_scales",
     "deim",
     "grassmann_distance",
     "grassmann_exp",
     "grassmann_geodesic",
     "grassmann_log",
     "interpolate_subspace",
+    "normalized_distance",
     "normalized_distance_outside",
     "oversample_gpode",
     "pod",

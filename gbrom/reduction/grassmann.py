@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Sequence
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import scipy.linalg
@@ -38,11 +38,9 @@ __all__ = [
     "grassmann_geodesic",
     "grassmann_log",
     "interpolate_subspace",
-    "normalized_distance_outside",
     "principal_angles",
     "procrustes_align",
     "procrustes_rotation",
-    "tensor_grid_weights",
 ]
 
 #: Default angle (radians) above which :func:`interpolate_subspace` warns: ``0.9 * pi / 2``.
@@ -335,8 +333,8 @@ def interpolate_subspace(
     bases : sequence of ndarray, each shape (n, r), or ndarray, shape (q, n, r)
         Orthonormal bases at the interpolation nodes.
     weights : array_like, shape (q,)
-        Interpolation weights (e.g. from :func:`tensor_grid_weights`), summing to 1 within
-        ``1e-8 * max(1, sum |w|)``; they may be negative (Lagrange weights, extrapolation).
+        Interpolation weights (e.g. from :func:`~gbrom.reduction.parameter_grid.tensor_grid_weights`), summing to 1
+        within ``1e-8 * max(1, sum |w|)``; they may be negative (Lagrange weights, extrapolation).
     reference : int, default 0
         Index in ``[0, q)`` of the basis whose tangent space is used.
     warn_angle : float, default ``0.9 * pi / 2``
@@ -409,129 +407,3 @@ def interpolate_subspace(
         }
         return U, info
     return U
-
-
-# ----------------------------------------------------------------------------------------------------------
-# weights on tensor grids
-# ----------------------------------------------------------------------------------------------------------
-def _check_axes_point(axes: Sequence[np.ndarray], point: Sequence[float] | np.ndarray) -> tuple[list, np.ndarray]:
-    if isinstance(axes, np.ndarray) and axes.ndim == 1:
-        raise ValueError("axes must be a sequence of 1-D arrays (one per parameter), got a single 1-D array")
-    ax = []
-    for d, a in enumerate(axes):
-        arr = np.asarray(a, dtype=float)
-        if arr.ndim != 1 or arr.size < 1:
-            raise ValueError(f"axes[{d}] must be a non-empty 1-D array, got shape {arr.shape}")
-        if not np.all(np.isfinite(arr)):
-            raise ValueError(f"axes[{d}] must contain only finite values")
-        if arr.size > 1 and not np.all(np.diff(arr) > 0.0):
-            raise ValueError(f"axes[{d}] must be strictly increasing")
-        ax.append(arr)
-    if not ax:
-        raise ValueError("axes must contain at least one axis, got none")
-    x = np.atleast_1d(np.asarray(point, dtype=float))
-    if x.shape != (len(ax),):
-        raise ValueError(f"point must have {len(ax)} coordinates (one per axis), got shape {x.shape}")
-    if not np.all(np.isfinite(x)):
-        raise ValueError(f"point must be finite, got {x}")
-    return ax, x
-
-
-def _weights_1d(a: np.ndarray, x: float, kind: str) -> tuple[np.ndarray, np.ndarray]:
-    if a.size == 1:
-        return np.array([0]), np.array([1.0])
-    if kind == "nearest":
-        return np.array([int(np.argmin(np.abs(a - x)))]), np.array([1.0])
-    if kind == "linear":
-        i = int(np.clip(np.searchsorted(a, x, side="right") - 1, 0, a.size - 2))
-        t = (x - a[i]) / (a[i + 1] - a[i])
-        return np.array([i, i + 1]), np.array([1.0 - t, t])
-    # Lagrange, barycentric formula of the second kind (Berrut & Trefethen, SIAM Rev. 46(3), 2004) on the
-    # nodes mapped affinely to [-1, 1] (the weights are invariant under this map, which avoids overflow).
-    z = 2.0 * (a - a[0]) / (a[-1] - a[0]) - 1.0
-    zx = 2.0 * (x - a[0]) / (a[-1] - a[0]) - 1.0
-    hit = np.flatnonzero((a == x) | (z == zx))
-    if hit.size:
-        w = np.zeros(a.size)
-        w[hit[0]] = 1.0
-        return np.arange(a.size), w
-    diff = z[:, None] - z[None, :]
-    np.fill_diagonal(diff, 1.0)
-    bary = 1.0 / np.prod(diff, axis=1)
-    terms = bary / (zx - z)
-    return np.arange(a.size), terms / np.sum(terms)
-
-
-def tensor_grid_weights(
-    axes: Sequence[np.ndarray],
-    point: Sequence[float] | np.ndarray,
-    kind: Literal["linear", "lagrange", "nearest"] = "linear",
-) -> tuple[np.ndarray, np.ndarray]:
-    """Interpolation weights of the nodes of a tensor grid for a point.
-
-    An interpolant ``f(point) ~ sum_j weights[j] * f(grid[indices[j]])`` with the tensor-product
-    weights of one-dimensional rules:
-
-    * ``"linear"``: multilinear (bilinear in 2-D) on the cell containing the point; outside the box the
-      nearest boundary cell is extrapolated linearly.
-    * ``"lagrange"``: tensor-product Lagrange polynomials through all nodes of every axis (degree
-      ``len(axis) - 1``), barycentric formula; outside the box the polynomial is extrapolated.
-    * ``"nearest"``: weight 1 on the nearest node (per axis, ties to the lower index).
-
-    An axis with a single node contributes the constant weight 1.  Nodes whose weight is exactly zero
-    are omitted (e.g. a point on a grid line), so only the needed nodes are returned.  The weights sum to
-    1 up to round-off.  Use :func:`normalized_distance_outside` to decide whether extrapolation is
-    acceptable.
-
-    Parameters
-    ----------
-    axes : sequence of ndarray, each shape (n_d,)
-        Strictly increasing node coordinates of every parameter axis.
-    point : sequence of float, shape (d,)
-        Query point, one coordinate per axis.
-    kind : {"linear", "lagrange", "nearest"}, default "linear"
-
-    Returns
-    -------
-    indices : ndarray of int, shape (q, d)
-        Multi-indices of the grid nodes used; ``np.ravel_multi_index(indices.T, shape)`` gives flat
-        indices into a C-ordered array of shape ``shape = tuple(len(a) for a in axes)``.
-    weights : ndarray, shape (q,)
-    """
-    if kind not in ("linear", "lagrange", "nearest"):
-        raise ValueError(f"kind must be one of 'linear', 'lagrange', 'nearest', got {kind!r}")
-    ax, x = _check_axes_point(axes, point)
-    per_axis = [_weights_1d(a, float(xi), kind) for a, xi in zip(ax, x, strict=True)]
-    grids = np.meshgrid(*[p[0] for p in per_axis], indexing="ij")
-    wgrids = np.meshgrid(*[p[1] for p in per_axis], indexing="ij")
-    indices = np.stack([g.ravel() for g in grids], axis=1).astype(np.intp)
-    weights = np.prod(np.stack([g.ravel() for g in wgrids], axis=1), axis=1)
-    keep = weights != 0.0
-    if not np.any(keep):  # cannot happen for sum-to-one weights; kept for safety
-        keep[:] = True
-    return indices[keep], weights[keep]
-
-
-def normalized_distance_outside(axes: Sequence[np.ndarray], point: Sequence[float] | np.ndarray) -> float:
-    """Euclidean distance from ``point`` to the box spanned by ``axes``, in span-normalised coordinates.
-
-    Coordinate ``d`` is divided by ``axes[d][-1] - axes[d][0]`` (by 1 for a single-node axis).  Returns 0
-    for points inside the box (boundary included).
-
-    Parameters
-    ----------
-    axes : sequence of ndarray, each shape (n_d,)
-        Strictly increasing node coordinates.
-    point : sequence of float, shape (d,)
-
-    Returns
-    -------
-    float
-        ``>= 0``.
-    """
-    ax, x = _check_axes_point(axes, point)
-    lo = np.array([a[0] for a in ax])
-    hi = np.array([a[-1] for a in ax])
-    span = np.where(hi > lo, hi - lo, 1.0)
-    excess = np.maximum(np.maximum(lo - x, x - hi), 0.0) / span
-    return float(np.linalg.norm(excess))
