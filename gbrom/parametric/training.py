@@ -31,37 +31,51 @@ from .parametric_model import ParametricModel
 from .pointdata import PointBases, TrainingPlan
 
 __all__ = [
+    "SNAPSHOT_MODULES",
     "PointBases",
     "SnapshotTask",
     "TrainingPlan",
     "code_version",
     "compute_point",
     "run_snapshot_task",
+    "snapshot_sources",
     "train_parametric_model",
     "train_points",
 ]
 
-_SOURCE_FILES = (
-    "model/fom.py",
-    "parameters.py",
-    "numerics/integrate.py",
-    "state.py",
-    "physics/ngt.py",
-    "physics/film_coefficients.py",
-    "physics/clearance.py",
-    "physics/rotor.py",
-    "discretization/film.py",
-)
+#: The modules that compute a snapshot (the FOM run and the snapshot arrays); the cache key hashes their whole import
+#: closure, so that any change of the model, the integrator or the physics invalidates cached snapshots.
+SNAPSHOT_MODULES = ("model.fom", "model.transient", "rom.hrom")
 
 
-def code_version() -> str:
-    """gbrom version plus a hash of the sources the snapshots depend on (cache key component)."""
+def snapshot_sources(package_dir: str | Path | None = None) -> dict[str, Path]:
+    """Source files the cached snapshots depend on: the import closure of :data:`SNAPSHOT_MODULES`.
+
+    Parameters
+    ----------
+    package_dir : str or Path, optional
+        Folder of the gbrom package (default: this installation's).
+
+    Returns
+    -------
+    dict
+        Dotted module name relative to the package -> source file, sorted by name.
+    """
+    from ..execution.sources import import_closure
+
+    root = Path(__file__).resolve().parents[1] if package_dir is None else Path(package_dir)
+    return import_closure(root, SNAPSHOT_MODULES)
+
+
+def code_version(package_dir: str | Path | None = None) -> str:
+    """gbrom version plus a hash of the sources the snapshots depend on (cache key component).
+
+    The hash covers every module of :func:`snapshot_sources` (its name and its bytes), not where the package lies.
+    """
     h = hashlib.sha256(__version__.encode())
-    root = Path(__file__).resolve().parents[1]
-    for name in _SOURCE_FILES:
-        p = root / name
-        if p.exists():
-            h.update(p.read_bytes())
+    for name, path in snapshot_sources(package_dir).items():
+        h.update(f"\0{name}\0".encode())
+        h.update(path.read_bytes())
     return f"{__version__}+{h.hexdigest()[:12]}"
 
 
