@@ -7,10 +7,15 @@ check what a runtime entry point drags along (the FMU runtime must not reach the
 from __future__ import annotations
 
 import ast
+import threading
 from collections.abc import Iterable
 from pathlib import Path
 
 __all__ = ["import_closure"]
+
+# CPython 3.11's parser is not safe to call from several threads at once ("AST constructor recursion depth
+# mismatch"): Dask's threaded workers compute cache keys concurrently, so parsing is serialised.
+_PARSE_LOCK = threading.Lock()
 
 
 def _module_file(root: Path, name: str) -> Path | None:
@@ -62,7 +67,9 @@ def import_closure(package_dir: str | Path, entry_modules: Iterable[str]) -> dic
         parts = [p for p in name.split(".") if p]
         queue.extend(".".join(parts[:i]) for i in range(len(parts)))
         package_parts = parts if path.name == "__init__.py" else parts[:-1]
-        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), filename=str(path))):
+        with _PARSE_LOCK:
+            tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+        for node in ast.walk(tree):
             if isinstance(node, ast.ImportFrom):
                 if node.level > 0:
                     if node.level - 1 > len(package_parts):
