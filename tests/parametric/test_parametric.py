@@ -12,7 +12,7 @@ from gbrom.model.fom import FullOrderModel
 from gbrom.parameters import Grid, OperatingPoint, RotorBearingParameters, krpm
 from gbrom.parametric.modelfile import FORMAT_VERSION, load_model, read_metadata, save_model
 from gbrom.parametric.training import TrainingPlan, train_parametric_model
-from gbrom.reduction import principal_angles
+from gbrom.reduction import GrassmannWarning, principal_angles
 from gbrom.rom.hrom import ReductionRanks
 
 GRID = Grid(21, 11)
@@ -57,15 +57,47 @@ def test_adapt_at_training_point_returns_its_bases(model):
     assert np.max(principal_angles(V, model.points[4].film[0][0][:, : RANKS.film])) < 1e-6
 
 
-@pytest.mark.parametrize("method", ["union", "grassmann"])
-def test_adapted_model_between_training_points(model, method):
+@pytest.fixture(scope="module")
+def between():
+    """(87 krpm, Λ = 38), inside the cell [50, 100] krpm × [25, 50], and its FOM reference."""
     op = OperatingPoint(krpm(87), 38.0)
-    fom = FullOrderModel(grid=GRID)
-    ref = fom.simulate(op, revolutions=12)
-    rom = model.adapt(op.speed_at(0), 38.0, method=method)
+    return op, FullOrderModel(grid=GRID).simulate(op, revolutions=12)
+
+
+def test_union_adaptation_between_training_points(model, between):
+    op, ref = between
+    rom = model.adapt(op.speed_at(0), 38.0, method="union")
     err = orbit_error(rom.simulate(op, revolutions=12), ref)
-    limit = 0.02 if method == "union" else 0.25
-    assert np.all(err < limit), err
+    assert np.all(err < 0.02), err
+
+
+def test_grassmann_adaptation_reproduces_the_training_bases(model):
+    """At a training point the interpolated subspaces are the trained ones (principal angles at round-off)."""
+    for i, (w, lam) in enumerate(model.plan.points):
+        rom = model.adapt(w, lam, method="grassmann")
+        for k in range(len(model.groups)):
+            for name, rank in (("film", RANKS.film), ("gamma", RANKS.gamma)):
+                trained = getattr(model.points[i], name)[k][0][:, :rank]
+                assert np.max(principal_angles(rom.reconstruction[name][k], trained)) < 1e-10, (i, k, name)
+
+
+def test_grassmann_adaptation_between_training_points(model, between):
+    """ITSGM (Amsallem & Farhat) between training points: measured 4.19 / 4.13 % orbit error per bearing here (21 × 11
+    grid, 12 revolutions), bounded at 4.6 %; better than the nearest training basis (8.8 / 8.1 %).
+
+    What it does not achieve: the accuracy of the union basis (0.63 / 0.52 % at this point, the default method).
+    The trained bases of neighbouring points are almost orthogonal (largest principal angle 1.49 rad, near π/2,
+    where the Grassmann logarithm is ill-conditioned: a GrassmannWarning says so), so interpolating in the tangent
+    space of one of them recovers only part of the subspace in between.
+    """
+    op, ref = between
+    with pytest.warns(GrassmannWarning, match="ill-conditioned"):
+        rom = model.adapt(op.speed_at(0), 38.0, method="grassmann")
+    assert rom.info["adapted"].max_principal_angle > 1.4
+    err = orbit_error(rom.simulate(op, revolutions=12), ref)
+    assert np.all(err < 0.046), err
+    nearest = orbit_error(model.adapt(op.speed_at(0), 38.0, method="nearest").simulate(op, revolutions=12), ref)
+    assert np.all(err < 0.6 * nearest), (err, nearest)
 
 
 def test_extrapolation_warns_then_raises(model):
