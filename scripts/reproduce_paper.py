@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import datetime as _dt
 import json
-import math
 import os
 import platform
 import sys
@@ -186,7 +185,6 @@ def main(argv=None) -> None:
     ]
     (out / "results.md").write_text("\n".join(lines))
     print(f"wrote {out / 'results.md'}")
-    _ = math
 
 
 if __name__ == "__main__":

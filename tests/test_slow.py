@@ -49,7 +49,6 @@ def test_table1_pipeline_on_20x20(coupling, ranks):
     )
     res = rom.simulate(op, revolutions=20, imbalance=False)
     assert np.all(orbit_error(res, ref) < 0.005)
-    _ = math
 
 
 def test_shipped_model_at_test_points_3_and_4(fom40):

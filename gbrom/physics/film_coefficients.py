@@ -128,9 +128,9 @@ def film_coefficients(
     Notes
     -----
     This is the hot path of both models, so it is written in fused closed form (about 80 vector operations)
-    rather than with :class:`~gbrom.physics.ngt.Jet` arithmetic; ``tests/test_film_coefficients.py`` checks
-    it against the jets. With x = 1/H, y = 1/H_g, S = αy³ + (1−α)x³ and T = αy² + (1−α)x², one has T' = −2S,
-    K_⊥ = 1/S, K_∥'' = 6 f_v and f_s' = sin β_s (3 − T K_⊥'), and g = 1/f_v has g' = −g². Then
+    rather than with Jet arithmetic; ``tests/physics/test_film_coefficients.py`` checks it against the jets of
+    the test oracle ``tests/ngt_oracle.py``. With x = 1/H, y = 1/H_g, S = αy³ + (1−α)x³ and T = αy² + (1−α)x²,
+    one has T' = −2S, K_⊥ = 1/S, K_∥'' = 6 f_v and f_s' = sin β_s (3 − T K_⊥'), and g = 1/f_v has g' = −g². Then
     B = f_θ'g² − 4f_θg³, C = −f_θg³ (v₄ = H'²C' + H''C), F = f_c'g² − 4f_c g³.
     """
     theta = np.asarray(theta, dtype=float)

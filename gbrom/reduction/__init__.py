@@ -8,7 +8,6 @@ model being reduced.
 from .deim import (
     SELECTION_METHODS,
     EmpiricalInterpolation,
-    StackedLayout,
     deim,
     oversample_gpode,
     qdeim,
@@ -35,7 +34,6 @@ __all__ = [
     "EmpiricalInterpolation",
     "GrassmannWarning",
     "PODResult",
-    "StackedLayout",
     "axis_scales",
     "deim",
     "grassmann_distance",

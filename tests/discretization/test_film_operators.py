@@ -214,7 +214,7 @@ def _edge_mass_flux(n_theta, eps=(0.4, 0.1), lam=25.0):
 
     In steady state no mass enters or leaves a half bearing (the mid-plane flux is zero), so the exact net edge
     flux vanishes; the ψ-form central scheme is not conservative, and its defect must vanish under refinement."""
-    from gbrom.physics.ngt import ngt_coefficients
+    from ngt_oracle import ngt_coefficients
 
     params = RotorBearingParameters()
     fom = FullOrderModel(params, Grid(n_theta + 1, n_theta // 2 + 1))

@@ -1,6 +1,5 @@
 """Parametric h-ROM on a coarse grid: training with cache, adaptation, extrapolation, the model file."""
 
-import math
 import warnings
 
 import numpy as np
@@ -188,7 +187,6 @@ def test_bad_training_plan():
         TrainingPlan(speeds=(krpm(100), krpm(50)))
     with pytest.raises(ValueError, match="initial_positions"):
         TrainingPlan(initial_positions=((0.0, 0.0),))
-    _ = math
 
 
 def test_run_up_across_the_training_box(model):

@@ -5,10 +5,10 @@ import math
 
 import numpy as np
 import pytest
+from ngt_oracle import ngt_coefficients
 
 from gbrom.physics.clearance import ridge_film
 from gbrom.physics.film_coefficients import FilmCoefficients, NGTGeometry, film_coefficients
-from gbrom.physics.ngt import ngt_coefficients
 
 GEO = NGTGeometry(0.35, 10 / 4.5, -math.radians(19))
 

@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from gbrom.physics.ngt import Jet, ngt_coefficients
+from ngt_oracle import Jet, ngt_coefficients
 
 DELTA = 10.0 / 4.5
 BETA = -math.radians(19.0)

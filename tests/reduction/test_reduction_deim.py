@@ -1,4 +1,4 @@
-"""Tests of gbrom.reduction.deim (DEIM, Q-DEIM, oversampling, EmpiricalInterpolation, StackedLayout)."""
+"""Tests of gbrom.reduction.deim (DEIM, Q-DEIM, oversampling, EmpiricalInterpolation)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,6 @@ from hypothesis import strategies as st
 from gbrom.reduction import (
     SELECTION_METHODS,
     EmpiricalInterpolation,
-    StackedLayout,
     deim,
     oversample_gpode,
     qdeim,
@@ -391,73 +390,3 @@ def test_interpolation_errors() -> None:
         E.coefficients(np.ones(4))
     with pytest.raises(ValueError, match=r"full_vector must have shape \(20,\)"):
         E.approximate(np.ones(19))
-
-
-# ----------------------------------------------------------------------------------------------------------
-# StackedLayout
-# ----------------------------------------------------------------------------------------------------------
-def test_stacked_layout_common_nodes() -> None:
-    L = StackedLayout(names=("u1", "u2", "u3"), n_nodes=39)
-    assert L.size == 117
-    assert L.sizes == (39, 39, 39)
-    assert L.slice("u2") == slice(39, 78)
-    f, j = L.to_function_node(np.array([0, 38, 39, 116]))
-    np.testing.assert_array_equal(f, [0, 0, 1, 2])
-    np.testing.assert_array_equal(j, [0, 38, 0, 38])
-    v = np.arange(117.0)
-    parts = L.split(v)
-    np.testing.assert_array_equal(parts["u3"], v[78:])
-
-
-@HYP
-@given(sizes=st.lists(st.integers(1, 30), min_size=1, max_size=6), seed=st.integers(0, 2**32 - 1))
-def test_stacked_layout_round_trip(sizes: list[int], seed: int) -> None:
-    names = tuple(f"f{i}" for i in range(len(sizes)))
-    L = StackedLayout(names=names, n_nodes=tuple(sizes))
-    assert L.size == sum(sizes)
-    flat = np.arange(L.size)
-    f, j = L.to_function_node(flat)
-    np.testing.assert_array_equal(L.to_flat(f, j), flat)
-    for name, fi in zip(names, range(len(names)), strict=True):
-        sl = L.slice(name)
-        np.testing.assert_array_equal(f[sl], fi)
-        np.testing.assert_array_equal(j[sl], np.arange(sizes[fi]))
-    rng = np.random.default_rng(seed)
-    fr = rng.integers(0, len(sizes), size=50)
-    jr = (rng.random(50) * np.asarray(sizes)[fr]).astype(int)
-    f2, j2 = L.to_function_node(L.to_flat(fr, jr))
-    np.testing.assert_array_equal(f2, fr)
-    np.testing.assert_array_equal(j2, jr)
-
-
-def test_stacked_layout_errors() -> None:
-    L = StackedLayout(names=("a", "b"), n_nodes=(3, 5))
-    with pytest.raises(ValueError, match=r"indices must be in \[0, 7\]"):
-        L.to_function_node(np.array([8]))
-    with pytest.raises(ValueError, match=r"indices must be in \[0, 7\]"):
-        L.to_function_node(np.array([-1]))
-    with pytest.raises(ValueError, match="integer dtype"):
-        L.to_function_node(np.array([1.0]))
-    with pytest.raises(ValueError, match=r"node_index for function 'a' must be in \[0, 2\], got 3"):
-        L.to_flat(np.array([0]), np.array([3]))
-    with pytest.raises(ValueError, match=r"function_index must be in \[0, 1\]"):
-        L.to_flat(np.array([2]), np.array([0]))
-    with pytest.raises(ValueError, match="name must be one of"):
-        L.slice("c")
-    with pytest.raises(ValueError, match="distinct"):
-        StackedLayout(names=("a", "a"), n_nodes=3)
-    with pytest.raises(ValueError, match="one entry per name"):
-        StackedLayout(names=("a", "b"), n_nodes=(3,))
-    with pytest.raises(ValueError, match=">= 1"):
-        StackedLayout(names=("a",), n_nodes=0)
-    with pytest.raises(ValueError, match="at least one"):
-        StackedLayout(names=(), n_nodes=3)
-
-
-def test_stacked_layout_with_interpolation() -> None:
-    # DEIM indices of a stacked vector map back to (function, node) pairs and round-trip exactly
-    L = StackedLayout(names=("p", "q"), n_nodes=(40, 25))
-    U = _orthonormal(np.random.default_rng(17), L.size, 6)
-    idx = EmpiricalInterpolation.from_basis(U, oversampling=3).indices
-    f, j = L.to_function_node(idx)
-    np.testing.assert_array_equal(L.to_flat(f, j), idx)

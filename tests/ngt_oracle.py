@@ -1,4 +1,7 @@
-"""Narrow groove theory (NGT) coefficient functions of the local ridge clearance, with their derivatives.
+"""Test oracle: narrow groove theory (NGT) coefficient functions of the local ridge clearance, with their derivatives.
+
+An independent, jet-based implementation that the tests check the fused closed form of
+:func:`gbrom.physics.film_coefficients.film_coefficients` against (the package itself does not use it).
 
 All functions are of the nondimensional ridge film H = H_r = h_r/c (spec §4.2); the groove film is
 H_g = H + δ̄. With α = α_g the groove fraction and β_s the signed groove angle:
