@@ -7,10 +7,21 @@ check what a runtime entry point drags along (the FMU runtime must not reach the
 from __future__ import annotations
 
 import ast
+import threading
 from collections.abc import Iterable
 from pathlib import Path
 
 __all__ = ["import_closure"]
+
+#: CPython 3.11's ``ast.parse`` is not thread-safe ("AST constructor recursion depth mismatch" when two threads parse
+#: at once, e.g. snapshot tasks on a threaded Dask worker computing their cache keys): parse one file at a time.
+_PARSE_LOCK = threading.Lock()
+
+
+def _parse(path: Path) -> ast.AST:
+    source = path.read_text(encoding="utf-8")
+    with _PARSE_LOCK:
+        return ast.parse(source, filename=str(path))
 
 
 def _module_file(root: Path, name: str) -> Path | None:
@@ -62,7 +73,7 @@ def import_closure(package_dir: str | Path, entry_modules: Iterable[str]) -> dic
         parts = [p for p in name.split(".") if p]
         queue.extend(".".join(parts[:i]) for i in range(len(parts)))
         package_parts = parts if path.name == "__init__.py" else parts[:-1]
-        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), filename=str(path))):
+        for node in ast.walk(_parse(path)):
             if isinstance(node, ast.ImportFrom):
                 if node.level > 0:
                     if node.level - 1 > len(package_parts):
