@@ -18,6 +18,7 @@ from dataclasses import dataclass, field, fields, replace
 import numpy as np
 
 from .errors import ParameterError
+from .units import RPM, krpm, rpm, to_rpm  # noqa: F401 (re-exported: the units live in units.py)
 
 __all__ = [
     "ExternalLoad",
@@ -34,23 +35,6 @@ __all__ = [
     "rpm",
     "to_rpm",
 ]
-
-RPM = 2.0 * math.pi / 60.0  # rad/s per rpm
-
-
-def rpm(value: float) -> float:
-    """Convert a rotor speed from revolutions per minute to rad/s."""
-    return float(value) * RPM
-
-
-def krpm(value: float) -> float:
-    """Convert a rotor speed from thousands of revolutions per minute to rad/s."""
-    return float(value) * 1e3 * RPM
-
-
-def to_rpm(speed: float) -> float:
-    """Convert a rotor speed from rad/s to revolutions per minute."""
-    return float(speed) / RPM
 
 
 def _check_positive(name: str, value: float, unit: str = "") -> None:

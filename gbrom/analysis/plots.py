@@ -16,7 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..parameters import to_rpm
+from ..units import to_display, to_krpm, unit
+
+_SPEED_AXIS = f"rotor speed [{unit('rad/s').display('krpm').text}]"
 
 __all__ = [
     "plot_comparison",
@@ -151,7 +153,7 @@ def _operating_point(result) -> str | None:
     speed = np.atleast_1d(np.asarray(getattr(result, "speed", []), dtype=float))
     lam = np.atleast_1d(np.asarray(getattr(result, "compressibility_number", []), dtype=float))
     if speed.size and lam.size and np.ptp(speed) == 0 and np.ptp(lam) == 0:
-        return f"{to_rpm(speed[0]) / 1e3:.4g} krpm, Λ = {lam[0]:.4g}"
+        return f"{to_krpm(speed[0]):.4g} krpm, Λ = {lam[0]:.4g}"
     if speed.size and lam.size:
         return "time-varying operating point"
     return None
@@ -177,7 +179,8 @@ def _subtitle(results, labels, extra: str | None = None) -> str | None:
 def _clearance_text(results) -> str | None:
     c = {float(r.clearance) for r in results if getattr(r, "clearance", None)}
     if len(c) == 1:
-        return f"clearance c = {next(iter(c)) * 1e6:.3g} µm"
+        um = unit("m").display("um")
+        return f"clearance c = {to_display(next(iter(c)), 'm', um.name):.3g} {um.text}"
     return None
 
 
@@ -619,7 +622,7 @@ def plot_stability_map(
     speeds, value, whirl = speeds[order], value[order], whirl[order]
     lam_order = np.argsort(lams)
     lams, value, whirl = lams[lam_order], value[:, lam_order], whirl[:, lam_order]
-    krpm = np.array([to_rpm(w) / 1e3 for w in speeds])
+    krpm = np.array([to_krpm(w) for w in speeds])
 
     fig = _figure(figsize)
     ax_re, ax_wr = fig.subplots(1, 2)
@@ -707,7 +710,7 @@ def _stability_lines(ax_re, ax_wr, krpm, lams, value, whirl, ylabel):
     ax_wr.set_ylabel(r"whirl frequency ratio $|\mathrm{Im}\,\lambda|\,\omega_\mathrm{ref}/\omega$ [-]")
     ax_wr.set_title("whirl frequency ratio of the leading mode", fontsize=10)
     for ax in (ax_re, ax_wr):
-        ax.set_xlabel("rotor speed [krpm]")
+        ax.set_xlabel(_SPEED_AXIS)
         ax.grid(True, color="0.9", linewidth=0.8)
         ax.tick_params(labelsize=9)
         if krpm.size == 1:
@@ -739,7 +742,7 @@ def _stability_contours(fig, ax_re, ax_wr, krpm, lams, value, whirl, cbar_label)
     for ax in (ax_re, ax_wr):
         if has_boundary:
             ax.contour(S, L, value, levels=[0.0], colors="k", linewidths=2.0)
-        ax.set_xlabel("rotor speed [krpm]")
+        ax.set_xlabel(_SPEED_AXIS)
         ax.set_ylabel("compressibility number Λ [-]")
         ax.tick_params(labelsize=9)
         if lams.min() > 0 and lams.max() / lams.min() > 20:

@@ -42,6 +42,8 @@ import numpy as np
 
 from .. import __version__
 from ..errors import GbromError, ModelFileError, ParameterError
+from ..units import DEG, KRPM, krpm, to_krpm
+from ..units import unit as si_unit
 
 __all__ = [
     "DEFAULT_MODEL_NAME",
@@ -64,14 +66,11 @@ __all__ = [
 DEFAULT_MODEL_NAME = "default-40x40.npz"
 MODEL_ENV = "GBROM_MODEL"
 SPEED_RANGE_KRPM = (1.0, 1000.0)
-_RPM = 2.0 * math.pi / 60.0  # rad/s per rpm
-_KRPM = 1e3 * _RPM
-_DEG = math.pi / 180.0
 
 #: The paper's test point #4 (the demo): 87 krpm, Λ = 38, ε₀ = (0.2, 0.2, 3°, −3°) in the paper's convention.
 DEMO_SPEED_KRPM = 87.0
 DEMO_LAMBDA = 38.0
-DEMO_EPS0 = (0.2, 0.2, 3.0 * _DEG, -3.0 * _DEG)
+DEMO_EPS0 = (0.2, 0.2, 3.0 * DEG, -3.0 * DEG)
 
 
 def _create_hint(option_name: str = "--model-file PATH") -> str:
@@ -90,12 +89,13 @@ class FmuRunError(GbromError):
 # =====================================================================================================================
 _NUMBER = r"[-+]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][-+]?\d+)?"
 _QUANTITY_RE = re.compile(rf"^\s*({_NUMBER})\s*([^\d\s][^\s]*)?\s*$")
-_SPEED_UNITS = {"": _KRPM, "krpm": _KRPM, "rpm": _RPM, "rad/s": 1.0}
+#: rad/s per speed unit accepted on the command line: the units table's rad/s and its display units; bare = krpm
+_SPEED_UNITS = {"": KRPM, "rad/s": 1.0, **{d.name: d.size for d in si_unit("rad/s").displays}}
 
 
 def _speed_range_text() -> str:
     lo, hi = SPEED_RANGE_KRPM
-    return f"allowed {lo:g}..{hi:g} krpm ({lo * 1e3:.0f}..{hi * 1e3:.0f} rpm, {lo * _KRPM:.7g}..{hi * _KRPM:.7g} rad/s)"
+    return f"allowed {lo:g}..{hi:g} krpm ({lo * 1e3:.0f}..{hi * 1e3:.0f} rpm, {lo * KRPM:.7g}..{hi * KRPM:.7g} rad/s)"
 
 
 def parse_speed(text: str | float) -> float:
@@ -118,7 +118,7 @@ def parse_speed(text: str | float) -> float:
         raise ValueError(
             f"unknown speed unit {unit!r} in {str(text).strip()!r}: use krpm, rpm or rad/s (a bare number is krpm)"
         )
-    k = value * factor / _KRPM
+    k = value * factor / KRPM
     lo, hi = SPEED_RANGE_KRPM
     if not (math.isfinite(k) and lo * (1 - 1e-12) <= k <= hi * (1 + 1e-12)):
         raise ValueError(f"{str(text).strip()} = {k:.6g} krpm is out of range: {_speed_range_text()}")
@@ -129,8 +129,6 @@ def _canonical_speed(k: float) -> float:
     """ω [rad/s] of ``k`` krpm rounded to 12 significant digits, computed as :func:`gbrom.parameters.krpm` does:
     100krpm, 100000rpm and 10471.975511965977rad/s give the same float as the training plan's ``krpm(100)``
     (a point on the edge of a training box must not look outside it by one ulp)."""
-    from ..parameters import krpm
-
     return krpm(float(f"{k:.12g}"))
 
 
@@ -152,7 +150,7 @@ def parse_tilt(text: str) -> float:
         raise ValueError(f"{text!r} is not a tilt: give a nondimensional number or degrees like 3deg")
     value, unit = float(m.group(1)), (m.group(2) or "").lower()
     if unit in ("deg", "°"):
-        value *= _DEG
+        value *= DEG
     elif unit:
         raise ValueError(f"unknown tilt unit {m.group(2)!r} in {text!r}: give a nondimensional number or <x>deg")
     if not math.isfinite(value):
@@ -219,7 +217,7 @@ def _parse_list(text: str, parse_one, *, what: str) -> list[float]:
             raise ValueError(f"{text!r}: a range of one value needs start == stop")
         vals = [float(v) for v in np.linspace(start, stop, count)]
         if parse_one is parse_speed:
-            vals = [_canonical_speed(v / _KRPM) for v in vals]
+            vals = [_canonical_speed(v / KRPM) for v in vals]
         else:
             vals = [float(f"{v:.12g}") for v in vals]
     else:
@@ -468,15 +466,11 @@ class Run:
     note: str = ""
 
 
-def _krpm(speed: float) -> float:
-    return speed / _KRPM
-
-
 def _point_text(speed: float, lam: float, eps0=None, imbalance: bool | None = None) -> str:
-    text = f"{_krpm(speed):.6g} krpm ({speed:.6g} rad/s), Λ = {lam:.6g}"
+    text = f"{to_krpm(speed):.6g} krpm ({speed:.6g} rad/s), Λ = {lam:.6g}"
     if eps0 is not None:
         text += f", ε₀ = ({', '.join(f'{v:.6g}' for v in eps0)})"
-        tilts = [v / _DEG for v in eps0[2:]]
+        tilts = [v / DEG for v in eps0[2:]]
         if any(v != 0 for v in eps0[2:]):
             text += f" [tilts = {tilts[0]:.4g}°, {tilts[1]:.4g}° in the paper's convention]"
     if imbalance is not None:
@@ -956,7 +950,7 @@ def simulate(
                 extra.append(f"  note             outside the training box (normalised distance {dist:.3g})")
     res = run.result
     output_dir.mkdir(parents=True, exist_ok=True)
-    base = name or _slug(kind, f"{_krpm(speed):.6g}krpm", f"L{lam:.6g}")
+    base = name or _slug(kind, f"{to_krpm(speed):.6g}krpm", f"L{lam:.6g}")
     csv_path = res.save_csv(output_dir / f"{base}.csv")
     npz_path = res.save_npz(output_dir / f"{base}.npz")
     png_path = plot_orbits(res, output_dir / f"{base}.png", labels=[run.label])
@@ -1082,10 +1076,10 @@ def compare(
     for row in rows:
         click.echo(row)
     output_dir.mkdir(parents=True, exist_ok=True)
-    base = name or _slug("compare", f"{_krpm(speed):.6g}krpm", f"L{lam:.6g}")
+    base = name or _slug("compare", f"{to_krpm(speed):.6g}krpm", f"L{lam:.6g}")
     png = plot_comparison(fom.result, [r.result for r in runs], output_dir / f"{base}.png", labels=[None] * len(runs))
     data = {
-        "operating_point": {"speed_krpm": _krpm(speed), "speed_rad_s": speed, "Lambda": lam},
+        "operating_point": {"speed_krpm": to_krpm(speed), "speed_rad_s": speed, "Lambda": lam},
         "initial_position": list(eps0),
         "imbalance": imbalance,
         "revolutions": revolutions,
@@ -1232,7 +1226,8 @@ def train(
         raise click.BadParameter(f"{output} must end in .npz", param_hint="'--output'")
     n = len(plan.points)
     click.echo(
-        f"training on grid {grid.label()}: {len(speeds)} speeds [{', '.join(f'{_krpm(w):.4g}' for w in speeds)}] krpm "
+        f"training on grid {grid.label()}: {len(speeds)} speeds "
+        f"[{', '.join(f'{to_krpm(w):.4g}' for w in speeds)}] krpm "
         f"× {len(lambdas)} Λ [{', '.join(f'{x:.4g}' for x in lambdas)}] = {n} FOM runs of {revolutions:g} revolutions"
     )
     click.echo(
@@ -1420,7 +1415,7 @@ def stability(
                 z = complex(smap.leading[i, j])
                 wr.writerow(
                     [
-                        f"{_krpm(w):.8g}",
+                        f"{to_krpm(w):.8g}",
                         f"{w:.10g}",
                         f"{x:.8g}",
                         f"{z.real:.8g}",
@@ -1437,11 +1432,11 @@ def stability(
         for j in range(smap.compressibility_numbers.size):
             z = complex(smap.leading[i, j])
             cells.append(f"{z.real:+.4f} {'stable' if z.real < 0 else 'UNSTABLE':>8}")
-        click.echo(f"{_krpm(w):>12.4g} " + " ".join(f"{c:>20}" for c in cells))
+        click.echo(f"{to_krpm(w):>12.4g} " + " ".join(f"{c:>20}" for c in cells))
     click.echo("  (Re λ of the leading eigenvalue, per radian of rotation)")
     for x in smap.compressibility_numbers:
         onset = smap.onset_speed(x)
-        text = f"{_krpm(onset):.4g} krpm" if math.isfinite(onset) else "none in the range"
+        text = f"{to_krpm(onset):.4g} krpm" if math.isfinite(onset) else "none in the range"
         click.echo(f"  onset of instability at Λ = {x:.4g}: {text}")
     click.echo(f"wrote {png}, {csv_path} ({_fmt_s(elapsed)})")
 
@@ -1455,7 +1450,7 @@ def _info_model(path: Path) -> None:
     meta = read_metadata(path)
     plan = meta.get("plan", {})
     g = plan.get("grid", {})
-    speeds = [_krpm(w) for w in plan.get("speeds", [])]
+    speeds = [to_krpm(w) for w in plan.get("speeds", [])]
     lams = list(plan.get("compressibility_numbers", []))
     ranks = meta.get("ranks", {})
     rows = [
@@ -1570,7 +1565,7 @@ def _info_fmu(path: Path) -> None:
         sp = desc.get("speed")
         lb = desc.get("compressibility_number")
         if sp and lb:
-            box = f"{_krpm(sp[0]):.4g}..{_krpm(sp[1]):.4g} krpm × Λ {lb[0]:.4g}..{lb[1]:.4g}"
+            box = f"{to_krpm(sp[0]):.4g}..{to_krpm(sp[1]):.4g} krpm × Λ {lb[0]:.4g}..{lb[1]:.4g}"
             click.echo(f"  {'training box':<19} {box}")
         for k in ("grid", "coupling", "ranks", "version", "protocol"):
             if k in desc:
@@ -1645,7 +1640,7 @@ def demo(model_file, grid, revolutions, opr, fmu_output, output_dir):
     )
     click.echo(
         f"  model   {path} ({d['grid']}, {d['coupling']}, training box "
-        f"{_krpm(box['speed'][0]):.4g}..{_krpm(box['speed'][1]):.4g} krpm × Λ "
+        f"{to_krpm(box['speed'][0]):.4g}..{to_krpm(box['speed'][1]):.4g} krpm × Λ "
         f"{box['compressibility_number'][0]:.4g}..{box['compressibility_number'][1]:.4g})"
     )
     kw = _sim_kwargs(eps0, True, revolutions, opr)

@@ -39,6 +39,7 @@ from pathlib import Path
 from typing import Any
 
 from .. import __version__
+from ..units import krpm
 
 __all__ = ["DEFAULT_OUTPUT", "FmuBuildError", "build_fmu", "check_runtime_imports", "main"]
 
@@ -270,7 +271,7 @@ def _start_values(values: Mapping[str, Any] | None, description: Mapping[str, An
     """Start values for the manifest; speed and Lambda default to the paper's 100 krpm and 25 when inside the
     training box, else to the middle of the box."""
     out: dict[str, Any] = {}
-    defaults = {"rotor.speed": 100_000.0 * 2.0 * math.pi / 60.0, "bearing.Lambda": 25.0}
+    defaults = {"rotor.speed": krpm(100.0), "bearing.Lambda": 25.0}
     for name, key in (("rotor.speed", "speed"), ("bearing.Lambda", "compressibility_number")):
         if description and description.get(key):
             lo, hi = description[key]

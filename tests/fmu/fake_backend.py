@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from ..units import RPM
 from .protocol import (
     PROTOCOL_VERSION,
     REAL_OUTPUT_NAMES,
@@ -49,7 +50,6 @@ CRASH_FY = 1.0e5
 SOLVER_FAILURE_MY = 1.0e5
 NAN_MX = 1.0e5
 
-_RPM = 2.0 * math.pi / 60.0
 DEFAULT_MODEL: dict[str, Any] = {
     "format": MODEL_FORMAT,
     "mass": 0.2357,  # kg
@@ -64,7 +64,7 @@ DEFAULT_MODEL: dict[str, Any] = {
     "stiffness": 1.0e6,  # N/m per bearing at Lambda = 25
     "damping": 300.0,  # N s/m per bearing
     "film_lag": 5.0e-5,  # s
-    "speed_box": [50_000.0 * _RPM, 150_000.0 * _RPM],  # rad/s
+    "speed_box": [50_000.0 * RPM, 150_000.0 * RPM],  # rad/s
     "lambda_box": [10.0, 50.0],
 }
 
