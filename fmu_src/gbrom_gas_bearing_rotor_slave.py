@@ -1,24 +1,21 @@
-"""pythonfmu slave of the gas-bearing rotor h-ROM: FMI 2.0 co-simulation adapter around a backend.
+"""pythonfmu slave of the gas-bearing rotor h-ROM: the FMI 2.0 co-simulation life cycle around a backend.
 
 This module is the FMU's "script". The build (:func:`gbrom.fmu.build.build_fmu`) bundles it under a unique module
 name together with a renamed copy of the ``gbrom`` package (``gbrom_rt_<version>_<hash>``), the trained model file
-and a manifest ``gbrom_fmu.json`` in the FMU's ``resources/``. At run time the slave imports
-``<package>.fmu.backend.Backend`` (the :class:`gbrom.fmu.protocol.CoSimulationBackend` protocol) from
-``self.resources``.
+and a manifest ``gbrom_fmu.json`` in the FMU's ``resources/``. From that bundled package the slave takes the table
+of FMU variables (``<package>.fmu.variables``: names, units, ranges, starts, value checks, model-description
+extras), the state codec (``<package>.fmu.state_codec``) and the backend ``<package>.fmu.backend.Backend`` (the
+:class:`gbrom.fmu.protocol.CoSimulationBackend` protocol).
 
-The adapter holds no physics and no numerics: FMI variables, units and descriptions, input checks, error mapping
-(every failure of a step becomes a logged Discard with the state rolled back to the start of the step; nothing is
-ever raised into pythonfmu, which would turn it into Fatal), FMU state get/set/serialize and the model description
-extras pythonfmu does not write (units, min/max, InitialUnknowns). See ``fmu_src/README.md``.
-
-Only the standard library, numpy and pythonfmu are imported here; no module-level mutable state.
+What stays here is FMI: the life cycle, error mapping (every failure of a step becomes a logged Discard with the
+state rolled back to the start of the step; nothing is ever raised into pythonfmu, which would turn it into Fatal)
+and the FMU state. See ``fmu_src/README.md``. Only the standard library and pythonfmu are imported at module level;
+no module-level mutable state.
 """
 
 from __future__ import annotations
 
-import base64
 import contextlib
-import copy
 import importlib
 import importlib.util
 import json
@@ -26,578 +23,46 @@ import math
 import sys
 import traceback
 import warnings
-from collections import namedtuple
 from pathlib import Path
 from typing import Any
-from xml.etree.ElementTree import Element, SubElement
+from xml.etree.ElementTree import Element
 
-import numpy as np
 from pythonfmu import Boolean, DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real, String
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 
+# the manifest is read before the bundled package is known, so its name and format are stated here and in build.py
 MANIFEST_NAME = "gbrom_fmu.json"
 MANIFEST_FORMAT = "gbrom-fmu-manifest/1"
 STATE_FORMAT = "gbrom-fmu-state/1"
 
-_TWO_PI = 2.0 * math.pi
-_RPM_PER_RAD_S = 60.0 / _TWO_PI
-_DEG_PER_RAD = 180.0 / math.pi
-
-# --------------------------------------------------------------------------------------------------------------
-# Units (FMI 2.0 <UnitDefinitions>): name, SI base-unit exponents, display units (name, factor) with
-# display value = factor * value.
-# --------------------------------------------------------------------------------------------------------------
-UNITS: tuple[tuple[str, tuple[tuple[str, int], ...], tuple[tuple[str, float], ...]], ...] = (
-    ("1", (), ()),
-    ("rad/s", (("s", -1), ("rad", 1)), (("rpm", _RPM_PER_RAD_S),)),
-    ("m", (("m", 1),), (("um", 1.0e6),)),
-    ("Pa", (("kg", 1), ("m", -1), ("s", -2)), (("bar", 1.0e-5),)),
-    ("N", (("kg", 1), ("m", 1), ("s", -2)), ()),
-    ("N.m", (("kg", 1), ("m", 2), ("s", -2)), ()),
-    ("s", (("s", 1),), ()),
-    ("kg.m", (("kg", 1), ("m", 1)), ()),
-    ("rad", (("rad", 1),), (("deg", _DEG_PER_RAD),)),
-)
-
-# --------------------------------------------------------------------------------------------------------------
-# FMU variables, in value-reference order. kind: input | parameter | output; type: Real | Boolean | String.
-# --------------------------------------------------------------------------------------------------------------
-Var = namedtuple("Var", "name kind type unit display_unit min max description")
-
-_FRAME = (
-    "Frame: x vertically downward (gravity direction), y horizontal, the rotor spins about +z from x towards y; "
-    "bearing 1 at z = -l1, bearing 2 at z = +l2 from the centre of mass."
-)
-
-VARIABLES: tuple[Var, ...] = (
-    # inputs (held over each communication step)
-    Var(
-        "rotor.speed",
-        "input",
-        "Real",
-        "rad/s",
-        "rpm",
-        0.0,
-        None,
-        "Rotor spin speed omega about +z (the rotor surface moves from +x towards +y), > 0; held over each "
-        "communication step (run-up and coast-down allowed).",
-    ),
-    Var(
-        "bearing.Lambda",
-        "input",
-        "Real",
-        "1",
-        None,
-        0.0,
-        None,
-        "Compressibility (bearing) number Lambda = 6 mu omega R^2 / (p_a c^2) of both bearings, > 0; together "
-        "with rotor.speed it sets the ambient pressure (ambient.pressure).",
-    ),
-    Var(
-        "load.Fx",
-        "input",
-        "Real",
-        "N",
-        None,
-        None,
-        None,
-        "External force on the rotor at its centre of mass, x component (x vertically downward, along gravity), "
-        "in addition to the rotor weight, which the model includes. " + _FRAME,
-    ),
-    Var(
-        "load.Fy",
-        "input",
-        "Real",
-        "N",
-        None,
-        None,
-        None,
-        "External force on the rotor at its centre of mass, y component (y horizontal, x-y-z right-handed with "
-        "the spin about +z). " + _FRAME,
-    ),
-    Var(
-        "load.Mx",
-        "input",
-        "Real",
-        "N.m",
-        None,
-        None,
-        None,
-        "External moment on the rotor about the +x axis through its centre of mass (right-hand rule).",
-    ),
-    Var(
-        "load.My",
-        "input",
-        "Real",
-        "N.m",
-        None,
-        None,
-        None,
-        "External moment on the rotor about the +y axis through its centre of mass (right-hand rule).",
-    ),
-    # parameters (fixed)
-    Var(
-        "init.eps_x",
-        "parameter",
-        "Real",
-        "1",
-        None,
-        -1.0,
-        1.0,
-        "Initial eccentricity ratio x_G/c of the rotor centre (centre-of-mass plane), x downward; c = bearing "
-        "clearance. Initial velocities are zero.",
-    ),
-    Var(
-        "init.eps_y",
-        "parameter",
-        "Real",
-        "1",
-        None,
-        -1.0,
-        1.0,
-        "Initial eccentricity ratio y_G/c of the rotor centre (centre-of-mass plane), y horizontal.",
-    ),
-    Var(
-        "init.zeta",
-        "parameter",
-        "Real",
-        "1",
-        None,
-        None,
-        None,
-        "Initial nondimensional tilt zeta*R/c, zeta = rotation about +x [rad] (R rotor radius, c clearance); "
-        "moves the rotor axis at bearing 1 by y1 = y_G + l1*zeta and at bearing 2 by y2 = y_G - l2*zeta.",
-    ),
-    Var(
-        "init.phi",
-        "parameter",
-        "Real",
-        "1",
-        None,
-        None,
-        None,
-        "Initial nondimensional tilt phi*R/c, phi = rotation about +y [rad]; moves the rotor axis at bearing 1 "
-        "by x1 = x_G - l1*phi and at bearing 2 by x2 = x_G + l2*phi.",
-    ),
-    Var(
-        "imbalance.U1",
-        "parameter",
-        "Real",
-        "kg.m",
-        None,
-        0.0,
-        None,
-        "Imbalance (mass times radius) in the plane of bearing 1 (z = -l1); centrifugal force U1*omega^2.",
-    ),
-    Var(
-        "imbalance.U2",
-        "parameter",
-        "Real",
-        "kg.m",
-        None,
-        0.0,
-        None,
-        "Imbalance (mass times radius) in the plane of bearing 2 (z = +l2); centrifugal force U2*omega^2.",
-    ),
-    Var(
-        "imbalance.phase1",
-        "parameter",
-        "Real",
-        "rad",
-        "deg",
-        None,
-        None,
-        "Angular position of imbalance 1: its force points along rotor.angle + phase1, measured from +x towards +y.",
-    ),
-    Var(
-        "imbalance.phase2",
-        "parameter",
-        "Real",
-        "rad",
-        "deg",
-        None,
-        None,
-        "Angular position of imbalance 2: its force points along rotor.angle + phase2, measured from +x towards +y.",
-    ),
-    Var(
-        "model.file",
-        "parameter",
-        "String",
-        None,
-        None,
-        None,
-        None,
-        "Trained h-ROM model: a path relative to the FMU resources folder (default: the bundled model) or an "
-        "absolute path to a model file compatible with the bundled runtime.",
-    ),
-    Var(
-        "rom.strict",
-        "parameter",
-        "Boolean",
-        None,
-        None,
-        None,
-        None,
-        "If true, a step with (speed, Lambda) outside the model's training box is discarded; if false, the "
-        "model extrapolates, logs a warning and sets rom.in_domain = false.",
-    ),
-    Var(
-        "solver.max_step",
-        "parameter",
-        "Real",
-        "s",
-        None,
-        0.0,
-        None,
-        "Largest internal sub-step of the stiff integrator, > 0; each communication step is integrated with "
-        "sub-steps no longer than this.",
-    ),
-    # outputs (values at the current communication point)
-    Var(
-        "bearing1.Fx",
-        "output",
-        "Real",
-        "N",
-        None,
-        None,
-        None,
-        "Aerodynamic force of bearing 1 (z = -l1) on the rotor, x component (x downward).",
-    ),
-    Var(
-        "bearing1.Fy",
-        "output",
-        "Real",
-        "N",
-        None,
-        None,
-        None,
-        "Aerodynamic force of bearing 1 (z = -l1) on the rotor, y component (y horizontal).",
-    ),
-    Var(
-        "bearing2.Fx",
-        "output",
-        "Real",
-        "N",
-        None,
-        None,
-        None,
-        "Aerodynamic force of bearing 2 (z = +l2) on the rotor, x component (x downward).",
-    ),
-    Var(
-        "bearing2.Fy",
-        "output",
-        "Real",
-        "N",
-        None,
-        None,
-        None,
-        "Aerodynamic force of bearing 2 (z = +l2) on the rotor, y component (y horizontal).",
-    ),
-    Var(
-        "bearing1.eps_x",
-        "output",
-        "Real",
-        "1",
-        None,
-        -1.0,
-        1.0,
-        "Eccentricity ratio x1/c of the rotor axis at the bearing 1 centre (x downward).",
-    ),
-    Var(
-        "bearing1.eps_y",
-        "output",
-        "Real",
-        "1",
-        None,
-        -1.0,
-        1.0,
-        "Eccentricity ratio y1/c of the rotor axis at the bearing 1 centre (y horizontal).",
-    ),
-    Var(
-        "bearing2.eps_x",
-        "output",
-        "Real",
-        "1",
-        None,
-        -1.0,
-        1.0,
-        "Eccentricity ratio x2/c of the rotor axis at the bearing 2 centre (x downward).",
-    ),
-    Var(
-        "bearing2.eps_y",
-        "output",
-        "Real",
-        "1",
-        None,
-        -1.0,
-        1.0,
-        "Eccentricity ratio y2/c of the rotor axis at the bearing 2 centre (y horizontal).",
-    ),
-    Var(
-        "bearing1.x",
-        "output",
-        "Real",
-        "m",
-        "um",
-        None,
-        None,
-        "Displacement of the rotor axis at the bearing 1 centre (z = -l1), x component (downward): x1 = x_G - l1*phi.",
-    ),
-    Var(
-        "bearing1.y",
-        "output",
-        "Real",
-        "m",
-        "um",
-        None,
-        None,
-        "Displacement of the rotor axis at the bearing 1 centre (z = -l1), y component: y1 = y_G + l1*zeta.",
-    ),
-    Var(
-        "bearing2.x",
-        "output",
-        "Real",
-        "m",
-        "um",
-        None,
-        None,
-        "Displacement of the rotor axis at the bearing 2 centre (z = +l2), x component (downward): x2 = x_G + l2*phi.",
-    ),
-    Var(
-        "bearing2.y",
-        "output",
-        "Real",
-        "m",
-        "um",
-        None,
-        None,
-        "Displacement of the rotor axis at the bearing 2 centre (z = +l2), y component: y2 = y_G - l2*zeta.",
-    ),
-    Var("bearing1.h_min", "output", "Real", "m", "um", 0.0, None, "Minimum (ridge) film thickness in bearing 1."),
-    Var("bearing2.h_min", "output", "Real", "m", "um", 0.0, None, "Minimum (ridge) film thickness in bearing 2."),
-    Var(
-        "rotor.x",
-        "output",
-        "Real",
-        "m",
-        "um",
-        None,
-        None,
-        "Displacement x_G of the rotor centre (centre-of-mass plane), x component (downward).",
-    ),
-    Var(
-        "rotor.y",
-        "output",
-        "Real",
-        "m",
-        "um",
-        None,
-        None,
-        "Displacement y_G of the rotor centre (centre-of-mass plane), y component (horizontal).",
-    ),
-    Var(
-        "rotor.tilt_x",
-        "output",
-        "Real",
-        "rad",
-        "deg",
-        None,
-        None,
-        "Rotor tilt zeta: small rotation about +x (right-hand rule).",
-    ),
-    Var(
-        "rotor.tilt_y",
-        "output",
-        "Real",
-        "rad",
-        "deg",
-        None,
-        None,
-        "Rotor tilt phi: small rotation about +y (right-hand rule).",
-    ),
-    Var(
-        "rotor.angle",
-        "output",
-        "Real",
-        "rad",
-        "deg",
-        None,
-        None,
-        "Rotor spin angle, the integral of rotor.speed from the start (about +z, from +x towards +y); phase "
-        "reference of the imbalances.",
-    ),
-    Var(
-        "ambient.pressure",
-        "output",
-        "Real",
-        "Pa",
-        "bar",
-        0.0,
-        None,
-        "Ambient (lubricant) pressure implied by rotor.speed and bearing.Lambda of the last step: "
-        "p_a = 6 mu omega R^2 / (Lambda c^2).",
-    ),
-    Var(
-        "rom.in_domain",
-        "output",
-        "Boolean",
-        None,
-        None,
-        None,
-        None,
-        "True while (rotor.speed, bearing.Lambda) lies inside the model's training box; false while the model "
-        "extrapolates.",
-    ),
-    Var(
-        "rom.distance",
-        "output",
-        "Real",
-        "1",
-        None,
-        0.0,
-        None,
-        "Distance of (rotor.speed, bearing.Lambda) to the training box, in coordinates normalised by the box's "
-        "spans (0 inside).",
-    ),
-)
-
-INPUT_NAMES = tuple(v.name for v in VARIABLES if v.kind == "input")
-PARAMETER_NAMES = tuple(v.name for v in VARIABLES if v.kind == "parameter")
-OUTPUT_NAMES = tuple(v.name for v in VARIABLES if v.kind == "output")
-#: Outputs taken from ``backend.outputs()``; ``rom.*`` come from ``in_domain()`` / ``distance()``.
-BACKEND_OUTPUT_NAMES = tuple(n for n in OUTPUT_NAMES if not n.startswith("rom."))
-
-#: Start values used when the manifest gives none (paper defaults: 100 krpm, Lambda = 25, U = 3e-8 kg m).
-DEFAULT_START_VALUES: tuple[tuple[str, Any], ...] = (
-    ("rotor.speed", 100_000.0 / _RPM_PER_RAD_S),
-    ("bearing.Lambda", 25.0),
-    ("load.Fx", 0.0),
-    ("load.Fy", 0.0),
-    ("load.Mx", 0.0),
-    ("load.My", 0.0),
-    ("init.eps_x", 0.0),
-    ("init.eps_y", 0.0),
-    ("init.zeta", 0.0),
-    ("init.phi", 0.0),
-    ("imbalance.U1", 3.0e-8),
-    ("imbalance.U2", 3.0e-8),
-    ("imbalance.phase1", 0.0),
-    ("imbalance.phase2", 0.0),
-    ("model.file", ""),
-    ("rom.strict", False),
-    ("solver.max_step", 1.0e-5),
-)
-DEFAULT_EXPERIMENT = (0.0, 0.02, 2.0e-5)  # start, stop, communication step [s]
-
 _BACKEND_METHODS = ("describe", "start", "advance", "outputs", "in_domain", "distance", "get_state", "set_state")
+_PYTHONFMU = {
+    "Real": Real,
+    "Boolean": Boolean,
+    "String": String,
+    "input": Fmi2Causality.input,
+    "parameter": Fmi2Causality.parameter,
+    "output": Fmi2Causality.output,
+    "continuous": Fmi2Variability.continuous,
+    "fixed": Fmi2Variability.fixed,
+    "discrete": Fmi2Variability.discrete,
+    "exact": Fmi2Initial.exact,
+    "calculated": Fmi2Initial.calculated,
+}
 
 
-# --------------------------------------------------------------------------------------------------------------
-# JSON-safe, bit-exact state codec (no pickle): numpy arrays and scalars keep dtype, shape and bytes; tuples stay
-# tuples; floats go through repr (exact round trip); dict keys must be strings.
-# --------------------------------------------------------------------------------------------------------------
-_TAG = "__gbrom_type__"
-
-
-def encode_state(obj: Any) -> Any:
-    """Convert a state tree into a JSON-serialisable tree that :func:`decode_state` inverts exactly."""
-    if isinstance(obj, np.ndarray):
-        if obj.dtype.hasobject:
-            raise TypeError("object arrays cannot be serialized")
-        order = "F" if obj.flags.f_contiguous and not obj.flags.c_contiguous else "C"  # keep Fortran layout
-        return {
-            _TAG: "ndarray",
-            "dtype": obj.dtype.str,
-            "shape": list(obj.shape),
-            "order": order,
-            "data": base64.b64encode(obj.tobytes(order=order)).decode("ascii"),
-        }
-    if isinstance(obj, np.generic):
-        a = np.asarray(obj)
-        if a.dtype.hasobject:
-            raise TypeError("object scalars cannot be serialized")
-        return {_TAG: "npscalar", "dtype": a.dtype.str, "data": base64.b64encode(a.tobytes()).decode("ascii")}
-    if obj is None or type(obj) in (bool, int, float, str):
-        return obj
-    if isinstance(obj, bytes):
-        return {_TAG: "bytes", "data": base64.b64encode(obj).decode("ascii")}
-    if isinstance(obj, tuple):
-        return {_TAG: "tuple", "items": [encode_state(v) for v in obj]}
-    if isinstance(obj, list):
-        return [encode_state(v) for v in obj]
-    if isinstance(obj, dict):
-        if all(type(k) is str for k in obj) and _TAG not in obj:
-            return {k: encode_state(v) for k, v in obj.items()}
-        return {_TAG: "dict", "items": [[encode_state(k), encode_state(v)] for k, v in obj.items()]}
-    for plain in (bool, int, float, str):  # subclasses (e.g. IntEnum): store the plain value
-        if isinstance(obj, plain):
-            return plain(obj)
-    raise TypeError(f"cannot serialize a value of type {type(obj).__name__}")
-
-
-def decode_state(obj: Any) -> Any:
-    """Inverse of :func:`encode_state`."""
-    if isinstance(obj, list):
-        return [decode_state(v) for v in obj]
-    if isinstance(obj, dict):
-        tag = obj.get(_TAG)
-        if tag is None:
-            return {k: decode_state(v) for k, v in obj.items()}
-        if tag == "ndarray":
-            data = base64.b64decode(obj["data"])
-            flat = np.frombuffer(data, dtype=np.dtype(obj["dtype"]))
-            order = obj.get("order", "C")
-            return flat.reshape(tuple(obj["shape"]), order=order).copy(order=order)
-        if tag == "npscalar":
-            return np.frombuffer(base64.b64decode(obj["data"]), dtype=np.dtype(obj["dtype"]))[0].copy()
-        if tag == "bytes":
-            return base64.b64decode(obj["data"])
-        if tag == "tuple":
-            return tuple(decode_state(v) for v in obj["items"])
-        if tag == "dict":
-            return {decode_state(k): decode_state(v) for k, v in obj["items"]}
-        raise ValueError(f"unknown tag {tag!r} in serialized state")
-    return obj
-
-
-def state_to_bytes(state: Any) -> bytes:
-    return json.dumps(encode_state(state), separators=(",", ":"), allow_nan=True).encode("utf-8")
-
-
-def state_from_bytes(data: bytes) -> Any:
-    return decode_state(json.loads(bytes(data).decode("utf-8")))
-
-
-def copy_state(obj: Any) -> Any:
-    """Deep copy of a state tree (faster than copy.deepcopy for the dicts of arrays and scalars of a state)."""
-    if isinstance(obj, np.ndarray):
-        return obj.copy(order="K")
-    if obj is None or isinstance(obj, bool | int | float | str | bytes | np.generic):
-        return obj
-    if isinstance(obj, dict):
-        return {k: copy_state(v) for k, v in obj.items()}
-    if isinstance(obj, list):
-        return [copy_state(v) for v in obj]
-    if isinstance(obj, tuple):
-        return tuple(copy_state(v) for v in obj)
-    return copy.deepcopy(obj)
-
-
-# --------------------------------------------------------------------------------------------------------------
-# Helpers
-# --------------------------------------------------------------------------------------------------------------
-def _read_manifest(resources: str | None) -> tuple[dict[str, Any], str | None]:
-    """The build manifest from the resources folder, or ({}, reason) when it cannot be read."""
+def _read_manifest(resources: str | None) -> dict[str, Any]:
+    """The build manifest from the resources folder (raises when it cannot be read)."""
     if not resources:
-        return {}, "the FMU resources folder is unknown"
+        raise RuntimeError("the FMU resources folder is unknown")
     path = Path(resources) / MANIFEST_NAME
     try:
         manifest = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError) as exc:
-        return {}, f"cannot read the FMU manifest {path}: {exc}"
+        raise RuntimeError(f"cannot read the FMU manifest {path}: {exc}") from None
     if not isinstance(manifest, dict) or manifest.get("format") != MANIFEST_FORMAT:
-        return {}, f"{path} is not a {MANIFEST_FORMAT} manifest"
-    return manifest, None
+        raise RuntimeError(f"{path} is not a {MANIFEST_FORMAT} manifest")
+    return manifest
 
 
 def _import_runtime_package(resources: Path, package: str):
@@ -632,45 +97,39 @@ def _fmt_time(t: float) -> str:
     return f"{t:.9g}"
 
 
-def _finite(x: Any) -> bool:
-    try:
-        return math.isfinite(float(x))
-    except (TypeError, ValueError):
-        return False
-
-
-# --------------------------------------------------------------------------------------------------------------
-# The slave
-# --------------------------------------------------------------------------------------------------------------
 class GasBearingRotor(Fmi2Slave):
     """Rigid rotor on two herringbone-grooved gas journal bearings (parametric h-ROM), FMI 2.0 co-simulation."""
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        # without the manifest and the bundled variable table the FMU cannot even register its variables
+        manifest = _read_manifest(self.resources)
+        package = manifest["package"]
+        _import_runtime_package(Path(self.resources), package)
+        self._vars = importlib.import_module(package + ".fmu.variables")
+        self._codec = importlib.import_module(package + ".fmu.state_codec")
+        self._errors = importlib.import_module(package + ".errors")
         self.author = "gbrom"
         self.description = (
             "Rigid rotor on two herringbone-grooved gas journal bearings: parametric hyper-reduced order model "
-            "(h-ROM), valid for any rotor speed and compressibility number in its training box. " + _FRAME
+            "(h-ROM), valid for any rotor speed and compressibility number in its training box. " + self._vars.FRAME
         )
-        manifest, problem = _read_manifest(self.resources)
-        defaults = dict(DEFAULT_START_VALUES)
-        experiment = DEFAULT_EXPERIMENT
+        specs = self._vars.VARIABLES
+        problem = None
+        experiment = self._vars.DEFAULT_EXPERIMENT
+        starts = dict(self._vars.START_VALUES)
         try:
-            experiment = tuple(float(x) for x in manifest.get("default_experiment", DEFAULT_EXPERIMENT))
-            defaults["model.file"] = str(manifest.get("model_file", ""))
+            experiment = tuple(float(x) for x in manifest.get("default_experiment", experiment))
+            starts["model.file"] = str(manifest.get("model_file", ""))
             overrides = dict(manifest.get("start_values") or {})
-            unknown = sorted(set(overrides) - set(defaults))
+            unknown = sorted(set(overrides) - set(starts))
             if unknown:
                 raise ValueError(f"start values for unknown inputs or parameters {', '.join(unknown)}")
-            defaults.update(overrides)
-            values = {var.name: self._coerce(var, defaults[var.name]) for var in VARIABLES if var.kind != "output"}
+            starts.update(overrides)
+            values = {v.name: self._vars.coerce(v, starts[v.name]) for v in specs if v.causality != "output"}
         except Exception as exc:
-            problem = problem or f"invalid FMU manifest: {exc}"
-            values = {
-                var.name: self._coerce(var, dict(DEFAULT_START_VALUES)[var.name])
-                for var in VARIABLES
-                if var.kind != "output"
-            }
+            problem = f"invalid FMU manifest: {exc}"
+            values = {v.name: self._vars.coerce(v, v.start) for v in specs if v.causality != "output"}
         self._manifest = manifest
         self._failure: str | None = problem  # set => every step is discarded with this reason
         self._init_problem = problem
@@ -679,67 +138,45 @@ class GasBearingRotor(Fmi2Slave):
         start, stop, step = experiment
         self.default_experiment = DefaultExperiment(start_time=start, stop_time=stop, step_size=step)
         self._values: dict[str, Any] = values
-        self._outputs: dict[str, Any] = {n: math.nan for n in OUTPUT_NAMES}
+        self._outputs: dict[str, Any] = {n: math.nan for n in self._vars.OUTPUT_NAMES}
         self._outputs["rom.in_domain"] = True
 
         self._phase = "instantiated"  # -> initialization -> stepping -> terminated
         self._start_time = float(start)
         self._time = float(start)
         self._backend = None
-        self._errors = None  # the bundled cosim module (error classes)
         self._model_path: str | None = None
-        self._threadpool = None
         self._was_in_domain = True
         self._logged_warnings: set[str] = set()
-
-        for var in VARIABLES:
+        for var in specs:
             self._register(var)
 
     # ---------------------------------------------------------------- variables
-    @staticmethod
-    def _coerce(var: Var, value: Any) -> Any:
-        if var.type == "Real":
-            return float(value)
-        if var.type == "Boolean":
-            return bool(value)
-        return str(value)
-
-    def _register(self, var: Var) -> None:
+    def _register(self, var) -> None:
         name = var.name
-        kwargs: dict[str, Any] = {"description": var.description}
-        if var.kind == "input":
-            kwargs.update(causality=Fmi2Causality.input, variability=Fmi2Variability.continuous)
-            getter = self._value_getter(name)
-            setter = self._value_setter(var)
-        elif var.kind == "parameter":
-            kwargs.update(causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed)
-            getter = self._value_getter(name)
-            setter = self._value_setter(var)
+        kwargs: dict[str, Any] = {
+            "description": var.description,
+            "causality": _PYTHONFMU[var.causality],
+            "variability": _PYTHONFMU[var.variability],
+        }
+        if var.causality == "output":
+            kwargs["initial"] = _PYTHONFMU[var.initial]
+            getter, setter = (lambda: self._outputs[name]), self._output_setter(name)
         else:
-            variability = Fmi2Variability.continuous if var.type == "Real" else Fmi2Variability.discrete
-            kwargs.update(causality=Fmi2Causality.output, variability=variability, initial=Fmi2Initial.calculated)
-            getter = self._output_getter(name)
-            setter = self._output_setter(name)
-        cls = {"Real": Real, "Boolean": Boolean, "String": String}[var.type]
-        self.register_variable(cls(name, getter=getter, setter=setter, **kwargs), nested=False)
+            getter, setter = (lambda: self._values[name]), self._value_setter(var)
+        self.register_variable(_PYTHONFMU[var.type](name, getter=getter, setter=setter, **kwargs), nested=False)
 
-    def _value_getter(self, name: str):
-        return lambda: self._values[name]
-
-    def _output_getter(self, name: str):
-        return lambda: self._outputs[name]
-
-    def _value_setter(self, var: Var):
+    def _value_setter(self, var):
         def setter(value: Any) -> None:
             try:
-                if var.kind == "parameter" and self._phase not in ("instantiated", "initialization"):
-                    if self._coerce(var, value) != self._values[var.name]:
+                if var.causality == "parameter" and self._phase not in ("instantiated", "initialization"):
+                    if self._vars.coerce(var, value) != self._values[var.name]:
                         self._log(
                             f"parameter {var.name} is fixed after initialization; the new value {value!r} is ignored",
                             Fmi2Status.warning,
                         )
                     return
-                self._values[var.name] = self._coerce(var, value)
+                self._values[var.name] = self._vars.coerce(var, value)
             except Exception as exc:  # never raise into pythonfmu (it would be Fatal)
                 self._log(f"cannot set {var.name} to {value!r}: {exc}", Fmi2Status.error)
 
@@ -751,7 +188,6 @@ class GasBearingRotor(Fmi2Slave):
 
         return setter
 
-    # ---------------------------------------------------------------- logging
     def _log(self, message: str, status: Fmi2Status = Fmi2Status.ok) -> None:
         """Log through pythonfmu; the importer treats the message as a printf format with '#' escapes (FMI 2.0)."""
         try:
@@ -760,73 +196,13 @@ class GasBearingRotor(Fmi2Slave):
         except Exception:
             pass
 
-    # ---------------------------------------------------------------- model description
     def to_xml(self, model_options: dict[str, str] | None = None) -> Element:
         # to_xml runs only at build time (inside pythonfmu's builder): fail the build loudly there
         if self._init_problem:
             raise RuntimeError(self._init_problem)
         root = super().to_xml(model_options or {})
-        self._extend_model_description(root)
+        self._vars.extend_model_description(root, self._values, self._manifest.get("describe"))
         return root
-
-    def _extend_model_description(self, root: Element) -> None:
-        # <UnitDefinitions> right after <CoSimulation> (schema order)
-        units = Element("UnitDefinitions")
-        for name, base, displays in UNITS:
-            unit = SubElement(units, "Unit", {"name": name})
-            SubElement(unit, "BaseUnit", {k: str(e) for k, e in base})
-            for dname, factor in displays:
-                SubElement(unit, "DisplayUnit", {"name": dname, "factor": repr(factor)})
-        position = [child.tag for child in root].index("CoSimulation") + 1
-        root.insert(position, units)
-
-        specs = {v.name: v for v in VARIABLES}
-        index_of: dict[str, int] = {}
-        model_variables = root.find("ModelVariables")
-        for i, sv in enumerate(model_variables, start=1):
-            spec = specs[sv.get("name")]
-            index_of[spec.name] = i
-            typed = sv[0]
-            if spec.type == "Real":
-                if spec.unit is not None:
-                    typed.set("unit", spec.unit)
-                if spec.display_unit is not None:
-                    typed.set("displayUnit", spec.display_unit)
-                if spec.min is not None:
-                    typed.set("min", repr(float(spec.min)))
-                if spec.max is not None:
-                    typed.set("max", repr(float(spec.max)))
-                if spec.kind != "output":  # exact start (pythonfmu writes 16 digits)
-                    typed.set("start", repr(float(self._values[spec.name])))
-            sv.set("description", self._describe(spec))
-
-        # <ModelStructure>: outputs have no direct feedthrough (values at the communication point, computed by the
-        # step that ended there); at initialization they depend on the parameters and on speed and Lambda.
-        structure = root.find("ModelStructure")
-        for child in list(structure):
-            structure.remove(child)
-        outputs = SubElement(structure, "Outputs")
-        initial = SubElement(structure, "InitialUnknowns")
-        knowns = [index_of[n] for n in ("rotor.speed", "bearing.Lambda", *PARAMETER_NAMES)]
-        deps = " ".join(str(i) for i in sorted(knowns))
-        for name in OUTPUT_NAMES:
-            SubElement(outputs, "Unknown", {"index": str(index_of[name]), "dependencies": ""})
-        for name in OUTPUT_NAMES:
-            SubElement(initial, "Unknown", {"index": str(index_of[name]), "dependencies": deps})
-
-    def _describe(self, spec: Var) -> str:
-        text = spec.description
-        box = (self._manifest.get("describe") or {}) if isinstance(self._manifest, dict) else {}
-        if spec.name == "rotor.speed" and box.get("speed"):
-            lo, hi = box["speed"]
-            text += (
-                f" Training range {lo:.6g} to {hi:.6g} rad/s ({lo * _RPM_PER_RAD_S:.6g} to "
-                f"{hi * _RPM_PER_RAD_S:.6g} rpm)."
-            )
-        if spec.name == "bearing.Lambda" and box.get("compressibility_number"):
-            lo, hi = box["compressibility_number"]
-            text += f" Training range {lo:.6g} to {hi:.6g}."
-        return text
 
     # ---------------------------------------------------------------- FMI life cycle
     def setup_experiment(self, start_time: float, stop_time=None, tolerance=None):
@@ -861,33 +237,15 @@ class GasBearingRotor(Fmi2Slave):
         self._failure = reason
         self._log(reason, Fmi2Status.error)
 
-    def _resolve_model_path(self) -> str:
-        name = self._values["model.file"]
-        if not name:
-            raise ValueError("parameter model.file is empty")
-        path = Path(name)
-        if not path.is_absolute():
-            path = Path(self.resources) / path
-        return str(path)
-
     def _load_backend(self, model_path: str) -> None:
-        package = self._manifest["package"]
-        _import_runtime_package(Path(self.resources), package)
-        self._errors = importlib.import_module(package + ".fmu.protocol")
-        module = importlib.import_module(self._manifest.get("backend_module", package + ".fmu.backend"))
-        backend_class = module.Backend
-        backend = backend_class.load(model_path)
+        _import_runtime_package(Path(self.resources), self._manifest["package"])  # its folder may be new
+        module = importlib.import_module(self._manifest["backend_module"])
+        backend = module.Backend.load(model_path)
         missing = [m for m in _BACKEND_METHODS if not callable(getattr(backend, m, None))]
         if missing:
-            raise TypeError(f"the backend {backend_class.__name__} lacks {', '.join(missing)}")
+            raise TypeError(f"the backend {module.Backend.__name__} lacks {', '.join(missing)}")
         self._backend = backend
         self._model_path = model_path
-        try:  # small-matrix numerics are slower with several BLAS threads: one thread inside the backend calls
-            from threadpoolctl import ThreadpoolController
-
-            self._threadpool = ThreadpoolController()
-        except Exception:
-            self._threadpool = None
         self._log(f"loaded model {model_path} with {module.__name__}.Backend", Fmi2Status.ok)
 
     @contextlib.contextmanager
@@ -904,49 +262,21 @@ class GasBearingRotor(Fmi2Slave):
                         self._logged_warnings.add(text)
                         self._log(text, Fmi2Status.warning)
 
-    def _numerics(self, method: str, *args, **kwargs):
-        """Call ``backend.start`` / ``backend.advance`` with BLAS limited to one thread (when threadpoolctl is
-        installed): the small dense systems of the h-ROM get slower with several threads."""
-        if self._threadpool is not None:
-            with self._threadpool.limit(limits=1, user_api="blas"):
-                return getattr(self._backend, method)(*args, **kwargs)
-        return getattr(self._backend, method)(*args, **kwargs)
-
-    def _check_inputs(self) -> str | None:
-        for name in INPUT_NAMES:
-            if not _finite(self._values[name]):
-                return f"input {name} = {self._values[name]!r} is not finite"
-        if self._values["rotor.speed"] <= 0.0:
-            return f"input rotor.speed = {self._values['rotor.speed']!r} rad/s must be > 0"
-        if self._values["bearing.Lambda"] <= 0.0:
-            return f"input bearing.Lambda = {self._values['bearing.Lambda']!r} must be > 0"
-        return None
-
-    def _check_parameters(self) -> str | None:
-        for name in PARAMETER_NAMES:
-            spec = next(v for v in VARIABLES if v.name == name)
-            if spec.type == "Real" and not _finite(self._values[name]):
-                return f"parameter {name} = {self._values[name]!r} is not finite"
-        if self._values["solver.max_step"] <= 0.0:
-            return f"parameter solver.max_step = {self._values['solver.max_step']!r} s must be > 0"
-        for name in ("imbalance.U1", "imbalance.U2"):
-            if self._values[name] < 0.0:
-                return f"parameter {name} = {self._values[name]!r} kg m must be >= 0"
-        return None
-
     def _initialize(self) -> None:
         if self._failure:
             self._log(self._failure, Fmi2Status.error)
             return
-        problem = self._check_parameters() or self._check_inputs()
+        v = self._values
+        problem = self._vars.check_parameters(v) or self._vars.check_inputs(v)
         if problem:
             self._fail(f"initialization failed: {problem}")
             return
-        self._load_backend(self._resolve_model_path())
-        v = self._values
+        if not v["model.file"]:
+            raise ValueError("parameter model.file is empty")
+        path = Path(v["model.file"])
+        self._load_backend(str(path if path.is_absolute() else Path(self.resources) / path))
         with self._forward_warnings():
-            self._numerics(
-                "start",
+            self._backend.start(
                 time=self._start_time,
                 speed=v["rotor.speed"],
                 compressibility_number=v["bearing.Lambda"],
@@ -955,7 +285,7 @@ class GasBearingRotor(Fmi2Slave):
                 max_step=v["solver.max_step"],
                 strict=v["rom.strict"],
             )
-            outputs, problem = self._read_outputs()
+            outputs, problem = self._vars.read_outputs(self._backend)
         if problem:
             self._fail(f"initialization failed: {problem}")
             return
@@ -964,22 +294,6 @@ class GasBearingRotor(Fmi2Slave):
         self._was_in_domain = bool(outputs["rom.in_domain"])
         if not self._was_in_domain:
             self._log(self._domain_message(outputs, "starts"), Fmi2Status.warning)
-
-    def _read_outputs(self) -> tuple[dict[str, Any], str | None]:
-        values = self._backend.outputs()
-        outputs: dict[str, Any] = {}
-        missing = [n for n in BACKEND_OUTPUT_NAMES if n not in values]
-        if missing:
-            return {}, f"the backend outputs lack {', '.join(missing)}"
-        for name in BACKEND_OUTPUT_NAMES:
-            outputs[name] = float(values[name])
-            if not math.isfinite(outputs[name]):
-                return {}, f"the backend returned a non-finite output {name} = {outputs[name]!r}"
-        outputs["rom.in_domain"] = bool(self._backend.in_domain())
-        outputs["rom.distance"] = float(self._backend.distance())
-        if not math.isfinite(outputs["rom.distance"]):
-            return {}, f"the backend returned a non-finite rom.distance = {outputs['rom.distance']!r}"
-        return outputs, None
 
     def _domain_message(self, outputs: dict[str, Any], verb: str) -> str:
         return (
@@ -1015,31 +329,22 @@ class GasBearingRotor(Fmi2Slave):
             )
         if t_end <= self._time:
             return True  # zero-length step: nothing to integrate
-        problem = self._check_inputs()
+        v = self._values
+        problem = self._vars.check_inputs(v)
         if problem:
             return self._discard(current_time, t_end, problem)
-
-        v = self._values
-        strict = bool(v["rom.strict"])
         with self._forward_warnings():
             # restored if the step fails; a backend that declares STATE_IS_FRESH returns new objects every time
             state = self._backend.get_state()
-            snapshot = state if getattr(self._backend, "STATE_IS_FRESH", False) else copy_state(state)
+            snapshot = state if getattr(self._backend, "STATE_IS_FRESH", False) else self._codec.copy_state(state)
             try:
-                self._numerics(
-                    "advance",
+                self._backend.advance(
                     t_end,
                     speed=v["rotor.speed"],
                     compressibility_number=v["bearing.Lambda"],
                     load=(v["load.Fx"], v["load.Fy"], v["load.Mx"], v["load.My"]),
                 )
-                outputs, problem = self._read_outputs()
-                if problem is None and strict and not outputs["rom.in_domain"]:
-                    problem = (
-                        f"(speed, Lambda) = ({v['rotor.speed']:.6g} rad/s, {v['bearing.Lambda']:.6g}) is "
-                        f"outside the training box (normalised distance {outputs['rom.distance']:.3g}) and "
-                        "rom.strict = true"
-                    )
+                outputs, problem = self._vars.read_outputs(self._backend)
             except BaseException as exc:
                 problem = self._explain(exc)
             if problem is not None:
@@ -1058,7 +363,7 @@ class GasBearingRotor(Fmi2Slave):
 
     def _rollback(self, snapshot: Any, t0: float, t1: float, reason: str) -> bool:
         try:
-            self._backend.set_state(copy_state(snapshot))
+            self._backend.set_state(self._codec.copy_state(snapshot))
         except BaseException as exc:
             self._failure = f"restoring the state after a failed step failed: {self._explain(exc)}"
             reason += f"; {self._failure}"
@@ -1068,16 +373,16 @@ class GasBearingRotor(Fmi2Slave):
         """One-line description of an exception; known gbrom errors with their attributes."""
         errors = self._errors
         name = type(exc).__name__
-        if errors is not None and isinstance(exc, errors.RotorContactError):
+        if isinstance(exc, errors.RotorContactError):
             return (
                 f"{name}: rotor contact in bearing {exc.bearing} at t = {_fmt_time(exc.time)} s, angle "
-                f"{exc.angle * _DEG_PER_RAD:.1f} deg, minimum film {exc.min_film:.3g} m"
+                f"{math.degrees(exc.angle):.1f} deg, minimum film {exc.min_film:.3g} m"
             )
-        if errors is not None and isinstance(exc, errors.SolverError):
+        if isinstance(exc, errors.SolverError):
             return f"{name}: solver failure at t = {_fmt_time(exc.time)} s: {exc.reason}"
-        if errors is not None and isinstance(exc, errors.OutOfDomainError):
+        if isinstance(exc, errors.OutOfDomainError):
             return f"{name}: outside the training box (normalised distance {exc.distance:.3g}): {exc}"
-        if isinstance(exc, ValueError) or (errors is not None and isinstance(exc, errors.GbromError)):
+        if isinstance(exc, ValueError | errors.GbromError):
             return f"{name}: {exc}"
         tb = traceback.extract_tb(exc.__traceback__)
         where = f" (at {Path(tb[-1].filename).name}:{tb[-1].lineno} in {tb[-1].name})" if tb else ""
@@ -1085,12 +390,13 @@ class GasBearingRotor(Fmi2Slave):
 
     # ---------------------------------------------------------------- FMU state
     def _get_fmu_state(self) -> dict[str, Any]:
+        """The FMU state as JSON data: the backend state is encoded here (bit-exact), so that serializing is
+        plain JSON and an unserializable backend state fails now, logged, rather than in a static converter."""
         try:
             backend_state = None
             if self._backend is not None and self._phase in ("stepping", "terminated") and not self._failure:
                 with self._forward_warnings():
-                    backend_state = copy_state(self._backend.get_state())
-                encode_state(backend_state)  # fail here (logged), not later in a static serializer
+                    backend_state = self._codec.encode_state(self._backend.get_state())
             return {
                 "format": STATE_FORMAT,
                 "tag": self._tag,
@@ -1119,13 +425,12 @@ class GasBearingRotor(Fmi2Slave):
                 raise ValueError(f"the state comes from another FMU build ({state['tag']!r}, this is {self._tag!r})")
             if set(state["values"]) != set(self._values):
                 raise ValueError("the state has other variables than this FMU")
-            backend_state = state["backend"]
-            if backend_state is not None:
+            if state["backend"] is not None:
                 model_path = state["model_path"]
                 if self._backend is None or model_path != self._model_path:
                     self._load_backend(model_path)
-                with self._forward_warnings():
-                    self._backend.set_state(copy_state(backend_state))
+                with self._forward_warnings():  # decoding makes new arrays: the stored state stays intact
+                    self._backend.set_state(self._codec.decode_state(state["backend"]))
             self._values.clear()
             self._values.update(state["values"])
             self._outputs = dict(state["outputs"])
@@ -1142,13 +447,14 @@ class GasBearingRotor(Fmi2Slave):
     @staticmethod
     def _fmu_state_to_bytes(state: dict[str, Any]) -> bytes:
         try:
-            return state_to_bytes(state)
+            return json.dumps(state, separators=(",", ":"), allow_nan=True).encode("utf-8")
         except BaseException as exc:
-            return state_to_bytes({"format": STATE_FORMAT, "invalid": f"serializing the state failed: {exc}"})
+            invalid = {"format": STATE_FORMAT, "invalid": f"serializing the state failed: {exc}"}
+            return json.dumps(invalid, separators=(",", ":")).encode("utf-8")
 
     @staticmethod
     def _fmu_state_from_bytes(data: bytes) -> dict[str, Any]:
         try:
-            return state_from_bytes(data)
+            return json.loads(bytes(data).decode("utf-8"))
         except BaseException as exc:
             return {"format": STATE_FORMAT, "invalid": f"de-serializing the state failed: {exc}"}

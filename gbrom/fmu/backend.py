@@ -13,7 +13,8 @@ from typing import Any
 
 from ..errors import ModelFileError, ParameterError
 from ..parameters import ExternalLoad, OperatingPoint
-from .protocol import PROTOCOL_VERSION, REAL_OUTPUT_NAMES
+from .protocol import PROTOCOL_VERSION
+from .variables import outputs_from_quantities
 
 __all__ = ["Backend"]
 
@@ -110,28 +111,10 @@ class Backend:
         self.session.advance(float(t_end))
 
     def outputs(self) -> dict[str, float]:
-        s = self.session
-        o = s.outputs()
-        p = s.params
-        c, R = p.ridge_clearance, p.rotor_radius
-        q = o["rotor_position"]
-        out = {}
-        for b in (1, 2):
-            out[f"bearing{b}.Fx"] = float(o["force"][b - 1, 0])
-            out[f"bearing{b}.Fy"] = float(o["force"][b - 1, 1])
-            out[f"bearing{b}.eps_x"] = float(o["eccentricity"][b - 1, 0])
-            out[f"bearing{b}.eps_y"] = float(o["eccentricity"][b - 1, 1])
-            out[f"bearing{b}.x"] = float(o["eccentricity"][b - 1, 0] * c)
-            out[f"bearing{b}.y"] = float(o["eccentricity"][b - 1, 1] * c)
-            out[f"bearing{b}.h_min"] = float(o["min_film"][b - 1])
-        out["rotor.x"] = float(q[0] * c)
-        out["rotor.y"] = float(q[1] * c)
-        out["rotor.tilt_x"] = float(q[2] * c / R)
-        out["rotor.tilt_y"] = float(q[3] * c / R)
-        out["rotor.angle"] = float(o["rotor_angle"])
-        out["ambient.pressure"] = float(o["ambient_pressure"])
-        assert set(out) == set(REAL_OUTPUT_NAMES)
-        return out
+        o = self.session.outputs()
+        p = self.session.params
+        quantities = {**o, "bearing_force": o["force"]}  # the session calls the bearing forces "force"
+        return outputs_from_quantities(quantities, p.ridge_clearance, p.rotor_radius)
 
     def in_domain(self) -> bool:
         return self.distance() == 0.0

@@ -39,7 +39,7 @@ from pathlib import Path
 from typing import Any
 
 from .. import __version__
-from ..units import krpm
+from .variables import DEFAULT_EXPERIMENT, START_VALUES
 
 __all__ = ["DEFAULT_OUTPUT", "FmuBuildError", "build_fmu", "check_runtime_imports", "main"]
 
@@ -51,6 +51,8 @@ MANIFEST_NAME = "gbrom_fmu.json"
 MANIFEST_FORMAT = "gbrom-fmu-manifest/1"
 BACKEND_MODULE = "fmu.backend"
 PROTOCOL_MODULE = "fmu.protocol"
+#: Modules of the runtime package the slave imports (besides the backend).
+SLAVE_MODULES = ("errors", "fmu.variables", "fmu.state_codec")
 BACKEND_FILE = Path("fmu", "backend.py")
 #: Third-party packages the FMU runtime may import at module level (besides the standard library).
 RUNTIME_THIRD_PARTY = frozenset({"numpy", "scipy"})
@@ -77,7 +79,7 @@ def build_fmu(
     output: str | Path = DEFAULT_OUTPUT,
     *,
     backend_module: str | Path | None = None,
-    default_experiment: tuple[float, float, float] = (0.0, 0.02, 2.0e-5),
+    default_experiment: tuple[float, float, float] = DEFAULT_EXPERIMENT,
     start_values: Mapping[str, Any] | None = None,
     slave_source: str | Path | None = None,
     package_dir: str | Path | None = None,
@@ -146,7 +148,7 @@ def build_fmu(
         package = f"gbrom_rt_{tag}"
         runtime = bundle / package
         shutil.move(staged_pkg, runtime)
-        problems = check_runtime_imports(runtime, entry_modules=("", PROTOCOL_MODULE, BACKEND_MODULE))
+        problems = check_runtime_imports(runtime, entry_modules=("", PROTOCOL_MODULE, BACKEND_MODULE, *SLAVE_MODULES))
         if problems:
             raise FmuBuildError("the FMU runtime cannot be bundled:\n  " + "\n  ".join(problems))
         # 2. the model
@@ -185,9 +187,11 @@ def build_fmu(
                 project_files=[runtime, bundle / model_name, bundle / MANIFEST_NAME],
                 **_FMU_OPTIONS,
             )
-        finally:  # pythonfmu leaves the script folder on sys.path and the script module imported
-            sys.path[:] = saved_path
+        finally:  # pythonfmu leaves the script folder on sys.path and the script module (and the slave the
+            sys.path[:] = saved_path  # runtime package it imported at build time) in sys.modules
             sys.modules.pop(script.stem, None)
+            for name in [n for n in sys.modules if n == package or n.startswith(package + ".")]:
+                del sys.modules[name]
 
     fmu = Path(fmu)
     if validate:
@@ -271,12 +275,14 @@ def _start_values(values: Mapping[str, Any] | None, description: Mapping[str, An
     """Start values for the manifest; speed and Lambda default to the paper's 100 krpm and 25 when inside the
     training box, else to the middle of the box."""
     out: dict[str, Any] = {}
-    defaults = {"rotor.speed": krpm(100.0), "bearing.Lambda": 25.0}
     for name, key in (("rotor.speed", "speed"), ("bearing.Lambda", "compressibility_number")):
         if description and description.get(key):
             lo, hi = description[key]
-            if not lo <= defaults[name] <= hi:
+            if not lo <= START_VALUES[name] <= hi:
                 out[name] = 0.5 * (lo + hi)
+    unknown = sorted(set(values or {}) - set(START_VALUES))
+    if unknown:
+        raise FmuBuildError(f"start values for unknown inputs or parameters {', '.join(unknown)}")
     for name, value in (values or {}).items():
         if not isinstance(value, bool | int | float | str):
             raise TypeError(f"start value of {name} must be a number, bool or string")

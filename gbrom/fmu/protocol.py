@@ -4,8 +4,8 @@ The FMU slave (``fmu_src/gbrom_gas_bearing_rotor_slave.py``) knows no physics an
 object that follows :class:`CoSimulationBackend`, which the bundled runtime provides as
 ``<package>.fmu.backend.Backend`` (``gbrom/fmu/backend.py`` in this repository; a fake one in
 ``tests/fmu/fake_backend.py``). This module states that contract and re-exports the error types the adapter maps
-to FMI statuses. It imports only the standard library and :mod:`gbrom.errors`, with relative imports, so that a
-renamed copy of the package (as bundled in an FMU's resources) works.
+to FMI statuses. It imports only the standard library, :mod:`gbrom.errors` and the variable table, with relative
+imports, so that a renamed copy of the package (as bundled in an FMU's resources) works.
 
 Frame and units (spec §1): x vertically downward (gravity direction), y horizontal, the rotor spins at +ω about +z
 (from x towards y); bearing 1 sits at z = −l₁ and bearing 2 at z = +l₂ from the centre of mass. The rotor
@@ -39,6 +39,7 @@ from ..errors import (
     RotorContactError,
     SolverError,
 )
+from .variables import BACKEND_OUTPUT_NAMES
 
 __all__ = [
     "PROTOCOL_VERSION",
@@ -55,31 +56,10 @@ __all__ = [
 #: Version of this contract; the FMU records it and refuses a backend that states another major version.
 PROTOCOL_VERSION = "1.0"
 
-#: Keys that :meth:`CoSimulationBackend.outputs` must provide (FMU output variable names, SI units).
-#: ``rom.in_domain`` and ``rom.distance`` come from :meth:`~CoSimulationBackend.in_domain` and
-#: :meth:`~CoSimulationBackend.distance` instead.
-REAL_OUTPUT_NAMES: tuple[str, ...] = (
-    "bearing1.Fx",  # N, aerodynamic force of bearing 1 on the rotor, x component
-    "bearing1.Fy",  # N
-    "bearing2.Fx",  # N
-    "bearing2.Fy",  # N
-    "bearing1.eps_x",  # 1, eccentricity ratio of the rotor axis at the bearing 1 centre
-    "bearing1.eps_y",  # 1
-    "bearing2.eps_x",  # 1
-    "bearing2.eps_y",  # 1
-    "bearing1.x",  # m, displacement of the rotor axis at the bearing 1 centre
-    "bearing1.y",  # m
-    "bearing2.x",  # m
-    "bearing2.y",  # m
-    "bearing1.h_min",  # m, minimum (ridge) film thickness in bearing 1
-    "bearing2.h_min",  # m
-    "rotor.x",  # m, centre (centre-of-mass plane) displacement
-    "rotor.y",  # m
-    "rotor.tilt_x",  # rad, rotation about +x (ζ)
-    "rotor.tilt_y",  # rad, rotation about +y (φ)
-    "rotor.angle",  # rad, spin angle ∫ω dt, phase reference of the imbalance
-    "ambient.pressure",  # Pa, p_a = 6 μ ω R² / (Λ c²)
-)
+#: Keys that :meth:`CoSimulationBackend.outputs` must provide (FMU output variable names, SI units; the variable
+#: table :mod:`gbrom.fmu.variables` describes each). ``rom.in_domain`` and ``rom.distance`` come from
+#: :meth:`~CoSimulationBackend.in_domain` and :meth:`~CoSimulationBackend.distance` instead.
+REAL_OUTPUT_NAMES: tuple[str, ...] = BACKEND_OUTPUT_NAMES
 
 
 @runtime_checkable

@@ -9,8 +9,10 @@ import zipfile
 import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
-from fmu_helpers import FAKE_BACKEND, load_slave_module
+from fmu_helpers import FAKE_BACKEND
 
+from gbrom import units
+from gbrom.fmu import variables
 from gbrom.fmu.protocol import REAL_OUTPUT_NAMES
 
 INPUTS = ["rotor.speed", "bearing.Lambda", "load.Fx", "load.Fy", "load.Mx", "load.My"]
@@ -167,10 +169,9 @@ def test_archive_bundles_runtime_model_and_unique_slave(fake_fmu, fake_model):
     assert manifest["default_experiment"] == [0.0, 0.02, 2e-5]
 
 
-def test_slave_variables_match_the_backend_protocol():
-    slave = load_slave_module()
-    assert slave.BACKEND_OUTPUT_NAMES == REAL_OUTPUT_NAMES
-    assert slave.OUTPUT_NAMES == tuple(OUTPUTS)
-    assert slave.INPUT_NAMES == tuple(INPUTS)
-    assert slave.PARAMETER_NAMES == tuple(PARAMETERS)
-    assert {u for v in slave.VARIABLES for u in (v.unit,) if u} <= {u[0] for u in slave.UNITS}
+def test_the_variable_table_matches_the_backend_protocol():
+    assert variables.BACKEND_OUTPUT_NAMES == REAL_OUTPUT_NAMES
+    assert variables.OUTPUT_NAMES == tuple(OUTPUTS)
+    assert variables.INPUT_NAMES == tuple(INPUTS)
+    assert variables.PARAMETER_NAMES == tuple(PARAMETERS)
+    assert {u for v in variables.VARIABLES for u in (v.unit,) if u} <= {u.name for u in units.UNITS}

@@ -1,4 +1,5 @@
-"""In-process unit tests of the adapter pieces: state codec, build checks, fake backend (no FMU is loaded)."""
+"""In-process unit tests of the adapter pieces: state codec, variable checks, build checks, fake backend (no FMU is
+loaded)."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ import numpy as np
 import pytest
 from fmu_helpers import FAKE_BACKEND, load_slave_module
 
+from gbrom.fmu import state_codec
 from gbrom.fmu.build import FmuBuildError, build_fmu, check_runtime_imports
 from gbrom.fmu.protocol import REAL_OUTPUT_NAMES, CoSimulationBackend, ModelFileError, OutOfDomainError
 
@@ -41,7 +43,7 @@ def _same(a, b) -> bool:
     return a == b
 
 
-def test_state_codec_round_trip_is_bit_identical(slave):
+def test_state_codec_round_trip_is_bit_identical():
     rng = np.random.default_rng(0)
     state = {
         "x": rng.standard_normal((3, 4)),
@@ -62,24 +64,24 @@ def test_state_codec_round_trip_is_bit_identical(slave):
         "bytes": b"\x00\xff",
         "nested": [[np.eye(2)], {"deep": (np.ones(1),)}],
     }
-    data = slave.state_to_bytes(state)
+    data = state_codec.state_to_bytes(state)
     assert isinstance(data, bytes)
     json.loads(data)  # plain JSON, no pickle
-    back = slave.state_from_bytes(data)
+    back = state_codec.state_from_bytes(data)
     assert _same(state["view"].copy(), back["view"])
     del state["view"], back["view"]
     assert _same(state, back)
     assert back["fortran"].flags.f_contiguous and back["x"].flags.c_contiguous and back["x"].flags.writeable
     assert back["zero_d"].shape == ()
     # deterministic (pythonfmu serializes twice: once for the size, once for the bytes)
-    assert slave.state_to_bytes(back) == slave.state_to_bytes(state)
+    assert state_codec.state_to_bytes(back) == state_codec.state_to_bytes(state)
 
 
 def test_state_codec_rejects_objects_and_never_raises_in_static_hooks(slave):
     with pytest.raises(TypeError):
-        slave.encode_state({"o": np.array([object()])})
+        state_codec.encode_state({"o": np.array([object()])})
     with pytest.raises(TypeError):
-        slave.encode_state({"o": object()})
+        state_codec.encode_state({"o": object()})
     cls = slave.GasBearingRotor
     bad = cls._fmu_state_from_bytes(b"\xff not json")
     assert bad["format"] == slave.STATE_FORMAT and "invalid" in bad

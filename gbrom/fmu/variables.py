@@ -1,0 +1,465 @@
+"""The one table of FMU variables: names, causality, variability, units, ranges, start values and descriptions.
+
+Everything that names an FMU variable reads :data:`VARIABLES`: the slave (``fmu_src/``) registers them and checks
+the values set by the importer, the backend (:mod:`gbrom.fmu.backend`) fills the outputs, the build
+(:mod:`gbrom.fmu.build`) writes the model description from it and the runner (:mod:`gbrom.fmu.run`) turns the
+outputs back into a :class:`~gbrom.model.results.SimulationResult`. Units come from :mod:`gbrom.units`.
+
+The slave imports this module from the runtime package bundled in the FMU, so only the standard library and
+relative imports of ``units`` are used here.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+from xml.etree.ElementTree import Element, SubElement
+
+from ..units import UNITS, unit
+
+__all__ = [
+    "BACKEND_OUTPUT_NAMES",
+    "DEFAULT_EXPERIMENT",
+    "FRAME",
+    "INPUT_NAMES",
+    "OUTPUT_NAMES",
+    "PARAMETER_NAMES",
+    "START_VALUES",
+    "VARIABLES",
+    "FmuVariable",
+    "check_inputs",
+    "check_parameters",
+    "coerce",
+    "describe_variable",
+    "extend_model_description",
+    "outputs_from_quantities",
+    "quantities_from_outputs",
+    "read_outputs",
+    "result_output_names",
+    "variable",
+]
+
+FRAME = (
+    "Frame: x vertically downward (gravity direction), y horizontal, the rotor spins about +z from x towards y; "
+    "bearing 1 at z = -l1, bearing 2 at z = +l2 from the centre of mass."
+)
+
+#: <DefaultExperiment>: start, stop, communication step [s].
+DEFAULT_EXPERIMENT = (0.0, 0.02, 2.0e-5)
+
+
+@dataclass(frozen=True)
+class FmuVariable:
+    """One FMU variable.
+
+    ``bound`` is the refusal rule the slave enforces on a set value ("> 0" or ">= 0"; ``min``/``max`` are only
+    declared in the model description). ``quantity`` = (result field, index, scale) says where an output comes
+    from: the value is ``field[index]`` of the model's outputs times the scale ("1", "c" = clearance or "c/R" =
+    clearance / rotor radius); the runner inverts it.
+    """
+
+    name: str
+    causality: str  # input | parameter | output
+    variability: str  # continuous | fixed | discrete
+    initial: str | None  # exact | calculated | None (inputs)
+    type: str  # Real | Boolean | String
+    unit: str | None
+    display_unit: str | None
+    min: float | None
+    max: float | None
+    start: Any
+    description: str
+    bound: str | None = None
+    quantity: tuple[str, tuple[int, ...], str] | None = None
+
+
+def _input(name, unit_name, description, *, start, display=None, min=None, bound=None) -> FmuVariable:
+    return FmuVariable(
+        name, "input", "continuous", None, "Real", unit_name, display, min, None, start, description, bound
+    )
+
+
+def _parameter(name, type_, unit_name, description, *, start, display=None, min=None, max=None, bound=None):
+    return FmuVariable(
+        name, "parameter", "fixed", "exact", type_, unit_name, display, min, max, start, description, bound
+    )
+
+
+def _output(name, unit_name, description, *, quantity=None, display=None, min=None, max=None, type_="Real"):
+    variability = "continuous" if type_ == "Real" else "discrete"
+    return FmuVariable(
+        name,
+        "output",
+        variability,
+        "calculated",
+        type_,
+        unit_name,
+        display,
+        min,
+        max,
+        None,
+        description,
+        None,
+        quantity,
+    )
+
+
+# fmt: off
+#: Every FMU variable, in value-reference order.
+VARIABLES: tuple[FmuVariable, ...] = (
+    # inputs (held over each communication step)
+    _input(
+        "rotor.speed", "rad/s",
+        "Rotor spin speed omega about +z (the rotor surface moves from +x towards +y), > 0; held over each "
+        "communication step (run-up and coast-down allowed).",
+        start=100_000.0 * unit("rad/s").display("rpm").size, display="rpm", min=0.0, bound="> 0",
+    ),
+    _input(
+        "bearing.Lambda", "1",
+        "Compressibility (bearing) number Lambda = 6 mu omega R^2 / (p_a c^2) of both bearings, > 0; together "
+        "with rotor.speed it sets the ambient pressure (ambient.pressure).",
+        start=25.0, min=0.0, bound="> 0",
+    ),
+    _input(
+        "load.Fx", "N",
+        "External force on the rotor at its centre of mass, x component (x vertically downward, along gravity), "
+        "in addition to the rotor weight, which the model includes. " + FRAME,
+        start=0.0,
+    ),
+    _input(
+        "load.Fy", "N",
+        "External force on the rotor at its centre of mass, y component (y horizontal, x-y-z right-handed with "
+        "the spin about +z). " + FRAME,
+        start=0.0,
+    ),
+    _input(
+        "load.Mx", "N.m",
+        "External moment on the rotor about the +x axis through its centre of mass (right-hand rule).",
+        start=0.0,
+    ),
+    _input(
+        "load.My", "N.m",
+        "External moment on the rotor about the +y axis through its centre of mass (right-hand rule).",
+        start=0.0,
+    ),
+    # parameters (fixed)
+    _parameter(
+        "init.eps_x", "Real", "1",
+        "Initial eccentricity ratio x_G/c of the rotor centre (centre-of-mass plane), x downward; c = bearing "
+        "clearance. Initial velocities are zero.",
+        start=0.0, min=-1.0, max=1.0,
+    ),
+    _parameter(
+        "init.eps_y", "Real", "1",
+        "Initial eccentricity ratio y_G/c of the rotor centre (centre-of-mass plane), y horizontal.",
+        start=0.0, min=-1.0, max=1.0,
+    ),
+    _parameter(
+        "init.zeta", "Real", "1",
+        "Initial nondimensional tilt zeta*R/c, zeta = rotation about +x [rad] (R rotor radius, c clearance); "
+        "moves the rotor axis at bearing 1 by y1 = y_G + l1*zeta and at bearing 2 by y2 = y_G - l2*zeta.",
+        start=0.0,
+    ),
+    _parameter(
+        "init.phi", "Real", "1",
+        "Initial nondimensional tilt phi*R/c, phi = rotation about +y [rad]; moves the rotor axis at bearing 1 "
+        "by x1 = x_G - l1*phi and at bearing 2 by x2 = x_G + l2*phi.",
+        start=0.0,
+    ),
+    _parameter(
+        "imbalance.U1", "Real", "kg.m",
+        "Imbalance (mass times radius) in the plane of bearing 1 (z = -l1); centrifugal force U1*omega^2.",
+        start=3.0e-8, min=0.0, bound=">= 0",
+    ),
+    _parameter(
+        "imbalance.U2", "Real", "kg.m",
+        "Imbalance (mass times radius) in the plane of bearing 2 (z = +l2); centrifugal force U2*omega^2.",
+        start=3.0e-8, min=0.0, bound=">= 0",
+    ),
+    _parameter(
+        "imbalance.phase1", "Real", "rad",
+        "Angular position of imbalance 1: its force points along rotor.angle + phase1, measured from +x towards +y.",
+        start=0.0, display="deg",
+    ),
+    _parameter(
+        "imbalance.phase2", "Real", "rad",
+        "Angular position of imbalance 2: its force points along rotor.angle + phase2, measured from +x towards +y.",
+        start=0.0, display="deg",
+    ),
+    _parameter(
+        "model.file", "String", None,
+        "Trained h-ROM model: a path relative to the FMU resources folder (default: the bundled model) or an "
+        "absolute path to a model file compatible with the bundled runtime.",
+        start="",
+    ),
+    _parameter(
+        "rom.strict", "Boolean", None,
+        "If true, a step with (speed, Lambda) outside the model's training box is discarded; if false, the "
+        "model extrapolates, logs a warning and sets rom.in_domain = false.",
+        start=False,
+    ),
+    _parameter(
+        "solver.max_step", "Real", "s",
+        "Largest internal sub-step of the stiff integrator, > 0; each communication step is integrated with "
+        "sub-steps no longer than this.",
+        start=1.0e-5, min=0.0, bound="> 0",
+    ),
+    # outputs (values at the current communication point)
+    _output("bearing1.Fx", "N", "Aerodynamic force of bearing 1 (z = -l1) on the rotor, x component (x downward).",
+            quantity=("bearing_force", (0, 0), "1")),
+    _output("bearing1.Fy", "N", "Aerodynamic force of bearing 1 (z = -l1) on the rotor, y component (y horizontal).",
+            quantity=("bearing_force", (0, 1), "1")),
+    _output("bearing2.Fx", "N", "Aerodynamic force of bearing 2 (z = +l2) on the rotor, x component (x downward).",
+            quantity=("bearing_force", (1, 0), "1")),
+    _output("bearing2.Fy", "N", "Aerodynamic force of bearing 2 (z = +l2) on the rotor, y component (y horizontal).",
+            quantity=("bearing_force", (1, 1), "1")),
+    _output("bearing1.eps_x", "1", "Eccentricity ratio x1/c of the rotor axis at the bearing 1 centre (x downward).",
+            quantity=("eccentricity", (0, 0), "1"), min=-1.0, max=1.0),
+    _output("bearing1.eps_y", "1", "Eccentricity ratio y1/c of the rotor axis at the bearing 1 centre (y horizontal).",
+            quantity=("eccentricity", (0, 1), "1"), min=-1.0, max=1.0),
+    _output("bearing2.eps_x", "1", "Eccentricity ratio x2/c of the rotor axis at the bearing 2 centre (x downward).",
+            quantity=("eccentricity", (1, 0), "1"), min=-1.0, max=1.0),
+    _output("bearing2.eps_y", "1", "Eccentricity ratio y2/c of the rotor axis at the bearing 2 centre (y horizontal).",
+            quantity=("eccentricity", (1, 1), "1"), min=-1.0, max=1.0),
+    _output("bearing1.x", "m",
+            "Displacement of the rotor axis at the bearing 1 centre (z = -l1), x component (downward): "
+            "x1 = x_G - l1*phi.",
+            quantity=("eccentricity", (0, 0), "c"), display="um"),
+    _output("bearing1.y", "m",
+            "Displacement of the rotor axis at the bearing 1 centre (z = -l1), y component: y1 = y_G + l1*zeta.",
+            quantity=("eccentricity", (0, 1), "c"), display="um"),
+    _output("bearing2.x", "m",
+            "Displacement of the rotor axis at the bearing 2 centre (z = +l2), x component (downward): "
+            "x2 = x_G + l2*phi.",
+            quantity=("eccentricity", (1, 0), "c"), display="um"),
+    _output("bearing2.y", "m",
+            "Displacement of the rotor axis at the bearing 2 centre (z = +l2), y component: y2 = y_G - l2*zeta.",
+            quantity=("eccentricity", (1, 1), "c"), display="um"),
+    _output("bearing1.h_min", "m", "Minimum (ridge) film thickness in bearing 1.",
+            quantity=("min_film", (0,), "1"), display="um", min=0.0),
+    _output("bearing2.h_min", "m", "Minimum (ridge) film thickness in bearing 2.",
+            quantity=("min_film", (1,), "1"), display="um", min=0.0),
+    _output("rotor.x", "m", "Displacement x_G of the rotor centre (centre-of-mass plane), x component (downward).",
+            quantity=("rotor_position", (0,), "c"), display="um"),
+    _output("rotor.y", "m", "Displacement y_G of the rotor centre (centre-of-mass plane), y component (horizontal).",
+            quantity=("rotor_position", (1,), "c"), display="um"),
+    _output("rotor.tilt_x", "rad", "Rotor tilt zeta: small rotation about +x (right-hand rule).",
+            quantity=("rotor_position", (2,), "c/R"), display="deg"),
+    _output("rotor.tilt_y", "rad", "Rotor tilt phi: small rotation about +y (right-hand rule).",
+            quantity=("rotor_position", (3,), "c/R"), display="deg"),
+    _output(
+        "rotor.angle", "rad",
+        "Rotor spin angle, the integral of rotor.speed from the start (about +z, from +x towards +y); phase "
+        "reference of the imbalances.",
+        quantity=("rotor_angle", (), "1"), display="deg",
+    ),
+    _output(
+        "ambient.pressure", "Pa",
+        "Ambient (lubricant) pressure implied by rotor.speed and bearing.Lambda of the last step: "
+        "p_a = 6 mu omega R^2 / (Lambda c^2).",
+        quantity=("ambient_pressure", (), "1"), display="bar", min=0.0,
+    ),
+    _output(
+        "rom.in_domain", None,
+        "True while (rotor.speed, bearing.Lambda) lies inside the model's training box; false while the model "
+        "extrapolates.",
+        type_="Boolean",
+    ),
+    _output(
+        "rom.distance", "1",
+        "Distance of (rotor.speed, bearing.Lambda) to the training box, in coordinates normalised by the box's "
+        "spans (0 inside).",
+        min=0.0,
+    ),
+)
+# fmt: on
+
+_BY_NAME = {v.name: v for v in VARIABLES}
+INPUT_NAMES = tuple(v.name for v in VARIABLES if v.causality == "input")
+PARAMETER_NAMES = tuple(v.name for v in VARIABLES if v.causality == "parameter")
+OUTPUT_NAMES = tuple(v.name for v in VARIABLES if v.causality == "output")
+#: Outputs that :meth:`CoSimulationBackend.outputs` provides (SI); ``rom.*`` come from ``in_domain``/``distance``.
+BACKEND_OUTPUT_NAMES = tuple(v.name for v in VARIABLES if v.quantity is not None)
+#: Start values of the inputs and parameters (paper defaults: 100 krpm, Lambda = 25, U = 3e-8 kg m).
+START_VALUES: dict[str, Any] = {v.name: v.start for v in VARIABLES if v.causality != "output"}
+
+
+def variable(name: str) -> FmuVariable:
+    """The variable called ``name``."""
+    try:
+        return _BY_NAME[name]
+    except KeyError:
+        raise KeyError(f"no FMU variable {name!r}") from None
+
+
+def coerce(var: FmuVariable, value: Any) -> Any:
+    """``value`` as the Python type of the variable (float, bool or str)."""
+    if var.type == "Real":
+        return float(value)
+    if var.type == "Boolean":
+        return bool(value)
+    return str(value)
+
+
+# ------------------------------------------------------------------------------------------------------------------
+# checks of the values set by the importer (one line naming the variable, or None)
+# ------------------------------------------------------------------------------------------------------------------
+def _finite(x: Any) -> bool:
+    try:
+        return math.isfinite(float(x))
+    except (TypeError, ValueError):
+        return False
+
+
+def _check(names: tuple[str, ...], values: dict[str, Any], kind: str) -> str | None:
+    real = [_BY_NAME[n] for n in names if _BY_NAME[n].type == "Real"]
+    for var in real:
+        if not _finite(values[var.name]):
+            return f"{kind} {var.name} = {values[var.name]!r} is not finite"
+    for var in real:
+        value = values[var.name]
+        if (var.bound == "> 0" and not value > 0.0) or (var.bound == ">= 0" and not value >= 0.0):
+            text = unit(var.unit).text
+            return f"{kind} {var.name} = {value!r}{' ' + text if text else ''} must be {var.bound}"
+    return None
+
+
+def check_inputs(values: dict[str, Any]) -> str | None:
+    """The first problem of the inputs (not finite, or refused by the variable's bound), or None."""
+    return _check(INPUT_NAMES, values, "input")
+
+
+def check_parameters(values: dict[str, Any]) -> str | None:
+    """The first problem of the Real parameters (not finite, or refused by the variable's bound), or None."""
+    return _check(PARAMETER_NAMES, values, "parameter")
+
+
+def read_outputs(backend) -> tuple[dict[str, Any], str | None]:
+    """All output values from a backend, or ({}, problem) when one is missing or not finite."""
+    values = backend.outputs()
+    missing = [n for n in BACKEND_OUTPUT_NAMES if n not in values]
+    if missing:
+        return {}, f"the backend outputs lack {', '.join(missing)}"
+    outputs: dict[str, Any] = {}
+    for name in BACKEND_OUTPUT_NAMES:
+        outputs[name] = float(values[name])
+        if not math.isfinite(outputs[name]):
+            return {}, f"the backend returned a non-finite output {name} = {outputs[name]!r}"
+    outputs["rom.in_domain"] = bool(backend.in_domain())
+    outputs["rom.distance"] = float(backend.distance())
+    if not math.isfinite(outputs["rom.distance"]):
+        return {}, f"the backend returned a non-finite rom.distance = {outputs['rom.distance']!r}"
+    return outputs, None
+
+
+# ------------------------------------------------------------------------------------------------------------------
+# outputs <-> model quantities (the one mapping, used forward by the backend and backward by the runner)
+# ------------------------------------------------------------------------------------------------------------------
+def outputs_from_quantities(quantities: dict[str, Any], clearance: float, radius: float) -> dict[str, float]:
+    """FMU outputs (SI) from the model's output arrays (``bearing_force``, ``eccentricity``, ``min_film``,
+    ``rotor_position``, ``rotor_angle``, ``ambient_pressure``) at one time."""
+    out = {}
+    for name in BACKEND_OUTPUT_NAMES:
+        key, index, how = _BY_NAME[name].quantity
+        raw = quantities[key][index] if index else quantities[key]
+        out[name] = float(raw if how == "1" else (raw * clearance if how == "c" else raw * clearance / radius))
+    return out
+
+
+def quantities_from_outputs(columns: dict[str, Any], clearance: float, radius: float) -> dict[str, Any]:
+    """Inverse of :func:`outputs_from_quantities` for sampled outputs: ``columns[name]`` (k,) arrays -> the model's
+    output arrays with a leading time axis. Each entry is taken from the first variable in table order that
+    carries it (``bearing1.eps_x`` rather than ``bearing1.x``)."""
+    import numpy as np  # the FMU runtime does not need this function
+
+    shapes = {"bearing_force": (2, 2), "eccentricity": (2, 2), "min_film": (2,), "rotor_position": (4,)}
+    k = len(next(iter(columns.values())))
+    out: dict[str, Any] = {key: np.empty((k, *shape)) for key, shape in shapes.items()}
+    for name in result_output_names():
+        key, index, how = _BY_NAME[name].quantity
+        col = np.asarray(columns[name], dtype=float)
+        value = col if how == "1" else (col / clearance if how == "c" else col * radius / clearance)
+        if index:
+            out[key][(slice(None), *index)] = value
+        else:
+            out[key] = value
+    return out
+
+
+def result_output_names() -> tuple[str, ...]:
+    """The outputs a runner needs to rebuild the model's output arrays: per (quantity, index) the first variable in
+    table order (``ambient.pressure`` excluded: a result does not store it)."""
+    seen: set[tuple[str, tuple[int, ...]]] = set()
+    names = []
+    for name in BACKEND_OUTPUT_NAMES:
+        key, index, _ = _BY_NAME[name].quantity
+        if key != "ambient_pressure" and (key, index) not in seen:
+            seen.add((key, index))
+            names.append(name)
+    return tuple(names)
+
+
+# ------------------------------------------------------------------------------------------------------------------
+# model description (the slave's to_xml calls this at build time)
+# ------------------------------------------------------------------------------------------------------------------
+def describe_variable(var: FmuVariable, box: dict[str, Any] | None) -> str:
+    """The description of ``var``, with the training range of the model (``box`` from ``Backend.describe()``)."""
+    text = var.description
+    box = box or {}
+    if var.name == "rotor.speed" and box.get("speed"):
+        lo, hi = box["speed"]
+        rpm = unit("rad/s").display("rpm")
+        text += (
+            f" Training range {lo:.6g} to {hi:.6g} rad/s ({lo * rpm.factor:.6g} to {hi * rpm.factor:.6g} {rpm.name})."
+        )
+    if var.name == "bearing.Lambda" and box.get("compressibility_number"):
+        lo, hi = box["compressibility_number"]
+        text += f" Training range {lo:.6g} to {hi:.6g}."
+    return text
+
+
+def extend_model_description(root: Element, start_values: dict[str, Any], box: dict[str, Any] | None) -> None:
+    """Add what pythonfmu does not write to its ``modelDescription.xml`` tree: ``<UnitDefinitions>`` (the units the
+    variables use, with the display units they use), unit/displayUnit/min/max and exact starts on ``<Real>``,
+    descriptions with the training box, and a complete ``<ModelStructure>``."""
+    used = {v.unit for v in VARIABLES if v.unit}
+    displays = {v.display_unit for v in VARIABLES if v.display_unit}
+    units = Element("UnitDefinitions")
+    for u in (u for u in UNITS if u.name in used):
+        node = SubElement(units, "Unit", {"name": u.name})
+        SubElement(node, "BaseUnit", {k: str(e) for k, e in u.base})
+        for d in u.displays:
+            if d.name in displays:
+                SubElement(node, "DisplayUnit", {"name": d.name, "factor": repr(d.factor)})
+    position = [child.tag for child in root].index("CoSimulation") + 1  # schema order
+    root.insert(position, units)
+
+    index_of: dict[str, int] = {}
+    for i, sv in enumerate(root.find("ModelVariables"), start=1):
+        var = _BY_NAME[sv.get("name")]
+        index_of[var.name] = i
+        typed = sv[0]
+        if var.type == "Real":
+            for attribute, value in (("unit", var.unit), ("displayUnit", var.display_unit)):
+                if value is not None:
+                    typed.set(attribute, value)
+            for attribute, value in (("min", var.min), ("max", var.max)):
+                if value is not None:
+                    typed.set(attribute, repr(float(value)))
+            if var.causality != "output":  # exact start (pythonfmu writes 16 digits)
+                typed.set("start", repr(float(start_values[var.name])))
+        sv.set("description", describe_variable(var, box))
+
+    # outputs have no direct feedthrough (values at the communication point, computed by the step that ended
+    # there); at initialization they depend on the parameters and on speed and Lambda
+    structure = root.find("ModelStructure")
+    for child in list(structure):
+        structure.remove(child)
+    outputs = SubElement(structure, "Outputs")
+    initial = SubElement(structure, "InitialUnknowns")
+    knowns = " ".join(str(i) for i in sorted(index_of[n] for n in ("rotor.speed", "bearing.Lambda", *PARAMETER_NAMES)))
+    for name in OUTPUT_NAMES:
+        SubElement(outputs, "Unknown", {"index": str(index_of[name]), "dependencies": ""})
+    for name in OUTPUT_NAMES:
+        SubElement(initial, "Unknown", {"index": str(index_of[name]), "dependencies": knowns})
