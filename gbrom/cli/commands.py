@@ -15,8 +15,9 @@ Conventions shared by the subcommands:
   solver failure, point out of the training box, unreadable model file, FMU failure) prints ``error: ...`` and
   exits with status 1.
 
-FMUs are always run through fmpy in a child process (:func:`run_fmu`), which ends with ``os._exit`` after writing
-its results: a known heap-corruption abort at interpreter exit after FMU use can then never turn a good run red.
+FMUs are always run through fmpy in a child process (:func:`gbrom.fmu.run.run_fmu`), which ends with ``os._exit``
+after writing its results: a known heap-corruption abort at interpreter exit after FMU use can then never turn a
+good run red.
 """
 
 from __future__ import annotations
@@ -27,8 +28,6 @@ import json
 import math
 import os
 import re
-import subprocess
-import sys
 import tempfile
 import time
 import warnings
@@ -42,6 +41,7 @@ import numpy as np
 
 from .. import __version__
 from ..errors import GbromError, ModelFileError, ParameterError
+from ..fmu.run import FmuRunError
 from ..units import DEG, KRPM, krpm, to_krpm
 from ..units import unit as si_unit
 
@@ -78,10 +78,6 @@ def _create_hint(option_name: str = "--model-file PATH") -> str:
         f"create it with `gbrom train --output models/{DEFAULT_MODEL_NAME}` "
         f"(or `python scripts/train_default_model.py`), or pass {option_name} / set {MODEL_ENV}"
     )
-
-
-class FmuRunError(GbromError):
-    """An FMU run through fmpy failed or stopped before its stop time."""
 
 
 # =====================================================================================================================
@@ -512,179 +508,14 @@ def run_hrom_point(model, speed, lam, *, allow_extrapolation=False, **kw) -> Run
     return Run("h-ROM", res, t2 - t0, {"adapt": t1 - t0, "simulate": t2 - t1})
 
 
-_FMU_OUTPUTS = (
-    *(f"bearing{b}.{q}" for b in (1, 2) for q in ("eps_x", "eps_y", "Fx", "Fy", "h_min")),
-    "rotor.x",
-    "rotor.y",
-    "rotor.tilt_x",
-    "rotor.tilt_y",
-    "rotor.angle",
-    "rom.distance",
-)
+def run_fmu(fmu_path: str | Path, **kwargs) -> Run:
+    """The FMU through fmpy in a child process (:func:`gbrom.fmu.run.run_fmu`, same keywords); total = the
+    ``simulate_fmu`` call in the child (instantiation, model loading, adaptation and stepping)."""
+    from ..fmu.run import run_fmu as run_in_child
 
-_WORKER_CODE = "import sys; from gbrom.cli.commands import _fmu_worker; _fmu_worker(sys.argv[1])"
-
-
-def _fmu_worker(request_path: str) -> None:
-    """Body of the FMU child process: one ``fmpy.simulate_fmu``, results to an npz, then ``os._exit``."""
-    code = 1
-    req = json.loads(Path(request_path).read_text(encoding="utf-8"))
-    try:
-        from fmpy import simulate_fmu
-
-        messages: list[str] = []
-
-        def logger(component, instance, status, category, message):
-            if status >= 1 and len(messages) < 200:
-                label = ["OK", "Warning", "Discard", "Error", "Fatal", "Pending"][min(int(status), 5)]
-                text = message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message)
-                messages.append(f"{label}: {text}")
-
-        t0 = time.perf_counter()
-        res = simulate_fmu(
-            req["fmu"],
-            start_time=req["start_time"],
-            stop_time=req["stop_time"],
-            output_interval=req["output_interval"],
-            start_values=req["start_values"],
-            output=req["output"],
-            debug_logging=True,
-            logger=logger,
-        )
-        wall = time.perf_counter() - t0
-        arrays = {name: np.asarray(res[name], dtype=float) for name in res.dtype.names}
-        meta = {"wall_time": wall, "messages": messages}
-        tmp = req["result"] + ".tmp.npz"
-        np.savez(tmp, __meta__=np.array(json.dumps(meta)), **arrays)
-        os.replace(tmp, req["result"])
-        code = 0
-    except BaseException as exc:  # report anything to the parent; never a traceback at interpreter exit
-        Path(req["error"]).write_text(f"{type(exc).__name__}: {_one_line(exc)}", encoding="utf-8")
-    finally:
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(code)
-
-
-def run_fmu(
-    fmu_path: str | Path,
-    *,
-    params,
-    speed: float,
-    lam: float,
-    initial_position=(0.0, 0.0, 0.0, 0.0),
-    imbalance: bool = True,
-    revolutions: float = 20.0,
-    outputs_per_revolution: int = 50,
-) -> Run:
-    """Simulate the FMU through fmpy in a child process and return its outputs as a ``SimulationResult``.
-
-    The communication step is one output interval (1/``outputs_per_revolution`` of a revolution) and the stop
-    time ``revolutions`` periods, so the samples fall on the FOM's output times. The total time is that of
-    ``simulate_fmu`` in the child (instantiation, model loading, adaptation and stepping; not the process start).
-
-    Raises
-    ------
-    FmuRunError
-        The child failed, or the FMU stopped (Discard) before the stop time.
-    """
-    from ..model.results import SimulationResult
-    from ..parameters import OperatingPoint
-
-    period = 2.0 * math.pi / speed
-    stop = float(revolutions) * period
-    n_out = round(revolutions * outputs_per_revolution)
-    eps0 = tuple(float(v) for v in initial_position)
-    start_values = {
-        "rotor.speed": float(speed),
-        "bearing.Lambda": float(lam),
-        "init.eps_x": eps0[0],
-        "init.eps_y": eps0[1],
-        "init.zeta": eps0[2],
-        "init.phi": eps0[3],
-        "imbalance.U1": float(params.imbalance1) if imbalance else 0.0,
-        "imbalance.U2": float(params.imbalance2) if imbalance else 0.0,
-        "imbalance.phase1": float(params.imbalance1_phase),
-        "imbalance.phase2": float(params.imbalance2_phase),
-    }
-    env = dict(os.environ)
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        env.setdefault(var, "1")
-    root = str(Path(__file__).resolve().parents[2])
-    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    with tempfile.TemporaryDirectory(prefix="gbrom_fmu_run_") as tmp:
-        req = {
-            "fmu": str(Path(fmu_path).resolve()),
-            "start_time": 0.0,
-            "stop_time": stop,
-            "output_interval": stop / n_out,
-            "start_values": start_values,
-            "output": list(_FMU_OUTPUTS),
-            "result": str(Path(tmp) / "result.npz"),
-            "error": str(Path(tmp) / "error.txt"),
-        }
-        req_path = Path(tmp) / "request.json"
-        req_path.write_text(json.dumps(req), encoding="utf-8")
-        t0 = time.perf_counter()
-        proc = subprocess.run(
-            [sys.executable, "-c", _WORKER_CODE, str(req_path)], env=env, capture_output=True, text=True, check=False
-        )
-        elapsed = time.perf_counter() - t0
-        if not Path(req["result"]).is_file():
-            err = Path(req["error"])
-            if err.is_file():
-                reason = err.read_text(encoding="utf-8")
-            else:
-                reason = (proc.stderr.strip().splitlines() or ["no message"])[-1]
-            raise FmuRunError(f"the FMU run failed (child exit status {proc.returncode}): {reason}")
-        with np.load(req["result"], allow_pickle=False) as data:
-            meta = json.loads(str(data["__meta__"]))
-            cols = {k: np.asarray(data[k]) for k in data.files if k != "__meta__"}
-    t = cols["time"]
-    if t.size == 0 or not math.isclose(float(t[-1]), stop, rel_tol=1e-9, abs_tol=1e-15):
-        last = float(t[-1]) if t.size else 0.0
-        detail = next((m for m in reversed(meta["messages"]) if m.startswith(("Discard", "Error", "Fatal"))), None)
-        raise FmuRunError(
-            f"the FMU run stopped at t = {last:.6g} s before stop_time = {stop:.6g} s "
-            f"({max(t.size - 1, 0)} of {n_out} communication steps)"
-            + (f"; last FMU message: {detail}" if detail else "")
-        )
-    if t.size != n_out + 1:
-        raise FmuRunError(f"the FMU returned {t.size} samples, expected {n_out + 1}")
-    c, R = params.ridge_clearance, params.rotor_radius
-    k = t.size
-    ecc = np.empty((k, 2, 2))
-    force = np.empty((k, 2, 2))
-    hmin = np.empty((k, 2))
-    for b in (1, 2):
-        ecc[:, b - 1, 0], ecc[:, b - 1, 1] = cols[f"bearing{b}.eps_x"], cols[f"bearing{b}.eps_y"]
-        force[:, b - 1, 0], force[:, b - 1, 1] = cols[f"bearing{b}.Fx"], cols[f"bearing{b}.Fy"]
-        hmin[:, b - 1] = cols[f"bearing{b}.h_min"]
-    position = np.column_stack(
-        [cols["rotor.x"] / c, cols["rotor.y"] / c, cols["rotor.tilt_x"] * R / c, cols["rotor.tilt_y"] * R / c]
-    )
-    wall = float(meta["wall_time"])
-    result = SimulationResult(
-        kind="FMU",
-        time=t,
-        rotor_position=position,
-        rotor_angle=cols["rotor.angle"],
-        eccentricity=ecc,
-        bearing_force=force,
-        min_film=hmin,
-        clearance=c,
-        speed=np.full(k, float(speed)),
-        compressibility_number=np.full(k, float(lam)),
-        stats={"wall_time": wall, "n_steps": k - 1, "revolutions": float(revolutions), "process_time": elapsed},
-        info={
-            "kind": "FMU",
-            "fmu": str(fmu_path),
-            "operating_point": OperatingPoint(speed, lam).describe(),
-            "max_rom_distance": float(np.max(cols["rom.distance"])),
-            "fmu_messages": meta["messages"][-20:],
-        },
-    )
-    return Run("FMU (fmpy)", result, wall, {"simulate_fmu": wall}, f"child process {_fmt_s(elapsed)}")
+    run = run_in_child(fmu_path, **kwargs)
+    parts = {"simulate_fmu": run.wall_time}
+    return Run("FMU (fmpy)", run.result, run.wall_time, parts, f"child process {_fmt_s(run.process_time)}")
 
 
 def _build_fmu(model_path: Path, output: Path) -> tuple[Path, float]:

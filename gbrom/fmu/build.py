@@ -15,7 +15,7 @@ no third-party package other than NumPy and SciPy, asks the backend to describe 
 the variable descriptions), builds with ``pythonfmu.builder.FmuBuilder.build_FMU`` and validates the result with
 ``fmpy.validation.validate_fmu`` when fmpy is installed.
 
-Usage: :func:`build_fmu` (the ``gbrom build-fmu`` command calls it) or ``python -m gbrom.fmu.build MODEL``.
+Usage: :func:`build_fmu`, or the one command line ``gbrom build-fmu MODEL`` that calls it.
 
 This module lives in the package (not in ``fmu_src/``) so that the CLI can import it; it needs the source tree
 for the slave script (``slave_source`` overrides that) and pythonfmu at build time only.
@@ -23,7 +23,6 @@ for the slave script (``slave_source`` overrides that) and pythonfmu at build ti
 
 from __future__ import annotations
 
-import argparse
 import ast
 import hashlib
 import importlib
@@ -41,7 +40,7 @@ from typing import Any
 from .. import __version__
 from .variables import DEFAULT_EXPERIMENT, START_VALUES
 
-__all__ = ["DEFAULT_OUTPUT", "FmuBuildError", "build_fmu", "check_runtime_imports", "main"]
+__all__ = ["DEFAULT_OUTPUT", "FmuBuildError", "build_fmu", "check_runtime_imports"]
 
 logger = logging.getLogger(__name__)
 
@@ -415,29 +414,3 @@ def _catches_import_error(handler: ast.ExceptHandler) -> bool:
         elif isinstance(n, ast.Attribute):
             names.append(n.attr)
     return any(n in ("ImportError", "ModuleNotFoundError", "Exception", "BaseException") for n in names)
-
-
-# ------------------------------------------------------------------------------------------------------------------
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m gbrom.fmu.build", description=__doc__.split("\n")[0])
-    parser.add_argument("model", type=Path, help="trained model file to bundle")
-    parser.add_argument("-o", "--output", type=Path, default=DEFAULT_OUTPUT, help=f"default {DEFAULT_OUTPUT}")
-    parser.add_argument("--backend", type=Path, default=None, help="bundle this file as the backend module")
-    parser.add_argument("--stop-time", type=float, default=0.02, help="DefaultExperiment stopTime [s]")
-    parser.add_argument("--step-size", type=float, default=2.0e-5, help="DefaultExperiment stepSize [s]")
-    parser.add_argument("--no-validate", action="store_true", help="skip fmpy's validation")
-    args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(message)s")
-    path = build_fmu(
-        args.model,
-        args.output,
-        backend_module=args.backend,
-        default_experiment=(0.0, args.stop_time, args.step_size),
-        validate=not args.no_validate,
-    )
-    print(path)
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
