@@ -34,6 +34,7 @@ class Backend:
         self._strict = False
         self._max_step: float | None = None
         self._imbalance = None
+        self._session_settings: tuple | None = None  # (strict, max_step, imbalance) the session was built with
 
     @classmethod
     def load(cls, model_path: str) -> Backend:
@@ -61,16 +62,21 @@ class Backend:
         }
 
     # ------------------------------------------------------------------------------------------------
+    def _settings(self) -> tuple:
+        return (self._strict, self._max_step, self._imbalance)
+
     def _session(self):
         from ..online.session import OnlineSession
 
-        return OnlineSession(
+        session = OnlineSession(
             self.model,
             strict=self._strict,
             max_step=self._max_step,
             imbalance=self._imbalance,
             allow_extrapolation=True,
         )
+        self._session_settings = self._settings()
+        return session
 
     def start(
         self,
@@ -151,8 +157,8 @@ class Backend:
         self._imbalance = tuple(tuple(float(v) for v in pair) for pair in state["imbalance"])
         w, lam, load = state["inputs"]
         self._inputs = (float(w), float(lam), tuple(float(x) for x in load))
-        if self.session is None or self.session.params.imbalance1 != self._imbalance[0][0]:
-            self.session = self._session()
+        if self.session is None or self._session_settings != self._settings():
+            self.session = self._session()  # the state's imbalances, max_step and strictness, not the current ones
         self.session.set_state(
             state["session"], OperatingPoint(self._inputs[0], self._inputs[1], ExternalLoad(*self._inputs[2]))
         )

@@ -88,10 +88,7 @@ def _real_model() -> Path | None:
     return None
 
 
-@pytest.mark.skipif(
-    not (REPO / "gbrom" / "fmu" / "backend.py").is_file() or _real_model() is None,
-    reason="needs gbrom/fmu/backend.py and a trained model (models/ or GBROM_FMU_MODEL)",
-)
+@pytest.mark.skipif(_real_model() is None, reason="needs a trained model (models/ or GBROM_FMU_MODEL)")
 def test_fmu_with_the_real_backend(tmp_path):
     from fmpy.validation import validate_fmu
 

@@ -172,3 +172,42 @@ def test_set1_with_the_shipped_40x40_model_matches_the_fom(tmp_path):
     ref = FullOrderModel(grid=Grid(40, 40)).simulate(OperatingPoint(SPEED, 25.0), revolutions=revs)
     ecc = np.stack([np.array(res[n]) for n in ORBITS], axis=1).reshape(-1, 2, 2)
     assert np.all(orbit_error(ecc, ref.eccentricity) < 0.01)
+
+
+@pytest.mark.parametrize(
+    "other",
+    [
+        {"imbalance": ((3e-8, 0.0), (0.0, 0.0))},  # same U1, other U2 and phase 2
+        {"imbalance": ((3e-8, 2.0), (1e-7, 1.0))},  # same U1, U2: other phase 1
+        {"max_step": MAX_STEP / 4},
+    ],
+    ids=["U2", "phase1", "max_step"],
+)
+def test_backend_set_state_restores_the_settings_of_the_state(coarse_model_file, other):
+    """A state restored into a backend started with other imbalances or another max_step continues as the
+    backend the state came from (the session is rebuilt with the state's settings)."""
+    h = PERIOD / 10
+    setup = {
+        "time": 0.0,
+        "speed": SPEED,
+        "compressibility_number": 25.0,
+        "initial_position": (0.1, 0.0, 0.0, 0.0),
+        "imbalance": ((3e-8, 0.0), (1e-7, 1.0)),
+        "max_step": MAX_STEP,
+        "strict": False,
+    }
+    inputs = {"speed": SPEED, "compressibility_number": 25.0, "load": (0.0, 0.0, 0.0, 0.0)}
+    a = Backend.load(str(coarse_model_file))
+    a.start(**setup)
+    a.advance(h, **inputs)
+    state = a.get_state()
+    for k in (2, 3):
+        a.advance(k * h, **inputs)
+    expected = a.outputs()
+    b = Backend.load(str(coarse_model_file))
+    b.start(**{**setup, **other})
+    b.advance(h, **inputs)
+    b.set_state(state)
+    for k in (2, 3):
+        b.advance(k * h, **inputs)
+    assert b.outputs() == expected

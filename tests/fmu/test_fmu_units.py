@@ -182,7 +182,7 @@ def test_the_gbrom_runtime_closure_is_clean():
     import gbrom
 
     root = Path(gbrom.__path__[0])
-    entries = ("", "fmu.protocol", *(("fmu.backend",) if (root / "fmu" / "backend.py").is_file() else ()))
+    entries = ("", "fmu.protocol", "fmu.backend", "errors", "fmu.variables", "fmu.state_codec")
     assert check_runtime_imports(root, entry_modules=entries) == []
 
 
