@@ -1,4 +1,4 @@
-"""``python -m gbrom ...``: the command-line interface (:mod:`gbrom.cli.commands`)."""
+"""``python -m gbrom ...``: the command-line interface (:mod:`gbrom.cli`)."""
 
 from .cli import main
 

@@ -20,9 +20,10 @@ import pytest
 from click.testing import CliRunner
 
 from gbrom import __version__
-from gbrom.cli import commands as gcli
-from gbrom.cli.commands import (
-    cli,
+from gbrom.cli import cli
+from gbrom.cli import demo as gdemo
+from gbrom.cli import options as gcli
+from gbrom.cli.options import (
     parse_eps0,
     parse_grid,
     parse_lambda,
@@ -32,6 +33,7 @@ from gbrom.cli.commands import (
     parse_speed_list,
     parse_tilt,
 )
+from gbrom.fmu.run import FmuRunError
 
 KRPM = 1e3 * 2 * math.pi / 60
 SUBCOMMANDS = ["simulate", "compare", "train", "build-fmu", "stability", "info", "demo"]
@@ -633,9 +635,9 @@ def test_stability_map(kind, model_file, tmp_path):
 # ---------------------------------------------------------------------------------------------------------------------
 def test_demo_fmu_failure_exits_1(model_file, tmp_path, monkeypatch):
     def fail(*args, **kwargs):
-        raise gcli.FmuRunError("the FMU run stopped at t = 0.001 s before stop_time = 0.0138 s")
+        raise FmuRunError("the FMU run stopped at t = 0.001 s before stop_time = 0.0138 s")
 
-    monkeypatch.setattr(gcli, "run_fmu", fail)
+    monkeypatch.setattr(gdemo, "run_fmu", fail)
     result = run(
         ["demo", "--model-file", model_file, "--fmu-output", tmp_path / "d.fmu", "--output-dir", tmp_path / "out"]
     )

@@ -1,0 +1,67 @@
+"""The ``gbrom`` click group: the error mapping of every command (run-time errors -> ``error: ...``, exit 1;
+parameter errors -> usage errors, exit 2), warnings as one line each, and the console entry point."""
+
+from __future__ import annotations
+
+import warnings
+
+import click
+
+from .. import __version__
+from ..errors import GbromError, ParameterError
+from .options import _one_line, _warning_printer
+
+
+class _GbromGroup(click.Group):
+    """Maps gbrom's run-time errors to ``error: ...`` (exit 1) and parameter errors to usage errors (exit 2)."""
+
+    def invoke(self, ctx):
+        from ..execution.executors import TaskError
+        from ..fmu.build import FmuBuildError
+
+        with warnings.catch_warnings():
+            warnings.showwarning = _warning_printer()
+            try:
+                return super().invoke(ctx)
+            except (GbromError, FmuBuildError, OSError) as exc:
+                self._fail(ctx, exc)
+            except TaskError as exc:
+                cause = exc.__cause__
+                self._fail(ctx, cause if isinstance(cause, GbromError) else exc)
+            except ParameterError as exc:
+                msg = _one_line(exc)
+                if msg.startswith("initial_position"):
+                    raise click.BadParameter(msg.replace("initial_position", "ε₀", 1), param_hint="'--eps0'") from None
+                raise click.UsageError(msg) from None
+
+    @staticmethod
+    def _fail(ctx, exc: BaseException):
+        click.echo(f"error: {_one_line(exc)}", err=True)
+        ctx.exit(1)
+
+
+_CONTEXT = {"help_option_names": ["-h", "--help"], "max_content_width": 110}
+
+
+@click.group(cls=_GbromGroup, context_settings=_CONTEXT)
+@click.version_option(__version__, "--version", prog_name="gbrom", message="%(prog)s %(version)s")
+def cli():
+    """gbrom: parametric hyper-reduced model (h-ROM) of a rigid rotor on two herringbone-grooved gas bearings.
+
+    \b
+    Speeds take a unit: 100krpm, 100000rpm, 10471.98rad/s (a bare number is krpm; 1..1000 krpm).
+    ε₀ = (EX, EY, ZETA, PHI) is nondimensional; a tilt in 'deg' follows the paper (3deg = 3π/180 = 0.0524).
+    The parametric model is --model-file PATH, else $GBROM_MODEL, else models/default-40x40.npz.
+
+    \b
+    Examples:
+      gbrom demo
+      gbrom simulate --speed 87krpm --lambda 38 --eps0 0.2 0.2 3deg -3deg
+      gbrom compare --speed 100krpm --lambda 25 --fmu
+      gbrom stability --map --speeds 50:150:11 --lambdas 10,25,50
+    """
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Console entry point (``gbrom`` and ``python -m gbrom``)."""
+    cli.main(args=argv, prog_name="gbrom")

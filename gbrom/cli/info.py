@@ -1,0 +1,169 @@
+"""``gbrom info``: describe a model file or an FMU."""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from pathlib import Path
+
+import click
+
+from ..errors import ModelFileError
+from ..fmu.run import FmuRunError
+from ..units import to_krpm
+from .group import _CONTEXT, cli
+from .options import _fmt_s, _one_line, _size
+
+
+# =====================================================================================================================
+# info
+# =====================================================================================================================
+def _info_model(path: Path) -> None:
+    from ..parametric.modelfile import read_metadata
+
+    meta = read_metadata(path)
+    plan = meta.get("plan", {})
+    g = plan.get("grid", {})
+    speeds = [to_krpm(w) for w in plan.get("speeds", [])]
+    lams = list(plan.get("compressibility_numbers", []))
+    ranks = meta.get("ranks", {})
+    rows = [
+        ("format", f"{meta.get('format')} version {meta.get('format_version')}"),
+        ("gbrom version", f"{meta.get('gbrom_version')} (code {meta.get('code_version')})"),
+        ("created", meta.get("created")),
+        ("grid", f"{g.get('n_theta')}x{g.get('n_z')} (n_theta × n_z per half bearing)"),
+        ("ranks", ", ".join(f"{k}={v}" for k, v in ranks.items()) + f"; stored rank {plan.get('stored_rank')}"),
+        ("coupling", meta.get("coupling")),
+        (
+            "adaptation",
+            f"{meta.get('method')}, {meta.get('weights')} weights, max extrapolation {meta.get('max_extrapolation')}",
+        ),
+        (
+            "training runs",
+            f"{plan.get('revolutions'):g} revolutions × {plan.get('outputs_per_revolution')} "
+            f"snapshots/rev, imbalance {'on' if plan.get('imbalance') else 'off'}, "
+            f"ε₀ = {plan.get('initial_positions')}",
+        ),
+        (
+            "training points",
+            f"{len(speeds)} speeds × {len(lams)} Λ = {len(speeds) * len(lams)}: "
+            f"[{', '.join(f'{s:.4g}' for s in speeds)}] krpm × "
+            f"[{', '.join(f'{x:.4g}' for x in lams)}]",
+        ),
+        (
+            "training box",
+            f"{min(speeds):.4g}..{max(speeds):.4g} krpm × Λ {min(lams):.4g}..{max(lams):.4g}"
+            if speeds and lams
+            else "?",
+        ),
+        ("training time", _fmt_s(meta["training_time_s"]) if meta.get("training_time_s") else "?"),
+        ("file size", _size(path)),
+        ("checksum", meta.get("checksum")),
+    ]
+    click.echo(f"gbrom parametric model {path}")
+    for k, v in rows:
+        click.echo(f"  {k:<16} {v}")
+
+
+def _info_fmu(path: Path) -> None:
+    try:
+        from fmpy import read_model_description
+    except ImportError:
+        raise FmuRunError("reading an FMU needs fmpy (pip install fmpy)") from None
+    try:
+        md = read_model_description(str(path))
+    except Exception as exc:  # fmpy raises various types for a broken archive
+        raise ModelFileError(f"{path} is not a readable FMU: {_one_line(exc)}") from None
+    cs = md.coSimulation
+    de = md.defaultExperiment
+    rows = [
+        ("FMI version", md.fmiVersion),
+        ("model name", md.modelName),
+        ("description", md.description),
+        ("generation tool", md.generationTool),
+        ("generated", md.generationDateAndTime),
+        ("GUID", md.guid),
+        (
+            "co-simulation",
+            f"modelIdentifier {cs.modelIdentifier}, variable step "
+            f"{cs.canHandleVariableCommunicationStepSize}, FMU state {cs.canGetAndSetFMUstate}"
+            if cs
+            else "no",
+        ),
+        ("default experiment", f"start {de.startTime} s, stop {de.stopTime} s, step {de.stepSize} s" if de else "none"),
+        ("file size", _size(path)),
+    ]
+    click.echo(f"FMU {path}")
+    for k, v in rows:
+        click.echo(f"  {k:<19} {v}")
+    units = {}
+    for u in getattr(md, "unitDefinitions", []) or []:
+        units[u.name] = u
+    vars_ = md.modelVariables
+    click.echo(f"\nvariables ({len(vars_)}):")
+    w = max(len(v.name) for v in vars_) if vars_ else 4
+    click.echo(f"  {'name':<{w}}  {'causality':<10} {'type':<8} {'unit':<7} {'start':<14} description")
+    for v in vars_:
+        unit = v.unit or (v.declaredType.unit if getattr(v, "declaredType", None) else None) or ""
+        desc = " ".join((v.description or "").split())
+        if len(desc) > 70:
+            desc = desc[:67] + "..."
+        start = "" if v.start is None else str(v.start)
+        if len(start) > 14:
+            start = f"{float(v.start):.8g}" if v.type == "Real" else start[:13] + "…"
+        click.echo(f"  {v.name:<{w}}  {v.causality:<10} {v.type:<8} {unit:<7} {start:<14} {desc}")
+    try:
+        with zipfile.ZipFile(path) as zf:
+            manifest = json.loads(zf.read("resources/gbrom_fmu.json").decode("utf-8"))
+    except KeyError:
+        click.echo("\nno gbrom manifest (resources/gbrom_fmu.json) in this FMU")
+        return
+    except (zipfile.BadZipFile, ValueError) as exc:
+        click.echo(f"\nunreadable gbrom manifest: {_one_line(exc)}")
+        return
+    click.echo("\nmanifest (resources/gbrom_fmu.json):")
+    desc = manifest.get("describe") or {}
+    for k in (
+        "format",
+        "gbrom_version",
+        "tag",
+        "package",
+        "backend_module",
+        "model_file",
+        "default_experiment",
+        "start_values",
+    ):
+        if k in manifest:
+            click.echo(f"  {k:<19} {manifest[k]}")
+    if desc:
+        sp = desc.get("speed")
+        lb = desc.get("compressibility_number")
+        if sp and lb:
+            box = f"{to_krpm(sp[0]):.4g}..{to_krpm(sp[1]):.4g} krpm × Λ {lb[0]:.4g}..{lb[1]:.4g}"
+            click.echo(f"  {'training box':<19} {box}")
+        for k in ("grid", "coupling", "ranks", "version", "protocol"):
+            if k in desc:
+                click.echo(f"  {k:<19} {desc[k]}")
+
+
+@cli.command(context_settings=_CONTEXT)
+@click.argument("path", type=click.Path(exists=True, dir_okay=False, path_type=Path), metavar="MODEL_OR_FMU")
+def info(path):
+    """Describe a model file (.npz) or an FMU (.fmu).
+
+    \b
+    Examples:
+      gbrom info models/default-40x40.npz
+      gbrom info dist/GasBearingRotor.fmu
+    """
+    is_fmu = path.suffix.lower() == ".fmu"
+    if not is_fmu and zipfile.is_zipfile(path):
+        with zipfile.ZipFile(path) as zf:
+            is_fmu = "modelDescription.xml" in zf.namelist()
+    if is_fmu:
+        _info_fmu(path)
+        return
+    try:
+        _info_model(path)
+    except ModelFileError as exc:
+        raise ModelFileError(f"{path} is neither an FMU (.fmu) nor a gbrom model file ({_one_line(exc)})") from None

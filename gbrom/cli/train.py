@@ -1,0 +1,178 @@
+"""``gbrom train``: train a parametric h-ROM and write its model file."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import click
+
+from ..errors import GbromError, ParameterError
+from ..units import to_krpm
+from .group import _CONTEXT, cli
+from .options import GRID, LAMBDAS, RANKS, REVOLUTIONS, SPEEDS, _fmt_s, _size
+
+
+# =====================================================================================================================
+# train
+# =====================================================================================================================
+@cli.command(context_settings=_CONTEXT)
+@click.option("--grid", type=GRID, default="40", show_default=True, help="FOM grid N (N×N) or NxM of the snapshots.")
+@click.option(
+    "--speeds",
+    type=SPEEDS,
+    default="50,100,150",
+    show_default=True,
+    help="Training speeds: comma list or start:stop:count (krpm unless a unit is given).",
+)
+@click.option(
+    "--lambdas",
+    type=LAMBDAS,
+    default="10,25,50",
+    show_default=True,
+    help="Training compressibility numbers: comma list or start:stop:count.",
+)
+@click.option("--revolutions", type=REVOLUTIONS, default=20.0, show_default=True, help="Duration of each snapshot run.")
+@click.option(
+    "--outputs-per-revolution",
+    "opr",
+    type=click.IntRange(1, 10000),
+    default=50,
+    show_default=True,
+    help="Snapshots per revolution.",
+)
+@click.option(
+    "--ranks",
+    type=RANKS,
+    default=None,
+    help="Online ranks, e.g. film=20,gamma=10,f_v=3,u=10,v=20,w=10,g=6 (others keep the defaults: "
+    "the recommended per-bearing ranks, or the paper's for --coupling joint).",
+)
+@click.option(
+    "--stored-rank",
+    type=click.IntRange(1, 10000),
+    default=40,
+    show_default=True,
+    help="POD modes stored per training point (>= the online ranks).",
+)
+@click.option(
+    "--coupling",
+    type=click.Choice(["per-bearing", "joint"]),
+    default="per-bearing",
+    show_default=True,
+    help="One reduced basis per bearing, or one for both (the paper).",
+)
+@click.option(
+    "--adapt-method",
+    type=click.Choice(["union", "grassmann", "nearest"]),
+    default="union",
+    show_default=True,
+    help="Default adaptation of the bases to a new point.",
+)
+@click.option(
+    "--workers",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Local worker processes for the snapshot runs (default: serial).",
+)
+@click.option(
+    "--scheduler",
+    default=None,
+    metavar="ADDR",
+    help="Dask scheduler address (e.g. tcp://127.0.0.1:8786); exclusive with --workers.",
+)
+@click.option(
+    "--cache",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=".cache/snapshots",
+    show_default=True,
+    help="Snapshot cache: an interrupted training resumes from it.",
+)
+@click.option("--no-cache", is_flag=True, help="Do not read or write the snapshot cache.")
+@click.option(
+    "--output",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Model file to write [default: models/model-<grid>.npz].",
+)
+def train(
+    grid,
+    speeds,
+    lambdas,
+    revolutions,
+    opr,
+    ranks,
+    stored_rank,
+    coupling,
+    adapt_method,
+    workers,
+    scheduler,
+    cache,
+    no_cache,
+    output,
+):
+    """Train a parametric h-ROM: FOM snapshot runs at every (speed, Λ) of the tensor grid, POD and DEIM bases.
+
+    \b
+    Example (the shipped model):
+      gbrom train --grid 40 --speeds 50,100,150 --lambdas 10,25,50 --output models/default-40x40.npz
+    """
+    from ..execution.executors import ExecutorSpec
+    from ..parametric.modelfile import load_model, save_model
+    from ..parametric.parametric_model import train_parametric_model
+    from ..parametric.training import TrainingPlan
+    from ..rom.hrom import ReductionRanks
+
+    try:
+        spec = ExecutorSpec.from_cli(workers, scheduler)
+    except ValueError as exc:
+        raise click.UsageError(f"{exc} (give one of them)") from None
+    base = ReductionRanks() if coupling == "joint" else ReductionRanks.recommended()
+    try:
+        online = ReductionRanks(**{**base.to_dict(), **(ranks or {})})
+    except ParameterError as exc:
+        raise click.BadParameter(str(exc), param_hint="'--ranks'") from None
+    plan = TrainingPlan(
+        speeds=tuple(speeds),
+        compressibility_numbers=tuple(lambdas),
+        grid=grid,
+        revolutions=float(revolutions),
+        outputs_per_revolution=int(opr),
+        stored_rank=int(stored_rank),
+    )
+    output = output or Path("models") / f"model-{grid.label()}.npz"
+    if output.suffix != ".npz":
+        raise click.BadParameter(f"{output} must end in .npz", param_hint="'--output'")
+    n = len(plan.points)
+    click.echo(
+        f"training on grid {grid.label()}: {len(speeds)} speeds "
+        f"[{', '.join(f'{to_krpm(w):.4g}' for w in speeds)}] krpm "
+        f"× {len(lambdas)} Λ [{', '.join(f'{x:.4g}' for x in lambdas)}] = {n} FOM runs of {revolutions:g} revolutions"
+    )
+    click.echo(
+        f"  {coupling}, ranks {', '.join(f'{k}={v}' for k, v in online.to_dict().items())}, stored rank {stored_rank}, "
+        f"executor {spec.kind}{f' ({spec.workers} workers)' if spec.workers and spec.workers > 1 else ''}, "
+        f"cache {'off' if no_cache else cache}"
+    )
+    t0 = time.perf_counter()
+    try:
+        model = train_parametric_model(
+            plan,
+            ranks=online,
+            coupling=coupling,
+            method=adapt_method,
+            executor=spec,
+            cache_dir=None if no_cache else cache,
+            progress=True,
+        )
+    except ImportError as exc:
+        if spec.kind != "dask":
+            raise
+        raise GbromError(f"--scheduler needs dask.distributed (pip install distributed): {exc}") from None
+    path = save_model(model, output)
+    load_model(path)  # the written file must load (format, checksum, enough stored modes)
+    cached = sum(bool(r.get("cached")) for p in model.info.get("point_stats", []) for r in p.get("runs", []))
+    click.echo(
+        f"wrote {path} ({_size(path)}) in {_fmt_s(time.perf_counter() - t0)}"
+        + (f"; {cached} of {n} snapshot runs from the cache" if cached else "")
+    )
