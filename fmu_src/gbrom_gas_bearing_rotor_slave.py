@@ -36,19 +36,7 @@ MANIFEST_FORMAT = "gbrom-fmu-manifest/1"
 STATE_FORMAT = "gbrom-fmu-state/1"
 
 _BACKEND_METHODS = ("describe", "start", "advance", "outputs", "in_domain", "distance", "get_state", "set_state")
-_PYTHONFMU = {
-    "Real": Real,
-    "Boolean": Boolean,
-    "String": String,
-    "input": Fmi2Causality.input,
-    "parameter": Fmi2Causality.parameter,
-    "output": Fmi2Causality.output,
-    "continuous": Fmi2Variability.continuous,
-    "fixed": Fmi2Variability.fixed,
-    "discrete": Fmi2Variability.discrete,
-    "exact": Fmi2Initial.exact,
-    "calculated": Fmi2Initial.calculated,
-}
+_TYPES = {"Real": Real, "Boolean": Boolean, "String": String}
 
 
 def _read_manifest(resources: str | None) -> dict[str, Any]:
@@ -156,15 +144,15 @@ class GasBearingRotor(Fmi2Slave):
         name = var.name
         kwargs: dict[str, Any] = {
             "description": var.description,
-            "causality": _PYTHONFMU[var.causality],
-            "variability": _PYTHONFMU[var.variability],
+            "causality": Fmi2Causality[var.causality],
+            "variability": Fmi2Variability[var.variability],
         }
         if var.causality == "output":
-            kwargs["initial"] = _PYTHONFMU[var.initial]
+            kwargs["initial"] = Fmi2Initial[var.initial]
             getter, setter = (lambda: self._outputs[name]), self._output_setter(name)
         else:
             getter, setter = (lambda: self._values[name]), self._value_setter(var)
-        self.register_variable(_PYTHONFMU[var.type](name, getter=getter, setter=setter, **kwargs), nested=False)
+        self.register_variable(_TYPES[var.type](name, getter=getter, setter=setter, **kwargs), nested=False)
 
     def _value_setter(self, var):
         def setter(value: Any) -> None:

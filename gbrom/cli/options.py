@@ -22,6 +22,28 @@ from ..errors import ModelFileError, ParameterError
 from ..units import DEG, KRPM, krpm, to_krpm
 from ..units import unit as si_unit
 
+__all__ = [
+    "DEFAULT_MODEL_NAME",
+    "GRID",
+    "LAMBDA",
+    "LAMBDAS",
+    "MODEL_ENV",
+    "RANKS",
+    "REVOLUTIONS",
+    "SPEED",
+    "SPEEDS",
+    "default_model_path",
+    "parse_eps0",
+    "parse_grid",
+    "parse_lambda",
+    "parse_lambda_list",
+    "parse_ranks",
+    "parse_speed",
+    "parse_speed_list",
+    "parse_tilt",
+    "resolve_model_path",
+]
+
 DEFAULT_MODEL_NAME = "default-40x40.npz"
 MODEL_ENV = "GBROM_MODEL"
 SPEED_RANGE_KRPM = (1.0, 1000.0)
@@ -327,7 +349,7 @@ def _load(path: Path):
 
 
 # =====================================================================================================================
-# the group, error mapping
+# error text (shared by the group and the commands)
 # =====================================================================================================================
 def _one_line(exc: BaseException) -> str:
     text = " ".join(str(exc).split()) or type(exc).__name__
