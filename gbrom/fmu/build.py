@@ -15,7 +15,7 @@ no third-party package other than NumPy and SciPy, asks the backend to describe 
 the variable descriptions), builds with ``pythonfmu.builder.FmuBuilder.build_FMU`` and validates the result with
 ``fmpy.validation.validate_fmu`` when fmpy is installed.
 
-Usage: :func:`build_fmu` (the ``gbrom build-fmu`` command calls it) or ``python -m gbrom.fmu.build MODEL``.
+Usage: :func:`build_fmu`, or the one command line ``gbrom build-fmu MODEL`` that calls it.
 
 This module lives in the package (not in ``fmu_src/``) so that the CLI can import it; it needs the source tree
 for the slave script (``slave_source`` overrides that) and pythonfmu at build time only.
@@ -23,7 +23,6 @@ for the slave script (``slave_source`` overrides that) and pythonfmu at build ti
 
 from __future__ import annotations
 
-import argparse
 import ast
 import hashlib
 import importlib
@@ -39,8 +38,9 @@ from pathlib import Path
 from typing import Any
 
 from .. import __version__
+from .variables import DEFAULT_EXPERIMENT, START_VALUES
 
-__all__ = ["DEFAULT_OUTPUT", "FmuBuildError", "build_fmu", "check_runtime_imports", "main"]
+__all__ = ["DEFAULT_OUTPUT", "FmuBuildError", "build_fmu", "check_runtime_imports"]
 
 logger = logging.getLogger(__name__)
 
@@ -50,6 +50,8 @@ MANIFEST_NAME = "gbrom_fmu.json"
 MANIFEST_FORMAT = "gbrom-fmu-manifest/1"
 BACKEND_MODULE = "fmu.backend"
 PROTOCOL_MODULE = "fmu.protocol"
+#: Modules of the runtime package the slave imports (besides the backend).
+SLAVE_MODULES = ("errors", "fmu.variables", "fmu.state_codec")
 BACKEND_FILE = Path("fmu", "backend.py")
 #: Third-party packages the FMU runtime may import at module level (besides the standard library).
 RUNTIME_THIRD_PARTY = frozenset({"numpy", "scipy"})
@@ -76,7 +78,7 @@ def build_fmu(
     output: str | Path = DEFAULT_OUTPUT,
     *,
     backend_module: str | Path | None = None,
-    default_experiment: tuple[float, float, float] = (0.0, 0.02, 2.0e-5),
+    default_experiment: tuple[float, float, float] = DEFAULT_EXPERIMENT,
     start_values: Mapping[str, Any] | None = None,
     slave_source: str | Path | None = None,
     package_dir: str | Path | None = None,
@@ -145,7 +147,7 @@ def build_fmu(
         package = f"gbrom_rt_{tag}"
         runtime = bundle / package
         shutil.move(staged_pkg, runtime)
-        problems = check_runtime_imports(runtime, entry_modules=("", PROTOCOL_MODULE, BACKEND_MODULE))
+        problems = check_runtime_imports(runtime, entry_modules=("", PROTOCOL_MODULE, BACKEND_MODULE, *SLAVE_MODULES))
         if problems:
             raise FmuBuildError("the FMU runtime cannot be bundled:\n  " + "\n  ".join(problems))
         # 2. the model
@@ -184,9 +186,11 @@ def build_fmu(
                 project_files=[runtime, bundle / model_name, bundle / MANIFEST_NAME],
                 **_FMU_OPTIONS,
             )
-        finally:  # pythonfmu leaves the script folder on sys.path and the script module imported
-            sys.path[:] = saved_path
+        finally:  # pythonfmu leaves the script folder on sys.path and the script module (and the slave the
+            sys.path[:] = saved_path  # runtime package it imported at build time) in sys.modules
             sys.modules.pop(script.stem, None)
+            for name in [n for n in sys.modules if n == package or n.startswith(package + ".")]:
+                del sys.modules[name]
 
     fmu = Path(fmu)
     if validate:
@@ -270,12 +274,14 @@ def _start_values(values: Mapping[str, Any] | None, description: Mapping[str, An
     """Start values for the manifest; speed and Lambda default to the paper's 100 krpm and 25 when inside the
     training box, else to the middle of the box."""
     out: dict[str, Any] = {}
-    defaults = {"rotor.speed": 100_000.0 * 2.0 * math.pi / 60.0, "bearing.Lambda": 25.0}
     for name, key in (("rotor.speed", "speed"), ("bearing.Lambda", "compressibility_number")):
         if description and description.get(key):
             lo, hi = description[key]
-            if not lo <= defaults[name] <= hi:
+            if not lo <= START_VALUES[name] <= hi:
                 out[name] = 0.5 * (lo + hi)
+    unknown = sorted(set(values or {}) - set(START_VALUES))
+    if unknown:
+        raise FmuBuildError(f"start values for unknown inputs or parameters {', '.join(unknown)}")
     for name, value in (values or {}).items():
         if not isinstance(value, bool | int | float | str):
             raise TypeError(f"start value of {name} must be a number, bool or string")
@@ -408,29 +414,3 @@ def _catches_import_error(handler: ast.ExceptHandler) -> bool:
         elif isinstance(n, ast.Attribute):
             names.append(n.attr)
     return any(n in ("ImportError", "ModuleNotFoundError", "Exception", "BaseException") for n in names)
-
-
-# ------------------------------------------------------------------------------------------------------------------
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m gbrom.fmu.build", description=__doc__.split("\n")[0])
-    parser.add_argument("model", type=Path, help="trained model file to bundle")
-    parser.add_argument("-o", "--output", type=Path, default=DEFAULT_OUTPUT, help=f"default {DEFAULT_OUTPUT}")
-    parser.add_argument("--backend", type=Path, default=None, help="bundle this file as the backend module")
-    parser.add_argument("--stop-time", type=float, default=0.02, help="DefaultExperiment stopTime [s]")
-    parser.add_argument("--step-size", type=float, default=2.0e-5, help="DefaultExperiment stepSize [s]")
-    parser.add_argument("--no-validate", action="store_true", help="skip fmpy's validation")
-    args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(message)s")
-    path = build_fmu(
-        args.model,
-        args.output,
-        backend_module=args.backend,
-        default_experiment=(0.0, args.stop_time, args.step_size),
-        validate=not args.no_validate,
-    )
-    print(path)
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
