@@ -443,7 +443,7 @@ def ambient_pressure(params: RotorBearingParameters, speed: float, compressibili
 
 def compressibility_number_from_pressure(params: RotorBearingParameters, speed: float, pressure: float) -> float:
     """Compressibility number Λ = 6μωR²/(p_a c²) for a speed ω [rad/s] and ambient pressure p_a [Pa]."""
-    return 6.0 * params.viscosity * speed * params.rotor_radius**2 / (pressure * params.ridge_clearance**2)
+    return ambient_pressure(params, speed, pressure)  # the same formula with p_a and Λ exchanged
 
 
 @dataclass(frozen=True)
@@ -477,14 +477,15 @@ class OperatingPoint:
             object.__setattr__(self, "load", ExternalLoad())
         w0 = self.speed.value(0.0)
         l0 = self.compressibility_number.value(0.0)
-        self._check_values(w0, l0, 0.0)
+        self.check_values(w0, l0, 0.0)
         if self.reference_speed is not None:
             _check_positive("reference_speed", self.reference_speed, "rad/s")
         if self.reference_pressure is not None:
             _check_positive("reference_pressure", self.reference_pressure, "Pa")
 
     @staticmethod
-    def _check_values(speed: float, lam: float, t: float) -> None:
+    def check_values(speed: float, lam: float, t: float) -> None:
+        """Raise :class:`ParameterError` unless ω(t) [rad/s] and Λ(t) are finite and > 0 at time t [s]."""
         if not (math.isfinite(speed) and speed > 0):
             raise ParameterError(f"speed must be a finite number > 0 rad/s, got {speed!r} at t = {t:g} s")
         if not (math.isfinite(lam) and lam > 0):
@@ -539,7 +540,7 @@ class NondimensionalGroups:
         p = params
         c, R, w, pr = p.ridge_clearance, p.rotor_radius, self.reference_speed, self.reference_pressure
         #: Λ_ref = 6 μ ω_ref R²/(p_ref c²)
-        self.reference_compressibility_number = 6.0 * p.viscosity * w * R**2 / (pr * c**2)
+        self.reference_compressibility_number = compressibility_number_from_pressure(p, w, pr)
         #: squeeze number σ = 2 Λ_ref
         self.squeeze_number = 2.0 * self.reference_compressibility_number
         self.force_scale = pr * R**2  # N per unit nondimensional force

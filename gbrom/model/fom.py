@@ -24,12 +24,13 @@ import scipy.sparse.linalg as spla
 from ..discretization.film import FilmOperators
 from ..errors import ParameterError, SolverError
 from ..numerics.integrate import StepRejected
-from ..parameters import Grid, OperatingPoint, RotorBearingParameters
-from ..physics.clearance import bearing_eccentricities
-from ..physics.film_coefficients import NGTGeometry, film_coefficients
+from ..parameters import Grid, RotorBearingParameters
+from ..physics.clearance import ridge_film_thickness
+from ..physics.film_coefficients import NGTGeometry, film_coefficients, mean_film
 from ..physics.rotor import InstantConditions, RotorModel
-from ..state import ROTOR_SIZE, StateLayout
-from .transient import TransientModel, damped_newton
+from ..state import StateLayout
+from .results import SteadyState
+from .transient import TransientModel
 
 __all__ = ["FullOrderModel", "SteadyBearingSolution", "SteadyState"]
 
@@ -53,33 +54,6 @@ class SteadyBearingSolution:
 
     pressure: np.ndarray
     force: np.ndarray
-    iterations: int
-
-
-@dataclass(frozen=True)
-class SteadyState:
-    """Static equilibrium of the rotor (no imbalance) at an operating point.
-
-    Attributes
-    ----------
-    state : ndarray
-        Full state vector (velocities and angle zero).
-    position : ndarray (4,)
-        (ε_x, ε_y, ζ̄, φ̄) [-].
-    eccentricity : ndarray (2, 2)
-        Bearing eccentricity ratios, row b-1 = (ε_x^b, ε_y^b) [-].
-    bearing_force : ndarray (2, 2)
-        Aerodynamic forces per bearing [N].
-    residual : float
-        Max-norm of the steady residual at the solution [-].
-    iterations : int
-    """
-
-    state: np.ndarray
-    position: np.ndarray
-    eccentricity: np.ndarray
-    bearing_force: np.ndarray
-    residual: float
     iterations: int
 
 
@@ -122,6 +96,7 @@ class FullOrderModel(TransientModel):
         self._theta2 = np.concatenate([self.ops.theta, self.ops.theta])
         self._cs2 = (np.cos(self._theta2), np.sin(self._theta2))
         self._weights = self.ops.force_weights()  # (nz, m)
+        self._cos_sin = (self.ops.cos_theta, self.ops.sin_theta)
         self._build_jacobian_pattern()
         self._m = m
 
@@ -129,17 +104,12 @@ class FullOrderModel(TransientModel):
     # evaluation
     # =============================================================================================
     def _coefficients(self, q: np.ndarray, cond: InstantConditions, derivatives: bool):
-        ecc = bearing_eccentricities(q, *self._arms)
+        ecc = self.bearing_eccentricities(q)
         m = self.ops.m
         ex = np.repeat(ecc[:, 0], m)
         ey = np.repeat(ecc[:, 1], m)
         co = film_coefficients(self._theta2, ex, ey, cond.growth_ratio, self.geometry, derivatives, self._cs2)
         return ecc, co
-
-    @property
-    def _arms(self):
-        p = self.params
-        return p.bearing1_distance / p.rotor_radius, p.bearing2_distance / p.rotor_radius
 
     def _evaluate(self, tau: float, y: np.ndarray, rotor: RotorModel, derivatives: bool) -> _Evaluation:
         ev = _Evaluation()
@@ -201,6 +171,8 @@ class FullOrderModel(TransientModel):
             film0, gam0 = L.film[b].start, L.gamma[b].start
             return np.where(c < m * (nz - 1), film0 + (c - m), gam0 + (c - m * (nz - 1)))
 
+        pos, vel, angle = L.indices(L.position), L.indices(L.velocity), L.angle
+        npos = pos.size
         rows, cols = [], []
         self._block_sizes = []
 
@@ -216,21 +188,21 @@ class FullOrderModel(TransientModel):
             # (a) film rows x film/gamma columns of the same bearing
             add(f0 + ip.rows[self._int_state_mask], state_cols(b, ip.indices[self._int_state_mask]))
             # (b) film rows x rotor position (dense 4 columns)
-            add(np.repeat(f0 + np.arange(n), 4), np.tile(np.arange(4), n))
+            add(np.repeat(f0 + np.arange(n), npos), np.tile(pos, n))
             # (c) mid-plane rows x film/gamma columns
             add(g0 + fp.rows, state_cols(b, fp.indices))
             # (d) mid-plane rows x rotor position
-            add(np.repeat(g0 + np.arange(m), 4), np.tile(np.arange(4), m))
+            add(np.repeat(g0 + np.arange(m), npos), np.tile(pos, m))
             # (e) rotor acceleration rows x film and gamma columns of bearing b
-            fcols = np.r_[np.arange(L.film[b].start, L.film[b].stop), np.arange(L.gamma[b].start, L.gamma[b].stop)]
-            add(np.repeat(np.arange(4, 8), fcols.size), np.tile(fcols, 4))
+            fcols = np.r_[L.indices(L.film[b]), L.indices(L.gamma[b])]
+            add(np.repeat(vel, fcols.size), np.tile(fcols, vel.size))
         # (f) acceleration rows x position, (g) x velocity (gyroscopic + diagonal), (h) x angle
-        add(np.repeat(np.arange(4, 8), 4), np.tile(np.arange(4), 4))
-        add(np.repeat(np.arange(4, 8), 4), np.tile(np.arange(4, 8), 4))
-        add(np.arange(4, 8), np.full(4, 8))
-        # (i) kinematic rows x velocity, (j) diagonal placeholders of rows 0..3 and the angle row
-        add(np.arange(4), np.arange(4, 8))
-        add(np.r_[np.arange(4), 8], np.r_[np.arange(4), 8])
+        add(np.repeat(vel, npos), np.tile(pos, vel.size))
+        add(np.repeat(vel, vel.size), np.tile(vel, vel.size))
+        add(vel, np.full(vel.size, angle))
+        # (i) kinematic rows x velocity, (j) diagonal placeholders of the position rows and the angle row
+        add(pos, vel)
+        add(np.r_[pos, angle], np.r_[pos, angle])
         r = np.concatenate(rows)
         c = np.concatenate(cols)
         N = L.size
@@ -294,12 +266,6 @@ class FullOrderModel(TransientModel):
     # =============================================================================================
     # public evaluation API
     # =============================================================================================
-    def rotor_model(self, operating_point: OperatingPoint, imbalance: bool = True) -> RotorModel:
-        """The rotor model bound to an operating point (reference scales from the point)."""
-        if not isinstance(operating_point, OperatingPoint):
-            raise ParameterError("operating_point must be an OperatingPoint")
-        return RotorModel(self.params, operating_point, imbalance)
-
     def rhs(self, tau: float, y: np.ndarray, rotor: RotorModel) -> np.ndarray:
         """Right-hand side f(τ, y) of M y' = f (nondimensional)."""
         return self._residual(tau, y, rotor)
@@ -336,72 +302,9 @@ class FullOrderModel(TransientModel):
             y[L.gamma[b]] = psi[ops.gamma]
         return y
 
-    def steady_state(
-        self,
-        operating_point: OperatingPoint,
-        *,
-        tol: float = 1e-11,
-        max_iterations: int = 60,
-        initial: np.ndarray | None = None,
-    ) -> SteadyState:
-        """Static equilibrium without imbalance (external loads at t = 0 included), by damped Newton.
-
-        Parameters
-        ----------
-        operating_point : OperatingPoint
-        tol : float
-            Convergence tolerance on the max-norm of the nondimensional residual.
-        max_iterations : int
-        initial : ndarray, optional
-            Starting state; default the concentric solution.
-
-        Raises
-        ------
-        SolverError
-            If Newton does not converge.
-        """
-        rotor = self.rotor_model(operating_point, imbalance=False)
-        return self._steady(rotor, tol=tol, max_iterations=max_iterations, initial=initial)
-
-    def _steady_indices(self):
-        L = self.layout
-        unk = np.r_[np.arange(4), np.arange(ROTOR_SIZE, L.size)]
-        eqs = np.r_[np.arange(4, 8), np.arange(ROTOR_SIZE, L.size)]
-        return unk, eqs
-
-    def _steady(self, rotor, tol, max_iterations, initial):
-        y = self.concentric_state(rotor) if initial is None else np.array(initial, dtype=float)
-        y[StateLayout.velocity] = 0.0
-        y[StateLayout.angle] = 0.0
-        unk, eqs = self._steady_indices()
-
-        def solve(y, r):
-            ev = self._evaluate(0.0, y, rotor, derivatives=True)
-            J = self._jacobian(0.0, y, rotor, ev).tocsr()[eqs][:, unk].tocsc()
-            try:
-                return spla.splu(J).solve(r)
-            except RuntimeError as exc:
-                raise SolverError(f"singular steady-state Jacobian: {exc}") from None
-
-        y, rn, it = damped_newton(
-            lambda y: self._residual(0.0, y, rotor)[eqs],
-            solve,
-            y,
-            unk,
-            tol=tol,
-            max_iterations=max_iterations,
-            what="steady-state Newton",
-        )
-        ev = self._evaluate(0.0, y, rotor, derivatives=False)
-        g = rotor.groups
-        return SteadyState(
-            state=y,
-            position=y[StateLayout.position].copy(),
-            eccentricity=ev.ecc.copy(),
-            bearing_force=ev.forces.reshape(2, 2) * g.force_scale,
-            residual=float(rn),
-            iterations=it,
-        )
+    def steady_initial_guess(self, rotor: RotorModel) -> np.ndarray:
+        """The concentric state starts the steady Newton."""
+        return self.concentric_state(rotor)
 
     def steady_bearing(
         self,
@@ -466,54 +369,13 @@ class FullOrderModel(TransientModel):
     # =============================================================================================
     # transient simulation
     # =============================================================================================
-    def initial_state(
-        self,
-        operating_point: OperatingPoint,
-        initial_position=(0.0, 0.0, 0.0, 0.0),
-        steady: SteadyState | None = None,
-    ) -> np.ndarray:
-        """The paper's initial condition: the steady state with the rotor position set to ε₀.
-
-        The film unknowns ψ keep their steady values (as in the paper, whose state is ψ); the algebraic
-        mid-plane values are re-solved so that the DAE starts consistent.
-
-        Parameters
-        ----------
-        initial_position : sequence of 4 floats
-            ε₀ = (ε_x, ε_y, ζ̄, φ̄), nondimensional (the paper's 3° tilt is ζ̄ = 3π/180).
-        """
-        q0 = np.asarray(initial_position, dtype=float)
-        if q0.shape != (4,) or not np.all(np.isfinite(q0)):
-            raise ParameterError("initial_position must be 4 finite numbers (ε_x, ε_y, ζ̄, φ̄)")
-        rotor = self.rotor_model(operating_point, imbalance=False)
-        self._check_position(q0, rotor, "initial_position")
-        if steady is None:
-            steady = self._steady(rotor, tol=1e-11, max_iterations=60, initial=None)
-        y = steady.state.copy()
-        y[StateLayout.position] = q0
-        y[StateLayout.velocity] = 0.0
-        y[StateLayout.angle] = 0.0
-        return self._consistent_gamma(y, rotor)
-
-    def _check_position(self, q, rotor, name):
-        cond = rotor.conditions(0.0)
-        ecc = bearing_eccentricities(q, *self._arms)
-        e = np.hypot(ecc[:, 0], ecc[:, 1])
-        limit = 1.0 - cond.growth_ratio
-        if np.any(e >= limit):
-            b = int(np.argmax(e)) + 1
-            raise ParameterError(
-                f"{name} puts the rotor in contact in bearing {b}: eccentricity ratio {e[b - 1]:.4f} "
-                f">= {limit:.4f} (allowed: below 1 - r_g/c)"
-            )
-
-    def _consistent_gamma(self, y, rotor):
+    def consistent_gamma(self, tau: float, y: np.ndarray, rotor: RotorModel) -> np.ndarray:
         """Solve the (linear) mid-plane rows for ψ_Γ given the rest of the state."""
         L = self.layout
-        ev = self._evaluate(0.0, y, rotor, derivatives=True)
-        J = self._jacobian(0.0, y, rotor, ev).tocsr()
-        f = self._residual(0.0, y, rotor, ev)
-        gam = np.arange(L.gammas.start, L.gammas.stop)
+        ev = self._evaluate(tau, y, rotor, derivatives=True)
+        J = self._jacobian(tau, y, rotor, ev).tocsr()
+        f = self._residual(tau, y, rotor, ev)
+        gam = L.indices(L.gammas)
         Jgg = J[gam][:, gam].tocsc()
         y = y.copy()
         y[gam] -= spla.splu(Jgg).solve(f[gam])
@@ -546,11 +408,10 @@ class FullOrderModel(TransientModel):
         conds = [rotor.conditions(t) for t in taus]
         rg = np.array([c.growth_ratio for c in conds])
         pe = np.array([c.edge_pressure for c in conds])
-        ecc = bearing_eccentricities(states[:, :4].T, *self._arms).transpose(2, 0, 1)  # (k, 2, 2)
+        ecc = self.bearing_eccentricities(states[:, StateLayout.position].T).transpose(2, 0, 1)  # (k, 2, 2)
         ops, L, m, nz = self.ops, self.layout, self.ops.m, self.ops.nz
-        a = self.params.groove_fraction * self.params.groove_depth_ratio
-        H = 1.0 - rg[:, None, None] - ecc[:, :, 0, None] * ops.cos_theta - ecc[:, :, 1, None] * ops.sin_theta
-        g = 1.0 / (H + a)  # (k, 2, m)
+        H = ridge_film_thickness(ecc[:, :, 0, None], ecc[:, :, 1, None], rg[:, None, None], self._cos_sin)
+        g = 1.0 / mean_film(H, self.geometry)  # (k, 2, m)
         forces = np.empty((k, 2, 2))
         pressure = np.empty((k, 2, nz, m)) if store_pressure else None
         W = self._weights[1:]

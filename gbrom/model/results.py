@@ -10,7 +10,36 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["SimulationResult"]
+from ..state import StateLayout
+
+__all__ = ["SimulationResult", "SteadyState"]
+
+
+@dataclass(frozen=True)
+class SteadyState:
+    """Static equilibrium of the rotor (no imbalance) at an operating point.
+
+    Attributes
+    ----------
+    state : ndarray
+        Full state vector (velocities and angle zero).
+    position : ndarray (4,)
+        (ε_x, ε_y, ζ̄, φ̄) [-].
+    eccentricity : ndarray (2, 2)
+        Bearing eccentricity ratios, row b-1 = (ε_x^b, ε_y^b) [-].
+    bearing_force : ndarray (2, 2)
+        Aerodynamic forces per bearing [N].
+    residual : float
+        Max-norm of the steady residual at the solution [-].
+    iterations : int
+    """
+
+    state: np.ndarray
+    position: np.ndarray
+    eccentricity: np.ndarray
+    bearing_force: np.ndarray
+    residual: float
+    iterations: int
 
 
 @dataclass
@@ -90,8 +119,8 @@ class SimulationResult:
         return cls(
             kind=kind,
             time=np.asarray(time),
-            rotor_position=states[:, 0:4].copy(),
-            rotor_angle=states[:, 8].copy(),
+            rotor_position=states[:, StateLayout.position].copy(),
+            rotor_angle=states[:, StateLayout.angle].copy(),
             eccentricity=ecc,
             bearing_force=force,
             min_film=hmin,

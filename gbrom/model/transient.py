@@ -1,90 +1,32 @@
-"""The transient driver and the damped Newton solver shared by the full-order and reduced models.
+"""The transient driver shared by the full-order and reduced models.
 
-A model class only needs ``layout``, ``rotor_model``, ``initial_state``, ``mass_diagonal``, ``rhs``, ``jacobian``,
-``tolerances``, ``integrator_options``, ``outputs_batch``, ``describe``, ``params`` and ``kind`` to be simulated
-by :class:`TransientModel`: both models are timed, sampled and checked for contact by the same code.
+:class:`TransientModel` adds :meth:`~TransientModel.simulate` to the dynamical-system contract
+(:class:`~gbrom.model.contract.RotorBearingSystem`); :func:`run_transient` integrates any model of that contract,
+so both models are timed, sampled and checked for contact by the same code.
 """
 
 from __future__ import annotations
 
 import math
 import time as _time
-from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import ParameterError, RotorContactError, SolverError
+from ..errors import ParameterError, SolverError
 from ..numerics.blas import single_threaded_blas
-from ..numerics.integrate import IntegrationError, StepRejected, StiffIntegrator
+from ..numerics.integrate import IntegrationError, StiffIntegrator
+from ..numerics.newton import damped_newton
 from ..parameters import ExternalLoad, OperatingPoint
-from ..physics.clearance import bearing_eccentricities
 from ..physics.rotor import RotorModel
-from ..state import StateLayout
+from .contract import RotorBearingSystem
 from .results import SimulationResult
 
-__all__ = ["TransientModel", "damped_newton", "run_transient"]
+__all__ = ["TransientModel", "check_duration", "damped_newton", "run_transient"]
 
 
-def damped_newton(residual, solve, y, unknowns, *, tol: float, max_iterations: int, what: str):
-    """Newton's method with backtracking on the max-norm of the residual.
-
-    Parameters
-    ----------
-    residual : callable y -> ndarray
-        Residual of the equations (may raise ``StepRejected`` for non-physical states).
-    solve : callable (y, r) -> dx
-        Solution of J(y) dx = r for the unknowns.
-    y : ndarray
-        Full state; only ``y[unknowns]`` is changed.
-    tol : float
-        Convergence tolerance on max|residual|; Newton also stops when its update reaches round-off.
-
-    Returns
-    -------
-    y, residual_norm, iterations
-    """
-    y = np.array(y, dtype=float)
-    res = residual(y)
-    rn = float(np.max(np.abs(res)))
-    it = 0
-    step = np.inf
-    while rn > tol and step > 1e-13 * max(1.0, float(np.max(np.abs(y)))):
-        if it >= max_iterations:
-            raise SolverError(f"{what} did not converge in {max_iterations} iterations (residual {rn:.3e})")
-        dx = solve(y, -res)
-        lam = 1.0
-        while True:
-            y_new = y.copy()
-            y_new[unknowns] += lam * dx
-            try:
-                r_new = residual(y_new)
-                rn_new = float(np.max(np.abs(r_new)))
-            except StepRejected:
-                rn_new = np.inf
-            if rn_new < (1.0 - 1e-4 * lam) * rn or lam < 1e-3:
-                break
-            lam *= 0.5
-        if not np.isfinite(rn_new):
-            raise SolverError(f"{what} left the physical domain (rotor contact)")
-        step = lam * float(np.max(np.abs(dx)))
-        y, res, rn = y_new, r_new, rn_new
-        it += 1
-    return y, rn, it
-
-
-class TransientModel:
-    """Mixin with the transient simulation shared by :class:`~gbrom.model.fom.FullOrderModel` and
-    :class:`~gbrom.rom.hrom.HyperReducedModel`."""
-
-    def mass_diagonal(self, rotor: RotorModel) -> np.ndarray:
-        """Diagonal of the mass matrix M (zeros on the algebraic mid-plane rows); same layout in both models."""
-        L = self.layout
-        M = np.zeros(L.size)
-        M[StateLayout.position] = 1.0
-        M[StateLayout.velocity] = rotor.mass_diagonal
-        M[StateLayout.angle] = 1.0
-        M[L.films] = rotor.groups.squeeze_number
-        return M
+class TransientModel(RotorBearingSystem):
+    """The dynamical-system contract plus the transient simulation, base of
+    :class:`~gbrom.model.fom.FullOrderModel` and :class:`~gbrom.rom.reduced_model.HyperReducedModel`."""
 
     def simulate(
         self,
@@ -141,7 +83,7 @@ class TransientModel:
                 operating_point.reference_speed,
                 operating_point.reference_pressure,
             )
-        _check_duration(revolutions, outputs_per_revolution)
+        check_duration(revolutions, outputs_per_revolution)
         rotor = self.rotor_model(operating_point, imbalance=imbalance)
         t_start = _time.perf_counter()
         if initial_state is None:
@@ -165,7 +107,8 @@ class TransientModel:
         )
 
 
-def _check_duration(revolutions, outputs_per_revolution):
+def check_duration(revolutions, outputs_per_revolution) -> None:
+    """Raise :class:`ParameterError` unless the duration [revolutions] and the sampling are in range."""
     if not (isinstance(revolutions, (int, float, np.floating)) and math.isfinite(revolutions) and revolutions > 0):
         raise ParameterError(f"revolutions must be a finite number > 0, got {revolutions!r}")
     if revolutions > 1e5:
@@ -174,35 +117,9 @@ def _check_duration(revolutions, outputs_per_revolution):
         raise ParameterError(f"outputs_per_revolution must be an integer in [1, 10000], got {outputs_per_revolution!r}")
 
 
-@dataclass
-class _ContactMonitor:
-    model: object
-    rotor: RotorModel
-    threshold: float = 0.0
-    last: dict = field(default_factory=dict)
-
-    def min_film_ratio(self, tau, y):
-        cond = self.rotor.conditions(tau)
-        ecc = bearing_eccentricities(y[StateLayout.position], *self.model._arms)
-        e = np.hypot(ecc[:, 0], ecc[:, 1])
-        return 1.0 - cond.growth_ratio - e, ecc, cond
-
-    def contact_error(self, tau, y):
-        h, ecc, cond = self.min_film_ratio(tau, y)
-        b = int(np.argmin(h))
-        angle = math.atan2(ecc[b, 1], ecc[b, 0]) % (2 * math.pi)
-        c = self.model.params.ridge_clearance
-        return RotorContactError(cond.time, b + 1, angle, h[b] * c, float(np.hypot(*ecc[b])))
-
-    def __call__(self, tau, y):
-        h, _, _ = self.min_film_ratio(tau, y)
-        if np.min(h) <= self.threshold:
-            raise self.contact_error(tau, y)
-
-
 def run_transient(
-    model,
-    rotor,
+    model: RotorBearingSystem,
+    rotor: RotorModel,
     y0,
     revolutions,
     outputs_per_revolution,
@@ -227,7 +144,6 @@ def _run_transient(model, rotor, y0, t_eval, revolutions, store_pressure, rtol, 
     M = model.mass_diagonal(rotor)
     mask = model.layout.differential_mask()
     rtol, atol = model.tolerances(rtol, atol)
-    monitor = _ContactMonitor(model, rotor)
     max_h = np.inf if max_step is None else 2.0 * math.pi * float(max_step)
     t0 = _time.perf_counter()
     integ = StiffIntegrator(
@@ -248,7 +164,7 @@ def _run_transient(model, rotor, y0, t_eval, revolutions, store_pressure, rtol, 
     try:
         while k < t_eval.size:
             integ.step()
-            monitor(integ.t, integ.y)
+            model.check_contact(integ.t, integ.y, rotor)
             j = k
             while j < t_eval.size and t_eval[j] <= integ.t:
                 j += 1
@@ -256,9 +172,9 @@ def _run_transient(model, rotor, y0, t_eval, revolutions, store_pressure, rtol, 
                 states[k:j] = integ.dense(t_eval[k:j])
                 k = j
     except IntegrationError as exc:
-        h, _, _ = monitor.min_film_ratio(integ.t, integ.y)
+        h, _, _ = model.min_film_ratio(integ.t, integ.y, rotor)
         if np.min(h) < 0.05:
-            raise monitor.contact_error(integ.t, integ.y) from exc
+            raise model.contact_error(integ.t, integ.y, rotor) from exc
         raise SolverError(
             str(exc.reason) if hasattr(exc, "reason") else str(exc), time=integ.t * rotor.groups.time_scale
         ) from exc

@@ -19,12 +19,11 @@ import warnings
 
 import numpy as np
 
-from ..errors import ParameterError, RotorContactError, SolverError
+from ..errors import ParameterError, SolverError
 from ..numerics.blas import single_threaded_blas
 from ..numerics.integrate import IntegrationError, StiffIntegrator
 from ..parameters import ExternalLoad, OperatingPoint, ambient_pressure
-from ..physics.clearance import bearing_eccentricities
-from ..state import ROTOR_SIZE, StateLayout
+from ..state import StateLayout
 
 __all__ = ["OnlineSession", "simulate_varying"]
 
@@ -98,31 +97,32 @@ class OnlineSession:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the domain check below reports extrapolation once
             rom = self.model.adapt(speed, lam, allow_extrapolation=True)
-        rom.params = self.params  # same films; the imbalance only enters the rotor equations
+        rom = rom.with_parameters(self.params)  # same films; the imbalance only enters the rotor equations
         self.adapt_time += rom.info.get("adapt_time", 0.0)
         self.n_adaptations += 1
         return rom
 
+    def _with_reference(self, op: OperatingPoint) -> OperatingPoint:
+        """``op`` on the session's fixed reference scales."""
+        return OperatingPoint(
+            op.speed, op.compressibility_number, op.load, self.reference_speed, self.reference_pressure
+        )
+
     def _rotor(self, op: OperatingPoint, imbalance=True):
-        from ..physics.rotor import RotorModel
-
-        op = OperatingPoint(op.speed, op.compressibility_number, op.load, self.reference_speed, self.reference_pressure)
-        return RotorModel(self.params, op, imbalance, groups=None)
-
-    def _tolerances(self):
-        return self.rom.tolerances(self.rtol, self.atol)
+        return self.rom.rotor_model(self._with_reference(op), imbalance)
 
     def _new_integrator(self, tau, y):
         M = self.rom.mass_diagonal(self.rotor)
         max_h = np.inf if self.max_step is None else self.max_step * self.reference_speed
+        rtol, atol = self.rom.tolerances(self.rtol, self.atol)
         self.integ = StiffIntegrator(
             lambda t, yy: self.rom.rhs(t, yy, self.rotor),
             lambda t, yy: self.rom.jacobian(t, yy, self.rotor),
             tau,
             y,
             mass=M,
-            rtol=self.rom.tolerances(self.rtol, self.atol)[0],
-            atol=self.rom.tolerances(self.rtol, self.atol)[1],
+            rtol=rtol,
+            atol=atol,
             max_step=max_h,
             error_mask=self.rom.layout.differential_mask(),
         )
@@ -158,21 +158,7 @@ class OnlineSession:
             self.rom = self._adapt(speed, lam)
             op = OperatingPoint(speed, lam, load or ExternalLoad())
             self.rotor = self._rotor(op, imbalance)
-            steady_rotor = self._rotor(OperatingPoint(speed, lam), False)
-            ss = self.rom.steady_state(
-                OperatingPoint(
-                    speed, lam, reference_speed=self.reference_speed, reference_pressure=self.reference_pressure
-                )
-            )
-            y = ss.state.copy()
-            q0 = np.asarray(initial_position, dtype=float)
-            if q0.shape != (4,) or not np.all(np.isfinite(q0)):
-                raise ParameterError("initial_position must be 4 finite numbers (ε_x, ε_y, ζ̄, φ̄)")
-            y[StateLayout.position] = q0
-            y[StateLayout.velocity] = 0.0
-            y[StateLayout.angle] = 0.0
-            self._check_contact_state(0.0, y, steady_rotor, initial=True)
-            y = self.rom.consistent_gamma(0.0, y, steady_rotor)
+            y = self.rom.initial_state(self._with_reference(OperatingPoint(speed, lam)), initial_position)
             self._new_integrator(0.0, y)
         self.tau_now = 0.0
         self.op = op
@@ -191,23 +177,6 @@ class OnlineSession:
     def _tau(self, t):
         return (t - self.time0) * self.reference_speed
 
-    def _check_contact_state(self, tau, y, rotor, initial=False):
-        cond = rotor.conditions(tau)
-        ecc = bearing_eccentricities(y[StateLayout.position], *self.rom._arms)
-        e = np.hypot(ecc[:, 0], ecc[:, 1])
-        h = 1.0 - cond.growth_ratio - e
-        if np.min(h) <= 0.0:
-            b = int(np.argmin(h))
-            if initial:
-                raise ParameterError(
-                    f"initial_position puts the rotor in contact in bearing {b + 1}: eccentricity "
-                    f"ratio {e[b]:.4f} >= {1 - cond.growth_ratio:.4f}"
-                )
-            angle = math.atan2(ecc[b, 1], ecc[b, 0]) % (2 * math.pi)
-            raise RotorContactError(
-                self.time0 + tau / self.reference_speed, b + 1, angle, h[b] * self.params.ridge_clearance, e[b]
-            )
-
     def _readapt(self):
         """Adapt at the current operating point and carry the reduced state across by projection."""
         tau, y_old = self.integ.t, self.integ.y.copy()
@@ -216,20 +185,14 @@ class OnlineSession:
         self.model.check_domain(w, lam, allow_extrapolation=self.allow_extrapolation, strict=self.strict)
         old = self.rom
         new = self._adapt(w, lam)
-        y = np.zeros(new.layout.size)
-        y[:ROTOR_SIZE] = y_old[:ROTOR_SIZE]
-        for k in range(len(new.groups)):
-            Vo, Vn = old.reconstruction["film"][k], new.reconstruction["film"][k]
-            Go, Gn = old.reconstruction["gamma"][k], new.reconstruction["gamma"][k]
-            y[new._film_slices[k]] = Vn.T @ (Vo @ y_old[old._film_slices[k]])
-            y[new._gamma_slices[k]] = Gn.T @ (Go @ y_old[old._gamma_slices[k]])
+        y = new.transfer_state(y_old, old)
         self.rom = new
         self.adapted_point = (w, lam)
         y = new.consistent_gamma(tau, y, self.rotor)
         self._new_integrator(tau, y)
 
     def _hook(self, tau, y):
-        self._check_contact_state(tau, y, self.rotor)
+        self.rom.check_contact(tau, y, self.rotor, time_offset=self.time0)
         if not self.op.is_constant:
             t = self.time0 + tau / self.reference_speed
             p = (self.op.speed_at(t), self.op.compressibility_number_at(t))
@@ -370,11 +333,11 @@ def simulate_varying(
     import time as _time
 
     from ..model.results import SimulationResult
-    from ..model.transient import _check_duration
+    from ..model.transient import check_duration
 
     if unused.get("store_pressure"):
         raise ParameterError("store_pressure is not available for time-varying parametric runs")
-    _check_duration(revolutions, outputs_per_revolution)
+    check_duration(revolutions, outputs_per_revolution)
     w0, l0 = operating_point.speed_at(0.0), operating_point.compressibility_number_at(0.0)
     sess = OnlineSession(
         model, adapt_tolerance=adapt_tolerance, rtol=rtol, atol=atol, allow_extrapolation=allow_extrapolation
@@ -405,7 +368,7 @@ def simulate_varying(
         k = j
     wall = _time.perf_counter() - t0
     g = sess.rotor.groups
-    states = np.array([np.r_[o["rotor_position"], np.zeros(4), o["rotor_angle"]] for o in outs])
+    states = np.array([StateLayout.rotor_state(o["rotor_position"], 0.0, o["rotor_angle"]) for o in outs])
     return SimulationResult.from_outputs(
         kind="h-ROM",
         time=t_eval / g.reference_speed,

@@ -17,6 +17,7 @@ __all__ = [
     "bearing_eccentricities",
     "bearing_eccentricity_jacobian",
     "ridge_film",
+    "ridge_film_thickness",
     "rotor_position_from_bearings",
 ]
 
@@ -61,6 +62,22 @@ def rotor_position_from_bearings(eps1: np.ndarray, eps2: np.ndarray, arm1: float
     return np.array([ex, ey, zeta, phi])
 
 
+def ridge_film_thickness(eps_x, eps_y, growth_ratio, cos_sin):
+    """Ridge film H_r = 1 − r̄_g − ε_x cos θ − ε_y sin θ (the one formula; arrays broadcast).
+
+    Parameters
+    ----------
+    eps_x, eps_y : float or ndarray
+        Bearing eccentricity ratios [-].
+    growth_ratio : float or ndarray
+        r̄_g = r_g/c [-].
+    cos_sin : tuple of ndarray
+        (cos θ, sin θ) at the nodes.
+    """
+    c, s = cos_sin
+    return 1.0 - growth_ratio - eps_x * c - eps_y * s
+
+
 def ridge_film(theta: np.ndarray, eps_x, eps_y, growth_ratio: float, cos_sin=None):
     """Ridge film H_r and its θ-derivatives at nodes θ.
 
@@ -81,7 +98,7 @@ def ridge_film(theta: np.ndarray, eps_x, eps_y, growth_ratio: float, cos_sin=Non
         H_r = 1 − r̄_g − ε_x cos θ − ε_y sin θ, dH_r/dθ = ε_x sin θ − ε_y cos θ and d²H_r/dθ² = ε_x cos θ + ε_y sin θ.
     """
     c, s = (np.cos(theta), np.sin(theta)) if cos_sin is None else cos_sin
-    H = 1.0 - growth_ratio - eps_x * c - eps_y * s
+    H = ridge_film_thickness(eps_x, eps_y, growth_ratio, (c, s))
     dH = eps_x * s - eps_y * c
     d2H = eps_x * c + eps_y * s
     return H, dH, d2H

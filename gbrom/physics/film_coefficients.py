@@ -32,6 +32,7 @@ __all__ = [
     "FilmCoefficients",
     "NGTGeometry",
     "film_coefficients",
+    "mean_film",
 ]
 
 N_LINEAR_COEFFICIENTS = 3
@@ -96,6 +97,11 @@ class FilmCoefficients:
     d_w: np.ndarray | None = None
 
 
+def mean_film(ridge_film: np.ndarray, geometry: NGTGeometry) -> np.ndarray:
+    """Mean film f_v = H_r + α_g δ̄ of a grooved bearing from its ridge film H_r [-] (g = 1/f_v)."""
+    return ridge_film + geometry.groove_fraction * geometry.groove_depth_ratio
+
+
 def film_coefficients(
     theta: np.ndarray,
     eps_x: float | np.ndarray,
@@ -152,7 +158,7 @@ def film_coefficients(
     S1 = -3.0 * (a * y4 + b * x4)
     kp = 1.0 / S  # K_⊥
     kp1 = -S1 * kp * kp
-    f_v = H + a * geometry.groove_depth_ratio
+    f_v = mean_film(H, geometry)
     kq = a * Hg**3 + b * H**3  # K_∥
     kq1 = 3.0 * (a * Hg * Hg + b * H * H)
     f_t = kq * c2 + kp * s2

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..parameters import NondimensionalGroups, OperatingPoint, RotorBearingParameters
+from ..parameters import NondimensionalGroups, OperatingPoint, RotorBearingParameters, ambient_pressure
 from .clearance import bearing_eccentricity_jacobian
 
 __all__ = ["InstantConditions", "RotorModel"]
@@ -36,7 +36,8 @@ class InstantConditions:
     Attributes
     ----------
     time : float
-        Physical time t [s].
+        Physical time t [s] at which the conditions were computed; on a constant operating point they are computed
+        once and reused, so use :meth:`RotorModel.time` for the time of a state.
     couette : float
         Λ_c = Λ_ref ω/ω_ref, coefficient of the Couette term [-].
     cs : float
@@ -104,6 +105,10 @@ class RotorModel:
         self._cached: InstantConditions | None = None
 
     # ---------------------------------------------------------------------------------------------
+    def time(self, tau: float) -> float:
+        """Physical time t = τ/ω_ref [s] of nondimensional time τ."""
+        return tau * self.groups.time_scale
+
     def conditions(self, tau: float) -> InstantConditions:
         """Operating conditions at nondimensional time τ."""
         if self._constant and self._cached is not None:
@@ -112,11 +117,11 @@ class RotorModel:
         t = tau * g.time_scale
         w = op.speed_at(t)
         lam = op.compressibility_number_at(t)
-        OperatingPoint._check_values(w, lam, t)
+        OperatingPoint.check_values(w, lam, t)
         dw = op.speed.derivative(t)
         s = w / g.reference_speed
         couette = g.reference_compressibility_number * s
-        pa = 6.0 * p.viscosity * w * p.rotor_radius**2 / (lam * p.ridge_clearance**2)
+        pa = ambient_pressure(p, w, lam)
         load = op.load.at(t)
         ext = np.array(
             [

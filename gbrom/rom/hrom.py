@@ -31,6 +31,7 @@ The bearings are grouped: ``coupling="joint"`` (the paper) uses one basis for bo
 
 from __future__ import annotations
 
+import copy
 import math
 import time as _time
 from dataclasses import asdict, dataclass
@@ -40,15 +41,15 @@ import numpy as np
 from ..discretization.film import INTERFACE_TERMS, LINEAR_CS_TERMS, LINEAR_TERM, QUADRATIC_TERMS
 from ..errors import ParameterError
 from ..model.results import SimulationResult
-from ..model.transient import TransientModel, damped_newton
+from ..model.transient import TransientModel
 from ..numerics.blas import single_threaded_blas
 from ..numerics.integrate import StepRejected
 from ..parameters import OperatingPoint, RotorBearingParameters
-from ..physics.clearance import bearing_eccentricities, bearing_eccentricity_jacobian
-from ..physics.film_coefficients import NGTGeometry, film_coefficients
+from ..physics.clearance import bearing_eccentricity_jacobian, ridge_film_thickness
+from ..physics.film_coefficients import NGTGeometry, film_coefficients, mean_film
 from ..physics.rotor import RotorModel
 from ..reduction import EmpiricalInterpolation, pod
-from ..state import ROTOR_SIZE, StateLayout
+from ..state import StateLayout
 
 __all__ = [
     "FAMILIES",
@@ -156,7 +157,7 @@ class FilmSnapshots:
         k = states.shape[0]
         film = np.stack([states[:, L.film[b]].T for b in (1, 2)])
         gamma = np.stack([states[:, L.gamma[b]].T for b in (1, 2)])
-        ecc = bearing_eccentricities(states[:, :4].T, *fom._arms)  # (2, 2, k)
+        ecc = fom.bearing_eccentricities(states[:, StateLayout.position].T)  # (2, 2, k)
         theta = np.tile(ops.theta, 2 * k)
         ex = np.repeat(ecc[:, 0, :].T.ravel(), m)  # order: snapshot, bearing, node
         ey = np.repeat(ecc[:, 1, :].T.ravel(), m)
@@ -526,21 +527,11 @@ class HyperReducedModel(TransientModel):
         self.info = dict(info or {})
         self.reconstruction = reconstruction
         self.geometry = NGTGeometry.from_parameters(params)
-        r_total = sum(g.r for g in self.groups)
-        rg_total = sum(g.r_gamma for g in self.groups)
-        self.layout = StateLayout(0, 0, r_total, rg_total)
-        self._film_slices, self._gamma_slices = [], []
-        a0, b0 = ROTOR_SIZE, ROTOR_SIZE + r_total
-        for g in self.groups:
-            self._film_slices.append(slice(a0, a0 + g.r))
-            self._gamma_slices.append(slice(b0, b0 + g.r_gamma))
-            a0 += g.r
-            b0 += g.r_gamma
+        self.layout = StateLayout.reduced([g.r for g in self.groups], [g.r_gamma for g in self.groups])
+        self._film_slices, self._gamma_slices = self.layout.group_films, self.layout.group_gammas
         self._sampler = _Sampler(self.groups, self.n_theta - 1)
         self._pairs = [_pair_indices(g.nb) for g in self.groups]
-        self._E = bearing_eccentricity_jacobian(
-            params.bearing1_distance / params.rotor_radius, params.bearing2_distance / params.rotor_radius
-        )
+        self._E = bearing_eccentricity_jacobian(*self.arms)
         self._force_rows = []
         for g in self.groups:
             rows = []
@@ -562,11 +553,6 @@ class HyperReducedModel(TransientModel):
         self._build_stacked()
 
     # ---------------------------------------------------------------------------------------------
-    @property
-    def _arms(self):
-        p = self.params
-        return p.bearing1_distance / p.rotor_radius, p.bearing2_distance / p.rotor_radius
-
     def online_shapes(self) -> dict[str, tuple[int, ...]]:
         """Shapes of every array used online (grid-independent by construction)."""
         out = {}
@@ -599,14 +585,9 @@ class HyperReducedModel(TransientModel):
                 at[sl] = c * rtol * g.psi_scale
         return rt, at
 
-    def rotor_model(self, operating_point: OperatingPoint, imbalance: bool = True) -> RotorModel:
-        if not isinstance(operating_point, OperatingPoint):
-            raise ParameterError("operating_point must be an OperatingPoint")
-        return RotorModel(self.params, operating_point, imbalance)
-
     # ---------------------------------------------------------------------------------------------
     def _sample(self, q, cond, derivatives):
-        ecc = bearing_eccentricities(q, *self._arms)
+        ecc = self.bearing_eccentricities(q)
         s = self._sampler
         co = film_coefficients(
             s.theta, ecc[s.bearing, 0], ecc[s.bearing, 1], cond.growth_ratio, self.geometry, derivatives, s.cos_sin
@@ -819,7 +800,7 @@ class HyperReducedModel(TransientModel):
         if self.reconstruction is None:
             raise ParameterError("this model carries no bases for projection; use reduced_state_from()")
         y = np.zeros(self.layout.size)
-        y[:ROTOR_SIZE] = fom_state[:ROTOR_SIZE]
+        y[StateLayout.rotor] = fom_state[StateLayout.rotor]
         film, gamma = self.reconstruction["film_slices"], self.reconstruction["gamma_slices"]
         for k, g in enumerate(self.groups):
             V, VG = self.reconstruction["film"][k], self.reconstruction["gamma"][k]
@@ -838,42 +819,13 @@ class HyperReducedModel(TransientModel):
         y[gs] -= np.linalg.solve(J[gs, gs], f[gs])
         return y
 
-    def steady_state(
-        self,
-        operating_point: OperatingPoint,
-        *,
-        tol: float = 1e-11,
-        max_iterations: int = 60,
-        initial: np.ndarray | None = None,
-    ):
-        """Static equilibrium of the reduced model (no imbalance), by damped Newton from ``initial`` or the
-        reduced image of the concentric state."""
-        from ..model.fom import SteadyState
+    steady_newton_name = "reduced steady-state Newton"
 
-        rotor = self.rotor_model(operating_point, imbalance=False)
-        if initial is None:
-            if "concentric_state" not in self.info:
-                raise ParameterError("no initial state for the reduced steady state")
-            y = np.array(self.info["concentric_state"], dtype=float)
-        else:
-            y = np.array(initial, dtype=float)
-        y[StateLayout.velocity] = 0.0
-        y[StateLayout.angle] = 0.0
-        L = self.layout
-        unk = np.r_[np.arange(4), np.arange(ROTOR_SIZE, L.size)]
-        eqs = np.r_[np.arange(4, 8), np.arange(ROTOR_SIZE, L.size)]
-        y, rn, it = damped_newton(
-            lambda y: self.rhs(0.0, y, rotor)[eqs],
-            lambda y, r: np.linalg.solve(self.jacobian(0.0, y, rotor)[np.ix_(eqs, unk)], r),
-            y,
-            unk,
-            tol=tol,
-            max_iterations=max_iterations,
-            what="reduced steady-state Newton",
-        )
-        forces = self.bearing_forces(0.0, y, rotor)
-        ecc = bearing_eccentricities(y[:4], *self._arms)
-        return SteadyState(y, y[:4].copy(), ecc, forces.reshape(2, 2) * rotor.groups.force_scale, float(rn), it)
+    def steady_initial_guess(self, rotor: RotorModel) -> np.ndarray:
+        """The reduced image of the training point's concentric state starts the steady Newton."""
+        if "concentric_state" not in self.info:
+            raise ParameterError("no initial state for the reduced steady state")
+        return np.array(self.info["concentric_state"], dtype=float)
 
     def _forces_closed_form(self, y, cond) -> np.ndarray | None:
         """Bearing forces [F̄x¹, F̄y¹, F̄x², F̄y²] with g and f_v in closed form at their sampled nodes (no
@@ -881,11 +833,12 @@ class HyperReducedModel(TransientModel):
         st = self._stacked
         if st is None:
             return None
-        ecc = bearing_eccentricities(y[StateLayout.position], *self._arms)
+        ecc = self.bearing_eccentricities(y[StateLayout.position])
         s = self._sampler
         fl = st["flat"]
-        H = 1.0 - cond.growth_ratio - ecc[s.bearing, 0] * s.cos_sin[0] - ecc[s.bearing, 1] * s.cos_sin[1]
-        fv = H + self.params.groove_fraction * self.params.groove_depth_ratio
+        fv = mean_film(
+            ridge_film_thickness(ecc[s.bearing, 0], ecc[s.bearing, 1], cond.growth_ratio, s.cos_sin), self.geometry
+        )
         G, r, m_fv, nb = st["G"], st["r"], st["m_fv"], st["nb"]
         PB = np.empty((G, nb))
         PB[:, :m_fv] = np.matmul(st["edge"], fv.take(fl["f_v"])[:, :, None])[:, :, 0] * cond.edge_pressure
@@ -904,7 +857,7 @@ class HyperReducedModel(TransientModel):
             if forces is None:
                 out = self.outputs_batch(np.array([tau]), np.asarray(y)[None, :], rotor)
                 return {k: v[0] for k, v in out.items()}
-            ecc = bearing_eccentricities(y[StateLayout.position], *self._arms)
+            ecc = self.bearing_eccentricities(y[StateLayout.position])
             return {
                 "eccentricity": ecc,
                 "force": forces.reshape(2, 2) * rotor.groups.force_scale,
@@ -912,7 +865,7 @@ class HyperReducedModel(TransientModel):
             }
         cond = rotor.conditions(tau)
         forces = self.bearing_forces(tau, y, rotor)
-        ecc = bearing_eccentricities(y[StateLayout.position], *self._arms)
+        ecc = self.bearing_eccentricities(y[StateLayout.position])
         out = {
             "eccentricity": ecc,
             "force": forces.reshape(2, 2) * rotor.groups.force_scale,
@@ -929,13 +882,12 @@ class HyperReducedModel(TransientModel):
         conds = [rotor.conditions(t) for t in taus]
         rg = np.array([c.growth_ratio for c in conds])
         pe = np.array([c.edge_pressure for c in conds])
-        ecc = bearing_eccentricities(states[:, :4].T, *self._arms).transpose(2, 0, 1)  # (k, 2, 2)
+        ecc = self.bearing_eccentricities(states[:, StateLayout.position].T).transpose(2, 0, 1)  # (k, 2, 2)
         s = self._sampler
-        a = self.params.groove_fraction * self.params.groove_depth_ratio
-        H = 1.0 - rg[:, None] - ecc[:, s.bearing, 0] * np.cos(s.theta) - ecc[:, s.bearing, 1] * np.sin(s.theta)
+        H = ridge_film_thickness(ecc[:, s.bearing, 0], ecc[:, s.bearing, 1], rg[:, None], s.cos_sin)
         if np.any(H <= _MIN_TRIAL_FILM):
             raise ParameterError("an output state has a non-positive film thickness")
-        fv = H + a
+        fv = mean_film(H, self.geometry)
         forces = np.zeros((k, 4))
         for j, g in enumerate(self.groups):
             sel = s.select[j]
@@ -962,7 +914,7 @@ class HyperReducedModel(TransientModel):
         rec = self.reconstruction
         fom = rec["fom"]
         cond = rotor.conditions(tau)
-        ecc = bearing_eccentricities(y[StateLayout.position], *self._arms)
+        ecc = self.bearing_eccentricities(y[StateLayout.position])
         m, nz, n = fom.ops.m, fom.ops.nz, fom.ops.n
         P = np.zeros((2, nz, m))
         for k, g in enumerate(self.groups):
@@ -994,30 +946,31 @@ class HyperReducedModel(TransientModel):
         }
 
     # ---------------------------------------------------------------------------------------------
-    def initial_state(
-        self, operating_point: OperatingPoint, initial_position=(0.0, 0.0, 0.0, 0.0), steady=None
-    ) -> np.ndarray:
-        """The paper's initial condition in reduced form: reduced steady state, rotor position set to ε₀."""
-        q0 = np.asarray(initial_position, dtype=float)
-        if q0.shape != (4,) or not np.all(np.isfinite(q0)):
-            raise ParameterError("initial_position must be 4 finite numbers (ε_x, ε_y, ζ̄, φ̄)")
-        rotor = self.rotor_model(operating_point, imbalance=False)
-        cond = rotor.conditions(0.0)
-        ecc = bearing_eccentricities(q0, *self._arms)
-        e = np.hypot(ecc[:, 0], ecc[:, 1])
-        if np.any(e >= 1.0 - cond.growth_ratio):
-            b = int(np.argmax(e)) + 1
-            raise ParameterError(
-                f"initial_position puts the rotor in contact in bearing {b}: eccentricity ratio "
-                f"{e[b - 1]:.4f} >= {1.0 - cond.growth_ratio:.4f}"
-            )
-        if steady is None:
-            steady = self.steady_state(operating_point)
-        y = steady.state.copy()
-        y[StateLayout.position] = q0
-        y[StateLayout.velocity] = 0.0
-        y[StateLayout.angle] = 0.0
-        return self.consistent_gamma(0.0, y, rotor)
+    def with_parameters(self, params: RotorBearingParameters) -> HyperReducedModel:
+        """The same reduced model (shared online arrays) with other rotor parameters, e.g. other imbalances.
+
+        Only the rotor equations may differ: the film operators were built for ``self.params``.
+        """
+        if not isinstance(params, RotorBearingParameters):
+            raise ParameterError("params must be a RotorBearingParameters")
+        other = copy.copy(self)
+        other.params = params
+        return other
+
+    def transfer_state(self, y: np.ndarray, source: HyperReducedModel) -> np.ndarray:
+        """Carry a state of ``source`` (another adaptation of the same parametric model) into this model's
+        coordinates by projection: a_new = V_newᵀ V_old a_old per group (the rotor block is copied; the
+        mid-plane coordinates should then be re-solved with :meth:`consistent_gamma`)."""
+        if self.reconstruction is None or source.reconstruction is None:
+            raise ParameterError("both models must carry their bases to transfer a state")
+        out = np.zeros(self.layout.size)
+        out[StateLayout.rotor] = y[StateLayout.rotor]
+        new, old = self.reconstruction, source.reconstruction
+        Lo = source.layout
+        for k in range(len(self.groups)):
+            out[self._film_slices[k]] = new["film"][k].T @ (old["film"][k] @ y[Lo.group_films[k]])
+            out[self._gamma_slices[k]] = new["gamma"][k].T @ (old["gamma"][k] @ y[Lo.group_gammas[k]])
+        return out
 
 
 # =================================================================================================
