@@ -19,7 +19,9 @@ from pathlib import Path
 from gbrom.analysis.metrics import orbit_error
 from gbrom.model.fom import FullOrderModel
 from gbrom.parameters import Grid, OperatingPoint, krpm
-from gbrom.rom.hrom import FilmSnapshots, ReductionRanks, build_hrom
+from gbrom.rom.bases import ReductionRanks
+from gbrom.rom.reductor import build_hrom
+from gbrom.rom.snapshots import FilmSnapshots
 
 PAPER = {20: ((0.0576, 0.0473), 4.0), 40: ((0.429, 0.391), 50.0), 60: ((0.273, 0.271), 391.0)}
 CONFIGS = {
@@ -38,7 +40,7 @@ def run(grids, revolutions=20.0, outputs_per_revolution=50, repeat=1) -> list[di
         fom_total = time.perf_counter() - t0
         snaps = FilmSnapshots.from_result(fom, ref, fom.params)
         for name, (coupling, ranks) in CONFIGS.items():
-            rom = build_hrom(fom, snaps, ranks=ranks, coupling=coupling, operating_point=op)
+            rom = build_hrom(fom.ops, fom.params, snaps, ranks=ranks, coupling=coupling, operating_point=op)
             best = None
             for _ in range(repeat):
                 t0 = time.perf_counter()

@@ -24,7 +24,7 @@ from gbrom.analysis.metrics import orbit_error
 from gbrom.model.fom import FullOrderModel
 from gbrom.parameters import OperatingPoint, krpm
 from gbrom.parametric.modelfile import load_model
-from gbrom.rom.hrom import ReductionRanks
+from gbrom.rom.bases import ReductionRanks
 
 D3 = math.radians(3.0)
 TEST_POINTS = {

@@ -38,7 +38,7 @@ def coarse_model_file(tmp_path_factory):
     from gbrom.parametric.modelfile import save_model
     from gbrom.parametric.parametric_model import train_parametric_model
     from gbrom.parametric.training import TrainingPlan
-    from gbrom.rom.hrom import ReductionRanks
+    from gbrom.rom.bases import ReductionRanks
 
     cache = tmp_path_factory.mktemp("snapshot-cache")
     plan = TrainingPlan(grid=COARSE_GRID, revolutions=12, stored_rank=24)

@@ -9,7 +9,9 @@ from gbrom.analysis.metrics import orbit_error
 from gbrom.analysis.stability import linear_stability
 from gbrom.model.fom import FullOrderModel
 from gbrom.parameters import Grid, OperatingPoint, krpm
-from gbrom.rom.hrom import FilmSnapshots, ReductionRanks, build_hrom
+from gbrom.rom.bases import ReductionRanks
+from gbrom.rom.reductor import build_hrom
+from gbrom.rom.snapshots import FilmSnapshots
 
 pytestmark = pytest.mark.slow
 
@@ -45,7 +47,12 @@ def test_table1_pipeline_on_20x20(coupling, ranks):
     op = OperatingPoint(krpm(100), 25)
     ref = fom.simulate(op, revolutions=20, imbalance=False)
     rom = build_hrom(
-        fom, FilmSnapshots.from_result(fom, ref, fom.params), ranks=ranks, coupling=coupling, operating_point=op
+        fom.ops,
+        fom.params,
+        FilmSnapshots.from_result(fom, ref, fom.params),
+        ranks=ranks,
+        coupling=coupling,
+        operating_point=op,
     )
     res = rom.simulate(op, revolutions=20, imbalance=False)
     assert np.all(orbit_error(res, ref) < 0.005)

@@ -243,10 +243,10 @@ def parse_lambda_list(text: str) -> list[float]:
 
 
 def parse_ranks(text: str) -> dict[str, Any]:
-    """``film=20,gamma=10,...`` -> keyword arguments of :class:`~gbrom.rom.hrom.ReductionRanks`."""
+    """``film=20,gamma=10,...`` -> keyword arguments of :class:`~gbrom.rom.bases.ReductionRanks`."""
     from dataclasses import fields
 
-    from ..rom.hrom import ReductionRanks
+    from ..rom.bases import ReductionRanks
 
     names = [f.name for f in fields(ReductionRanks)]
     out: dict[str, Any] = {}
@@ -1208,7 +1208,7 @@ def train(
     from ..parametric.modelfile import load_model, save_model
     from ..parametric.parametric_model import train_parametric_model
     from ..parametric.training import TrainingPlan
-    from ..rom.hrom import ReductionRanks
+    from ..rom.bases import ReductionRanks
 
     try:
         spec = ExecutorSpec.from_cli(workers, scheduler)

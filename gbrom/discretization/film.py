@@ -25,6 +25,9 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..parameters import Grid
+from ..physics.film_coefficients import NGTGeometry, film_coefficients
+from ..physics.rotor import InstantConditions
+from ..state import StateLayout
 
 __all__ = [
     "INTERFACE_TERMS",
@@ -34,6 +37,7 @@ __all__ = [
     "STENCILS",
     "FilmOperators",
     "PatternedSum",
+    "concentric_state",
 ]
 
 #: Stencil operators mapping ψ̄ (all rows) to the interior rows j = 1..n_z−2.
@@ -228,6 +232,11 @@ class FilmOperators:
     def gamma(self) -> slice:
         return slice(self.m * (self.nz - 1), self.n_full)
 
+    @property
+    def state_layout(self) -> StateLayout:
+        """Layout of the full-order state on this grid (n interior and m mid-plane values per bearing)."""
+        return StateLayout(self.n, self.m)
+
     # ------------------------------------------------------------------------------------------------
     def fields(self, psi_bar: np.ndarray) -> dict[str, np.ndarray]:
         """All interior stencil fields S ψ̄, each of shape (n_z − 2, m), by vectorised slicing.
@@ -333,3 +342,20 @@ class FilmOperators:
     def force_weights(self) -> np.ndarray:
         """Quadrature weights W (n_z, m) with F̄ = −2 Σ W (P − P_edge) (cos θ, sin θ) over the half bearing."""
         return np.outer(self.quadrature, np.full(self.m, self.spacing.d_theta))
+
+
+def concentric_state(ops: FilmOperators, geometry: NGTGeometry, cond: InstantConditions) -> np.ndarray:
+    """Full-order state with the rotor centred and the exact concentric film of both bearings (spec §5.3).
+
+    The concentric film has P linear in z̄ with dP/dz̄ = c_s cos β f_s / f_z (velocities and angle zero).
+    """
+    co = film_coefficients(np.zeros(1), 0.0, 0.0, cond.growth_ratio, geometry)
+    slope = cond.cs * co.w[0, 0] / co.w[3, 0] * co.g[0]  # dP/dz̄ = c_s cosβ f_s / f_z
+    P = cond.edge_pressure + slope * ops.z  # (nz,)
+    psi = np.repeat(P, ops.m) * co.f_v[0]
+    L = ops.state_layout
+    y = np.zeros(L.size)
+    for b in (1, 2):
+        y[L.film[b]] = psi[ops.interior]
+        y[L.gamma[b]] = psi[ops.gamma]
+    return y

@@ -21,7 +21,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from ..discretization.film import FilmOperators
+from ..discretization.film import FilmOperators, concentric_state
 from ..errors import ParameterError, SolverError
 from ..numerics.integrate import StepRejected
 from ..parameters import Grid, RotorBearingParameters
@@ -91,7 +91,7 @@ class FullOrderModel(TransientModel):
             raise ParameterError("grid must be a Grid")
         self.ops = FilmOperators(self.grid, self.params.half_length_ratio)
         self.geometry = NGTGeometry.from_parameters(self.params)
-        self.layout = StateLayout(self.ops.n, self.ops.m)
+        self.layout = self.ops.state_layout
         m = self.ops.m
         self._theta2 = np.concatenate([self.ops.theta, self.ops.theta])
         self._cs2 = (np.cos(self._theta2), np.sin(self._theta2))
@@ -290,17 +290,7 @@ class FullOrderModel(TransientModel):
     # =============================================================================================
     def concentric_state(self, rotor: RotorModel, tau: float = 0.0) -> np.ndarray:
         """State with the rotor centred and the exact concentric film (linear P(z̄), spec §5.3)."""
-        cond = rotor.conditions(tau)
-        L, ops = self.layout, self.ops
-        co = film_coefficients(np.zeros(1), 0.0, 0.0, cond.growth_ratio, self.geometry)
-        slope = cond.cs * co.w[0, 0] / co.w[3, 0] * co.g[0]  # dP/dz̄ = c_s cosβ f_s / f_z
-        P = cond.edge_pressure + slope * ops.z  # (nz,)
-        psi = np.repeat(P, ops.m) * co.f_v[0]
-        y = np.zeros(L.size)
-        for b in (1, 2):
-            y[L.film[b]] = psi[ops.interior]
-            y[L.gamma[b]] = psi[ops.gamma]
-        return y
+        return concentric_state(self.ops, self.geometry, rotor.conditions(tau))
 
     def steady_initial_guess(self, rotor: RotorModel) -> np.ndarray:
         """The concentric state starts the steady Newton."""

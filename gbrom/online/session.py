@@ -1,10 +1,10 @@
 """Online session of a parametric h-ROM: stepping with inputs that change, re-adaptation, complete state.
 
 :class:`OnlineSession` is what a co-simulation step or a time-varying run needs on top of a
-:class:`~gbrom.rom.hrom.HyperReducedModel`: fixed reference scales (ω_ref, p_ref) chosen at start, inputs (ω, Λ,
-external load) that may change between steps, re-adaptation of the reduced bases when (ω, Λ) has moved by more
-than ``adapt_tolerance`` (normalised distance on the training grid) with the reduced state carried across by
-projection (a_new = V_newᵀ V_old a_old, mid-plane coordinates re-solved), and a complete, plain-data numerical
+:class:`~gbrom.rom.reduced_model.HyperReducedModel`: fixed reference scales (ω_ref, p_ref) chosen at start,
+inputs (ω, Λ, external load) that may change between steps, re-adaptation of the reduced bases when (ω, Λ) has
+moved by more than ``adapt_tolerance`` (normalised distance on the training grid) with the reduced state carried
+across by projection (a_new = V_newᵀ V_old a_old, mid-plane coordinates re-solved), and a complete, plain-data numerical
 state (:meth:`get_state`/:meth:`set_state`) for rollback: adaptation is deterministic, so restoring the adapted
 point and the integrator history reproduces a run bit for bit.
 

@@ -26,7 +26,7 @@ import numpy as np
 from .. import __version__
 from ..errors import ModelFileError
 from ..parameters import RotorBearingParameters
-from ..rom.hrom import FAMILIES, ReductionRanks
+from ..rom.bases import FAMILIES, ReductionRanks
 from .training import PointBases, TrainingPlan
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "load_model", "read_metadata", "save_model"]

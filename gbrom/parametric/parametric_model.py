@@ -1,6 +1,6 @@
 """Parametric h-ROM over (rotor speed, compressibility number): adaptation of the reduced bases to any point.
 
-:meth:`ParametricModel.adapt` returns a ready :class:`~gbrom.rom.hrom.HyperReducedModel` at (ω, Λ) by one of
+:meth:`ParametricModel.adapt` returns a ready :class:`~gbrom.rom.reduced_model.HyperReducedModel` at (ω, Λ) by one of
 
 * ``"grassmann"``: ITSGM (the paper's §4, Amsallem & Farhat 2008): every training basis is mapped to the tangent
   space of the Grassmann manifold at a reference basis by the log map, the tangent vectors are combined with the
@@ -29,6 +29,7 @@ from datetime import UTC
 
 import numpy as np
 
+from ..discretization.film import FilmOperators, concentric_state
 from ..errors import ExtrapolationWarning, OutOfDomainError, ParameterError
 from ..parameters import OperatingPoint, RotorBearingParameters, to_rpm
 from ..reduction import (
@@ -38,7 +39,9 @@ from ..reduction import (
     pod,
     tensor_grid_weights,
 )
-from ..rom.hrom import FAMILIES, GroupBases, HyperReducedModel, ReductionRanks, assemble_group, reconstruction_data
+from ..rom.bases import FAMILIES, GroupBases, ReductionRanks
+from ..rom.reduced_model import HyperReducedModel
+from ..rom.reductor import assemble_group, reconstruction_data
 from .training import PointBases, TrainingPlan
 
 __all__ = ["ADAPT_METHODS", "AdaptedPoint", "ParametricModel"]
@@ -98,7 +101,7 @@ class ParametricModel:
             raise ParameterError(f"coupling must be 'joint' or 'per-bearing', got {self.coupling!r}")
         if len(self.points) != len(self.plan.points):
             raise ParameterError("one PointBases per training point is needed")
-        self._fom = None
+        self._film_operators = None
         self._cache: dict = {}
 
     # ---------------------------------------------------------------------------------------------
@@ -116,13 +119,11 @@ class ParametricModel:
         s, lam = self.axes
         return {"speed": (float(s[0]), float(s[-1])), "compressibility_number": (float(lam[0]), float(lam[-1]))}
 
-    def fom(self):
-        """The full-order model of the training grid (its sparse operators serve the online assembly)."""
-        if self._fom is None:
-            from ..model.fom import FullOrderModel
-
-            self._fom = FullOrderModel(self.params, self.plan.grid)
-        return self._fom
+    def film_operators(self) -> FilmOperators:
+        """The film operators of the training grid (built once; they serve the online assembly)."""
+        if self._film_operators is None:
+            self._film_operators = FilmOperators(self.plan.grid, self.params.half_length_ratio)
+        return self._film_operators
 
     #: Normalised distances below this are round-off at the box edge (a speed converted from rpm may land one
     #: ulp outside): they count as inside.
@@ -278,14 +279,14 @@ class ParametricModel:
             wts = self._weights(speed, compressibility_number, "nearest" if method == "nearest" else kind)
         else:
             dist, wts = 0.0, dict(weights_override)
-        fom = self.fom()
+        ops = self.film_operators()
         bases, max_angle = [], 0.0
         for k, gb in enumerate(self.groups):
             b, ang = self._adapt_group(k, gb, wts, method, ranks, speed, compressibility_number)
             bases.append(b)
             max_angle = max(max_angle, ang)
-        groups = [assemble_group(fom, b) for b in bases]
-        rec = reconstruction_data(fom, bases)
+        groups = [assemble_group(ops, b) for b in bases]
+        rec = reconstruction_data(ops, bases)
         elapsed = _time.perf_counter() - t0
         adapted = AdaptedPoint(float(speed), float(compressibility_number), method, dist, wts, elapsed, max_angle)
         model = HyperReducedModel(
@@ -296,14 +297,15 @@ class ParametricModel:
                 "grid": self.plan.grid.label(),
                 "coupling": self.coupling,
                 "ranks": ranks.to_dict(),
-                "fom_differential_size": fom.differential_size,
+                "fom_differential_size": int(ops.state_layout.differential_mask().sum()),
                 "adapted": adapted,
                 "adapt_time": elapsed,
             },
             rec,
         )
         op = OperatingPoint(*(concentric_at or (speed, compressibility_number)))
-        model.info["concentric_state"] = model.project_state(fom.concentric_state(fom.rotor_model(op, False)))
+        cond = model.rotor_model(op, imbalance=False).conditions(0.0)
+        model.info["concentric_state"] = model.project_state(concentric_state(ops, model.geometry, cond))
         model.info["adapt_time"] = _time.perf_counter() - t0
         return model
 

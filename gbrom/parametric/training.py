@@ -24,7 +24,8 @@ from ..errors import ParameterError
 from ..model.fom import FullOrderModel
 from ..parameters import Grid, OperatingPoint, RotorBearingParameters, krpm, to_rpm
 from ..reduction import pod
-from ..rom.hrom import FAMILIES, FilmSnapshots, ReductionRanks
+from ..rom.bases import FAMILIES, ReductionRanks
+from ..rom.snapshots import FilmSnapshots
 
 __all__ = [
     "PointBases",

@@ -52,7 +52,7 @@ def model_file(request, tmp_path_factory) -> Path:
     from gbrom.parametric.modelfile import save_model
     from gbrom.parametric.parametric_model import train_parametric_model
     from gbrom.parametric.training import TrainingPlan
-    from gbrom.rom.hrom import ReductionRanks
+    from gbrom.rom.bases import ReductionRanks
 
     plan = TrainingPlan(grid=Grid(21, 11), revolutions=12, stored_rank=24)
     ranks = ReductionRanks(film=16, gamma=8, f_v=3, u=8, v=16, w=8, g=5)

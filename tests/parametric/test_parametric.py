@@ -14,7 +14,7 @@ from gbrom.parametric.modelfile import FORMAT_VERSION, load_model, read_metadata
 from gbrom.parametric.parametric_model import train_parametric_model
 from gbrom.parametric.training import TrainingPlan
 from gbrom.reduction import principal_angles
-from gbrom.rom.hrom import ReductionRanks
+from gbrom.rom.bases import ReductionRanks
 
 GRID = Grid(21, 11)
 RANKS = ReductionRanks(film=16, gamma=8, f_v=3, u=8, v=16, w=8, g=5)

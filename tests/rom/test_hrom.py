@@ -6,7 +6,9 @@ import pytest
 from gbrom.model.fom import FullOrderModel
 from gbrom.parameters import Grid, OperatingPoint, krpm
 from gbrom.reduction import EmpiricalInterpolation
-from gbrom.rom.hrom import FAMILIES, FilmSnapshots, GroupBases, ReductionRanks, build_hrom
+from gbrom.rom.bases import FAMILIES, GroupBases, ReductionRanks
+from gbrom.rom.reductor import build_hrom
+from gbrom.rom.snapshots import FilmSnapshots
 from gbrom.state import StateLayout
 
 OP = OperatingPoint(krpm(100), 25)
@@ -43,7 +45,7 @@ def tiny():
 @pytest.mark.parametrize("coupling", ["joint", "per-bearing"])
 def test_complete_bases_reproduce_fom_rhs_and_jacobian(tiny, coupling):
     """With identity bases and every DEIM index the h-ROM is the FOM: this proves the offline assembly."""
-    rom = build_hrom(tiny, None, bases=_identity_bases(tiny, coupling), coupling=coupling)
+    rom = build_hrom(tiny.ops, tiny.params, None, bases=_identity_bases(tiny, coupling), coupling=coupling)
     assert rom.layout.size == tiny.layout.size  # same ordering: rotor, films 1-2, mid-planes 1-2
     y = _perturbed(tiny)
     rotor = tiny.rotor_model(OP)
@@ -56,7 +58,7 @@ def test_complete_bases_reproduce_fom_rhs_and_jacobian(tiny, coupling):
 
 
 def test_complete_bases_reproduce_fom_trajectory(tiny):
-    rom = build_hrom(tiny, None, bases=_identity_bases(tiny, "per-bearing"), coupling="per-bearing")
+    rom = build_hrom(tiny.ops, tiny.params, None, bases=_identity_bases(tiny, "per-bearing"), coupling="per-bearing")
     rom.tolerances = lambda rtol, atol: (rtol, atol)  # same error weights as the FOM: same steps
     y0 = tiny.initial_state(OP, (0.2, 0.1, 0.0, 0.0))
     kw = dict(revolutions=2, outputs_per_revolution=20, imbalance=True, initial_state=y0, rtol=1e-8, atol=1e-10)
@@ -78,7 +80,7 @@ def trained():
 @pytest.mark.parametrize("coupling", ["joint", "per-bearing"])
 def test_reduced_jacobian_against_finite_differences(trained, coupling):
     fom, _res, snaps = trained
-    rom = build_hrom(fom, snaps, coupling=coupling, operating_point=OP)
+    rom = build_hrom(fom.ops, fom.params, snaps, coupling=coupling, operating_point=OP)
     rotor = rom.rotor_model(OP)
     y = rom.initial_state(OP, (0.1, 0.05, 0.01, -0.01))
     rng = np.random.default_rng(0)
@@ -100,7 +102,9 @@ def test_online_shapes_do_not_depend_on_the_grid():
     for grid in (Grid(17, 9), Grid(25, 13)):
         fom = FullOrderModel(grid=grid)
         res = fom.simulate(OP, revolutions=4, imbalance=True)
-        rom = build_hrom(fom, FilmSnapshots.from_result(fom, res, fom.params), ranks=ReductionRanks(film=12, gamma=8))
+        rom = build_hrom(
+            fom.ops, fom.params, FilmSnapshots.from_result(fom, res, fom.params), ranks=ReductionRanks(film=12, gamma=8)
+        )
         shapes.append(rom.online_shapes())
     assert shapes[0] == shapes[1]
 
@@ -110,7 +114,7 @@ def test_training_point_error_below_one_percent(trained):
 
     fom, res, snaps = trained
     for coupling in ("joint", "per-bearing"):
-        rom = build_hrom(fom, snaps, coupling=coupling, operating_point=OP)
+        rom = build_hrom(fom.ops, fom.params, snaps, coupling=coupling, operating_point=OP)
         r = rom.simulate(OP, revolutions=20, imbalance=False)
         err = orbit_error(r, res)
         assert np.all(err < 0.01), (coupling, err)
@@ -118,7 +122,7 @@ def test_training_point_error_below_one_percent(trained):
 
 def test_single_state_outputs_equal_the_batched_ones(trained):
     fom, _res, snaps = trained
-    rom = build_hrom(fom, snaps, coupling="per-bearing", operating_point=OP)
+    rom = build_hrom(fom.ops, fom.params, snaps, coupling="per-bearing", operating_point=OP)
     rotor = rom.rotor_model(OP)
     r = rom.simulate(OP, revolutions=2, outputs_per_revolution=5)
     taus = r.time * OP.speed_at(0)

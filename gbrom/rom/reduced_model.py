@@ -33,229 +33,23 @@ from __future__ import annotations
 
 import copy
 import math
-import time as _time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
-from ..discretization.film import INTERFACE_TERMS, LINEAR_CS_TERMS, LINEAR_TERM, QUADRATIC_TERMS
 from ..errors import ParameterError
-from ..model.results import SimulationResult
 from ..model.transient import TransientModel
-from ..numerics.blas import single_threaded_blas
 from ..numerics.integrate import StepRejected
-from ..parameters import OperatingPoint, RotorBearingParameters
+from ..parameters import RotorBearingParameters
 from ..physics.clearance import bearing_eccentricity_jacobian, ridge_film_thickness
 from ..physics.film_coefficients import NGTGeometry, film_coefficients, mean_film
 from ..physics.rotor import RotorModel
-from ..reduction import EmpiricalInterpolation, pod
 from ..state import StateLayout
+from .bases import FAMILIES
 
-__all__ = [
-    "FAMILIES",
-    "FilmSnapshots",
-    "GroupBases",
-    "HyperReducedModel",
-    "ReducedGroup",
-    "ReductionRanks",
-    "assemble_group",
-    "build_hrom",
-]
-
-#: DEIM families: name -> number of stacked functions.
-FAMILIES = {"f_v": 1, "u": 3, "v": 9, "w": 4, "g": 1}
+__all__ = ["HyperReducedModel", "ReducedGroup"]
 
 _MIN_TRIAL_FILM = 1e-6
-
-
-@dataclass(frozen=True)
-class ReductionRanks:
-    """Ranks of the reduced bases of one group (the paper's values are the defaults).
-
-    Attributes
-    ----------
-    film : int
-        POD rank r of V (film states), paper: 26.
-    gamma : int
-        POD rank r_Γ of V_Γ (mid-plane states), paper: 16.
-    f_v, u, v : int
-        DEIM ranks of f_v, u = [u₁; u₂; u₃] and v = [v₁; …; v₉], paper: 6, 16, 30.
-    w : int
-        DEIM rank of the mid-plane coefficients [w₀; w₁; w₂; w₃] (not given in the paper).
-    g : int
-        DEIM rank of 1/f_v, used for the pressures in the forces (not given in the paper).
-    oversampling : int
-        Extra DEIM samples per family (gappy POD least squares when > 0).
-    method : str
-        Selection method, "qdeim" (default) or "deim".
-    """
-
-    film: int = 26
-    gamma: int = 16
-    f_v: int = 6
-    u: int = 16
-    v: int = 30
-    w: int = 16
-    g: int = 8
-    oversampling: int = 0
-    method: str = "qdeim"
-
-    def __post_init__(self) -> None:
-        for name in ("film", "gamma", "f_v", "u", "v", "w", "g"):
-            val = getattr(self, name)
-            if not isinstance(val, (int, np.integer)) or isinstance(val, bool) or val < 1:
-                raise ParameterError(f"rank {name} must be an integer >= 1, got {val!r}")
-        if not isinstance(self.oversampling, (int, np.integer)) or self.oversampling < 0:
-            raise ParameterError(f"oversampling must be an integer >= 0, got {self.oversampling!r}")
-        if self.method not in ("qdeim", "deim"):
-            raise ParameterError(f"method must be 'qdeim' or 'deim', got {self.method!r}")
-
-    def deim_rank(self, family: str) -> int:
-        return getattr(self, family)
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-    @classmethod
-    def per_bearing_default(cls) -> ReductionRanks:
-        """Half of the paper's ranks, for one bearing of a block-diagonal (per-bearing) basis."""
-        return cls(film=13, gamma=8, f_v=3, u=8, v=15, w=8, g=4)
-
-    @classmethod
-    def recommended(cls) -> ReductionRanks:
-        """gbrom's default per-bearing ranks (parametric study at 40 × 40: below 1 % at the paper's test points)."""
-        return cls(film=20, gamma=10, f_v=3, u=10, v=20, w=10, g=6)
-
-
-# =================================================================================================
-# snapshots
-# =================================================================================================
-@dataclass
-class FilmSnapshots:
-    """Snapshot matrices of one FOM run (or several, concatenated), columns = time samples.
-
-    Attributes
-    ----------
-    film : ndarray (2, n, k)
-        ψ on the interior rows of bearings 1 and 2.
-    gamma : ndarray (2, m, k)
-        ψ on the mid-plane rows.
-    coefficients : dict[str, ndarray]
-        Coefficient families at the circumferential nodes, shape (n_functions, 2, m, k).
-    """
-
-    film: np.ndarray
-    gamma: np.ndarray
-    coefficients: dict[str, np.ndarray]
-
-    @classmethod
-    def from_states(cls, fom, states: np.ndarray, growth_ratio: float) -> FilmSnapshots:
-        """Snapshots from FOM states (rows of ``states``) at a constant radial growth r̄_g."""
-        L, ops = fom.layout, fom.ops
-        m = ops.m
-        states = np.atleast_2d(states)
-        k = states.shape[0]
-        film = np.stack([states[:, L.film[b]].T for b in (1, 2)])
-        gamma = np.stack([states[:, L.gamma[b]].T for b in (1, 2)])
-        ecc = fom.bearing_eccentricities(states[:, StateLayout.position].T)  # (2, 2, k)
-        theta = np.tile(ops.theta, 2 * k)
-        ex = np.repeat(ecc[:, 0, :].T.ravel(), m)  # order: snapshot, bearing, node
-        ey = np.repeat(ecc[:, 1, :].T.ravel(), m)
-        co = film_coefficients(theta, ex, ey, growth_ratio, fom.geometry)
-
-        def shape(a, nf):
-            return a.reshape(nf, k, 2, m).transpose(0, 2, 3, 1)
-
-        coefficients = {
-            "f_v": shape(co.f_v[None], 1),
-            "u": shape(co.u, 3),
-            "v": shape(co.v, 9),
-            "w": shape(co.w, 4),
-            "g": shape(co.g[None], 1),
-        }
-        return cls(film, gamma, coefficients)
-
-    @classmethod
-    def from_result(cls, fom, result: SimulationResult, params: RotorBearingParameters) -> FilmSnapshots:
-        """Snapshots from a FOM :class:`SimulationResult` at constant speed."""
-        if result.states is None:
-            raise ParameterError("the simulation result carries no states")
-        rg = params.radial_growth_at(float(result.speed[0])) / params.ridge_clearance
-        return cls.from_states(fom, result.states, rg)
-
-    @property
-    def n_snapshots(self) -> int:
-        return self.film.shape[-1]
-
-    def concatenate(self, other: FilmSnapshots) -> FilmSnapshots:
-        return FilmSnapshots(
-            np.concatenate([self.film, other.film], -1),
-            np.concatenate([self.gamma, other.gamma], -1),
-            {k: np.concatenate([v, other.coefficients[k]], -1) for k, v in self.coefficients.items()},
-        )
-
-    def stacked(self, bearings: tuple[int, ...]) -> dict[str, np.ndarray]:
-        """Group snapshot matrices: films of the bearings stacked, families function-major then bearing."""
-        idx = [b - 1 for b in bearings]
-        k = self.n_snapshots
-        out = {
-            "film": self.film[idx].reshape(-1, k),
-            "gamma": self.gamma[idx].reshape(-1, k),
-        }
-        for name, arr in self.coefficients.items():
-            out[name] = arr[:, idx].reshape(-1, k)
-        return out
-
-
-# =================================================================================================
-# bases and assembly
-# =================================================================================================
-@dataclass
-class GroupBases:
-    """Reduced bases of one group of bearings.
-
-    Attributes
-    ----------
-    bearings : tuple of int
-        The bearings (1, 2) whose films the group holds.
-    film : ndarray (len(bearings)·n, r)
-        POD basis V.
-    gamma : ndarray (len(bearings)·m, r_Γ)
-        POD basis V_Γ.
-    deim : dict[str, EmpiricalInterpolation]
-        DEIM basis and indices per coefficient family.
-    """
-
-    bearings: tuple[int, ...]
-    film: np.ndarray
-    gamma: np.ndarray
-    deim: dict[str, EmpiricalInterpolation]
-    psi_scale: float = 1.0
-
-    @classmethod
-    def from_snapshots(
-        cls, snapshots: FilmSnapshots, bearings: tuple[int, ...], ranks: ReductionRanks, info: dict | None = None
-    ) -> GroupBases:
-        mats = snapshots.stacked(bearings)
-        V = _pod_basis(mats["film"], ranks.film, "film", info)
-        VG = _pod_basis(mats["gamma"], ranks.gamma, "gamma", info)
-        deim = {}
-        for name in FAMILIES:
-            U = _pod_basis(mats[name], ranks.deim_rank(name), name, info)
-            deim[name] = EmpiricalInterpolation.from_basis(U, method=ranks.method, oversampling=ranks.oversampling)
-        scale = float(np.sqrt(np.mean(mats["film"] ** 2)))  # RMS nodal ψ: sets the integrator tolerance
-        return cls(tuple(bearings), V, VG, deim, scale)
-
-
-def _pod_basis(X, rank, name, info):
-    kmax = min(X.shape)
-    if rank > kmax:
-        raise ParameterError(f"rank {name} must be <= {kmax} (snapshot matrix {X.shape}), got {rank}")
-    res = pod(X, rank=rank)
-    if info is not None:
-        info.setdefault("singular_values", {})[name] = res.singular_values
-        info.setdefault("pod_energy", {})[name] = res.energy
-    return res.basis
 
 
 @dataclass
@@ -344,130 +138,12 @@ class ReducedGroup:
         )
 
 
-def _pair_indices(nb: int):
+def pair_indices(nb: int) -> tuple[np.ndarray, np.ndarray]:
+    """Symmetric pairs (i <= j) of the extended reduced vector ψ̄_r of length nb: the quadratic term's columns."""
     iu, ju = np.triu_indices(nb)
     return iu, ju
 
 
-def _extended_basis(fom, bases: GroupBases, pos: int) -> np.ndarray:
-    """V̄ of one bearing of the group (n_full × nb): rows edge | interior | mid-plane."""
-    ops = fom.ops
-    m, n = ops.m, ops.n
-    nbear = len(bases.bearings)
-    U_fv = bases.deim["f_v"].basis
-    V, VG = bases.film, bases.gamma
-    m_fv, r, rg = U_fv.shape[1], V.shape[1], VG.shape[1]
-    Vb = np.zeros((ops.n_full, m_fv + r + rg))
-    Vb[ops.edge, :m_fv] = U_fv[pos * m : (pos + 1) * m]
-    Vb[ops.interior, m_fv : m_fv + r] = V[pos * n : (pos + 1) * n]
-    Vb[ops.gamma, m_fv + r :] = VG[pos * m : (pos + 1) * m]
-    assert U_fv.shape[0] == nbear * m
-    return Vb
-
-
-def _family_rows(U: np.ndarray, function: int, pos: int, nbear: int, m: int) -> np.ndarray:
-    """Rows of a stacked family basis for one function and one bearing: (m, rank)."""
-    start = (function * nbear + pos) * m
-    return U[start : start + m]
-
-
-def assemble_group(fom, bases: GroupBases) -> ReducedGroup:
-    """Offline assembly of the online operators of one group (no grid-sized Kronecker products).
-
-    Parameters
-    ----------
-    fom : FullOrderModel
-        Supplies the grid operators and quadrature.
-    bases : GroupBases
-    """
-    ops = fom.ops
-    m, nz = ops.m, ops.nz
-    nint = nz - 2
-    nbear = len(bases.bearings)
-    V, VG = bases.film, bases.gamma
-    r, rg = V.shape[1], VG.shape[1]
-    dv = bases.deim
-    m_fv = dv["f_v"].basis.shape[1]
-    nb = m_fv + r + rg
-    iu, ju = _pair_indices(nb)
-    off = iu != ju
-
-    linear = np.zeros((r, nb))
-    cs = np.zeros((r, dv["u"].basis.shape[1], nb))
-    quad = np.zeros((r, dv["v"].basis.shape[1], iu.size))
-    interface = np.zeros((rg, dv["w"].basis.shape[1], nb))
-    source = np.zeros((rg, dv["w"].basis.shape[1]))
-    force = np.zeros((2 * nbear, dv["g"].basis.shape[1], nb))
-    W = ops.force_weights()
-    for pos in range(nbear):
-        Vbar = _extended_basis(fom, bases, pos)
-        Vb = V[pos * ops.n : (pos + 1) * ops.n].reshape(nint, m, r)
-        OV = {
-            name: (ops.operators[name] @ Vbar).reshape(nint, m, nb)
-            for name in {LINEAR_TERM, *LINEAR_CS_TERMS, *(x for pair in QUADRATIC_TERMS for x in pair)}
-        }
-        linear += np.einsum("zia,zij->aj", Vb, OV[LINEAR_TERM])
-        Uu = dv["u"].basis
-        for k, name in enumerate(LINEAR_CS_TERMS):
-            R = np.matmul(Vb.transpose(1, 2, 0), OV[name].transpose(1, 0, 2))  # (m, r, nb), sum over z
-            cs += np.tensordot(_family_rows(Uu, k, pos, nbear, m), R, axes=([0], [0])).transpose(1, 0, 2)
-        Uv = dv["v"].basis
-        # Σ_z V[z,i,a] Y[z,i,j] Z[z,i,k] as a batched product over the circumferential nodes i
-        VT = np.ascontiguousarray(Vb.transpose(1, 0, 2))  # (m, nint, r)
-        for k, (dname, ename) in enumerate(QUADRATIC_TERMS):
-            Y = np.ascontiguousarray(OV[dname].transpose(1, 0, 2))  # (m, nint, nb)
-            Z = np.ascontiguousarray(OV[ename].transpose(1, 0, 2))
-            VY = (VT[:, :, :, None] * Y[:, :, None, :]).reshape(m, nint, r * nb)
-            R = np.matmul(VY.transpose(0, 2, 1), Z).reshape(m, r, nb, nb)
-            Rp = R[:, :, iu, ju]
-            Rp[:, :, off] += R[:, :, ju[off], iu[off]]  # symmetric pairs: both orderings on i < j
-            quad += np.tensordot(_family_rows(Uv, k, pos, nbear, m), Rp, axes=([0], [0])).transpose(1, 0, 2)
-        # mid-plane rows
-        Uw = dv["w"].basis
-        VGb = VG[pos * m : (pos + 1) * m]  # (m, rg)
-        for l, name in enumerate(INTERFACE_TERMS):
-            GV = ops.operators[name] @ Vbar  # (m, nb)
-            interface += np.einsum("il,ia,ij->alj", _family_rows(Uw, l + 1, pos, nbear, m), VGb, GV)
-        source += VGb.T @ _family_rows(Uw, 0, pos, nbear, m)
-        # forces: F̄ = −2 Σ_i (cos, sin)θ_i g_i Σ_{j>=1} W_j Ψ̄[j, i]   (edge row: P − P_edge = 0)
-        Ug = _family_rows(dv["g"].basis, 0, pos, nbear, m)  # (m, s_g)
-        Vf = Vbar.reshape(nz, m, nb)[1:]  # rows j >= 1
-        colsum = np.einsum("ji,jia->ia", W[1:], Vf)  # (m, nb)
-        force[2 * pos] = -2.0 * np.einsum("i,il,ia->la", ops.cos_theta, Ug, colsum)
-        force[2 * pos + 1] = -2.0 * np.einsum("i,il,ia->la", ops.sin_theta, Ug, colsum)
-
-    # fold the DEIM pseudo-inverses: operators act on sampled values directly
-    cs = np.tensordot(cs, dv["u"].sampled_pinv, axes=([1], [0])).transpose(0, 2, 1)
-    quad = np.tensordot(quad, dv["v"].sampled_pinv, axes=([1], [0])).transpose(0, 2, 1)
-    interface = np.tensordot(interface, dv["w"].sampled_pinv, axes=([1], [0])).transpose(0, 2, 1)
-    source = source @ dv["w"].sampled_pinv
-    force = np.einsum("flj,ls->fsj", force, dv["g"].sampled_pinv)
-    samples = {}
-    for name, _nf in FAMILIES.items():
-        idx = dv[name].indices
-        f, rest = np.divmod(idx, nbear * m)
-        p, node = np.divmod(rest, m)
-        samples[name] = (f.astype(np.int64), np.asarray(bases.bearings)[p].astype(np.int64), node.astype(np.int64))
-    return ReducedGroup(
-        bearings=tuple(bases.bearings),
-        r=r,
-        r_gamma=rg,
-        m_fv=m_fv,
-        edge=dv["f_v"].sampled_pinv.copy(),
-        linear=linear,
-        cs=np.ascontiguousarray(cs),
-        quadratic=np.ascontiguousarray(quad),
-        interface=interface,
-        interface_source=source,
-        force=force,
-        samples=samples,
-        psi_scale=bases.psi_scale,
-    )
-
-
-# =================================================================================================
-# the online model
-# =================================================================================================
 class _Sampler:
     """Evaluates all sampled coefficient values with one call of the coefficient functions."""
 
@@ -530,7 +206,7 @@ class HyperReducedModel(TransientModel):
         self.layout = StateLayout.reduced([g.r for g in self.groups], [g.r_gamma for g in self.groups])
         self._film_slices, self._gamma_slices = self.layout.group_films, self.layout.group_gammas
         self._sampler = _Sampler(self.groups, self.n_theta - 1)
-        self._pairs = [_pair_indices(g.nb) for g in self.groups]
+        self._pairs = [pair_indices(g.nb) for g in self.groups]
         self._E = bearing_eccentricity_jacobian(*self.arms)
         self._force_rows = []
         for g in self.groups:
@@ -912,16 +588,16 @@ class HyperReducedModel(TransientModel):
         if self.reconstruction is None:
             raise ParameterError("this model carries no bases for reconstruction")
         rec = self.reconstruction
-        fom = rec["fom"]
+        ops = rec["operators"]
         cond = rotor.conditions(tau)
         ecc = self.bearing_eccentricities(y[StateLayout.position])
-        m, nz, n = fom.ops.m, fom.ops.nz, fom.ops.n
+        m, nz, n = ops.m, ops.nz, ops.n
         P = np.zeros((2, nz, m))
         for k, g in enumerate(self.groups):
             psi = rec["film"][k] @ y[self._film_slices[k]]
             psig = rec["gamma"][k] @ y[self._gamma_slices[k]]
             for pos, b in enumerate(g.bearings):
-                co = film_coefficients(fom.ops.theta, ecc[b - 1, 0], ecc[b - 1, 1], cond.growth_ratio, self.geometry)
+                co = film_coefficients(ops.theta, ecc[b - 1, 0], ecc[b - 1, 1], cond.growth_ratio, self.geometry)
                 full = np.concatenate(
                     [cond.edge_pressure * co.f_v, psi[pos * n : (pos + 1) * n], psig[pos * m : (pos + 1) * m]]
                 )
@@ -971,74 +647,3 @@ class HyperReducedModel(TransientModel):
             out[self._film_slices[k]] = new["film"][k].T @ (old["film"][k] @ y[Lo.group_films[k]])
             out[self._gamma_slices[k]] = new["gamma"][k].T @ (old["gamma"][k] @ y[Lo.group_gammas[k]])
         return out
-
-
-# =================================================================================================
-# construction from one FOM run
-# =================================================================================================
-def reconstruction_data(fom, bases: list[GroupBases]) -> dict:
-    """What a reduced model keeps of its offline set-up to project FOM states and rebuild pressure fields."""
-    return {
-        "fom": fom,
-        "film": [b.film for b in bases],
-        "gamma": [b.gamma for b in bases],
-        "film_slices": fom.layout.film,
-        "gamma_slices": fom.layout.gamma,
-        "bases": bases,
-    }
-
-
-def build_hrom(
-    fom,
-    snapshots: FilmSnapshots,
-    *,
-    ranks: ReductionRanks | None = None,
-    coupling: str = "joint",
-    operating_point: OperatingPoint | None = None,
-    bases: list[GroupBases] | None = None,
-    info: dict | None = None,
-) -> HyperReducedModel:
-    """Build a hyper-reduced model from FOM snapshots.
-
-    Parameters
-    ----------
-    fom : FullOrderModel
-    snapshots : FilmSnapshots
-    ranks : ReductionRanks, optional
-        Ranks per group; default the paper's (joint) or half of them (per bearing).
-    coupling : {"joint", "per-bearing"}
-        One basis for both bearings (the paper) or one per bearing.
-    operating_point : OperatingPoint, optional
-        Training point; its concentric state seeds the reduced steady-state Newton.
-    bases : list of GroupBases, optional
-        Use these bases (e.g. interpolated ones) instead of computing them from the snapshots.
-    """
-    if coupling not in ("joint", "per-bearing"):
-        raise ParameterError(f"coupling must be 'joint' or 'per-bearing', got {coupling!r}")
-    if ranks is None:
-        ranks = ReductionRanks() if coupling == "joint" else ReductionRanks.per_bearing_default()
-    group_bearings = [(1, 2)] if coupling == "joint" else [(1,), (2,)]
-    t0 = _time.perf_counter()
-    diag: dict = dict(info or {})
-    if bases is None:
-        bases = [GroupBases.from_snapshots(snapshots, gb, ranks, diag) for gb in group_bearings]
-    t1 = _time.perf_counter()
-    with single_threaded_blas():
-        groups = [assemble_group(fom, gb) for gb in bases]
-    t2 = _time.perf_counter()
-    diag.update(
-        {
-            "grid": fom.grid.label(),
-            "coupling": coupling,
-            "ranks": ranks.to_dict(),
-            "basis_time": t1 - t0,
-            "assembly_time": t2 - t1,
-        }
-    )
-    rec = reconstruction_data(fom, bases)
-    diag["fom_differential_size"] = fom.differential_size
-    model = HyperReducedModel(fom.params, fom.grid.n_theta, groups, diag, rec)
-    if operating_point is not None:
-        rotor = fom.rotor_model(operating_point, imbalance=False)
-        model.info["concentric_state"] = model.project_state(fom.concentric_state(rotor))
-    return model
