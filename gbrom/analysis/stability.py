@@ -23,6 +23,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from ..errors import ParameterError
+from ..numerics.blas import single_threaded_blas
 from ..parameters import OperatingPoint, to_rpm
 from ..state import StateLayout
 
@@ -146,7 +147,8 @@ def linear_stability(
 
     Parameters
     ----------
-    model : FullOrderModel or HyperReducedModel
+    model : RotorBearingSystem
+        A full-order or reduced model (:class:`~gbrom.model.contract.RotorBearingSystem`).
     operating_point : OperatingPoint
         Constant speed and compressibility number.
     method : {"auto", "dense", "arnoldi"}
@@ -162,17 +164,18 @@ def linear_stability(
         raise ParameterError(f"method must be 'auto', 'dense' or 'arnoldi', got {method!r}")
     if not operating_point.is_constant:
         raise ParameterError("linear stability needs a constant operating point")
-    if steady is None:
-        steady = model.steady_state(operating_point)
-    rotor = model.rotor_model(operating_point, imbalance=False)
-    J = model.jacobian(0.0, steady.state, rotor)
-    M = model.mass_diagonal(rotor)
-    if method == "auto":
-        method = "dense" if (not sp.issparse(J) or J.shape[0] <= 2500) else "arnoldi"
-    if method == "dense":
-        lam = _dense_eigenvalues(J, M, model.layout)
-    else:
-        lam = _arnoldi_eigenvalues(J, M, model.layout, shifts, n_eigenvalues)
+    with single_threaded_blas():  # small or memory-bound operands: one BLAS thread is fastest (numerics.blas)
+        if steady is None:
+            steady = model.steady_state(operating_point)
+        rotor = model.rotor_model(operating_point, imbalance=False)
+        J = model.jacobian(0.0, steady.state, rotor)
+        M = model.mass_diagonal(rotor)
+        if method == "auto":
+            method = "dense" if (not sp.issparse(J) or J.shape[0] <= 2500) else "arnoldi"
+        if method == "dense":
+            lam = _dense_eigenvalues(J, M, model.layout)
+        else:
+            lam = _arnoldi_eigenvalues(J, M, model.layout, shifts, n_eigenvalues)
     lam = lam[np.isfinite(lam)]
     lam = lam[np.argsort(-lam.real)]
     return StabilityResult(

@@ -327,7 +327,8 @@ def simulate_varying(
 ):
     """Simulate a parametric model along time-varying ω(t), Λ(t) with re-adaptation of the bases.
 
-    The duration counts revolutions at the reference speed ω(0). Returns a
+    The duration counts revolutions at the operating point's reference speed (default ω(0)), and the reference
+    scales are the operating point's, as for the full-order model. Returns a
     :class:`~gbrom.model.results.SimulationResult` with the number of adaptations in ``stats``.
     """
     import time as _time
@@ -343,6 +344,7 @@ def simulate_varying(
         model, adapt_tolerance=adapt_tolerance, rtol=rtol, atol=atol, allow_extrapolation=allow_extrapolation
     )
     t0 = _time.perf_counter()
+    ref = operating_point.groups(sess.params)  # the same reference scales (and so the same τ_end) as the FOM's
     sess.start(
         time=0.0,
         speed=w0,
@@ -350,6 +352,7 @@ def simulate_varying(
         initial_position=initial_position,
         imbalance=imbalance,
         load=operating_point.load,
+        reference=(ref.reference_speed, ref.reference_pressure),
     )
     sess.set_inputs(operating_point)
     tau_end = 2.0 * math.pi * revolutions

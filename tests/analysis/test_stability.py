@@ -55,3 +55,31 @@ def test_rejects_time_varying_point(fom):
         linear_stability(fom, OperatingPoint(PiecewiseLinear((0, 1), (1000.0, 2000.0)), 25))
     with pytest.raises(ValueError, match="method"):
         linear_stability(fom, OperatingPoint(krpm(100), 25), method="qr")
+
+
+def _blas_threads() -> int:
+    from threadpoolctl import threadpool_info
+
+    return max(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas")
+
+
+def test_linear_stability_runs_with_one_blas_thread(fom, monkeypatch):
+    """The dense eigen-solve (and the whole analysis) follows the BLAS policy of numerics.blas even when the
+    caller allows more threads."""
+    pytest.importorskip("threadpoolctl")
+    from threadpoolctl import threadpool_limits
+
+    import gbrom.analysis.stability as stability
+
+    seen = []
+    real = stability.sla.eigvals
+
+    def eigvals(*args, **kwargs):
+        seen.append(_blas_threads())
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(stability.sla, "eigvals", eigvals)
+    with threadpool_limits(limits=2, user_api="blas"):
+        assert _blas_threads() == 2
+        linear_stability(fom, OperatingPoint(krpm(100), 25))
+    assert seen == [1]

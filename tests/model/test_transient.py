@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from gbrom.errors import RotorContactError, SolverError
+from gbrom.model.fom import FullOrderModel
 from gbrom.numerics.integrate import StepRejected
-from gbrom.parameters import ExternalLoad, OperatingPoint, PiecewiseLinear, krpm
+from gbrom.parameters import ExternalLoad, Grid, OperatingPoint, PiecewiseLinear, krpm
 
 OP = OperatingPoint(krpm(100), 25)
 
@@ -103,3 +104,20 @@ def test_pressure_fields_on_request(coarse_fom):
     assert r.pressure.shape == (5, 2, coarse_fom.grid.n_z, coarse_fom.grid.n_circumferential)
     np.testing.assert_allclose(r.pressure[:, :, 0, :], g.reference_pressure, rtol=1e-12)  # ambient at the edge
     assert np.all(r.pressure[:, :, -1, :] > 2 * g.reference_pressure)  # pumped up at the mid-plane
+
+
+def test_contact_on_a_constant_operating_point_reports_the_real_time_and_bearing(params):
+    """A large imbalance in bearing 2's plane throws the rotor into bearing 2 at a constant operating point; the
+    reported time is that of the contact state (the conditions of a constant point are computed once, at τ = 0).
+    Oracle: the same run with a negligible external load, whose conditions are recomputed at every time."""
+    fom = FullOrderModel(params.replace(imbalance2=2e-5), Grid(21, 11))
+    errors = []
+    for load in (ExternalLoad(), ExternalLoad(force_y=1e-9)):
+        with pytest.raises(RotorContactError) as info:
+            fom.simulate(OperatingPoint(krpm(100), 25, load), revolutions=1)
+        errors.append(info.value)
+    constant, varying = errors
+    assert constant.bearing == varying.bearing == 2
+    assert varying.time > 0
+    assert constant.time == pytest.approx(varying.time, rel=1e-6)
+    assert f"t = {constant.time:.6g} s" in str(constant)

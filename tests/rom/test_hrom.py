@@ -131,3 +131,28 @@ def test_single_state_outputs_equal_the_batched_ones(trained):
         one = rom.outputs(t, y, rotor)
         for name in ("eccentricity", "force", "min_film"):
             np.testing.assert_allclose(one[name], batch[name][k], rtol=1e-12, atol=1e-14)
+
+
+def test_basis_step_of_build_hrom_runs_with_one_blas_thread(trained, monkeypatch):
+    """The POD/DEIM basis step follows the BLAS policy of numerics.blas even when the caller allows more threads."""
+    pytest.importorskip("threadpoolctl")
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    import gbrom.rom.bases as bases_module
+
+    def blas_threads():
+        return max(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas")
+
+    seen = []
+    real = bases_module.pod
+
+    def pod(*args, **kwargs):
+        seen.append(blas_threads())
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(bases_module, "pod", pod)
+    fom, _res, snaps = trained
+    with threadpool_limits(limits=2, user_api="blas"):
+        assert blas_threads() == 2
+        build_hrom(fom.ops, fom.params, snaps, coupling="per-bearing", operating_point=OP)
+    assert len(seen) == 2 * (2 + len(FAMILIES)) and set(seen) == {1}
