@@ -213,10 +213,10 @@ def parse_lambda_list(text: str) -> list[float]:
 
 
 def parse_ranks(text: str) -> dict[str, Any]:
-    """``film=20,gamma=10,...`` -> keyword arguments of :class:`~gbrom.rom.hrom.ReductionRanks`."""
+    """``film=20,gamma=10,...`` -> keyword arguments of :class:`~gbrom.rom.bases.ReductionRanks`."""
     from dataclasses import fields
 
-    from ..rom.hrom import ReductionRanks
+    from ..rom.bases import ReductionRanks
 
     names = [f.name for f in fields(ReductionRanks)]
     out: dict[str, Any] = {}

@@ -121,7 +121,7 @@ def train(
     from ..parametric.modelfile import load_model, save_model
     from ..parametric.parametric_model import train_parametric_model
     from ..parametric.training import TrainingPlan
-    from ..rom.hrom import ReductionRanks
+    from ..rom.bases import ReductionRanks
 
     try:
         spec = ExecutorSpec.from_cli(workers, scheduler)

@@ -26,7 +26,8 @@ from .. import __version__
 from ..model.fom import FullOrderModel
 from ..parameters import Grid, OperatingPoint, RotorBearingParameters, to_rpm
 from ..reduction import pod
-from ..rom.hrom import FAMILIES, FilmSnapshots, ReductionRanks
+from ..rom.bases import FAMILIES, ReductionRanks
+from ..rom.snapshots import FilmSnapshots
 from .parametric_model import ParametricModel
 from .pointdata import PointBases, TrainingPlan
 
@@ -45,7 +46,7 @@ __all__ = [
 
 #: The modules that compute a snapshot (the FOM run and the snapshot arrays); the cache key hashes their whole import
 #: closure, so that any change of the model, the integrator or the physics invalidates cached snapshots.
-SNAPSHOT_MODULES = ("model.fom", "model.transient", "rom.hrom")
+SNAPSHOT_MODULES = ("model.fom", "model.transient", "rom.snapshots")
 
 
 def snapshot_sources(package_dir: str | Path | None = None) -> dict[str, Path]:

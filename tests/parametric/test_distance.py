@@ -10,7 +10,7 @@ import pytest
 from gbrom.parameters import Grid, RotorBearingParameters, krpm
 from gbrom.parametric.parametric_model import ParametricModel
 from gbrom.parametric.pointdata import PointBases, TrainingPlan
-from gbrom.rom.hrom import ReductionRanks
+from gbrom.rom.bases import ReductionRanks
 
 
 def _model(speeds, lams) -> ParametricModel:

@@ -12,7 +12,7 @@ from gbrom.parameters import Grid, OperatingPoint, RotorBearingParameters, krpm
 from gbrom.parametric.modelfile import FORMAT_VERSION, load_model, read_metadata, save_model
 from gbrom.parametric.training import TrainingPlan, train_parametric_model
 from gbrom.reduction import GrassmannWarning, principal_angles
-from gbrom.rom.hrom import ReductionRanks
+from gbrom.rom.bases import ReductionRanks
 
 GRID = Grid(21, 11)
 RANKS = ReductionRanks(film=16, gamma=8, f_v=3, u=8, v=16, w=8, g=5)

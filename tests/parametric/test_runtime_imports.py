@@ -60,7 +60,7 @@ def test_runtime_closure_contains_no_training():
 
 
 def test_loading_and_stepping_a_model_imports_no_training(modules_after_a_run):
-    assert "parametric.modelfile" in modules_after_a_run and "rom.hrom" in modules_after_a_run
+    assert "parametric.modelfile" in modules_after_a_run and "rom.reduced_model" in modules_after_a_run
     assert [m for m in OFFLINE_MODULES if m in modules_after_a_run] == []
 
 

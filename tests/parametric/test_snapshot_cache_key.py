@@ -15,7 +15,7 @@ PACKAGE = Path(gbrom.__file__).parent
 
 def test_snapshot_sources_are_the_model_import_closure():
     sources = snapshot_sources()
-    for module in ("model.fom", "model.transient", "numerics.integrate", "rom.hrom", "physics.film_coefficients"):
+    for module in ("model.fom", "model.transient", "numerics.integrate", "rom.snapshots", "physics.film_coefficients"):
         assert module in sources, module
     assert sources["model.transient"] == PACKAGE / "model" / "transient.py"
     assert sources["numerics.integrate"] == PACKAGE / "numerics" / "integrate.py"
