@@ -22,6 +22,7 @@ from gbrom.fmu.build import BACKEND_MODULE, PROTOCOL_MODULE
 PACKAGE = Path(gbrom.__file__).parent
 RUNTIME_ENTRY_MODULES = ("", PROTOCOL_MODULE, BACKEND_MODULE)  # as gbrom.fmu.build checks the bundle
 OFFLINE_MODULES = ("parametric.training", "execution.executors")
+FOM_MODULES = ("model.fom",)
 
 _RUN = """
 import json, sys
@@ -69,3 +70,13 @@ def test_parametric_does_not_import_online():
     closure = import_closure(PACKAGE, ["parametric.parametric_model", "parametric.modelfile", "parametric.training"])
     assert "parametric.parametric_model" in closure
     assert [m for m in closure if m == "online" or m.startswith("online.")] == []
+
+
+# The FOM half: the reduced model must not hold the FOM (rom/hrom.py) nor ParametricModel build one per adaptation.
+def test_runtime_closure_contains_no_fom():
+    closure = import_closure(PACKAGE, RUNTIME_ENTRY_MODULES)
+    assert [m for m in FOM_MODULES if m in closure] == []
+
+
+def test_loading_and_stepping_a_model_imports_no_fom(modules_after_a_run):
+    assert [m for m in FOM_MODULES if m in modules_after_a_run] == []
