@@ -119,8 +119,7 @@ def train(
     """
     from ..execution.executors import ExecutorSpec
     from ..parametric.modelfile import load_model, save_model
-    from ..parametric.parametric_model import train_parametric_model
-    from ..parametric.training import TrainingPlan
+    from ..parametric.training import TrainingPlan, train_parametric_model
     from ..rom.bases import ReductionRanks
 
     try:

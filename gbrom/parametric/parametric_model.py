@@ -418,13 +418,3 @@ class ParametricModel:
             "method": self.method,
             "weights": self.weights,
         }
-
-
-def __getattr__(name: str):
-    # train_parametric_model lived here; it is offline (FOM, executors) and moved to .training so that loading a
-    # model imports no training code. Resolved lazily (importlib: invisible to the runtime's import closure).
-    if name == "train_parametric_model":
-        import importlib
-
-        return importlib.import_module(".training", __package__).train_parametric_model
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -52,8 +52,7 @@ def model_file(request, tmp_path_factory) -> Path:
         pass
     from gbrom.parameters import Grid
     from gbrom.parametric.modelfile import save_model
-    from gbrom.parametric.parametric_model import train_parametric_model
-    from gbrom.parametric.training import TrainingPlan
+    from gbrom.parametric.training import TrainingPlan, train_parametric_model
     from gbrom.rom.bases import ReductionRanks
 
     plan = TrainingPlan(grid=Grid(21, 11), revolutions=12, stored_rank=24)
