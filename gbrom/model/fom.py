@@ -21,7 +21,8 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from ..discretization.film import FilmOperators, concentric_state
+from ..discretization.film import INTERFACE_TERMS, STENCILS, FilmOperators, concentric_state
+from ..discretization.terms import FilmConditions, film_terms
 from ..errors import ParameterError, SolverError
 from ..numerics.integrate import StepRejected
 from ..parameters import Grid, RotorBearingParameters
@@ -60,7 +61,7 @@ class SteadyBearingSolution:
 class _Evaluation:
     """Quantities shared by the residual, the Jacobian and the outputs at one (τ, y)."""
 
-    __slots__ = ("coef", "cond", "ecc", "fields", "forces", "ifields", "psi_bar")
+    __slots__ = ("coef", "cond", "ecc", "ffields", "fields", "forces", "ifields", "psi_bar")
 
 
 class FullOrderModel(TransientModel):
@@ -92,13 +93,11 @@ class FullOrderModel(TransientModel):
         self.ops = FilmOperators(self.grid, self.params.half_length_ratio)
         self.geometry = NGTGeometry.from_parameters(self.params)
         self.layout = self.ops.state_layout
-        m = self.ops.m
         self._theta2 = np.concatenate([self.ops.theta, self.ops.theta])
         self._cs2 = (np.cos(self._theta2), np.sin(self._theta2))
-        self._weights = self.ops.force_weights()  # (nz, m)
         self._cos_sin = (self.ops.cos_theta, self.ops.sin_theta)
+        self.film_terms, self.interface_term, self.force_term = film_terms(self.ops)
         self._build_jacobian_pattern()
-        self._m = m
 
     # =============================================================================================
     # evaluation
@@ -119,26 +118,54 @@ class FullOrderModel(TransientModel):
         if not np.all(ev.coef.H > _MIN_TRIAL_FILM):
             raise StepRejected("non-positive film thickness in a trial state")
         ops, L, m = self.ops, self.layout, self.ops.m
-        ev.psi_bar, ev.fields, ev.ifields = [], [], []
+        ev.psi_bar, ev.fields, ev.ifields, ev.ffields = [], [], [], []
         forces = np.empty(4)
-        W = self._weights
         for b in (0, 1):
             sl = slice(b * m, (b + 1) * m)
             pb = np.concatenate([cond.edge_pressure * ev.coef.f_v[sl], y[L.film[b + 1]], y[L.gamma[b + 1]]])
             ev.psi_bar.append(pb)
             ev.fields.append(ops.fields(pb))
-            ev.ifields.append(ops.interface_fields(pb))
-            P = pb.reshape(ops.nz, m)[1:] * ev.coef.g[sl] - cond.edge_pressure
-            WP = W[1:] * P
-            forces[2 * b] = -2.0 * np.sum(WP @ ops.cos_theta)
-            forces[2 * b + 1] = -2.0 * np.sum(WP @ ops.sin_theta)
+            ev.ifields.append(self.interface_term.fields(pb))
+            ev.ffields.append(self.force_term.fields(pb))
+            forces[2 * b : 2 * b + 2] = self.force_term.apply(ev.ffields[b], ev.coef.g[None, sl], cond)
         ev.forces = forces
         return ev
+
+    @staticmethod
+    def _families(co, sl) -> dict:
+        """Coefficient families of one bearing (nodes ``sl``), keyed by the terms' ``family``."""
+        return {None: None, "u": co.u[:, sl], "v": co.v[:, sl], "w": co.w[:, sl], "g": co.g[None, sl]}
+
+    @staticmethod
+    def _family_derivatives(co, sl) -> dict:
+        """ε-derivatives (2, n_functions, m) of the coefficient families of one bearing."""
+        return {"u": co.d_u[:, :, sl], "v": co.d_v[:, :, sl], "w": co.d_w[:, :, sl], "g": co.d_g[:, None, sl]}
+
+    def _film_rows(self, fields, c: dict, cond) -> np.ndarray:
+        """Σ over the film-row terms, shape (n_z − 2, m)."""
+        out = None
+        for term in self.film_terms:
+            out = term.apply(fields, c[term.family], cond, out)
+        return out
+
+    def _film_row_coefficients(self, fields, c: dict, cond) -> dict[str, np.ndarray]:
+        """Row coefficients a_S of ∂(film rows)/∂ψ̄ = Σ_S diag(a_S) Op_S (flattened rows)."""
+        ops = self.ops
+        a = {name: np.zeros((ops.nz - 2, ops.m)) for name in STENCILS}
+        for term in self.film_terms:
+            term.psi_jacobian(fields, c[term.family], cond, a)
+        return {k: x.ravel() for k, x in a.items()}
+
+    def _interface_row_coefficients(self, fields, c: dict, cond) -> dict[str, np.ndarray]:
+        """Row coefficients of ∂(mid-plane row)/∂ψ̄."""
+        a = {name: np.zeros(self.ops.m) for name in INTERFACE_TERMS}
+        self.interface_term.psi_jacobian(fields, c["w"], cond, a)
+        return a
 
     def _residual(self, tau, y, rotor: RotorModel, ev: _Evaluation | None = None) -> np.ndarray:
         if ev is None:
             ev = self._evaluate(tau, y, rotor, derivatives=False)
-        L, ops, m = self.layout, self.ops, self.ops.m
+        L, m = self.layout, self.ops.m
         cond, co = ev.cond, ev.coef
         f = np.empty(L.size)
         f[StateLayout.position] = y[StateLayout.velocity]
@@ -147,11 +174,9 @@ class FullOrderModel(TransientModel):
         )
         f[StateLayout.angle] = cond.speed_ratio
         for b in (0, 1):
-            sl = slice(b * m, (b + 1) * m)
-            f[L.film[b + 1]] = ops.rhs(
-                ev.psi_bar[b], co.u[:, sl], co.v[:, sl], cond.couette, cond.cs, fields=ev.fields[b]
-            ).ravel()
-            f[L.gamma[b + 1]] = ops.interface(ev.psi_bar[b], co.w[:, sl], cond.cs, fields=ev.ifields[b])
+            c = self._families(co, slice(b * m, (b + 1) * m))
+            f[L.film[b + 1]] = self._film_rows(ev.fields[b], c, cond).ravel()
+            f[L.gamma[b + 1]] = self.interface_term.apply(ev.ifields[b], c["w"], cond)
         return f
 
     # =============================================================================================
@@ -222,17 +247,18 @@ class FullOrderModel(TransientModel):
         ip, fp = ops.interior_pattern, ops.interface_pattern
         blocks = []
         dF_deps = np.zeros((4, 4))  # d[F1x,F1y,F2x,F2y]/d[e1x,e1y,e2x,e2y]
-        W = self._weights
         for b in (0, 1):
             sl = slice(b * m, (b + 1) * m)
-            u, v, w = co.u[:, sl], co.v[:, sl], co.w[:, sl]
+            c, dc = self._families(co, sl), self._family_derivatives(co, sl)
             Fd, IFd = ev.fields[b], ev.ifields[b]
             Eb = E[2 * b : 2 * b + 2]
             # film rows
-            a = ops.rhs_jacobian_coefficients(Fd, u, v, cond.couette, cond.cs)
-            jd = ip.data(a)
+            jd = ip.data(self._film_row_coefficients(Fd, c, cond))
             blocks.append(jd[self._int_state_mask])
-            dR = ops.rhs_coefficient_sensitivity(Fd, co.d_u[:, :, sl], co.d_v[:, :, sl], cond.cs).reshape(2, n)
+            dR = np.zeros((2, nz - 2, m))
+            for term in self.film_terms:
+                term.coefficient_sensitivity(Fd, dc.get(term.family), cond, dR)
+            dR = dR.reshape(2, n)
             # edge row ψ_edge = P_edge f_v(h): chain rule through the edge columns
             em = self._int_edge_mask
             erows, ecols, edata = ip.rows[em], ip.indices[em], jd[em]
@@ -240,21 +266,17 @@ class FullOrderModel(TransientModel):
                 dR[e] += np.bincount(erows, weights=edata * cond.edge_pressure * co.d_f_v[e, sl][ecols], minlength=n)
             blocks.append((dR.T @ Eb).ravel())
             # mid-plane rows
-            blocks.append(fp.data(ops.interface_jacobian_coefficients(w)))
-            dG = ops.interface_coefficient_sensitivity(IFd, co.d_w[:, :, sl], cond.cs)  # (2, m)
+            blocks.append(fp.data(self._interface_row_coefficients(IFd, c, cond)))
+            dG = np.zeros((2, m))
+            self.interface_term.coefficient_sensitivity(IFd, dc["w"], cond, dG)
             blocks.append((dG.T @ Eb).ravel())
-            # forces: F = -2 Σ W (g ψ - P_edge)(cos, sin) over rows 1..nz-1
-            Wg = W[1:] * co.g[sl]  # (nz-1, m)
-            dFx = (-2.0 * Wg * ops.cos_theta).ravel()
-            dFy = (-2.0 * Wg * ops.sin_theta).ravel()
+            # forces (rows 1..nz-1 of ψ̄)
+            dFx, dFy = self.force_term.psi_jacobian_rows(c["g"])
             Tb = rotor.T[:, 2 * b : 2 * b + 2]
             blocks.append((Tb[:, :1] * dFx + Tb[:, 1:] * dFy).ravel())
-            psi = ev.psi_bar[b].reshape(nz, m)[1:]
-            Wp = W[1:] * psi
-            for e in (0, 1):
-                dg = co.d_g[e, sl]
-                dF_deps[2 * b, 2 * b + e] = -2.0 * np.sum(Wp @ (dg * ops.cos_theta))
-                dF_deps[2 * b + 1, 2 * b + e] = -2.0 * np.sum(Wp @ (dg * ops.sin_theta))
+            self.force_term.coefficient_sensitivity(
+                ev.ffields[b], dc["g"], cond, dF_deps[2 * b : 2 * b + 2, 2 * b : 2 * b + 2]
+            )
         blocks.append((rotor.T @ dF_deps @ E).ravel())
         blocks.append(rotor.gyroscopic_matrix(cond).ravel())
         blocks.append(rotor.angle_derivative(y[StateLayout.angle], cond))
@@ -332,8 +354,12 @@ class FullOrderModel(TransientModel):
         ip, fp = ops.interior_pattern, ops.interface_pattern
         state = np.arange(m, ops.n_full)
 
+        c = self._families(co, slice(0, m))
+        cond = FilmConditions(couette=lam, cs=cs)
+
         def residual(pb):
-            return np.concatenate([ops.rhs(pb, co.u, co.v, lam, cs).ravel(), ops.interface(pb, co.w, cs)])
+            rows = self._film_rows(ops.fields(pb), c, cond).ravel()
+            return np.concatenate([rows, self.interface_term.apply(self.interface_term.fields(pb), c["w"], cond)])
 
         r = residual(psi_bar)
         it = 0
@@ -343,8 +369,8 @@ class FullOrderModel(TransientModel):
             if it >= max_iterations:
                 raise SolverError(f"single-bearing Newton did not converge (residual {np.max(np.abs(r)):.3e})")
             Fd = ops.fields(psi_bar)
-            Jf = ip.matrix(ops.rhs_jacobian_coefficients(Fd, co.u, co.v, lam, cs))
-            Jg = fp.matrix(ops.interface_jacobian_coefficients(co.w))
+            Jf = ip.matrix(self._film_row_coefficients(Fd, c, cond))
+            Jg = fp.matrix(self._interface_row_coefficients(self.interface_term.fields(psi_bar), c, cond))
             J = sp.vstack([Jf, Jg]).tocsc()[:, state]
             dx = spla.spsolve(J, r)
             psi_bar[state] -= dx
@@ -352,8 +378,7 @@ class FullOrderModel(TransientModel):
             r = residual(psi_bar)
             it += 1
         P = psi_bar.reshape(ops.nz, m) * co.g
-        WP = self._weights * (P - 1.0)
-        force = -2.0 * np.array([np.sum(WP @ ops.cos_theta), np.sum(WP @ ops.sin_theta)])
+        force = self.force_term.apply(self.force_term.fields(psi_bar), c["g"], cond)
         return SteadyBearingSolution(P, force, it)
 
     # =============================================================================================
@@ -399,21 +424,17 @@ class FullOrderModel(TransientModel):
         rg = np.array([c.growth_ratio for c in conds])
         pe = np.array([c.edge_pressure for c in conds])
         ecc = self.bearing_eccentricities(states[:, StateLayout.position].T).transpose(2, 0, 1)  # (k, 2, 2)
-        ops, L, m, nz = self.ops, self.layout, self.ops.m, self.ops.nz
+        L, m, nz = self.layout, self.ops.m, self.ops.nz
         H = ridge_film_thickness(ecc[:, :, 0, None], ecc[:, :, 1, None], rg[:, None, None], self._cos_sin)
         g = 1.0 / mean_film(H, self.geometry)  # (k, 2, m)
         forces = np.empty((k, 2, 2))
         pressure = np.empty((k, 2, nz, m)) if store_pressure else None
-        W = self._weights[1:]
         for b in (1, 2):
             psi = np.concatenate([states[:, L.film[b]].reshape(k, nz - 2, m), states[:, L.gamma[b]][:, None, :]], 1)
-            P = psi * g[:, b - 1, None, :]  # rows 1..nz-1
-            WP = (P - pe[:, None, None]) * W
-            forces[:, b - 1, 0] = -2.0 * np.einsum("kji,i->k", WP, ops.cos_theta)
-            forces[:, b - 1, 1] = -2.0 * np.einsum("kji,i->k", WP, ops.sin_theta)
+            forces[:, b - 1] = self.force_term.apply_states(psi, g[:, b - 1], pe)  # ψ̄ rows 1..nz-1
             if store_pressure:
                 pressure[:, b - 1, 0] = pe[:, None]
-                pressure[:, b - 1, 1:] = P
+                pressure[:, b - 1, 1:] = psi * g[:, b - 1, None, :]
         out = {
             "eccentricity": ecc,
             "force": forces * rotor.groups.force_scale,

@@ -14,14 +14,8 @@ import time as _time
 
 import numpy as np
 
-from ..discretization.film import (
-    INTERFACE_TERMS,
-    LINEAR_CS_TERMS,
-    LINEAR_TERM,
-    QUADRATIC_TERMS,
-    FilmOperators,
-    concentric_state,
-)
+from ..discretization.film import FilmOperators, concentric_state
+from ..discretization.terms import ProjectionContext, film_terms
 from ..errors import ParameterError
 from ..numerics.blas import single_threaded_blas
 from ..parameters import OperatingPoint, RotorBearingParameters
@@ -55,7 +49,8 @@ def _family_rows(U: np.ndarray, function: int, pos: int, nbear: int, m: int) -> 
 
 
 def assemble_group(ops: FilmOperators, bases: GroupBases) -> ReducedGroup:
-    """Offline assembly of the online operators of one group (no grid-sized Kronecker products).
+    """Offline assembly of the online operators of one group: the Galerkin/DEIM projection of every term of
+    :mod:`gbrom.discretization.terms` (no grid-sized Kronecker products).
 
     Parameters
     ----------
@@ -63,67 +58,30 @@ def assemble_group(ops: FilmOperators, bases: GroupBases) -> ReducedGroup:
         The grid operators and quadrature of the training grid.
     bases : GroupBases
     """
-    m, nz = ops.m, ops.nz
-    nint = nz - 2
+    m, n = ops.m, ops.n
     nbear = len(bases.bearings)
     V, VG = bases.film, bases.gamma
     r, rg = V.shape[1], VG.shape[1]
     dv = bases.deim
     m_fv = dv["f_v"].basis.shape[1]
-    nb = m_fv + r + rg
-    iu, ju = pair_indices(nb)
-    off = iu != ju
+    pairs = pair_indices(m_fv + r + rg)
 
-    linear = np.zeros((r, nb))
-    cs = np.zeros((r, dv["u"].basis.shape[1], nb))
-    quad = np.zeros((r, dv["v"].basis.shape[1], iu.size))
-    interface = np.zeros((rg, dv["w"].basis.shape[1], nb))
-    source = np.zeros((rg, dv["w"].basis.shape[1]))
-    force = np.zeros((2 * nbear, dv["g"].basis.shape[1], nb))
-    W = ops.force_weights()
-    for pos in range(nbear):
-        Vbar = _extended_basis(ops, bases, pos)
-        Vb = V[pos * ops.n : (pos + 1) * ops.n].reshape(nint, m, r)
-        OV = {
-            name: (ops.operators[name] @ Vbar).reshape(nint, m, nb)
-            for name in {LINEAR_TERM, *LINEAR_CS_TERMS, *(x for pair in QUADRATIC_TERMS for x in pair)}
-        }
-        linear += np.einsum("zia,zij->aj", Vb, OV[LINEAR_TERM])
-        Uu = dv["u"].basis
-        for k, name in enumerate(LINEAR_CS_TERMS):
-            R = np.matmul(Vb.transpose(1, 2, 0), OV[name].transpose(1, 0, 2))  # (m, r, nb), sum over z
-            cs += np.tensordot(_family_rows(Uu, k, pos, nbear, m), R, axes=([0], [0])).transpose(1, 0, 2)
-        Uv = dv["v"].basis
-        # Σ_z V[z,i,a] Y[z,i,j] Z[z,i,k] as a batched product over the circumferential nodes i
-        VT = np.ascontiguousarray(Vb.transpose(1, 0, 2))  # (m, nint, r)
-        for k, (dname, ename) in enumerate(QUADRATIC_TERMS):
-            Y = np.ascontiguousarray(OV[dname].transpose(1, 0, 2))  # (m, nint, nb)
-            Z = np.ascontiguousarray(OV[ename].transpose(1, 0, 2))
-            VY = (VT[:, :, :, None] * Y[:, :, None, :]).reshape(m, nint, r * nb)
-            R = np.matmul(VY.transpose(0, 2, 1), Z).reshape(m, r, nb, nb)
-            Rp = R[:, :, iu, ju]
-            Rp[:, :, off] += R[:, :, ju[off], iu[off]]  # symmetric pairs: both orderings on i < j
-            quad += np.tensordot(_family_rows(Uv, k, pos, nbear, m), Rp, axes=([0], [0])).transpose(1, 0, 2)
-        # mid-plane rows
-        Uw = dv["w"].basis
-        VGb = VG[pos * m : (pos + 1) * m]  # (m, rg)
-        for l, name in enumerate(INTERFACE_TERMS):
-            GV = ops.operators[name] @ Vbar  # (m, nb)
-            interface += np.einsum("il,ia,ij->alj", _family_rows(Uw, l + 1, pos, nbear, m), VGb, GV)
-        source += VGb.T @ _family_rows(Uw, 0, pos, nbear, m)
-        # forces: F̄ = −2 Σ_i (cos, sin)θ_i g_i Σ_{j>=1} W_j Ψ̄[j, i]   (edge row: P − P_edge = 0)
-        Ug = _family_rows(dv["g"].basis, 0, pos, nbear, m)  # (m, s_g)
-        Vf = Vbar.reshape(nz, m, nb)[1:]  # rows j >= 1
-        colsum = np.einsum("ji,jia->ia", W[1:], Vf)  # (m, nb)
-        force[2 * pos] = -2.0 * np.einsum("i,il,ia->la", ops.cos_theta, Ug, colsum)
-        force[2 * pos + 1] = -2.0 * np.einsum("i,il,ia->la", ops.sin_theta, Ug, colsum)
+    def context(pos):
+        return ProjectionContext(
+            ops=ops,
+            film_test=V[pos * n : (pos + 1) * n].reshape(ops.nz - 2, m, r),
+            gamma_test=VG[pos * m : (pos + 1) * m],
+            trial=_extended_basis(ops, bases, pos),
+            deim_rows=lambda family, function: _family_rows(dv[family].basis, function, pos, nbear, m),
+            pairs=pairs,
+        )
 
-    # fold the DEIM pseudo-inverses: operators act on sampled values directly
-    cs = np.tensordot(cs, dv["u"].sampled_pinv, axes=([1], [0])).transpose(0, 2, 1)
-    quad = np.tensordot(quad, dv["v"].sampled_pinv, axes=([1], [0])).transpose(0, 2, 1)
-    interface = np.tensordot(interface, dv["w"].sampled_pinv, axes=([1], [0])).transpose(0, 2, 1)
-    source = source @ dv["w"].sampled_pinv
-    force = np.einsum("flj,ls->fsj", force, dv["g"].sampled_pinv)
+    contexts = [context(pos) for pos in range(nbear)]
+    film, interface, force = film_terms(ops)
+    arrays: dict[str, np.ndarray] = {}
+    for term in (*film, interface, force):
+        projected = term.project(contexts)
+        arrays.update(term.fold(projected, dv[term.family].sampled_pinv) if term.family else projected)
     samples = {}
     for name, _nf in FAMILIES.items():
         idx = dv[name].indices
@@ -136,12 +94,12 @@ def assemble_group(ops: FilmOperators, bases: GroupBases) -> ReducedGroup:
         r_gamma=rg,
         m_fv=m_fv,
         edge=dv["f_v"].sampled_pinv.copy(),
-        linear=linear,
-        cs=np.ascontiguousarray(cs),
-        quadratic=np.ascontiguousarray(quad),
-        interface=interface,
-        interface_source=source,
-        force=force,
+        linear=arrays["linear"],
+        cs=arrays["cs"],
+        quadratic=arrays["quadratic"],
+        interface=arrays["interface"],
+        interface_source=arrays["interface_source"],
+        force=arrays["force"],
         samples=samples,
         psi_scale=bases.psi_scale,
     )

@@ -7,6 +7,7 @@ import pytest
 import scipy.optimize as so
 
 from gbrom.discretization.film import LINEAR_CS_TERMS, QUADRATIC_TERMS, STENCILS, FilmOperators, PatternedSum
+from gbrom.discretization.terms import FilmConditions, film_terms
 from gbrom.model.fom import FullOrderModel
 from gbrom.parameters import Grid, RotorBearingParameters
 from gbrom.physics.film_coefficients import NGTGeometry, film_coefficients
@@ -84,17 +85,28 @@ def test_film_jacobian_against_finite_differences():
     co = film_coefficients(ops.theta, 0.3, -0.2, 0.04, geo)
     rng = np.random.default_rng(2)
     psi = 2.0 + rng.random(ops.n_full)
-    lam, cs = 25.0, -25.0
-    F = ops.fields(psi)
-    J = ops.interior_pattern.matrix(ops.rhs_jacobian_coefficients(F, co.u, co.v, lam, cs)).toarray()
-    Jg = ops.interface_pattern.matrix(ops.interface_jacobian_coefficients(co.w)).toarray()
+    cond = FilmConditions(couette=25.0, cs=-25.0)
+    film, interface, _ = film_terms(ops)
+    c = {None: None, "u": co.u, "v": co.v, "w": co.w}
+
+    def rhs(psi):
+        out = None
+        for term in film:
+            out = term.apply(ops.fields(psi), c[term.family], cond, out)
+        return out
+
+    def mid(psi):
+        return interface.apply(interface.fields(psi), co.w, cond)
+
+    J = sum(term.psi_jacobian_matrix(psi, c[term.family], cond) for term in film).toarray()
+    Jg = interface.psi_jacobian_matrix(psi, co.w, cond).toarray()
     h = 1e-6
     for i in range(ops.n_full):
         e = np.zeros(ops.n_full)
         e[i] = h
-        fd = (ops.rhs(psi + e, co.u, co.v, lam, cs) - ops.rhs(psi - e, co.u, co.v, lam, cs)).ravel() / (2 * h)
+        fd = (rhs(psi + e) - rhs(psi - e)).ravel() / (2 * h)
         np.testing.assert_allclose(J[:, i], fd, rtol=1e-6, atol=1e-6 * np.max(np.abs(J)))
-        fdg = (ops.interface(psi + e, co.w, cs) - ops.interface(psi - e, co.w, cs)) / (2 * h)
+        fdg = (mid(psi + e) - mid(psi - e)) / (2 * h)
         np.testing.assert_allclose(Jg[:, i], fdg, rtol=1e-6, atol=1e-8)
 
 
