@@ -139,7 +139,8 @@ class _Spacing:
 
 
 class FilmOperators:
-    """Sparse stencil operators and term evaluation of one half bearing.
+    """Sparse stencil operators, stencil fields and quadrature of one half bearing (the terms that combine them are
+    in :mod:`gbrom.discretization.terms`).
 
     Parameters
     ----------
@@ -273,70 +274,6 @@ class FilmOperators:
             "gamma_id": g,
             "gamma_z": (3.0 * g - 4.0 * P[-2] + P[-3]) * (0.5 / dz),
         }
-
-    # ------------------------------------------------------------------------------------------------
-    def rhs(self, psi_bar, u, v, couette, cs, fields=None) -> np.ndarray:
-        """Right-hand side σψ' of the interior rows, shape (n_z − 2, m).
-
-        Parameters
-        ----------
-        psi_bar : ndarray (n_full,)
-        u, v : ndarray (3, m), (9, m)
-            Coefficient functions at the circumferential nodes.
-        couette : float
-            Λ_c, the coefficient of the Couette term (Λ_ref ω/ω_ref).
-        cs : float
-            c_s = s_m Λ_c.
-        """
-        F = self.fields(psi_bar) if fields is None else fields
-        out = -couette * F[LINEAR_TERM]
-        for i, name in enumerate(LINEAR_CS_TERMS):
-            out = out + (cs * u[i]) * F[name]
-        for k, (a, b) in enumerate(QUADRATIC_TERMS):
-            out = out + v[k] * (F[a] * F[b])
-        return out
-
-    def rhs_coefficient_sensitivity(self, fields, du, dv, cs) -> np.ndarray:
-        """∂(rhs)/∂ε_e through the coefficient functions only, shape (2, n_z − 2, m)."""
-        out = np.zeros((du.shape[0], self.nz - 2, self.m))
-        for e in range(du.shape[0]):
-            acc = np.zeros((self.nz - 2, self.m))
-            for i, name in enumerate(LINEAR_CS_TERMS):
-                acc += (cs * du[e, i]) * fields[name]
-            for k, (a, b) in enumerate(QUADRATIC_TERMS):
-                acc += dv[e, k] * (fields[a] * fields[b])
-            out[e] = acc
-        return out
-
-    def rhs_jacobian_coefficients(self, fields, u, v, couette, cs) -> dict[str, np.ndarray]:
-        """Row coefficients a_S with ∂(rhs)/∂ψ̄ = Σ_S diag(a_S) Op_S (flattened rows)."""
-        a = {name: np.zeros((self.nz - 2, self.m)) for name in STENCILS}
-        a[LINEAR_TERM] -= couette
-        for i, name in enumerate(LINEAR_CS_TERMS):
-            a[name] += cs * u[i]
-        for k, (p, q) in enumerate(QUADRATIC_TERMS):
-            a[p] += v[k] * fields[q]
-            a[q] += v[k] * fields[p]
-        return {k: x.ravel() for k, x in a.items()}
-
-    def interface(self, psi_bar, w, cs, fields=None) -> np.ndarray:
-        """Mid-plane residual G(ψ̄), shape (m,)."""
-        F = self.interface_fields(psi_bar) if fields is None else fields
-        out = -cs * w[0]
-        for l, name in enumerate(INTERFACE_TERMS):
-            out = out + w[l + 1] * F[name]
-        return out
-
-    def interface_coefficient_sensitivity(self, fields, dw, cs) -> np.ndarray:
-        """∂G/∂ε_e through the coefficient functions only, shape (2, m)."""
-        out = -cs * dw[:, 0]
-        for l, name in enumerate(INTERFACE_TERMS):
-            out = out + dw[:, l + 1] * fields[name]
-        return out
-
-    def interface_jacobian_coefficients(self, w) -> dict[str, np.ndarray]:
-        """Row coefficients with ∂G/∂ψ̄ = Σ_l diag(w_l) Γ_l."""
-        return {name: w[l + 1] for l, name in enumerate(INTERFACE_TERMS)}
 
     # ------------------------------------------------------------------------------------------------
     def force_weights(self) -> np.ndarray:
