@@ -1,0 +1,174 @@
+"""Export a :class:`~gbrom.rom.hrom.HyperReducedModel` into the flat binary layout read by the C core.
+
+The layout is documented in ``docs/native_core.md`` (little-endian, every field 8 bytes wide so that the C side can
+read it with aligned loads):
+
+    header    : magic "GBROMCR\\0", then int64 version, n_groups, n_state, n_nodes, n_params, n_fom_differential
+    params    : float64[n_params] (physical parameters, order :data:`PARAMETER_NAMES`)
+    nodes     : int64 bearing[n_nodes] (0-based), float64 cos θ[n_nodes], float64 sin θ[n_nodes]
+    per group : int64 group header (:data:`GROUP_HEADER`), int64 sample tables, float64 operators
+
+Only public data are used: the reduced operators of each :class:`~gbrom.rom.hrom.ReducedGroup`, its sample sets
+``samples`` and the physical parameters. The sampled nodes are recomputed here from ``samples`` in the same
+order as the NumPy model (sorted unique (bearing, node) keys), so both sides evaluate the coefficient functions
+at the same angles.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ParameterError
+from ..rom.hrom import FAMILIES, HyperReducedModel
+from ..state import ROTOR_SIZE
+
+__all__ = ["FORMAT_VERSION", "GROUP_HEADER", "MAGIC", "PARAMETER_NAMES", "export_bytes", "export_model"]
+
+MAGIC = b"GBROMCR\0"
+FORMAT_VERSION = 1
+
+#: Physical parameters in the order of the ``params`` block (SI units, derived ratios nondimensional).
+PARAMETER_NAMES = (
+    "rotor_mass",  # m [kg]
+    "rotor_radius",  # R [m]
+    "polar_inertia",  # I_P [kg m²]
+    "transverse_inertia",  # I_T [kg m²]
+    "ridge_clearance",  # c [m]
+    "viscosity",  # μ [Pa s]
+    "gravity",  # g [m/s²]
+    "groove_fraction",  # α_g [-]
+    "groove_depth_ratio",  # δ̄ = δ/c [-]
+    "signed_groove_angle",  # β_s [rad]
+    "member_sign",  # s_m = ±1 [-]
+    "arm1",  # l̄₁ = l₁/R [-]
+    "arm2",  # l̄₂ = l₂/R [-]
+    "imbalance1",  # U₁ [kg m]
+    "imbalance2",  # U₂ [kg m]
+    "imbalance1_phase",  # [rad]
+    "imbalance2_phase",  # [rad]
+    "radial_growth",  # 1.0 or 0.0
+    "poisson_ratio",  # ν [-]
+    "density",  # ρ_s [kg/m³]
+    "youngs_modulus",  # E [Pa]
+)
+
+#: int64 fields of each group header, in order.
+GROUP_HEADER = (
+    "n_bearings",
+    "bearing_a",  # 1 or 2
+    "bearing_b",  # 1 or 2 for a joint group, 0 otherwise
+    "r",
+    "r_gamma",
+    "m_fv",
+    "s_fv",
+    "s_u",
+    "s_v",
+    "s_w",
+    "s_g",
+    "film_offset",  # first film coordinate of the group in the state vector
+    "gamma_offset",  # first mid-plane coordinate of the group in the state vector
+)
+
+
+def _parameter_values(model: HyperReducedModel) -> list[float]:
+    p = model.params
+    derived = {
+        "groove_depth_ratio": p.groove_depth_ratio,
+        "signed_groove_angle": p.signed_groove_angle,
+        "member_sign": float(p.member_sign),
+        "arm1": p.bearing1_distance / p.rotor_radius,
+        "arm2": p.bearing2_distance / p.rotor_radius,
+        "radial_growth": 1.0 if p.radial_growth else 0.0,
+    }
+    return [float(derived[name]) if name in derived else float(getattr(p, name)) for name in PARAMETER_NAMES]
+
+
+def _node_keys(model: HyperReducedModel) -> np.ndarray:
+    """Sorted unique keys (bearing − 1)·m + node of every DEIM sample (the NumPy model's evaluation order)."""
+    m = model.n_theta - 1
+    keys = [
+        (np.asarray(g.samples[name][1]) - 1) * m + np.asarray(g.samples[name][2])
+        for g in model.groups
+        for name in FAMILIES
+    ]
+    return np.unique(np.concatenate(keys))
+
+
+def export_bytes(model: HyperReducedModel) -> bytes:
+    """The reduced model in the C core's binary layout (see ``docs/native_core.md``).
+
+    Parameters
+    ----------
+    model : HyperReducedModel
+        A reduced model with one joint group or two per-bearing groups.
+    """
+    if not isinstance(model, HyperReducedModel):
+        raise ParameterError("model must be a HyperReducedModel")
+    m = model.n_theta - 1
+    keys = _node_keys(model)
+    theta = (keys % m) * (2.0 * math.pi / m)
+    n_fom = int(model.info.get("fom_differential_size", int(model.layout.differential_mask().sum())))
+    params = _parameter_values(model)
+    out = [
+        MAGIC,
+        struct.pack("<6q", FORMAT_VERSION, len(model.groups), model.layout.size, keys.size, len(params), n_fom),
+    ]
+    out.append(np.asarray(params, dtype="<f8").tobytes())
+    out += [(keys // m).astype("<i8").tobytes(), np.cos(theta).astype("<f8").tobytes()]
+    out.append(np.sin(theta).astype("<f8").tobytes())
+    film0 = ROTOR_SIZE
+    gamma0 = ROTOR_SIZE + sum(g.r for g in model.groups)
+    for g in model.groups:
+        if len(g.bearings) not in (1, 2):
+            raise ParameterError(f"a group must hold one or two bearings, got {g.bearings}")
+        sizes = {name: int(g.samples[name][0].size) for name in FAMILIES}
+        header = [
+            len(g.bearings),
+            g.bearings[0],
+            g.bearings[1] if len(g.bearings) == 2 else 0,
+            g.r,
+            g.r_gamma,
+            g.m_fv,
+            sizes["f_v"],
+            sizes["u"],
+            sizes["v"],
+            sizes["w"],
+            sizes["g"],
+            film0,
+            gamma0,
+        ]
+        out.append(np.asarray(header, dtype="<i8").tobytes())
+        for name in FAMILIES:  # function index, then position in the node list, per sample
+            f, b, i = (np.asarray(a, dtype=np.int64) for a in g.samples[name])
+            pos = np.searchsorted(keys, (b - 1) * m + i)
+            out += [f.astype("<i8").tobytes(), pos.astype("<i8").tobytes()]
+        nb, npairs = g.nb, g.nb * (g.nb + 1) // 2
+        expected = {
+            "edge": (g.m_fv, sizes["f_v"]),
+            "linear": (g.r, nb),
+            "cs": (g.r, sizes["u"], nb),
+            "quadratic": (g.r, sizes["v"], npairs),
+            "interface": (g.r_gamma, sizes["w"], nb),
+            "interface_source": (g.r_gamma, sizes["w"]),
+            "force": (2 * len(g.bearings), sizes["g"], nb),
+        }
+        for name, shape in expected.items():
+            arr = np.asarray(getattr(g, name), dtype=float)
+            if arr.shape != shape:
+                raise ParameterError(f"group operator {name} has shape {arr.shape}, expected {shape}")
+            out.append(np.ascontiguousarray(arr, dtype="<f8").tobytes())
+        out.append(np.array([g.psi_scale], dtype="<f8").tobytes())
+        film0 += g.r
+        gamma0 += g.r_gamma
+    return b"".join(out)
+
+
+def export_model(model: HyperReducedModel, path: str | Path) -> Path:
+    """Write :func:`export_bytes` of ``model`` to ``path`` and return the path."""
+    path = Path(path)
+    path.write_bytes(export_bytes(model))
+    return path

@@ -1,0 +1,88 @@
+/*
+ * gbrom_core: the online hyper-reduced model of gbrom in plain C99 (libm only, no Python).
+ *
+ * A model is read from the flat binary layout written by gbrom/online/export.py and documented in
+ * docs/native_core.md. The host fixes the reference scales once (omega_ref, p_ref, as the Python side does at
+ * t = 0), then sets plain physical inputs (speed, compressibility number, speed derivative, external loads)
+ * whenever they change, and evaluates the reduced system M y' = f(y) of gbrom.rom.hrom.HyperReducedModel:
+ *
+ *     y = [eps_x, eps_y, zeta, phi | their tau-derivatives | rotor angle | film coords | mid-plane coords]
+ *
+ * All state quantities are nondimensional exactly as in the Python model (tau = omega_ref t). Matrices are
+ * row-major n x n. Every function returns a status code (GBROM_OK = 0 on success).
+ */
+#ifndef GBROM_CORE_H
+#define GBROM_CORE_H
+
+#include <stddef.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#define GBROM_FORMAT_VERSION 1
+
+enum gbrom_status {
+    GBROM_OK = 0,
+    GBROM_REJECTED = 1,   /* trial state with a non-positive film thickness at a sampled node (retry smaller) */
+    GBROM_BAD_INPUT = 2,  /* an input out of range (non-finite, speed or Lambda <= 0, no reference set) */
+    GBROM_BAD_FORMAT = 3, /* the model buffer is not a valid gbrom_core model of this format version */
+    GBROM_NO_MEMORY = 4
+};
+
+typedef struct gbrom_model gbrom_model;
+
+/* Version of the binary model layout this library reads. */
+int gbrom_format_version(void);
+/* Short English text for a status code. */
+const char *gbrom_status_text(int status);
+
+/* Load a model from an exported buffer (copied) or file; *out is NULL on failure. */
+int gbrom_model_load(const void *buffer, size_t size, gbrom_model **out);
+int gbrom_model_load_file(const char *path, gbrom_model **out);
+void gbrom_model_free(gbrom_model *model);
+
+/* Number of state components (9 rotor entries + reduced film and mid-plane coordinates). */
+int gbrom_state_size(const gbrom_model *model);
+/* Number of mid-plane (algebraic) coordinates; they are the last entries of the state. */
+int gbrom_algebraic_size(const gbrom_model *model);
+
+/* Ambient pressure p_a = 6 mu omega R^2 / (Lambda c^2) [Pa] (the default p_ref for the initial inputs). */
+double gbrom_ambient_pressure(const gbrom_model *model, double speed, double compressibility_number);
+/* Fix the reference scales omega_ref [rad/s] and p_ref [Pa]; they stay fixed for the whole run. */
+int gbrom_set_reference(gbrom_model *model, double reference_speed, double reference_pressure);
+/*
+ * Set the instantaneous inputs: speed omega [rad/s] > 0, compressibility number Lambda > 0, speed derivative
+ * d omega/dt [rad/s^2] (tangential imbalance force), external force (fx, fy) [N] and moment (mx, my) [N m] at
+ * the centre of mass, and whether the imbalance acts (0/1).
+ */
+int gbrom_set_inputs(gbrom_model *model, double speed, double compressibility_number, double speed_derivative,
+                     double fx, double fy, double mx, double my, int imbalance);
+
+/* Diagonal of the mass matrix M (zeros on the mid-plane rows); length gbrom_state_size. */
+int gbrom_mass_diagonal(const gbrom_model *model, double *mass);
+/* Right-hand side f(y) of M y' = f. */
+int gbrom_rhs(gbrom_model *model, const double *y, double *f);
+/* Analytic Jacobian df/dy, row-major. */
+int gbrom_jacobian(gbrom_model *model, const double *y, double *jac);
+/*
+ * Outputs: bearing forces [Fx1, Fy1, Fx2, Fy2] [N], bearing eccentricity ratios [ex1, ey1, ex2, ey2] [-],
+ * minimum film thickness per bearing [m]. Any pointer may be NULL.
+ */
+int gbrom_outputs(gbrom_model *model, const double *y, double *force, double *eccentricity, double *min_film);
+/*
+ * Contact test: *min_film_ratio = min over bearings of 1 - r_g/c - |eps_b| (<= 0 is contact), *bearing the
+ * bearing (1 or 2) where it is smallest. Returns GBROM_OK (contact is reported through the ratio).
+ */
+int gbrom_min_film_ratio(const gbrom_model *model, const double *y, double *min_film_ratio, int *bearing);
+/*
+ * Per-component integrator tolerances equivalent to the full-order model's error norm (same rule as
+ * HyperReducedModel.tolerances): rt, at of length gbrom_state_size.
+ */
+int gbrom_tolerances(const gbrom_model *model, double rtol, double atol, double *rt, double *at);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* GBROM_CORE_H */

@@ -1,0 +1,323 @@
+"""The compiled online core (``native/gbrom_core.c``): built on first use, loaded through :mod:`ctypes`.
+
+The C sources ship with the package. On first use they are compiled with the system C compiler into a per-user
+cache, ``~/.cache/gbrom/native/<hash>/libgbrom_core.so`` (``$XDG_CACHE_HOME`` is honoured; ``GBROM_NATIVE_CACHE``
+overrides the root), keyed by a hash of the sources and the compiler flags, so an edited source rebuilds and an
+unchanged one is never rebuilt. No set-up step is needed.
+
+When no compiler is available (or the build fails, or ``GBROM_NATIVE=0``), :func:`native_available` returns
+False, :func:`native_unavailable_reason` says why, and one :class:`NativeCoreWarning` is issued per process: the
+callers then use the NumPy implementation, which stays the reference. ``CC`` selects the compiler (default: the
+first of ``cc``, ``gcc``, ``clang`` on the ``PATH``).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shlex
+import shutil
+import subprocess
+import sys
+import tempfile
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ParameterError, SolverError
+from ..numerics.integrate import StepRejected
+from ..physics.rotor import RotorModel
+from ..rom.hrom import HyperReducedModel
+from .export import export_bytes
+
+__all__ = [
+    "NativeCoreWarning",
+    "NativeModel",
+    "library_path",
+    "load_library",
+    "native_available",
+    "native_unavailable_reason",
+]
+
+SOURCES = ("gbrom_core.c", "gbrom_core.h")
+#: -ffp-contract=off: no fused multiply-adds, so the C expressions round exactly like the NumPy ones.
+CFLAGS = ("-O2", "-std=c99", "-ffp-contract=off", "-fPIC", "-shared")
+LIBRARY_NAME = "libgbrom_core.so"
+
+_OK, _REJECTED, _BAD_INPUT, _BAD_FORMAT, _NO_MEMORY = range(5)
+
+
+class NativeCoreWarning(RuntimeWarning):
+    """The compiled core is not available; the NumPy implementation is used instead."""
+
+
+class _NativeBuildError(RuntimeError):
+    pass
+
+
+def _source_dir() -> Path:
+    return Path(__file__).with_name("native")
+
+
+def _cache_root() -> Path:
+    env = os.environ.get("GBROM_NATIVE_CACHE")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "gbrom" / "native"
+
+
+def _source_hash() -> str:
+    h = hashlib.sha256()
+    for name in SOURCES:
+        h.update(name.encode())
+        h.update((_source_dir() / name).read_bytes())
+    h.update(" ".join(CFLAGS).encode())
+    return h.hexdigest()[:16]
+
+
+def library_path() -> Path:
+    """Where the compiled library of the current sources lives (it may not exist yet)."""
+    return _cache_root() / _source_hash() / LIBRARY_NAME
+
+
+def _compiler() -> list[str]:
+    cc = os.environ.get("CC", "").strip()
+    if cc:
+        cmd = shlex.split(cc)
+        if shutil.which(cmd[0]) is None:
+            raise _NativeBuildError(f"the C compiler CC={cc!r} was not found")
+        return cmd
+    for name in ("cc", "gcc", "clang"):
+        if shutil.which(name):
+            return [name]
+    raise _NativeBuildError("no C compiler found (cc, gcc or clang on the PATH, or CC)")
+
+
+def _build(target: Path) -> None:
+    """Compile the sources into ``target`` (written atomically: concurrent first uses do not collide)."""
+    cmd = _compiler()
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(suffix=".so", dir=target.parent)
+    os.close(fd)
+    try:
+        argv = [*cmd, *CFLAGS, "-o", tmp, str(_source_dir() / "gbrom_core.c"), "-lm"]
+        try:
+            proc = subprocess.run(argv, capture_output=True, text=True, timeout=120)
+        except (OSError, subprocess.TimeoutExpired) as exc:
+            raise _NativeBuildError(f"the C compiler could not be run ({exc})") from exc
+        if proc.returncode != 0:
+            detail = (proc.stderr or proc.stdout).strip().splitlines()[-3:]
+            raise _NativeBuildError(f"compiling the C core failed ({' '.join(argv)}): {' | '.join(detail)}")
+        os.replace(tmp, target)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+_D = ctypes.c_double
+_P = ctypes.c_void_p
+
+
+def _declare(lib: ctypes.CDLL) -> ctypes.CDLL:
+    """Argument and result types of the C functions (pointers passed as raw addresses)."""
+    sig = {
+        "gbrom_format_version": (ctypes.c_int, []),
+        "gbrom_status_text": (ctypes.c_char_p, [ctypes.c_int]),
+        "gbrom_model_load": (ctypes.c_int, [ctypes.c_char_p, ctypes.c_size_t, ctypes.POINTER(_P)]),
+        "gbrom_model_free": (None, [_P]),
+        "gbrom_state_size": (ctypes.c_int, [_P]),
+        "gbrom_algebraic_size": (ctypes.c_int, [_P]),
+        "gbrom_ambient_pressure": (_D, [_P, _D, _D]),
+        "gbrom_set_reference": (ctypes.c_int, [_P, _D, _D]),
+        "gbrom_set_inputs": (ctypes.c_int, [_P, _D, _D, _D, _D, _D, _D, _D, ctypes.c_int]),
+        "gbrom_mass_diagonal": (ctypes.c_int, [_P, _P]),
+        "gbrom_rhs": (ctypes.c_int, [_P, _P, _P]),
+        "gbrom_jacobian": (ctypes.c_int, [_P, _P, _P]),
+        "gbrom_outputs": (ctypes.c_int, [_P, _P, _P, _P, _P]),
+        "gbrom_min_film_ratio": (ctypes.c_int, [_P, _P, _P, _P]),
+        "gbrom_tolerances": (ctypes.c_int, [_P, _D, _D, _P, _P]),
+    }
+    for name, (res, args) in sig.items():
+        fn = getattr(lib, name)
+        fn.restype = res
+        fn.argtypes = args
+    return lib
+
+
+_STATE: dict = {"tried": False, "lib": None, "reason": None}
+
+
+def _load() -> None:
+    _STATE["tried"] = True
+    if os.environ.get("GBROM_NATIVE", "1").strip() == "0":
+        _STATE["reason"] = "disabled by GBROM_NATIVE=0"
+        return
+    if not sys.platform.startswith(("linux", "darwin", "freebsd")):
+        _STATE["reason"] = f"the C core is built for POSIX systems only (platform {sys.platform})"
+        return
+    try:
+        path = library_path()
+        if not path.exists():
+            _build(path)
+        lib = _declare(ctypes.CDLL(str(path)))
+    except (_NativeBuildError, OSError, AttributeError) as exc:
+        _STATE["reason"] = str(exc)
+        return
+    _STATE["lib"] = lib
+
+
+def load_library() -> ctypes.CDLL | None:
+    """The loaded C core (built on first use), or None with one :class:`NativeCoreWarning` per process."""
+    if not _STATE["tried"]:
+        _load()
+        if _STATE["lib"] is None:
+            warnings.warn(
+                f"gbrom: the compiled online core is not available ({_STATE['reason']}); "
+                "using the NumPy implementation (same results, slower)",
+                NativeCoreWarning,
+                stacklevel=2,
+            )
+    return _STATE["lib"]
+
+
+def native_available() -> bool:
+    """True when the compiled core could be built (or was cached) and loaded."""
+    return load_library() is not None
+
+
+def native_unavailable_reason() -> str | None:
+    """Why the compiled core is not available (None when it is)."""
+    load_library()
+    return _STATE["reason"]
+
+
+def _ptr(a: np.ndarray) -> int:
+    return a.ctypes.data
+
+
+class NativeModel:
+    """A :class:`~gbrom.rom.hrom.HyperReducedModel` evaluated by the C core.
+
+    Parameters
+    ----------
+    model : HyperReducedModel
+        Exported with :func:`~gbrom.online.export.export_bytes` and loaded into the library.
+
+    Raises
+    ------
+    SolverError
+        The compiled core is not available (see :func:`native_unavailable_reason`).
+    """
+
+    def __init__(self, model: HyperReducedModel):
+        lib = load_library()
+        if lib is None:
+            raise SolverError(f"the compiled online core is not available: {native_unavailable_reason()}")
+        self._lib = lib
+        data = export_bytes(model)
+        handle = _P()
+        status = lib.gbrom_model_load(data, len(data), ctypes.byref(handle))
+        if status != _OK:
+            raise ParameterError(f"the C core rejected the exported model: {lib.gbrom_status_text(status).decode()}")
+        self._handle = handle
+        self.size = int(lib.gbrom_state_size(handle))
+        self._f = np.empty(self.size)
+        self._J = np.empty((self.size, self.size))
+
+    def __del__(self):
+        handle = getattr(self, "_handle", None)
+        if handle:
+            self._lib.gbrom_model_free(handle)
+            self._handle = None
+
+    def _check(self, status: int) -> None:
+        if status == _OK:
+            return
+        if status == _REJECTED:
+            raise StepRejected("non-positive film thickness in a trial state")
+        raise ParameterError(f"C core: {self._lib.gbrom_status_text(status).decode()}")
+
+    def _vector(self, y) -> np.ndarray:
+        y = np.ascontiguousarray(y, dtype=float)
+        if y.shape != (self.size,):
+            raise ParameterError(f"the state must have length {self.size}, got shape {y.shape}")
+        return y
+
+    # ---------------------------------------------------------------------------------------------
+    def set_reference(self, reference_speed: float, reference_pressure: float) -> None:
+        """Fix ω_ref [rad/s] and p_ref [Pa] for the run."""
+        self._check(self._lib.gbrom_set_reference(self._handle, float(reference_speed), float(reference_pressure)))
+
+    def set_inputs(
+        self,
+        speed: float,
+        compressibility_number: float,
+        *,
+        speed_derivative: float = 0.0,
+        load=(0.0, 0.0, 0.0, 0.0),
+        imbalance: bool = True,
+    ) -> None:
+        """Instantaneous inputs: ω [rad/s], Λ [-], dω/dt [rad/s²], (F_x, F_y [N], M_x, M_y [N m]), imbalance."""
+        fx, fy, mx, my = (float(v) for v in load)
+        status = self._lib.gbrom_set_inputs(
+            self._handle, float(speed), float(compressibility_number), float(speed_derivative), fx, fy, mx, my,
+            int(bool(imbalance)),
+        )  # fmt: skip
+        self._check(status)
+
+    def set_rotor(self, rotor: RotorModel, tau: float = 0.0) -> None:
+        """Reference scales of ``rotor`` and its inputs at nondimensional time τ (for comparisons with NumPy)."""
+        g, op = rotor.groups, rotor.operating_point
+        self.set_reference(g.reference_speed, g.reference_pressure)
+        t = tau * g.time_scale
+        self.set_inputs(
+            op.speed_at(t),
+            op.compressibility_number_at(t),
+            speed_derivative=op.speed.derivative(t),
+            load=op.load.at(t),
+            imbalance=rotor.imbalance,
+        )
+
+    # ---------------------------------------------------------------------------------------------
+    def rhs(self, y) -> np.ndarray:
+        """f(y) of M y' = f (a new array)."""
+        y = self._vector(y)
+        f = np.empty(self.size)
+        self._check(self._lib.gbrom_rhs(self._handle, _ptr(y), _ptr(f)))
+        return f
+
+    def jacobian(self, y) -> np.ndarray:
+        """Analytic ∂f/∂y (a new (n, n) array)."""
+        y = self._vector(y)
+        J = np.empty((self.size, self.size))
+        self._check(self._lib.gbrom_jacobian(self._handle, _ptr(y), _ptr(J)))
+        return J
+
+    def mass_diagonal(self) -> np.ndarray:
+        M = np.empty(self.size)
+        self._check(self._lib.gbrom_mass_diagonal(self._handle, _ptr(M)))
+        return M
+
+    def tolerances(self, rtol: float, atol: float) -> tuple[np.ndarray, np.ndarray]:
+        rt, at = np.empty(self.size), np.empty(self.size)
+        self._check(self._lib.gbrom_tolerances(self._handle, float(rtol), float(atol), _ptr(rt), _ptr(at)))
+        return rt, at
+
+    def outputs(self, y) -> dict:
+        """Bearing forces (2, 2) [N], eccentricity ratios (2, 2) [-] and minimum film per bearing (2,) [m]."""
+        y = self._vector(y)
+        force, ecc, h = np.empty(4), np.empty(4), np.empty(2)
+        self._check(self._lib.gbrom_outputs(self._handle, _ptr(y), _ptr(force), _ptr(ecc), _ptr(h)))
+        return {"force": force.reshape(2, 2), "eccentricity": ecc.reshape(2, 2), "min_film": h}
+
+    def min_film_ratio(self, y) -> tuple[float, int]:
+        """(min over bearings of 1 − r̄_g − |ε_b|, bearing 1 or 2): contact when the ratio is <= 0."""
+        y = self._vector(y)
+        ratio, bearing = ctypes.c_double(), ctypes.c_int()
+        self._check(
+            self._lib.gbrom_min_film_ratio(self._handle, _ptr(y), ctypes.addressof(ratio), ctypes.addressof(bearing))
+        )
+        return ratio.value, bearing.value
