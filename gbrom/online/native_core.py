@@ -34,6 +34,7 @@ from .export import export_bytes
 
 __all__ = [
     "NativeCoreWarning",
+    "NativeIntegrator",
     "NativeModel",
     "library_path",
     "load_library",
@@ -46,7 +47,8 @@ SOURCES = ("gbrom_core.c", "gbrom_core.h")
 CFLAGS = ("-O2", "-std=c99", "-ffp-contract=off", "-fPIC", "-shared")
 LIBRARY_NAME = "libgbrom_core.so"
 
-_OK, _REJECTED, _BAD_INPUT, _BAD_FORMAT, _NO_MEMORY = range(5)
+_OK, _REJECTED, _BAD_INPUT, _BAD_FORMAT, _NO_MEMORY, _CONTACT, _FAILED = range(7)
+_STATS = ("n_steps", "n_rejected", "n_fev", "n_jev", "n_lu", "n_newton_failures")
 
 
 class NativeCoreWarning(RuntimeWarning):
@@ -139,6 +141,19 @@ def _declare(lib: ctypes.CDLL) -> ctypes.CDLL:
         "gbrom_outputs": (ctypes.c_int, [_P, _P, _P, _P, _P]),
         "gbrom_min_film_ratio": (ctypes.c_int, [_P, _P, _P, _P]),
         "gbrom_tolerances": (ctypes.c_int, [_P, _D, _D, _P, _P]),
+        "gbrom_integrator_new": (ctypes.c_int, [_P, _D, _P, _P, _P, _D, ctypes.POINTER(_P)]),
+        "gbrom_integrator_free": (None, [_P]),
+        "gbrom_integrator_step": (ctypes.c_int, [_P, _D]),
+        "gbrom_integrator_advance": (ctypes.c_int, [_P, _D]),
+        "gbrom_integrator_solve": (ctypes.c_int, [_P, _P, ctypes.c_int, _P, _P]),
+        "gbrom_integrator_dense": (ctypes.c_int, [_P, _D, _P]),
+        "gbrom_integrator_time": (_D, [_P]),
+        "gbrom_integrator_solution": (ctypes.c_int, [_P, _P]),
+        "gbrom_integrator_stats": (ctypes.c_int, [_P, _P]),
+        "gbrom_integrator_reset_jacobian": (None, [_P]),
+        "gbrom_integrator_state_size": (ctypes.c_size_t, [_P]),
+        "gbrom_integrator_get_state": (ctypes.c_int, [_P, _P, ctypes.c_size_t]),
+        "gbrom_integrator_set_state": (ctypes.c_int, [_P, ctypes.c_char_p, ctypes.c_size_t]),
     }
     for name, (res, args) in sig.items():
         fn = getattr(lib, name)
@@ -321,3 +336,109 @@ class NativeModel:
             self._lib.gbrom_min_film_ratio(self._handle, _ptr(y), ctypes.addressof(ratio), ctypes.addressof(bearing))
         )
         return ratio.value, bearing.value
+
+
+class NativeIntegrator:
+    """The C port of :class:`~gbrom.numerics.integrate.StiffIntegrator` (default options) on a :class:`NativeModel`.
+
+    The model's current inputs are held while it steps. A step that ends with the rotor touching a bush stops the
+    run: :meth:`step` and :meth:`advance` return True, :meth:`solve` returns ``contact=True`` (as the transient
+    driver, a failure with a film below 5 % of the clearance also counts as contact).
+
+    Parameters
+    ----------
+    model : NativeModel
+    y0 : ndarray
+        Consistent initial state.
+    rtol, atol : float
+        Tolerances, turned into per-component ones by the h-ROM's rule (:meth:`NativeModel.tolerances`).
+    t0 : float
+        Initial nondimensional time τ.
+    max_step : float
+        Largest step in τ (inf: unbounded).
+    """
+
+    def __init__(self, model: NativeModel, y0, *, rtol: float = 1e-6, atol: float = 1e-8, t0=0.0, max_step=np.inf):
+        self.model = model
+        lib = model._lib
+        self._lib = lib
+        y0 = model._vector(y0)
+        rt, at = model.tolerances(rtol, atol)
+        handle = _P()
+        st = lib.gbrom_integrator_new(model._handle, float(t0), _ptr(y0), _ptr(rt), _ptr(at), float(max_step),
+                                      ctypes.byref(handle))  # fmt: skip
+        model._check(st)
+        self._handle = handle
+        self.n = model.size
+
+    def __del__(self):
+        handle = getattr(self, "_handle", None)
+        if handle:
+            self._lib.gbrom_integrator_free(handle)
+            self._handle = None
+
+    def _status(self, st: int) -> bool:
+        """True when the step ended in contact; raises on failures."""
+        if st == _CONTACT:
+            return True
+        if st == _FAILED:
+            if self.model.min_film_ratio(self.y)[0] < 0.05:  # the step failed because the rotor hit the bush
+                return True
+            raise SolverError(f"the C integrator failed at tau = {self.t:.6g}")
+        self.model._check(st)
+        return False
+
+    @property
+    def t(self) -> float:
+        return float(self._lib.gbrom_integrator_time(self._handle))
+
+    @property
+    def y(self) -> np.ndarray:
+        y = np.empty(self.n)
+        self._lib.gbrom_integrator_solution(self._handle, _ptr(y))
+        return y
+
+    @property
+    def stats(self) -> dict[str, int]:
+        out = np.zeros(6, dtype=np.int64)
+        self._lib.gbrom_integrator_stats(self._handle, _ptr(out))
+        return dict(zip(_STATS, (int(v) for v in out), strict=True))
+
+    def step(self) -> bool:
+        """One free step; True when it ends in contact."""
+        return self._status(self._lib.gbrom_integrator_step(self._handle, float("inf")))
+
+    def advance(self, t_end: float) -> bool:
+        """Step exactly to ``t_end``; True when a step ended in contact (the integrator stays there)."""
+        return self._status(self._lib.gbrom_integrator_advance(self._handle, float(t_end)))
+
+    def solve(self, t_eval) -> tuple[np.ndarray, bool]:
+        """Free steps to ``t_eval[-1]`` with dense output at the sorted ``t_eval`` (the transient driver's loop).
+
+        Returns the states (rows up to a contact) and whether the run ended in contact.
+        """
+        te = np.ascontiguousarray(t_eval, dtype=float)
+        out = np.empty((te.size, self.n))
+        done = ctypes.c_int()
+        st = self._lib.gbrom_integrator_solve(self._handle, _ptr(te), te.size, _ptr(out), ctypes.addressof(done))
+        contact = self._status(st)
+        return out[: done.value], contact
+
+    def dense(self, t: float) -> np.ndarray:
+        y = np.empty(self.n)
+        self.model._check(self._lib.gbrom_integrator_dense(self._handle, float(t), _ptr(y)))
+        return y
+
+    def reset_jacobian(self) -> None:
+        self._lib.gbrom_integrator_reset_jacobian(self._handle)
+
+    def get_state(self) -> bytes:
+        """The whole numerical state as plain bytes (history, step, order, Jacobian, LU, counters)."""
+        size = int(self._lib.gbrom_integrator_state_size(self._handle))
+        buf = ctypes.create_string_buffer(size)
+        self.model._check(self._lib.gbrom_integrator_get_state(self._handle, ctypes.addressof(buf), size))
+        return buf.raw
+
+    def set_state(self, state: bytes) -> None:
+        """Restore :meth:`get_state` bytes: continuing is bit-identical to continuing the original run."""
+        self.model._check(self._lib.gbrom_integrator_set_state(self._handle, bytes(state), len(state)))

@@ -769,3 +769,637 @@ int gbrom_min_film_ratio(const gbrom_model *m, const double *y, double *ratio, i
     if (bearing) *bearing = h2 < h1 ? 2 : 1;
     return GBROM_OK;
 }
+
+/* ================================================================================================ integrator */
+/*
+ * Port of gbrom.numerics.integrate.StiffIntegrator (see its docstring for the method): modified backward
+ * differences D[0..k+2] of the NDF, predictor Σ D[j], simplified Newton on M(d + ψ) = c f(y⁰ + d) with
+ * c = h/α_k, error estimate (κ_k γ_k + 1/(k+1)) ‖d‖, order and step selection as ode15s. The constants and the
+ * branch structure are those of the Python class, so both take the same steps.
+ */
+#define MAX_ORDER 5
+#define NEWTON_MAXITER 4
+static const double MIN_FACTOR = 0.2, MAX_FACTOR = 10.0, NEWTON_FAIL_FACTOR = 0.3, INCREASE_THRESHOLD = 1.2;
+static const double OLD_RATE_TOL_FACTOR = 0.1, RATE_MEMORY_MAX = 1e-3, STRETCH_TOL = 1e-6, SNAP_TOL = 1e-10;
+static const double SLIVER_FRAC = 1e-3, SAFETY = 0.9, NEWTON_TOL = 0.1, EPS = 2.220446049250313e-16;
+static const int SPREAD_STEPS = 4, MAX_FAILURES = 40;
+static const double KAPPA[MAX_ORDER + 1] = {0.0, -0.1850, -1.0 / 9.0, -0.0823, -0.0415, 0.0};
+
+/* Everything that defines the numerical state; copied as plain bytes by get/set_state. */
+typedef struct {
+    int64_t n, started, order, order_last, n_equal, jac_current, jac_refresh, jac_valid, lu_valid;
+    int64_t stats[6]; /* n_steps, n_rejected, n_fev, n_jev, n_lu, n_newton_failures */
+    double t, t_old, h, h_last, rate, rate_c, lu_c;
+} integ_core_t;
+
+enum { ST_STEPS, ST_REJECTED, ST_FEV, ST_JEV, ST_LU, ST_NEWTON_FAILURES };
+
+struct gbrom_integrator {
+    gbrom_model *model;
+    integ_core_t s;
+    int n;
+    double max_step, min_norm;
+    double alpha[MAX_ORDER + 1], econst[MAX_ORDER + 2], gamma[MAX_ORDER + 1];
+    int has_alg, mask_all, atol_has_zero;
+    double *rtol, *atol, *mass, *wsqrt; /* wsqrt = mask / sqrt(count) */
+    double *state;                      /* y | D (MAX_ORDER+3 rows) | J | LU | pivots: the rollback payload */
+    double *y, *D, *J, *LU, *piv;
+    double *Dk, *y_pred, *psi_m, *inv, *inv_new, *y_new, *d, *f, *dy, *rhs, *tmp; /* workspace */
+};
+
+static size_t payload_doubles(int n) { return (size_t)n * (1 + (MAX_ORDER + 3) + 2 * (size_t)n + 1); }
+
+void gbrom_integrator_free(gbrom_integrator *it) {
+    if (!it) return;
+    free(it->rtol); free(it->atol); free(it->mass); free(it->wsqrt); free(it->state);
+    free(it->Dk); free(it->y_pred); free(it->psi_m); free(it->inv); free(it->inv_new); free(it->y_new);
+    free(it->d); free(it->f); free(it->dy); free(it->rhs); free(it->tmp);
+    free(it);
+}
+
+int gbrom_integrator_new(gbrom_model *m, double t0, const double *y0, const double *rtol, const double *atol,
+                         double max_step, gbrom_integrator **out) {
+    *out = NULL;
+    if (!m->has_inputs || !isfinite(t0)) return GBROM_BAD_INPUT;
+    const int n = m->n_state;
+    for (int i = 0; i < n; i++)
+        if (!isfinite(y0[i]) || !(rtol[i] >= 0) || !(atol[i] >= 0) || !isfinite(rtol[i]) || !isfinite(atol[i]))
+            return GBROM_BAD_INPUT;
+    gbrom_integrator *it = calloc(1, sizeof *it);
+    if (!it) return GBROM_NO_MEMORY;
+    int ok = 1;
+    it->model = m;
+    it->n = n;
+    it->rtol = alloc(n, &ok); it->atol = alloc(n, &ok); it->mass = alloc(n, &ok); it->wsqrt = alloc(n, &ok);
+    it->state = alloc(payload_doubles(n), &ok);
+    it->Dk = alloc((size_t)(MAX_ORDER + 1) * n, &ok);
+    it->y_pred = alloc(n, &ok); it->psi_m = alloc(n, &ok); it->inv = alloc(n, &ok); it->inv_new = alloc(n, &ok);
+    it->y_new = alloc(n, &ok); it->d = alloc(n, &ok); it->f = alloc(n, &ok); it->dy = alloc(n, &ok);
+    it->rhs = alloc(n, &ok); it->tmp = alloc(n, &ok);
+    if (!ok) { gbrom_integrator_free(it); return GBROM_NO_MEMORY; }
+    it->y = it->state;
+    it->D = it->y + n;
+    it->J = it->D + (size_t)(MAX_ORDER + 3) * n;
+    it->LU = it->J + (size_t)n * n;
+    it->piv = it->LU + (size_t)n * n;
+    gbrom_mass_diagonal(m, it->mass);
+    int count = 0;
+    double rmax = 0.0;
+    for (int i = 0; i < n; i++) {
+        it->rtol[i] = rtol[i];
+        it->atol[i] = atol[i];
+        if (atol[i] == 0.0) it->atol_has_zero = 1;
+        if (rtol[i] > rmax) rmax = rtol[i];
+        if (it->mass[i] != 0.0) count++; /* error mask = differential rows */
+        else it->has_alg = 1;
+    }
+    if (!(rmax > 0)) { gbrom_integrator_free(it); return GBROM_BAD_INPUT; }
+    it->mask_all = !it->has_alg;
+    for (int i = 0; i < n; i++) it->wsqrt[i] = (it->mass[i] != 0.0 ? 1.0 : 0.0) / sqrt((double)count);
+    it->min_norm = 100.0 * EPS / rmax;
+    it->max_step = (max_step > 0 && !isnan(max_step)) ? max_step : INFINITY;
+    double gsum = 0.0;
+    it->gamma[0] = 0.0;
+    for (int k = 1; k <= MAX_ORDER; k++) { gsum += 1.0 / k; it->gamma[k] = gsum; }
+    for (int k = 0; k <= MAX_ORDER; k++) {
+        it->alpha[k] = (1.0 - KAPPA[k]) * it->gamma[k];
+        it->econst[k] = KAPPA[k] * it->gamma[k] + 1.0 / (k + 1);
+    }
+    it->econst[MAX_ORDER + 1] = 1.0 / (MAX_ORDER + 2); /* κ and γ are not defined beyond the last order */
+    it->s.n = n;
+    it->s.t = it->s.t_old = t0;
+    it->s.order = it->s.order_last = 1;
+    it->s.rate = -1.0;
+    memcpy(it->y, y0, sizeof(double) * n);
+    memcpy(it->D, y0, sizeof(double) * n);
+    *out = it;
+    return GBROM_OK;
+}
+
+/* ---- norms */
+static void inv_scale(const gbrom_integrator *it, const double *y, double *inv) {
+    for (int i = 0; i < it->n; i++) {
+        double sc = it->atol[i] + it->rtol[i] * fabs(y[i]);
+        if (it->atol_has_zero && sc < 2.2250738585072014e-308) sc = 2.2250738585072014e-308;
+        inv[i] = it->wsqrt[i] / sc;
+    }
+}
+
+static double wnorm(const double *x, const double *inv, int n) {
+    double acc = 0.0;
+    for (int i = 0; i < n; i++) {
+        double v = x[i] * inv[i];
+        acc += v * v;
+    }
+    return sqrt(acc);
+}
+
+/* ---- model calls (counted like the Python integrator) */
+static int call_fun(gbrom_integrator *it, const double *y, double *f) {
+    it->s.stats[ST_FEV]++;
+    int st = gbrom_rhs(it->model, y, f);
+    if (st == GBROM_OK)
+        for (int i = 0; i < it->n; i++)
+            if (!isfinite(f[i])) return GBROM_REJECTED;
+    return st;
+}
+
+static int evaluate_jacobian(gbrom_integrator *it) {
+    it->s.stats[ST_JEV]++;
+    int st = gbrom_jacobian(it->model, it->y, it->J);
+    if (st != GBROM_OK) return st;
+    for (size_t i = 0; i < (size_t)it->n * it->n; i++)
+        if (!isfinite(it->J[i])) return GBROM_REJECTED;
+    it->s.jac_valid = 1;
+    it->s.lu_valid = 0;
+    it->s.jac_current = 1;
+    it->s.jac_refresh = 0;
+    return GBROM_OK;
+}
+
+/* LU with partial pivoting of M − c J (row-major, like LAPACK getrf: first largest pivot); 0 if singular. */
+static int factor(gbrom_integrator *it, double c, int count) {
+    const int n = it->n;
+    double *A = it->LU;
+    if (count) it->s.stats[ST_LU]++;
+    it->s.lu_valid = 0;
+    for (int i = 0; i < n; i++) {
+        for (int j = 0; j < n; j++) A[(size_t)i * n + j] = it->J[(size_t)i * n + j] * (-c);
+        A[(size_t)i * n + i] += it->mass[i];
+    }
+    for (int k = 0; k < n; k++) {
+        int p = k;
+        double best = fabs(A[(size_t)k * n + k]);
+        for (int i = k + 1; i < n; i++)
+            if (fabs(A[(size_t)i * n + k]) > best) { best = fabs(A[(size_t)i * n + k]); p = i; }
+        it->piv[k] = p;
+        if (best == 0.0) return 0;
+        if (p != k)
+            for (int j = 0; j < n; j++) {
+                double t = A[(size_t)k * n + j];
+                A[(size_t)k * n + j] = A[(size_t)p * n + j];
+                A[(size_t)p * n + j] = t;
+            }
+        const double inv_piv = 1.0 / A[(size_t)k * n + k];
+        for (int i = k + 1; i < n; i++) {
+            double *ri = A + (size_t)i * n;
+            const double *rk = A + (size_t)k * n;
+            const double l = ri[k] * inv_piv;
+            ri[k] = l;
+            if (l != 0.0)
+                for (int j = k + 1; j < n; j++) ri[j] -= l * rk[j];
+        }
+    }
+    it->s.lu_valid = 1;
+    it->s.lu_c = c;
+    it->s.rate = -1.0;
+    return 1;
+}
+
+static void lu_solve(const gbrom_integrator *it, double *b) {
+    const int n = it->n;
+    const double *A = it->LU;
+    for (int k = 0; k < n; k++) {
+        int p = (int)it->piv[k];
+        if (p != k) { double t = b[k]; b[k] = b[p]; b[p] = t; }
+    }
+    for (int i = 1; i < n; i++) {
+        double acc = b[i];
+        for (int j = 0; j < i; j++) acc -= A[(size_t)i * n + j] * b[j];
+        b[i] = acc;
+    }
+    for (int i = n - 1; i >= 0; i--) {
+        double acc = b[i];
+        for (int j = i + 1; j < n; j++) acc -= A[(size_t)i * n + j] * b[j];
+        b[i] = acc / A[(size_t)i * n + i];
+    }
+}
+
+/* ---- difference-array transformations */
+/* T with D_new[:k+1] = T D[:k+1] for h -> rho h (Shampine & Reichelt 1997 §2.2): T = (R(rho) R(1))ᵀ. */
+static void rescale_matrix(int k, double rho, double T[MAX_ORDER + 1][MAX_ORDER + 1]) {
+    double R[MAX_ORDER + 1][MAX_ORDER + 1], U[MAX_ORDER + 1][MAX_ORDER + 1];
+    for (int i = 0; i <= k; i++)
+        for (int j = 0; j <= k; j++) {
+            double a = (i == 0) ? 1.0 : (j >= 1 ? (i - 1.0) / i : 0.0);
+            double b = (i >= 1 && j >= 1) ? (double)j / i : 0.0;
+            R[i][j] = (i ? R[i - 1][j] : 1.0) * (a - rho * b);
+            U[i][j] = (i ? U[i - 1][j] : 1.0) * (a - b);
+        }
+    for (int i = 0; i <= k; i++)
+        for (int j = 0; j <= k; j++) {
+            double acc = 0.0;
+            for (int l = 0; l <= k; l++) acc += R[i][l] * U[l][j];
+            T[j][i] = acc;
+        }
+}
+
+static void apply_matrix(int k, double T[MAX_ORDER + 1][MAX_ORDER + 1], const double *D, double *out, int n) {
+    for (int i = 0; i <= k; i++)
+        for (int c = 0; c < n; c++) {
+            double acc = 0.0;
+            for (int j = 0; j <= k; j++) acc += T[i][j] * D[(size_t)j * n + c];
+            out[(size_t)i * n + c] = acc;
+        }
+}
+
+/* Reach a stop time a sliver ahead by re-expressing the difference polynomial there (no step, no f call). */
+static void shift_to(gbrom_integrator *it, double t_new) {
+    const int k = (int)it->s.order_last, n = it->n;
+    const double theta = (t_new - it->s.t) / it->s.h_last;
+    double phi[MAX_ORDER + 1][MAX_ORDER + 1], S[MAX_ORDER + 1][MAX_ORDER + 1];
+    for (int i = 0; i <= k; i++) {
+        double s = theta - i, p = 1.0;
+        phi[i][0] = 1.0;
+        for (int j = 1; j <= k; j++) { p *= (s + (j - 1)) / (double)j; phi[i][j] = p; }
+    }
+    for (int j = 0; j <= k; j++)
+        for (int c = 0; c <= k; c++) {
+            double acc = 0.0, binom = 1.0;
+            for (int i = 0; i <= j; i++) {
+                acc += ((i % 2) ? -binom : binom) * phi[i][c];
+                binom = binom * (j - i) / (i + 1);
+            }
+            S[j][c] = acc;
+        }
+    apply_matrix(k, S, it->D, it->Dk, n);
+    memcpy(it->D, it->Dk, sizeof(double) * (size_t)(k + 1) * n);
+    it->s.t_old = it->s.t;
+    it->s.t = t_new;
+    memcpy(it->y, it->D, sizeof(double) * n);
+    it->s.n_equal = 0;
+    it->s.jac_current = 0;
+    it->s.stats[ST_STEPS]++;
+}
+
+/* ---- start-up */
+static double initial_step(gbrom_integrator *it, const double *y0, const double *ydot, double span) {
+    const int n = it->n;
+    double *w = it->tmp, *y1 = it->y_new, *f1 = it->f;
+    for (int i = 0; i < n; i++) {
+        double sc = it->atol[i] + it->rtol[i] * fabs(y0[i]);
+        if (it->atol_has_zero && sc < 2.2250738585072014e-308) sc = 2.2250738585072014e-308;
+        w[i] = it->wsqrt[i] / sc; /* mask & differential = the mass-matrix rows here */
+    }
+    double d0 = wnorm(y0, w, n), d1 = wnorm(ydot, w, n);
+    double h0 = (d0 < 1e-5 || d1 < 1e-5) ? 1e-6 : 0.01 * d0 / d1;
+    if (span < h0) h0 = span;
+    if (it->max_step < h0) h0 = it->max_step;
+    for (int i = 0; i < n; i++) y1[i] = y0[i] + h0 * ydot[i];
+    if (call_fun(it, y1, f1) != GBROM_OK) return h0;
+    double *diff = it->dy;
+    for (int i = 0; i < n; i++) diff[i] = (it->mass[i] != 0.0 ? f1[i] / it->mass[i] : 0.0) - ydot[i];
+    double d2 = wnorm(diff, w, n) / h0;
+    double h1 = (d1 <= 1e-15 && d2 <= 1e-15) ? fmax(1e-6, h0 * 1e-3) : pow(0.01 / fmax(d1, d2), 0.5);
+    return fmin(100 * h0, h1);
+}
+
+static int initialize(gbrom_integrator *it, double tcrit) {
+    const int n = it->n;
+    double *f0 = it->rhs, *ydot = it->d;
+    if (call_fun(it, it->y, f0) != GBROM_OK) return GBROM_FAILED;
+    for (int i = 0; i < n; i++) ydot[i] = it->mass[i] != 0.0 ? f0[i] / it->mass[i] : 0.0;
+    double span = isinf(tcrit) ? INFINITY : tcrit - it->s.t;
+    double h = initial_step(it, it->y, ydot, span);
+    h = fmin(h, it->max_step);
+    h = fmin(h, span);
+    it->s.h = it->s.h_last = h;
+    it->s.order = it->s.order_last = 1;
+    memcpy(it->D, it->y, sizeof(double) * n);
+    for (int i = 0; i < n; i++) it->D[n + i] = h * ydot[i];
+    it->s.started = 1;
+    if (!it->s.jac_valid || it->s.jac_refresh)
+        if (evaluate_jacobian(it) != GBROM_OK) return GBROM_FAILED;
+    if (it->has_alg) {
+        /* initial slope of the algebraic rows: one linearly implicit Euler solve with the first Newton matrix;
+           ∂f/∂t by a forward difference (zero here: the inputs are held), one counted f call as in Python */
+        double c = h / it->alpha[1];
+        double *f1 = it->f;
+        int st = call_fun(it, it->y, f1);
+        int have_ft = st == GBROM_OK;
+        if (!factor(it, c, 1)) return GBROM_OK;
+        double dt = fmin(sqrt(EPS) * fmax(fabs(it->s.t), h), 0.5 * h);
+        for (int i = 0; i < n; i++) {
+            double ft = have_ft ? (f1[i] - f0[i]) / dt : 0.0;
+            it->tmp[i] = c * (f0[i] + c * ft);
+        }
+        lu_solve(it, it->tmp);
+        for (int i = 0; i < n; i++)
+            if (!isfinite(it->tmp[i])) return GBROM_OK;
+        for (int i = 0; i < n; i++)
+            if (it->mass[i] == 0.0) it->D[n + i] = (h / c) * it->tmp[i];
+    }
+    return GBROM_OK;
+}
+
+/* ---- Newton iteration for M (d + ψ) = c f(y_pred + d); returns 1 when converged, *n_iter the iterations */
+static int newton(gbrom_integrator *it, double c, int *n_iter) {
+    const int n = it->n;
+    double *y = it->y_new, *d = it->d, *f = it->f, *dy = it->dy;
+    memcpy(y, it->y_pred, sizeof(double) * n);
+    memset(d, 0, sizeof(double) * n);
+    double rate = (c == it->s.rate_c) ? it->s.rate : -1.0;
+    it->s.rate_c = c;
+    const double ratio = c / it->s.lu_c;
+    const double corr = ratio == 1.0 ? 1.0 : 2.0 / (1.0 + ratio);
+    double dy_norm_old = 0.0;
+    int iter = 0;
+    for (iter = 0; iter < NEWTON_MAXITER; iter++) {
+        *n_iter = iter + 1;
+        if (call_fun(it, y, f) == GBROM_REJECTED) return 0;
+        for (int i = 0; i < n; i++) dy[i] = c * f[i] - it->psi_m[i] - it->mass[i] * d[i];
+        lu_solve(it, dy);
+        if (corr != 1.0)
+            for (int i = 0; i < n; i++) dy[i] *= corr;
+        double dy_norm = wnorm(dy, it->inv, n);
+        if (!isfinite(dy_norm)) return 0;
+        for (int i = 0; i < n; i++) { y[i] += dy[i]; d[i] += dy[i]; }
+        if (dy_norm <= it->min_norm) { /* correction at round-off level */
+            if (iter > 0) it->s.rate = fmax(0.9 * rate, dy_norm / dy_norm_old);
+            break;
+        }
+        if (iter == 0) {
+            if (0.0 <= rate && rate <= RATE_MEMORY_MAX && rate / (1.0 - rate) * dy_norm <= OLD_RATE_TOL_FACTOR * NEWTON_TOL)
+                break;
+        } else {
+            if (dy_norm > 0.9 * dy_norm_old) { it->s.rate = -1.0; return 0; }
+            rate = fmax(0.9 * rate, dy_norm / dy_norm_old);
+            it->s.rate = rate;
+            double err_it = rate / (1.0 - rate) * dy_norm;
+            if (err_it <= NEWTON_TOL) break;
+            if (iter == NEWTON_MAXITER - 1 || err_it * pow(rate, (double)(NEWTON_MAXITER - 1 - iter)) > NEWTON_TOL)
+                return 0;
+        }
+        dy_norm_old = dy_norm;
+    }
+    if (!it->mask_all) {
+        double s = 0.0;
+        for (int i = 0; i < n; i++) s += y[i];
+        if (!isfinite(s)) return 0;
+    }
+    return 1;
+}
+
+static double h_min_at(double t) { return 1e4 * EPS * fabs(t); }
+
+/* One accepted step not passing tcrit (INFINITY: unbounded); StiffIntegrator._step line by line. */
+static int step(gbrom_integrator *it, double tcrit) {
+    const int n = it->n;
+    const int bounded = !isinf(tcrit);
+    if (!it->s.started) {
+        int st = initialize(it, tcrit);
+        if (st != GBROM_OK) return st;
+    }
+    const double t = it->s.t;
+    double *D = it->D;
+    const double h_last = it->s.h_last;
+    int k = (int)it->s.order;
+    if (bounded && it->s.stats[ST_STEPS] > 0 && tcrit - t <= SLIVER_FRAC * h_last) {
+        shift_to(it, tcrit);
+        return GBROM_OK;
+    }
+    const double h_prop = fmin(it->s.h, it->max_step);
+    double h = h_prop;
+    int clipped = 0;
+    if (bounded) {
+        double remaining = tcrit - t;
+        if (remaining <= h * (1.0 + STRETCH_TOL)) {
+            h = remaining;
+            clipped = 1;
+        } else if (remaining <= SPREAD_STEPS * h * (1.0 + STRETCH_TOL)) {
+            h = remaining / ceil(remaining / (h * (1.0 + STRETCH_TOL)));
+        }
+        if (h != h_last && fabs(h - h_last) <= SNAP_TOL * h_last) h = h_last;
+    }
+    int n_fail = 0, jac_failed_here = 0, n_iter = NEWTON_MAXITER, rescaled = 0;
+    double err = 0.0, t_new = t;
+    if (it->s.jac_refresh) {
+        if (evaluate_jacobian(it) != GBROM_OK) {
+            if (!it->s.jac_valid) return GBROM_FAILED;
+            jac_failed_here = 1;
+            it->s.jac_refresh = 0;
+        }
+    }
+    for (;;) {
+        rescaled = h != h_last;
+        double *Dk = rescaled ? it->Dk : D;
+        if (rescaled) {
+            double T[MAX_ORDER + 1][MAX_ORDER + 1];
+            rescale_matrix(k, h / h_last, T);
+            apply_matrix(k, T, D, it->Dk, n);
+        }
+        t_new = clipped ? tcrit : t + h;
+        const double c = h / it->alpha[k];
+        for (int i = 0; i < n; i++) {
+            double acc = Dk[i];
+            for (int j = 1; j <= k; j++) acc += Dk[(size_t)j * n + i];
+            it->y_pred[i] = acc;
+            double psi = 0.0;
+            for (int j = 1; j <= k; j++) psi += (it->gamma[j] / it->alpha[k]) * Dk[(size_t)j * n + i];
+            it->psi_m[i] = it->mass[i] * psi;
+        }
+        inv_scale(it, it->y_pred, it->inv);
+        int converged = 0;
+        for (;;) {
+            if (!(it->s.lu_valid && c == it->s.lu_c)) {
+                converged = factor(it, c, 1) ? newton(it, c, &n_iter) : 0;
+            } else {
+                converged = newton(it, c, &n_iter);
+            }
+            if (converged) break;
+            it->s.stats[ST_NEWTON_FAILURES]++;
+            if (it->s.jac_current || jac_failed_here) break;
+            if (evaluate_jacobian(it) != GBROM_OK) { jac_failed_here = 1; break; }
+        }
+        double new_h;
+        if (converged) {
+            inv_scale(it, it->y_new, it->inv_new);
+            err = wnorm(it->d, it->inv_new, n) * it->econst[k];
+            if (!isfinite(err)) converged = 0;
+            else if (err <= 1.0) break;
+        }
+        if (converged) { /* error-test failure */
+            it->s.stats[ST_REJECTED]++;
+            n_fail++;
+            double safety = SAFETY * (2 * NEWTON_MAXITER + 1) / (2 * NEWTON_MAXITER + n_iter);
+            double fac = fmax(MIN_FACTOR, safety * pow(err, -1.0 / (k + 1)));
+            if (k > 1) {
+                for (int i = 0; i < n; i++) it->tmp[i] = Dk[(size_t)k * n + i] + it->d[i];
+                double err_m = wnorm(it->tmp, it->inv_new, n) * it->econst[k - 1];
+                if (err_m > 0) {
+                    double fac_m = fmax(MIN_FACTOR, safety * pow(err_m, -1.0 / k));
+                    if (fac_m > fac) { fac = fmin(1.0, fac_m); k -= 1; }
+                }
+            }
+            new_h = h * fac;
+        } else {
+            it->s.stats[ST_REJECTED]++;
+            n_fail++;
+            new_h = h * NEWTON_FAIL_FACTOR;
+        }
+        if (n_fail >= MAX_FAILURES) return GBROM_FAILED;
+        if (new_h < h_min_at(t)) return GBROM_FAILED;
+        clipped = clipped && new_h == h;
+        h = new_h;
+    }
+    /* accept */
+    if (rescaled) memcpy(D, it->Dk, sizeof(double) * (size_t)(k + 1) * n);
+    for (int i = 0; i < n; i++) {
+        D[(size_t)(k + 2) * n + i] = it->d[i] - D[(size_t)(k + 1) * n + i];
+        D[(size_t)(k + 1) * n + i] = it->d[i];
+    }
+    for (int j = k; j >= 0; j--)
+        for (int i = 0; i < n; i++) D[(size_t)j * n + i] += D[(size_t)(j + 1) * n + i];
+    if (h == h_last && k == it->s.order_last && it->s.n_equal > 0) it->s.n_equal++;
+    else it->s.n_equal = 1;
+    it->s.t_old = t;
+    it->s.t = t_new;
+    memcpy(it->y, D, sizeof(double) * n);
+    it->s.h_last = h;
+    it->s.order_last = k;
+    it->s.jac_current = 0;
+    it->s.stats[ST_STEPS]++;
+    /* step size and order for the next step; a shortened or max_step-limited step keeps the proposal */
+    const int capped = n_fail == 0 && (h < h_prop || h >= it->max_step);
+    int new_k = k;
+    double new_h = n_fail == 0 ? h_prop : h;
+    if (it->s.n_equal >= k + 1) {
+        double safety = SAFETY * (2 * NEWTON_MAXITER + 1) / (2 * NEWTON_MAXITER + n_iter);
+        double f_k = err > 0 ? safety * pow(err, -1.0 / (k + 1)) : INFINITY;
+        double f_m = 0.0, f_p = 0.0, e_p = INFINITY, fac;
+        if (k > 1) {
+            double e_m = wnorm(D + (size_t)k * n, it->inv_new, n) * it->econst[k - 1];
+            f_m = e_m > 0 ? safety * pow(e_m, -1.0 / k) : INFINITY;
+        }
+        if (k < MAX_ORDER) {
+            e_p = wnorm(D + (size_t)(k + 2) * n, it->inv_new, n) * it->econst[k + 1];
+            f_p = e_p > 0 ? safety * pow(e_p, -1.0 / (k + 2)) : INFINITY;
+        }
+        if (capped && f_k >= 1.0) {
+            if (e_p < err) { new_k = k + 1; fac = fmax(f_p, 1.0); }
+            else fac = f_k;
+        } else if (f_m > f_k && f_m >= f_p) {
+            new_k = k - 1; fac = f_m;
+        } else if (f_p > f_k) {
+            new_k = k + 1; fac = f_p;
+        } else {
+            fac = f_k;
+        }
+        fac = fmin(MAX_FACTOR, fac);
+        if (new_k != k || fac < 1.0 || fac >= INCREASE_THRESHOLD) {
+            new_h = h * fac;
+            if (capped && fac >= 1.0) new_h = fmax(new_h, h_prop);
+        }
+    }
+    it->s.h = fmin(new_h, it->max_step);
+    it->s.order = new_k;
+    return GBROM_OK;
+}
+
+/* Contact after an accepted step: the film vanished in a bearing. */
+static int contact(const gbrom_integrator *it) {
+    double ratio;
+    gbrom_min_film_ratio(it->model, it->y, &ratio, NULL);
+    return ratio <= 0.0;
+}
+
+int gbrom_integrator_step(gbrom_integrator *it, double tcrit) {
+    if (isnan(tcrit) || tcrit < it->s.t) return GBROM_BAD_INPUT;
+    int st = step(it, tcrit);
+    if (st != GBROM_OK) return st;
+    return contact(it) ? GBROM_CONTACT : GBROM_OK;
+}
+
+int gbrom_integrator_advance(gbrom_integrator *it, double t_end) {
+    if (!isfinite(t_end) || t_end < it->s.t) return GBROM_BAD_INPUT;
+    while (it->s.t < t_end) {
+        int st = gbrom_integrator_step(it, t_end);
+        if (st != GBROM_OK) return st;
+    }
+    return GBROM_OK;
+}
+
+int gbrom_integrator_dense(const gbrom_integrator *it, double t, double *y) {
+    const int n = it->n;
+    if (!it->s.started || it->s.stats[ST_STEPS] == 0) {
+        if (t != it->s.t) return GBROM_BAD_INPUT;
+        memcpy(y, it->y, sizeof(double) * n);
+        return GBROM_OK;
+    }
+    const double h = it->s.h_last;
+    const double slack = 1e-12 * h + 4 * EPS * fabs(it->s.t);
+    if (t < it->s.t_old - slack || t > it->s.t + slack) return GBROM_BAD_INPUT;
+    const int k = (int)it->s.order_last;
+    double p[MAX_ORDER + 1], acc = 1.0;
+    for (int m = 0; m < k; m++) {
+        acc *= (t - (it->s.t - h * m)) / (h * (m + 1.0));
+        p[m] = acc;
+    }
+    for (int i = 0; i < n; i++) {
+        double s = 0.0;
+        for (int m = 0; m < k; m++) s += p[m] * it->D[(size_t)(m + 1) * n + i];
+        y[i] = it->D[i] + s;
+    }
+    return GBROM_OK;
+}
+
+int gbrom_integrator_solve(gbrom_integrator *it, const double *t_eval, int count, double *out, int *done) {
+    const int n = it->n;
+    int k = 0;
+    *done = 0;
+    while (k < count && t_eval[k] <= it->s.t) { /* times at or before the start: the current solution */
+        memcpy(out + (size_t)k * n, it->y, sizeof(double) * n);
+        *done = ++k;
+    }
+    while (k < count) {
+        int st = gbrom_integrator_step(it, INFINITY);
+        if (st != GBROM_OK && st != GBROM_CONTACT) return st;
+        while (k < count && t_eval[k] <= it->s.t) {
+            gbrom_integrator_dense(it, t_eval[k], out + (size_t)k * n);
+            *done = ++k;
+        }
+        if (st == GBROM_CONTACT) return st;
+    }
+    return GBROM_OK;
+}
+
+double gbrom_integrator_time(const gbrom_integrator *it) { return it->s.t; }
+
+int gbrom_integrator_solution(const gbrom_integrator *it, double *y) {
+    memcpy(y, it->y, sizeof(double) * it->n);
+    return GBROM_OK;
+}
+
+int gbrom_integrator_stats(const gbrom_integrator *it, long long *stats) {
+    for (int i = 0; i < 6; i++) stats[i] = (long long)it->s.stats[i];
+    return GBROM_OK;
+}
+
+void gbrom_integrator_reset_jacobian(gbrom_integrator *it) {
+    it->s.jac_current = 0;
+    it->s.jac_refresh = 1;
+}
+
+size_t gbrom_integrator_state_size(const gbrom_integrator *it) {
+    return 8 + sizeof(integ_core_t) + sizeof(double) * payload_doubles(it->n);
+}
+
+int gbrom_integrator_get_state(const gbrom_integrator *it, void *buffer, size_t size) {
+    if (size != gbrom_integrator_state_size(it)) return GBROM_BAD_INPUT;
+    char *p = buffer;
+    memcpy(p, "GBROMIS1", 8);
+    memcpy(p + 8, &it->s, sizeof it->s);
+    memcpy(p + 8 + sizeof it->s, it->state, sizeof(double) * payload_doubles(it->n));
+    return GBROM_OK;
+}
+
+int gbrom_integrator_set_state(gbrom_integrator *it, const void *buffer, size_t size) {
+    if (size != gbrom_integrator_state_size(it)) return GBROM_BAD_INPUT;
+    const char *p = buffer;
+    integ_core_t s;
+    memcpy(&s, p + 8, sizeof s);
+    if (memcmp(p, "GBROMIS1", 8) != 0 || s.n != it->n) return GBROM_BAD_FORMAT;
+    it->s = s;
+    memcpy(it->state, p + 8 + sizeof s, sizeof(double) * payload_doubles(it->n));
+    return GBROM_OK;
+}

@@ -27,7 +27,9 @@ enum gbrom_status {
     GBROM_REJECTED = 1,   /* trial state with a non-positive film thickness at a sampled node (retry smaller) */
     GBROM_BAD_INPUT = 2,  /* an input out of range (non-finite, speed or Lambda <= 0, no reference set) */
     GBROM_BAD_FORMAT = 3, /* the model buffer is not a valid gbrom_core model of this format version */
-    GBROM_NO_MEMORY = 4
+    GBROM_NO_MEMORY = 4,
+    GBROM_CONTACT = 5,    /* integrator: the accepted step ends with the rotor touching a bush */
+    GBROM_FAILED = 6      /* integrator: the step cannot be completed (too many failures, step too small) */
 };
 
 typedef struct gbrom_model gbrom_model;
@@ -80,6 +82,39 @@ int gbrom_min_film_ratio(const gbrom_model *model, const double *y, double *min_
  * HyperReducedModel.tolerances): rt, at of length gbrom_state_size.
  */
 int gbrom_tolerances(const gbrom_model *model, double rtol, double atol, double *rt, double *at);
+
+/*
+ * The integrator: a port of gbrom.numerics.integrate.StiffIntegrator for this model (variable-order 1..5,
+ * variable-step NDF with the diagonal mass matrix, dense LU with partial pivoting, default options: newton_tol
+ * 0.1, no LU reuse across c, error norm over the differential rows). The inputs of the model are held while it
+ * steps; after a discontinuous input change call gbrom_integrator_reset_jacobian.
+ */
+typedef struct gbrom_integrator gbrom_integrator;
+
+/* rtol, atol: per-component tolerances (gbrom_tolerances); max_step <= 0 or inf: unbounded. */
+int gbrom_integrator_new(gbrom_model *model, double t0, const double *y0, const double *rtol, const double *atol,
+                         double max_step, gbrom_integrator **out);
+void gbrom_integrator_free(gbrom_integrator *integ);
+/* One accepted step that does not pass tcrit (tcrit = INFINITY: unbounded); GBROM_CONTACT if it ends in contact. */
+int gbrom_integrator_step(gbrom_integrator *integ, double tcrit);
+/* Step until t_end exactly (co-simulation: f is never evaluated beyond t_end). */
+int gbrom_integrator_advance(gbrom_integrator *integ, double t_end);
+/*
+ * Step freely (no stop time) until t_eval[count-1] and write the dense output at the sorted times t_eval to
+ * out (count x n, row-major), as gbrom's transient driver does. *done receives the number of rows written.
+ */
+int gbrom_integrator_solve(gbrom_integrator *integ, const double *t_eval, int count, double *out, int *done);
+/* Dense output within the last step [t_old, t]. */
+int gbrom_integrator_dense(const gbrom_integrator *integ, double t, double *y);
+double gbrom_integrator_time(const gbrom_integrator *integ);
+int gbrom_integrator_solution(const gbrom_integrator *integ, double *y);
+/* n_steps, n_rejected, n_fev, n_jev, n_lu, n_newton_failures. */
+int gbrom_integrator_stats(const gbrom_integrator *integ, long long *stats);
+void gbrom_integrator_reset_jacobian(gbrom_integrator *integ);
+/* The whole numerical state (history, step, order, Jacobian, LU, counters) as plain bytes. */
+size_t gbrom_integrator_state_size(const gbrom_integrator *integ);
+int gbrom_integrator_get_state(const gbrom_integrator *integ, void *buffer, size_t size);
+int gbrom_integrator_set_state(gbrom_integrator *integ, const void *buffer, size_t size);
 
 #ifdef __cplusplus
 }

@@ -1,0 +1,120 @@
+"""The C port of the BDF/NDF integrator against StiffIntegrator driven by HyperReducedModel.simulate: same step
+sequence, same orbits, contact at the same instant, and bit-identical rollback from the state bytes."""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gbrom.errors import ParameterError, RotorContactError
+from gbrom.numerics.integrate import StiffIntegrator
+from gbrom.online.native_core import NativeIntegrator, NativeModel, native_available, native_unavailable_reason
+from gbrom.parameters import ExternalLoad, OperatingPoint, krpm
+
+REPO = Path(__file__).resolve().parents[2]
+POINT_4 = OperatingPoint(krpm(87), 38.0)  # scripts/reproduce_table2.py TEST_POINTS["#4"]
+E0_4 = (0.2, 0.2, math.radians(3.0), -math.radians(3.0))
+COUNTERS = ("n_steps", "n_rejected", "n_fev", "n_jev", "n_lu")
+
+pytestmark = pytest.mark.skipif(
+    not native_available(), reason=f"no compiled core on this machine: {native_unavailable_reason()}"
+)
+
+
+@pytest.fixture(scope="module")
+def shipped():
+    from gbrom.parametric.modelfile import load_model
+
+    return load_model(REPO / "models" / "default-40x40.npz").adapt(krpm(87), 38.0)
+
+
+def _native(model, op, imbalance=True):
+    native = NativeModel(model)
+    native.set_rotor(model.rotor_model(op, imbalance=imbalance))
+    return native
+
+
+def test_twenty_revolutions_at_test_point_4_take_the_numpy_steps(shipped):
+    ref = shipped.simulate(POINT_4, revolutions=20, initial_position=E0_4, imbalance=True)
+    y0 = shipped.initial_state(POINT_4, E0_4)
+    integ = NativeIntegrator(_native(shipped, POINT_4), y0, rtol=1e-6, atol=1e-8)
+    t_eval = np.linspace(0.0, 2 * math.pi * 20, 20 * 50 + 1)
+    states, contact = integ.solve(t_eval)
+    assert not contact and states.shape == ref.states.shape
+    assert {k: integ.stats[k] for k in COUNTERS} == {k: ref.stats[k] for k in COUNTERS}
+    orbit, orbit_ref = states[:, :4], ref.states[:, :4]
+    err = np.max(np.abs(orbit - orbit_ref), axis=1) / np.max(np.abs(orbit_ref))
+    # Round-off differences (sum order, LU) grow along this orbit: the NumPy run itself moves by 2e-8 when its
+    # initial film coordinates are perturbed by 1e-15 relative. Over 10 revolutions they stay below 1e-9.
+    assert np.max(err[: 10 * 50 + 1]) <= 1e-9
+    assert np.max(err) <= 5e-8
+    np.testing.assert_allclose(states[:, 4:], ref.states[:, 4:], rtol=0, atol=5e-8 * np.max(np.abs(ref.states)))
+
+
+def test_contact_stops_the_run_where_numpy_raises(shipped):
+    y0 = shipped.initial_state(POINT_4, (0.0, 0.0, 0.0, 0.0))
+    op = OperatingPoint(krpm(87), 38.0, ExternalLoad(30.0, 0.0))  # 30 N down: far beyond the load capacity
+    with pytest.raises(RotorContactError) as caught:
+        shipped.simulate(op, revolutions=3, initial_state=y0)
+    integ = NativeIntegrator(_native(shipped, op), y0)
+    states, contact = integ.solve(np.linspace(0.0, 2 * math.pi * 3, 151))
+    assert contact and states.shape[0] < 151
+    t_contact = integ.t * shipped.rotor_model(op).groups.time_scale
+    assert t_contact == pytest.approx(caught.value.time, rel=1e-9)
+    ratio, bearing = integ.model.min_film_ratio(integ.y)
+    assert ratio <= 0.0 and bearing == caught.value.bearing
+
+
+def test_rollback_from_state_bytes_is_bit_identical(shipped):
+    y0 = shipped.initial_state(POINT_4, E0_4)
+    native = _native(shipped, POINT_4)
+    integ = NativeIntegrator(native, y0)
+    assert not integ.advance(2 * math.pi * 3)
+    saved = integ.get_state()
+    saved_stats = integ.stats
+    assert not integ.advance(2 * math.pi * 5)
+    y_first, stats_first = integ.y, integ.stats
+    dense_first = integ.dense(integ.t - 1e-3)
+    assert stats_first["n_steps"] > saved_stats["n_steps"]
+    integ.set_state(saved)  # roll back
+    assert integ.t == 2 * math.pi * 3 and integ.stats == saved_stats
+    assert not integ.advance(2 * math.pi * 5)
+    np.testing.assert_array_equal(integ.y, y_first)
+    np.testing.assert_array_equal(integ.dense(integ.t - 1e-3), dense_first)
+    assert integ.stats == stats_first
+    other = NativeIntegrator(native, y0)  # a fresh integrator continues identically from the bytes
+    other.set_state(saved)
+    assert not other.advance(2 * math.pi * 5)
+    np.testing.assert_array_equal(other.y, y_first)
+    assert other.get_state() == integ.get_state()
+    with pytest.raises(ParameterError, match="input out of range"):
+        other.set_state(saved[:-8])
+
+
+def test_advance_to_communication_points_takes_the_numpy_steps(shipped):
+    """Stop times (spread last steps, snapped step sizes, slivers): the C port of StiffIntegrator.advance."""
+    y0 = shipped.initial_state(POINT_4, E0_4)
+    rotor = shipped.rotor_model(POINT_4)
+    rtol, atol = shipped.tolerances(1e-6, 1e-8)
+    ref = StiffIntegrator(
+        lambda t, y: shipped.rhs(t, y, rotor),
+        lambda t, y: shipped.jacobian(t, y, rotor),
+        0.0,
+        y0,
+        mass=shipped.mass_diagonal(rotor),
+        rtol=rtol,
+        atol=atol,
+        error_mask=shipped.layout.differential_mask(),
+    )
+    integ = NativeIntegrator(_native(shipped, POINT_4), y0)
+    free, _ = NativeIntegrator(_native(shipped, POINT_4), y0).solve(np.linspace(0.0, 2 * math.pi, 51))
+    for j in range(1, 51):  # T/50 communication steps over one revolution
+        tau = 2 * math.pi * j / 50
+        y_ref = ref.advance(tau)
+        assert not integ.advance(tau)
+        assert integ.t == tau
+        np.testing.assert_allclose(integ.y[:4], y_ref[:4], rtol=0, atol=2e-10)  # 1e-9 of the orbit
+        # stopping at each point changes the steps, not the solution beyond the tolerance
+        np.testing.assert_allclose(integ.y[:4], free[j, :4], rtol=0, atol=2e-5)
+    assert {k: integ.stats[k] for k in COUNTERS} == {k: getattr(ref.stats, k) for k in COUNTERS}
