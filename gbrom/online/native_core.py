@@ -129,6 +129,7 @@ def _declare(lib: ctypes.CDLL) -> ctypes.CDLL:
         "gbrom_format_version": (ctypes.c_int, []),
         "gbrom_status_text": (ctypes.c_char_p, [ctypes.c_int]),
         "gbrom_model_load": (ctypes.c_int, [ctypes.c_char_p, ctypes.c_size_t, ctypes.POINTER(_P)]),
+        "gbrom_model_load_file": (ctypes.c_int, [ctypes.c_char_p, ctypes.POINTER(_P)]),
         "gbrom_model_free": (None, [_P]),
         "gbrom_state_size": (ctypes.c_int, [_P]),
         "gbrom_algebraic_size": (ctypes.c_int, [_P]),

@@ -186,6 +186,31 @@ def test_export_layout_header_and_corrupt_buffers_are_rejected(shipped):
 
 
 @needs_native
+def test_exported_file_loads_without_python_objects(shipped, tmp_path):
+    """A native host reads the model file itself (gbrom_model_load_file) and gets the same right-hand side."""
+    from gbrom.online.export import export_model
+
+    path = export_model(shipped, tmp_path / "model.gbromcr")
+    lib = load_library()
+    handle = _P()
+    assert lib.gbrom_model_load_file(str(path).encode(), handle) == 0
+    try:
+        native = NativeModel(shipped)
+        op = OperatingPoint(krpm(87), 38.0)
+        native.set_rotor(shipped.rotor_model(op))
+        y = _random_states(shipped, 1, seed=7)[0]
+        w = krpm(87)
+        assert lib.gbrom_set_reference(handle, w, lib.gbrom_ambient_pressure(handle, w, 38.0)) == 0
+        assert lib.gbrom_set_inputs(handle, w, 38.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1) == 0
+        f = np.empty(y.size)
+        assert lib.gbrom_rhs(handle, y.ctypes.data, f.ctypes.data) == 0
+        np.testing.assert_array_equal(f, native.rhs(y))
+        assert lib.gbrom_model_load_file(str(tmp_path / "missing").encode(), _P()) == 3
+    finally:
+        lib.gbrom_model_free(handle)
+
+
+@needs_native
 def test_inputs_out_of_range_are_refused(shipped):
     native = NativeModel(shipped)
     with pytest.raises(ParameterError, match="input out of range"):
