@@ -1,0 +1,1405 @@
+/*
+ * gbrom_core.c: right-hand side, Jacobian and outputs of the hyper-reduced rotor-bearing model.
+ *
+ * This is a line-by-line port of gbrom.rom.hrom.HyperReducedModel (its per-group evaluation path), of
+ * gbrom.physics.film_coefficients.film_coefficients and of gbrom.physics.rotor.RotorModel. The floating-point
+ * expressions follow the Python ones term by term (same operand order, pow() where Python uses **) so that
+ * both sides agree to round-off; only the order of the long sums (the operator contractions) differs.
+ * Build with -ffp-contract=off: a fused multiply-add would change the rounding of those expressions.
+ */
+#include "gbrom_core.h"
+
+#include <math.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+enum { ROTOR = 9, N_PARAMS = 21, N_FAMILIES = 5 };
+enum { FAM_FV = 0, FAM_U = 1, FAM_V = 2, FAM_W = 3, FAM_G = 4 }; /* order of FAMILIES in hrom.py */
+/* parameter block (export.py PARAMETER_NAMES) */
+enum {
+    P_MASS, P_RADIUS, P_IP, P_IT, P_CLEARANCE, P_VISCOSITY, P_GRAVITY, P_ALPHA, P_DEPTH, P_BETA, P_SIGN,
+    P_ARM1, P_ARM2, P_U1, P_U2, P_PHASE1, P_PHASE2, P_GROWTH, P_POISSON, P_DENSITY, P_YOUNG
+};
+/* The NumPy model rejects a trial state when the film at a sampled node is below this (hrom._MIN_TRIAL_FILM). */
+static const double MIN_TRIAL_FILM = 1e-6;
+
+typedef struct {
+    int n_bearings, bearing[2]; /* 1-based bearing numbers */
+    int r, rg, m_fv, nb, npairs;
+    int s[N_FAMILIES];                                 /* samples per family */
+    int film_off, gamma_off;                           /* positions of the group's coordinates in y */
+    const int64_t *fam_f[N_FAMILIES], *fam_pos[N_FAMILIES]; /* function index, node index per sample */
+    const double *edge, *linear, *cs, *quad, *iface, *isrc, *force;
+    double psi_scale;
+    int force_rows[4];
+    /* workspace */
+    double *pb, *pairs, *val[N_FAMILIES], *dval[N_FAMILIES]; /* sampled values and d/dq (s x 4) */
+    double *Gv, *Msp, *cu, *qp, *ck, *cf, *Jpsi, *Kw, *Qg, *de_dq;
+} group_t;
+
+struct gbrom_model {
+    char *buffer; /* owned copy of the exported file; the operator pointers point into it */
+    int n_groups, n_state, n_nodes, n_alg, n_fom_diff;
+    const double *par;
+    const int64_t *node_bearing;
+    const double *node_cos, *node_sin;
+    group_t group[2];
+    double E[4][4]; /* [eps_x1, eps_y1, eps_x2, eps_y2] = E q */
+    /* reference scales and nondimensional groups (NondimensionalGroups) */
+    int has_reference;
+    double w_ref, p_ref, lam_ref, sigma, force_scale, moment_scale, mass, weight, It, Ip;
+    /* instant conditions (RotorModel.conditions) */
+    int has_inputs;
+    double couette, cs, pe, growth, speed_ratio, ext[4], imb_rad[2], imb_tan[2];
+    /* coefficient functions at the sampled nodes, node-major */
+    double *H, *fv, *g, *u, *v, *w;
+    double *d_fv, *d_g, *d_u, *d_v, *d_w; /* [node][2][k] */
+    double *dF;                           /* d(bearing forces)/dy, 4 x n */
+};
+
+int gbrom_format_version(void) { return GBROM_FORMAT_VERSION; }
+
+const char *gbrom_status_text(int status) {
+    switch (status) {
+    case GBROM_OK: return "ok";
+    case GBROM_REJECTED: return "non-positive film thickness in a trial state";
+    case GBROM_BAD_INPUT: return "input out of range";
+    case GBROM_BAD_FORMAT: return "not a gbrom_core model of this format version";
+    case GBROM_NO_MEMORY: return "out of memory";
+    default: return "unknown status";
+    }
+}
+
+/* ------------------------------------------------------------------------------------------------ loading */
+typedef struct {
+    const char *p, *end;
+    int ok;
+} reader_t;
+
+static const void *take(reader_t *rd, size_t count) {
+    size_t bytes = 8 * count; /* every field of the layout is 8 bytes wide */
+    if (!rd->ok || (size_t)(rd->end - rd->p) < bytes || count > ((size_t)1 << 40)) {
+        rd->ok = 0;
+        return NULL;
+    }
+    const void *out = rd->p;
+    rd->p += bytes;
+    return out;
+}
+
+static int64_t take_int(reader_t *rd) {
+    const int64_t *v = take(rd, 1);
+    return v ? *v : -1;
+}
+
+static double *alloc(size_t count, int *ok) {
+    double *p = calloc(count ? count : 1, sizeof(double));
+    if (!p) *ok = 0;
+    return p;
+}
+
+static void group_free(group_t *g) {
+    free(g->pb); free(g->pairs);
+    for (int k = 0; k < N_FAMILIES; k++) { free(g->val[k]); free(g->dval[k]); }
+    free(g->Gv); free(g->Msp); free(g->cu); free(g->qp); free(g->ck); free(g->cf);
+    free(g->Jpsi); free(g->Kw); free(g->Qg); free(g->de_dq);
+}
+
+void gbrom_model_free(gbrom_model *m) {
+    if (!m) return;
+    for (int k = 0; k < 2; k++) group_free(&m->group[k]);
+    free(m->H); free(m->fv); free(m->g); free(m->u); free(m->v); free(m->w);
+    free(m->d_fv); free(m->d_g); free(m->d_u); free(m->d_v); free(m->d_w); free(m->dF);
+    free(m->buffer);
+    free(m);
+}
+
+static int read_group(reader_t *rd, gbrom_model *m, group_t *g) {
+    int64_t h[13];
+    for (int k = 0; k < 13; k++) h[k] = take_int(rd);
+    if (!rd->ok) return 0;
+    g->n_bearings = (int)h[0];
+    g->bearing[0] = (int)h[1];
+    g->bearing[1] = (int)h[2];
+    g->r = (int)h[3]; g->rg = (int)h[4]; g->m_fv = (int)h[5];
+    for (int k = 0; k < N_FAMILIES; k++) g->s[k] = (int)h[6 + k];
+    g->film_off = (int)h[11]; g->gamma_off = (int)h[12];
+    if (g->n_bearings < 1 || g->n_bearings > 2 || g->r < 1 || g->rg < 1 || g->m_fv < 1) return 0;
+    for (int b = 0; b < g->n_bearings; b++)
+        if (g->bearing[b] != 1 && g->bearing[b] != 2) return 0;
+    for (int k = 0; k < N_FAMILIES; k++)
+        if (g->s[k] < 1 || g->s[k] > 100000) return 0;
+    if (g->film_off < ROTOR || g->film_off + g->r > m->n_state || g->gamma_off < ROTOR
+        || g->gamma_off + g->rg > m->n_state)
+        return 0;
+    g->nb = g->m_fv + g->r + g->rg;
+    g->npairs = g->nb * (g->nb + 1) / 2;
+    static const int n_functions[N_FAMILIES] = {1, 3, 9, 4, 1};
+    for (int k = 0; k < N_FAMILIES; k++) {
+        g->fam_f[k] = take(rd, g->s[k]);
+        g->fam_pos[k] = take(rd, g->s[k]);
+        if (!rd->ok) return 0;
+        for (int i = 0; i < g->s[k]; i++)
+            if (g->fam_f[k][i] < 0 || g->fam_f[k][i] >= n_functions[k] || g->fam_pos[k][i] < 0
+                || g->fam_pos[k][i] >= m->n_nodes)
+                return 0;
+    }
+    int nb = g->nb, nf = 2 * g->n_bearings;
+    g->edge = take(rd, (size_t)g->m_fv * g->s[FAM_FV]);
+    g->linear = take(rd, (size_t)g->r * nb);
+    g->cs = take(rd, (size_t)g->r * g->s[FAM_U] * nb);
+    g->quad = take(rd, (size_t)g->r * g->s[FAM_V] * g->npairs);
+    g->iface = take(rd, (size_t)g->rg * g->s[FAM_W] * nb);
+    g->isrc = take(rd, (size_t)g->rg * g->s[FAM_W]);
+    g->force = take(rd, (size_t)nf * g->s[FAM_G] * nb);
+    const double *ps = take(rd, 1);
+    if (!rd->ok) return 0;
+    g->psi_scale = *ps;
+    for (int b = 0; b < g->n_bearings; b++) {
+        g->force_rows[2 * b] = 2 * (g->bearing[b] - 1);
+        g->force_rows[2 * b + 1] = 2 * (g->bearing[b] - 1) + 1;
+    }
+    int ok = 1;
+    g->pb = alloc(nb, &ok);
+    g->pairs = alloc(g->npairs, &ok);
+    for (int k = 0; k < N_FAMILIES; k++) {
+        g->val[k] = alloc(g->s[k], &ok);
+        g->dval[k] = alloc(4 * (size_t)g->s[k], &ok);
+    }
+    g->Gv = alloc(g->npairs, &ok);
+    g->Msp = alloc(nb, &ok);
+    g->cu = alloc(g->s[FAM_U], &ok);
+    g->qp = alloc(g->s[FAM_V], &ok);
+    g->ck = alloc(g->s[FAM_W], &ok);
+    g->cf = alloc((size_t)nf * g->s[FAM_G], &ok);
+    g->Jpsi = alloc(nb, &ok);
+    g->Kw = alloc(nb, &ok);
+    g->Qg = alloc((size_t)nf * nb, &ok);
+    g->de_dq = alloc(4 * (size_t)g->m_fv, &ok);
+    return ok ? 1 : -1;
+}
+
+int gbrom_model_load(const void *buffer, size_t size, gbrom_model **out) {
+    *out = NULL;
+    if (!buffer || size < 56 || memcmp(buffer, "GBROMCR", 8) != 0) return GBROM_BAD_FORMAT;
+    gbrom_model *m = calloc(1, sizeof *m);
+    if (!m) return GBROM_NO_MEMORY;
+    /* malloc'ed memory is 8-byte aligned and every field is 8 bytes: the arrays can be used in place */
+    m->buffer = malloc(size);
+    if (!m->buffer) { free(m); return GBROM_NO_MEMORY; }
+    memcpy(m->buffer, buffer, size);
+    reader_t rd = {m->buffer + 8, m->buffer + size, 1};
+    int64_t version = take_int(&rd), n_groups = take_int(&rd), n_state = take_int(&rd);
+    int64_t n_nodes = take_int(&rd), n_params = take_int(&rd), n_fom = take_int(&rd);
+    int status = GBROM_BAD_FORMAT;
+    if (!rd.ok || version != GBROM_FORMAT_VERSION || n_groups < 1 || n_groups > 2 || n_state <= ROTOR
+        || n_state > 100000 || n_nodes < 1 || n_nodes > 100000 || n_params != N_PARAMS || n_fom < 1)
+        goto fail;
+    m->n_groups = (int)n_groups; m->n_state = (int)n_state; m->n_nodes = (int)n_nodes;
+    m->n_fom_diff = (int)n_fom;
+    m->par = take(&rd, N_PARAMS);
+    m->node_bearing = take(&rd, m->n_nodes);
+    m->node_cos = take(&rd, m->n_nodes);
+    m->node_sin = take(&rd, m->n_nodes);
+    if (!rd.ok) goto fail;
+    for (int i = 0; i < m->n_nodes; i++)
+        if (m->node_bearing[i] != 0 && m->node_bearing[i] != 1) goto fail;
+    int r_total = 0;
+    for (int k = 0; k < m->n_groups; k++) {
+        int res = read_group(&rd, m, &m->group[k]);
+        if (res == -1) { status = GBROM_NO_MEMORY; goto fail; }
+        if (res == 0) goto fail;
+        r_total += m->group[k].r;
+        m->n_alg += m->group[k].rg;
+    }
+    if (rd.p != rd.end || ROTOR + r_total + m->n_alg != m->n_state) goto fail;
+    const double a1 = m->par[P_ARM1], a2 = m->par[P_ARM2];
+    const double E[4][4] = {{1, 0, 0, -a1}, {0, 1, a1, 0}, {1, 0, 0, a2}, {0, 1, -a2, 0}};
+    memcpy(m->E, E, sizeof E);
+    int ok = 1;
+    size_t n = m->n_nodes;
+    m->H = alloc(n, &ok); m->fv = alloc(n, &ok); m->g = alloc(n, &ok);
+    m->u = alloc(3 * n, &ok); m->v = alloc(9 * n, &ok); m->w = alloc(4 * n, &ok);
+    m->d_fv = alloc(2 * n, &ok); m->d_g = alloc(2 * n, &ok);
+    m->d_u = alloc(6 * n, &ok); m->d_v = alloc(18 * n, &ok); m->d_w = alloc(8 * n, &ok);
+    m->dF = alloc(4 * (size_t)m->n_state, &ok);
+    if (!ok) { status = GBROM_NO_MEMORY; goto fail; }
+    *out = m;
+    return GBROM_OK;
+fail:
+    gbrom_model_free(m);
+    return status;
+}
+
+int gbrom_model_load_file(const char *path, gbrom_model **out) {
+    *out = NULL;
+    FILE *fp = fopen(path, "rb");
+    if (!fp) return GBROM_BAD_FORMAT;
+    char *buf = NULL;
+    long size = -1;
+    if (fseek(fp, 0, SEEK_END) == 0) size = ftell(fp);
+    int status = GBROM_BAD_FORMAT;
+    if (size > 0 && fseek(fp, 0, SEEK_SET) == 0) {
+        buf = malloc((size_t)size);
+        if (!buf) status = GBROM_NO_MEMORY;
+        else if (fread(buf, 1, (size_t)size, fp) == (size_t)size) status = gbrom_model_load(buf, (size_t)size, out);
+    }
+    free(buf);
+    fclose(fp);
+    return status;
+}
+
+int gbrom_state_size(const gbrom_model *m) { return m->n_state; }
+int gbrom_algebraic_size(const gbrom_model *m) { return m->n_alg; }
+
+/* ------------------------------------------------------------------------------------------------ inputs */
+double gbrom_ambient_pressure(const gbrom_model *m, double speed, double lam) {
+    const double *p = m->par;
+    return 6.0 * p[P_VISCOSITY] * speed * (p[P_RADIUS] * p[P_RADIUS]) / (lam * (p[P_CLEARANCE] * p[P_CLEARANCE]));
+}
+
+int gbrom_set_reference(gbrom_model *m, double w, double pr) {
+    if (!(isfinite(w) && w > 0 && isfinite(pr) && pr > 0)) return GBROM_BAD_INPUT;
+    const double *p = m->par;
+    const double c = p[P_CLEARANCE], R = p[P_RADIUS], R2 = R * R;
+    m->w_ref = w;
+    m->p_ref = pr;
+    /* NondimensionalGroups: Λ_ref = 6 μ ω_ref R²/(p_ref c²), σ = 2 Λ_ref, force scale p_ref R², ... */
+    m->lam_ref = 6.0 * p[P_VISCOSITY] * w * R2 / (pr * (c * c));
+    m->sigma = 2.0 * m->lam_ref;
+    m->force_scale = pr * R2;
+    m->moment_scale = pr * pow(R, 3.0);
+    m->mass = p[P_MASS] * c * (w * w) / (pr * R2);
+    m->weight = p[P_MASS] * p[P_GRAVITY] / (pr * R2);
+    m->It = p[P_IT] * c * (w * w) / (pr * pow(R, 4.0));
+    m->Ip = p[P_IP] * c * (w * w) / (pr * pow(R, 4.0));
+    m->has_reference = 1;
+    m->has_inputs = 0; /* the conditions depend on the scales */
+    return GBROM_OK;
+}
+
+int gbrom_set_inputs(gbrom_model *m, double w, double lam, double dw, double fx, double fy, double mx, double my,
+                     int imbalance) {
+    if (!m->has_reference) return GBROM_BAD_INPUT;
+    if (!(isfinite(w) && w > 0 && isfinite(lam) && lam > 0 && isfinite(dw) && isfinite(fx) && isfinite(fy)
+          && isfinite(mx) && isfinite(my)))
+        return GBROM_BAD_INPUT;
+    const double *p = m->par;
+    /* RotorModel.conditions */
+    double s = w / m->w_ref;
+    m->speed_ratio = s;
+    m->couette = m->lam_ref * s;
+    m->cs = p[P_SIGN] * m->couette;
+    m->pe = gbrom_ambient_pressure(m, w, lam) / m->p_ref;
+    double rg = 0.0;
+    if (p[P_GROWTH] != 0.0)
+        rg = (1.0 - p[P_POISSON]) * p[P_DENSITY] * (w * w) * pow(p[P_RADIUS], 3.0) / (4.0 * p[P_YOUNG]);
+    m->growth = rg / p[P_CLEARANCE];
+    m->ext[0] = fx / m->force_scale;
+    m->ext[1] = fy / m->force_scale;
+    m->ext[2] = mx / m->moment_scale;
+    m->ext[3] = my / m->moment_scale;
+    for (int i = 0; i < 2; i++) {
+        double U = imbalance ? p[P_U1 + i] / m->force_scale : 0.0;
+        m->imb_rad[i] = U * (w * w);
+        m->imb_tan[i] = U * dw;
+    }
+    m->has_inputs = 1;
+    return GBROM_OK;
+}
+
+int gbrom_mass_diagonal(const gbrom_model *m, double *M) {
+    if (!m->has_reference) return GBROM_BAD_INPUT;
+    for (int i = 0; i < m->n_state; i++) M[i] = 0.0;
+    for (int i = 0; i < 4; i++) M[i] = 1.0;
+    M[4] = M[5] = m->mass;
+    M[6] = M[7] = m->It;
+    M[8] = 1.0;
+    for (int i = ROTOR; i < m->n_state - m->n_alg; i++) M[i] = m->sigma;
+    return GBROM_OK;
+}
+
+int gbrom_tolerances(const gbrom_model *m, double rtol, double atol, double *rt, double *at) {
+    int n_rom = m->n_state - m->n_alg;
+    double c = sqrt((double)m->n_fom_diff / (double)n_rom);
+    for (int i = 0; i < m->n_state; i++) { rt[i] = c * rtol; at[i] = c * atol; }
+    for (int k = 0; k < m->n_groups; k++) {
+        const group_t *g = &m->group[k];
+        /* film coordinates: absolute scale from the RMS nodal ψ (see HyperReducedModel.tolerances) */
+        for (int i = 0; i < g->r; i++) { rt[g->film_off + i] = 0.0; at[g->film_off + i] = c * rtol * g->psi_scale; }
+        for (int i = 0; i < g->rg; i++) { rt[g->gamma_off + i] = 0.0; at[g->gamma_off + i] = c * rtol * g->psi_scale; }
+    }
+    return GBROM_OK;
+}
+
+/* ------------------------------------------------------------------------------------------------ physics */
+static void eccentricities(const gbrom_model *m, const double *q, double ecc[4]) {
+    for (int i = 0; i < 4; i++) ecc[i] = m->E[i][0] * q[0] + m->E[i][1] * q[1] + m->E[i][2] * q[2] + m->E[i][3] * q[3];
+}
+
+/*
+ * film_coefficients at node i of the sampled set (same fused closed form as the Python, same operand order).
+ * With x = 1/H, y = 1/H_g, S = αy³ + (1−α)x³, T = αy² + (1−α)x²: K_⊥ = 1/S, K_∥ = αH_g³ + (1−α)H³, and the
+ * coefficients u, v, w of the ψ-form follow; with derivatives, their partials in (ε_x, ε_y) by the chain rule
+ * through ∂(H, H', H'')/∂ε_x = (−cos, sin, cos), ∂/∂ε_y = (−sin, −cos, sin).
+ */
+static void coefficients_at(gbrom_model *m, int i, double ex, double ey, int derivatives) {
+    const double *p = m->par;
+    const double c = m->node_cos[i], s = m->node_sin[i];
+    const double H = 1.0 - m->growth - ex * c - ey * s;
+    const double dH = ex * s - ey * c;
+    const double d2H = ex * c + ey * s;
+    const double a = p[P_ALPHA], b = 1.0 - a, depth = p[P_DEPTH];
+    const double sb = sin(p[P_BETA]), cb = cos(p[P_BETA]);
+    const double s2 = sb * sb, c2 = cb * cb, sc = sb * cb;
+    const double Hg = H + depth;
+    const double x = 1.0 / H, y = 1.0 / Hg;
+    const double x2 = x * x, y2 = y * y, x3 = x2 * x, y3 = y2 * y, x4 = x3 * x, y4 = y3 * y;
+    const double S = a * y3 + b * x3;
+    const double T = a * y2 + b * x2;
+    const double S1 = -3.0 * (a * y4 + b * x4);
+    const double kp = 1.0 / S;
+    const double kp1 = -S1 * kp * kp;
+    const double f_v = H + a * depth;
+    const double kq = a * pow(Hg, 3.0) + b * pow(H, 3.0);
+    const double kq1 = 3.0 * (a * Hg * Hg + b * H * H);
+    const double f_t = kq * c2 + kp * s2;
+    const double f_t1 = kq1 * c2 + kp1 * s2;
+    const double f_z = kq * s2 + kp * c2;
+    const double f_c = (kq - kp) * sc;
+    const double f_c1 = (kq1 - kp1) * sc;
+    const double f_s = (f_v - T * kp) * sb;
+    const double f_s1 = (3.0 - T * kp1) * sb;
+    const double g = 1.0 / f_v, g2 = g * g, g3 = g2 * g, g4 = g3 * g;
+    const double A = f_t * g2;
+    const double B = f_t1 * g2 - 4.0 * f_t * g3;
+    const double C = -f_t * g3;
+    const double C1 = -f_t1 * g3 + 3.0 * f_t * g4;
+    const double E = f_c * g2;
+    const double F = f_c1 * g2 - 4.0 * f_c * g3;
+    const double G = f_z * g2;
+    const double fsg = f_s * g;
+    const double fsg1 = f_s1 * g - f_s * g2;
+    const double fcg = f_c * g;
+    const double fcgH = -f_c * g2;
+    double *u = m->u + 3 * i, *v = m->v + 9 * i, *w = m->w + 4 * i;
+    m->H[i] = H;
+    m->fv[i] = f_v;
+    m->g[i] = g;
+    u[0] = sb * fsg;
+    u[1] = (sb * dH) * fsg1;
+    u[2] = -cb * fsg;
+    v[0] = A;
+    v[1] = A;
+    v[2] = dH * B;
+    v[3] = dH * dH * C1 + d2H * C;
+    v[4] = 2.0 * E;
+    v[5] = v[4];
+    v[6] = dH * F;
+    v[7] = G;
+    v[8] = G;
+    w[0] = cb * f_s;
+    w[1] = fcg;
+    w[2] = dH * fcgH;
+    w[3] = f_z * g;
+    if (!derivatives) return;
+
+    const double x5 = x4 * x, y5 = y4 * y;
+    const double S2 = 12.0 * (a * y5 + b * x5);
+    const double kp2 = (-S2 + 2.0 * S1 * S1 * kp) * kp * kp;
+    const double kq2 = 6.0 * f_v;
+    const double f_t2 = kq2 * c2 + kp2 * s2;
+    const double f_z1 = kq1 * s2 + kp1 * c2;
+    const double f_c2 = (kq2 - kp2) * sc;
+    const double f_s2 = (2.0 * S * kp1 - T * kp2) * sb;
+    const double g5 = g4 * g;
+    const double A1 = f_t1 * g2 - 2.0 * f_t * g3;
+    const double B1 = f_t2 * g2 - 6.0 * f_t1 * g3 + 12.0 * f_t * g4;
+    const double C2 = -f_t2 * g3 + 6.0 * f_t1 * g4 - 12.0 * f_t * g5;
+    const double E1 = f_c1 * g2 - 2.0 * f_c * g3;
+    const double F1 = f_c2 * g2 - 6.0 * f_c1 * g3 + 12.0 * f_c * g4;
+    const double G1 = f_z1 * g2 - 2.0 * f_z * g3;
+    const double fsg2 = f_s2 * g - 2.0 * f_s1 * g2 + 2.0 * f_s * g3;
+    const double fcg1 = f_c1 * g - f_c * g2;
+    const double fcgH1 = -f_c1 * g2 + 2.0 * f_c * g3;
+    const double fzg1 = f_z1 * g - f_z * g2;
+    /* partials with respect to (H, H', H''): pu[j][k] = ∂u_k/∂(H, H', H'')_j */
+    double pu[3][3] = {{0}}, pv[3][9] = {{0}}, pw[3][4] = {{0}};
+    pu[0][0] = sb * fsg1;
+    pu[0][1] = (sb * dH) * fsg2;
+    pu[1][1] = sb * fsg1;
+    pu[0][2] = -cb * fsg1;
+    pv[0][0] = A1;
+    pv[0][1] = A1;
+    pv[0][2] = dH * B1;
+    pv[1][2] = B;
+    pv[0][3] = dH * dH * C2 + d2H * C1;
+    pv[1][3] = 2.0 * dH * C1;
+    pv[2][3] = C;
+    pv[0][4] = 2.0 * E1;
+    pv[0][5] = pv[0][4];
+    pv[0][6] = dH * F1;
+    pv[1][6] = F;
+    pv[0][7] = G1;
+    pv[0][8] = G1;
+    pw[0][0] = cb * f_s1;
+    pw[0][1] = fcg1;
+    pw[0][2] = dH * fcgH1;
+    pw[1][2] = fcgH;
+    pw[0][3] = fzg1;
+    const double chain[2][3] = {{-c, s, c}, {-s, -c, s}};
+    for (int e = 0; e < 2; e++) {
+        const double *ch = chain[e];
+        for (int k = 0; k < 3; k++) m->d_u[(2 * i + e) * 3 + k] = ch[0] * pu[0][k] + ch[1] * pu[1][k] + ch[2] * pu[2][k];
+        for (int k = 0; k < 9; k++) m->d_v[(2 * i + e) * 9 + k] = ch[0] * pv[0][k] + ch[1] * pv[1][k] + ch[2] * pv[2][k];
+        for (int k = 0; k < 4; k++) m->d_w[(2 * i + e) * 4 + k] = ch[0] * pw[0][k] + ch[1] * pw[1][k] + ch[2] * pw[2][k];
+    }
+    m->d_fv[2 * i] = -c;
+    m->d_fv[2 * i + 1] = -s;
+    m->d_g[2 * i] = c * g2;
+    m->d_g[2 * i + 1] = s * g2;
+}
+
+/* Coefficients at every sampled node; GBROM_REJECTED when a film thickness is not positive (StepRejected). */
+static int sample_coefficients(gbrom_model *m, const double *y, int derivatives) {
+    if (!m->has_inputs) return GBROM_BAD_INPUT;
+    double ecc[4];
+    eccentricities(m, y, ecc);
+    int ok = 1;
+    for (int i = 0; i < m->n_nodes; i++) {
+        int b = (int)m->node_bearing[i];
+        coefficients_at(m, i, ecc[2 * b], ecc[2 * b + 1], derivatives);
+        if (!(m->H[i] > MIN_TRIAL_FILM)) ok = 0;
+    }
+    return ok ? GBROM_OK : GBROM_REJECTED;
+}
+
+/* Sampled values of each family for one group (HyperReducedModel._values) and, optionally, d/dq (s x 4). */
+static void group_values(gbrom_model *m, group_t *g, int derivatives) {
+    for (int k = 0; k < N_FAMILIES; k++) {
+        for (int j = 0; j < g->s[k]; j++) {
+            int f = (int)g->fam_f[k][j], i = (int)g->fam_pos[k][j];
+            double val, d0, d1;
+            switch (k) {
+            case FAM_FV: val = m->fv[i]; d0 = m->d_fv[2 * i]; d1 = m->d_fv[2 * i + 1]; break;
+            case FAM_G: val = m->g[i]; d0 = m->d_g[2 * i]; d1 = m->d_g[2 * i + 1]; break;
+            case FAM_U: val = m->u[3 * i + f]; d0 = m->d_u[6 * i + f]; d1 = m->d_u[6 * i + 3 + f]; break;
+            case FAM_V: val = m->v[9 * i + f]; d0 = m->d_v[18 * i + f]; d1 = m->d_v[18 * i + 9 + f]; break;
+            default: val = m->w[4 * i + f]; d0 = m->d_w[8 * i + f]; d1 = m->d_w[8 * i + 4 + f]; break;
+            }
+            g->val[k][j] = val;
+            if (derivatives) {
+                /* chain rule through the bearing eccentricities of the node's bearing: rows 2b, 2b+1 of E */
+                int b = (int)m->node_bearing[i];
+                for (int q = 0; q < 4; q++) g->dval[k][4 * j + q] = d0 * m->E[2 * b][q] + d1 * m->E[2 * b + 1][q];
+            }
+        }
+    }
+}
+
+/* Four partial sums: the long contractions are latency-bound with a single accumulator. */
+static double dot(const double *a, const double *b, int n) {
+    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+    int i = 0;
+    for (; i + 4 <= n; i += 4) {
+        s0 += a[i] * b[i];
+        s1 += a[i + 1] * b[i + 1];
+        s2 += a[i + 2] * b[i + 2];
+        s3 += a[i + 3] * b[i + 3];
+    }
+    for (; i < n; i++) s0 += a[i] * b[i];
+    return (s0 + s1) + (s2 + s3);
+}
+
+/* ψ̄_r = [P_edge (PᵀU_fv)⁺ f_v,s ; a ; b] and, for the quadratic term, its symmetric pairs ψ̄_i ψ̄_j (i <= j). */
+static void group_psi_bar(const gbrom_model *m, group_t *g, const double *y) {
+    for (int i = 0; i < g->m_fv; i++)
+        g->pb[i] = m->pe * dot(g->edge + (size_t)i * g->s[FAM_FV], g->val[FAM_FV], g->s[FAM_FV]);
+    for (int i = 0; i < g->r; i++) g->pb[g->m_fv + i] = y[g->film_off + i];
+    for (int i = 0; i < g->rg; i++) g->pb[g->m_fv + g->r + i] = y[g->gamma_off + i];
+    int p = 0;
+    for (int i = 0; i < g->nb; i++)
+        for (int j = i; j < g->nb; j++) g->pairs[p++] = g->pb[i] * g->pb[j];
+}
+
+/* Film and mid-plane rows of one group, and its bearing forces added into forces[4]. */
+static void group_rhs(const gbrom_model *m, group_t *g, double *f, double forces[4]) {
+    const int nb = g->nb, sv = g->s[FAM_V], su = g->s[FAM_U], sw = g->s[FAM_W], sg = g->s[FAM_G];
+    for (int a = 0; a < g->r; a++) {
+        /* σ a' = −Λ_c A_r ψ̄ + c_s F_r (u_s ⊗ ψ̄) + G_r (v_s ⊗ ψ̄ ⊗ ψ̄) */
+        const double *Q = g->quad + (size_t)a * sv * g->npairs;
+        double film = 0.0;
+        for (int s = 0; s < sv; s++) film += dot(Q + (size_t)s * g->npairs, g->pairs, g->npairs) * g->val[FAM_V][s];
+        const double *CS = g->cs + (size_t)a * su * nb;
+        double lin_cs = 0.0;
+        for (int s = 0; s < su; s++) lin_cs += (m->cs * dot(CS + (size_t)s * nb, g->pb, nb)) * g->val[FAM_U][s];
+        film += lin_cs;
+        film -= m->couette * dot(g->linear + (size_t)a * nb, g->pb, nb);
+        f[g->film_off + a] = film;
+    }
+    for (int a = 0; a < g->rg; a++) {
+        /* 0 = K_r (w_s ⊗ ψ̄) − c_s S_r w_s */
+        const double *K = g->iface + (size_t)a * sw * nb;
+        double mid = 0.0;
+        for (int s = 0; s < sw; s++) mid += dot(K + (size_t)s * nb, g->pb, nb) * g->val[FAM_W][s];
+        f[g->gamma_off + a] = mid - m->cs * dot(g->isrc + (size_t)a * sw, g->val[FAM_W], sw);
+    }
+    for (int r = 0; r < 2 * g->n_bearings; r++) {
+        /* F̄ = Q_r (g_s ⊗ ψ̄) */
+        const double *Fo = g->force + (size_t)r * sg * nb;
+        double acc = 0.0;
+        for (int s = 0; s < sg; s++) acc += dot(Fo + (size_t)s * nb, g->pb, nb) * g->val[FAM_G][s];
+        forces[g->force_rows[r]] += acc;
+    }
+}
+
+static void imbalance_forces(const gbrom_model *m, double angle, double out[4], double dout[4]) {
+    for (int i = 0; i < 2; i++) {
+        double ph = angle + m->par[P_PHASE1 + i];
+        double c = cos(ph), s = sin(ph);
+        out[2 * i] = m->imb_rad[i] * c + m->imb_tan[i] * s;
+        out[2 * i + 1] = m->imb_rad[i] * s - m->imb_tan[i] * c;
+        if (dout) {
+            dout[2 * i] = -m->imb_rad[i] * s + m->imb_tan[i] * c;
+            dout[2 * i + 1] = m->imb_rad[i] * c + m->imb_tan[i] * s;
+        }
+    }
+}
+
+/* Generalised force T F = Eᵀ F of bearing-plane forces F (virtual work). */
+static void generalized(const gbrom_model *m, const double F[4], double Q[4]) {
+    for (int i = 0; i < 4; i++) Q[i] = m->E[0][i] * F[0] + m->E[1][i] * F[1] + m->E[2][i] * F[2] + m->E[3][i] * F[3];
+}
+
+int gbrom_rhs(gbrom_model *m, const double *y, double *f) {
+    int st = sample_coefficients(m, y, 0);
+    if (st != GBROM_OK) return st;
+    double forces[4] = {0, 0, 0, 0};
+    for (int k = 0; k < m->n_groups; k++) {
+        group_t *g = &m->group[k];
+        group_values(m, g, 0);
+        group_psi_bar(m, g, y);
+        group_rhs(m, g, f, forces);
+    }
+    /* rotor rows (RotorModel.generalized_forces) */
+    double imb[4], F[4], Q[4];
+    imbalance_forces(m, y[8], imb, NULL);
+    for (int i = 0; i < 4; i++) F[i] = forces[i] + imb[i];
+    generalized(m, F, Q);
+    for (int i = 0; i < 4; i++) Q[i] += m->ext[i];
+    Q[0] += m->weight;
+    const double gyro = m->Ip * m->speed_ratio;
+    Q[2] -= gyro * y[7];
+    Q[3] += gyro * y[6];
+    for (int i = 0; i < 4; i++) {
+        f[i] = y[4 + i];
+        f[4 + i] = Q[i];
+    }
+    f[8] = m->speed_ratio;
+    return GBROM_OK;
+}
+
+/* Column of state index for position j of ψ̄ beyond the edge block (film, then mid-plane coordinates). */
+static int group_column(const group_t *g, int j) { return j < g->r ? g->film_off + j : g->gamma_off + j - g->r; }
+
+/* Film, mid-plane rows and force derivatives of one group (HyperReducedModel.jacobian, loop body). */
+static void group_jacobian(gbrom_model *m, group_t *g, double *J) {
+    const int n = m->n_state, nb = g->nb, r = g->r, mf = g->m_fv, np_ = g->npairs;
+    const int sv = g->s[FAM_V], su = g->s[FAM_U], sw = g->s[FAM_W], sg = g->s[FAM_G], sf = g->s[FAM_FV];
+    /* d(edge)/dq = P_edge (PᵀU_fv)⁺ d f_v,s/dq   (m_fv x 4) */
+    for (int i = 0; i < mf; i++)
+        for (int q = 0; q < 4; q++) {
+            double acc = 0.0;
+            for (int s = 0; s < sf; s++) acc += g->edge[i * sf + s] * g->dval[FAM_FV][4 * s + q];
+            g->de_dq[4 * i + q] = m->pe * acc;
+        }
+    for (int a = 0; a < r; a++) {
+        double *row = J + (size_t)(g->film_off + a) * n;
+        /* one pass over G_r[a]: Gv = Σ_s v_s G[a,s,:] (pair weights) and qp[s] = G[a,s,:]·pairs */
+        const double *Qa = g->quad + (size_t)a * sv * np_;
+        memset(g->Gv, 0, sizeof(double) * np_);
+        for (int s = 0; s < sv; s++) {
+            const double *Qs = Qa + (size_t)s * np_;
+            const double vs = g->val[FAM_V][s];
+            g->qp[s] = dot(Qs, g->pairs, np_);
+            for (int p = 0; p < np_; p++) g->Gv[p] += Qs[p] * vs;
+        }
+        /* ∂/∂ψ̄_i of Σ_p Gv_p ψ̄_i ψ̄_j: the diagonal pairs count twice */
+        memset(g->Msp, 0, sizeof(double) * nb);
+        int p = 0;
+        for (int i = 0; i < nb; i++) {
+            g->Msp[i] += 2.0 * g->Gv[p] * g->pb[i];
+            p++;
+            for (int j = i + 1; j < nb; j++, p++) {
+                g->Msp[i] += g->Gv[p] * g->pb[j];
+                g->Msp[j] += g->Gv[p] * g->pb[i];
+            }
+        }
+        const double *CSa = g->cs + (size_t)a * su * nb;
+        for (int s = 0; s < su; s++) g->cu[s] = dot(CSa + (size_t)s * nb, g->pb, nb);
+        for (int j = 0; j < nb; j++) {
+            double Fu = 0.0;
+            for (int s = 0; s < su; s++) Fu += CSa[(size_t)s * nb + j] * g->val[FAM_U][s];
+            g->Jpsi[j] = -m->couette * g->linear[(size_t)a * nb + j] + m->cs * Fu + g->Msp[j];
+        }
+        for (int q = 0; q < 4; q++) {
+            double ju = 0.0, jv = 0.0, je = 0.0;
+            for (int s = 0; s < su; s++) ju += g->cu[s] * g->dval[FAM_U][4 * s + q];
+            for (int s = 0; s < sv; s++) jv += g->qp[s] * g->dval[FAM_V][4 * s + q];
+            for (int i = 0; i < mf; i++) je += g->Jpsi[i] * g->de_dq[4 * i + q];
+            row[q] = m->cs * ju + jv + je;
+        }
+        for (int j = mf; j < nb; j++) row[group_column(g, j - mf)] = g->Jpsi[j];
+    }
+    for (int a = 0; a < g->rg; a++) {
+        double *row = J + (size_t)(g->gamma_off + a) * n;
+        const double *Ka = g->iface + (size_t)a * sw * nb;
+        for (int s = 0; s < sw; s++) g->ck[s] = dot(Ka + (size_t)s * nb, g->pb, nb) - m->cs * g->isrc[a * sw + s];
+        for (int j = 0; j < nb; j++) {
+            double acc = 0.0;
+            for (int s = 0; s < sw; s++) acc += Ka[(size_t)s * nb + j] * g->val[FAM_W][s];
+            g->Kw[j] = acc;
+        }
+        for (int q = 0; q < 4; q++) {
+            double kq = 0.0, ke = 0.0;
+            for (int s = 0; s < sw; s++) kq += g->ck[s] * g->dval[FAM_W][4 * s + q];
+            for (int i = 0; i < mf; i++) ke += g->Kw[i] * g->de_dq[4 * i + q];
+            row[q] = kq + ke;
+        }
+        for (int j = mf; j < nb; j++) row[group_column(g, j - mf)] = g->Kw[j];
+    }
+    for (int fr = 0; fr < 2 * g->n_bearings; fr++) {
+        double *drow = m->dF + (size_t)g->force_rows[fr] * n;
+        const double *Fo = g->force + (size_t)fr * sg * nb;
+        for (int j = 0; j < nb; j++) {
+            double acc = 0.0;
+            for (int s = 0; s < sg; s++) acc += Fo[(size_t)s * nb + j] * g->val[FAM_G][s];
+            g->Qg[j] = acc;
+        }
+        for (int s = 0; s < sg; s++) g->cf[s] = dot(Fo + (size_t)s * nb, g->pb, nb);
+        for (int q = 0; q < 4; q++) {
+            double qq = 0.0, qe = 0.0;
+            for (int s = 0; s < sg; s++) qq += g->cf[s] * g->dval[FAM_G][4 * s + q];
+            for (int i = 0; i < mf; i++) qe += g->Qg[i] * g->de_dq[4 * i + q];
+            drow[q] += qq + qe;
+        }
+        for (int j = mf; j < nb; j++) drow[group_column(g, j - mf)] += g->Qg[j];
+    }
+}
+
+int gbrom_jacobian(gbrom_model *m, const double *y, double *J) {
+    int st = sample_coefficients(m, y, 1);
+    if (st != GBROM_OK) return st;
+    const int n = m->n_state;
+    memset(J, 0, sizeof(double) * (size_t)n * n);
+    memset(m->dF, 0, sizeof(double) * 4 * (size_t)n);
+    for (int k = 0; k < m->n_groups; k++) {
+        group_t *g = &m->group[k];
+        group_values(m, g, 1);
+        group_psi_bar(m, g, y);
+        group_jacobian(m, g, J);
+    }
+    /* rotor rows: T dF, gyroscopic coupling, imbalance phase, and q' = v */
+    for (int i = 0; i < 4; i++) {
+        double *row = J + (size_t)(4 + i) * n;
+        for (int c = 0; c < n; c++)
+            row[c] = m->E[0][i] * m->dF[c] + m->E[1][i] * m->dF[n + c] + m->E[2][i] * m->dF[2 * n + c]
+                     + m->E[3][i] * m->dF[3 * n + c];
+    }
+    const double gyro = m->Ip * m->speed_ratio;
+    J[(size_t)6 * n + 7] += -gyro;
+    J[(size_t)7 * n + 6] += gyro;
+    double imb[4], dimb[4], dQ[4];
+    imbalance_forces(m, y[8], imb, dimb);
+    generalized(m, dimb, dQ);
+    for (int i = 0; i < 4; i++) {
+        J[(size_t)(4 + i) * n + 8] += dQ[i];
+        J[(size_t)i * n + 4 + i] = 1.0;
+    }
+    return GBROM_OK;
+}
+
+/* ------------------------------------------------------------------------------------------------ outputs */
+int gbrom_outputs(gbrom_model *m, const double *y, double *force, double *eccentricity, double *min_film) {
+    if (!m->has_inputs) return GBROM_BAD_INPUT;
+    double ecc[4];
+    eccentricities(m, y, ecc);
+    if (eccentricity)
+        for (int i = 0; i < 4; i++) eccentricity[i] = ecc[i];
+    if (min_film)
+        for (int b = 0; b < 2; b++)
+            min_film[b] = (1.0 - m->growth - hypot(ecc[2 * b], ecc[2 * b + 1])) * m->par[P_CLEARANCE];
+    if (!force) return GBROM_OK;
+    /* forces need only f_v and g = 1/f_v at the sampled nodes: closed form, no coefficient functions */
+    const double a_depth = m->par[P_ALPHA] * m->par[P_DEPTH];
+    for (int i = 0; i < m->n_nodes; i++) {
+        int b = (int)m->node_bearing[i];
+        double H = 1.0 - m->growth - ecc[2 * b] * m->node_cos[i] - ecc[2 * b + 1] * m->node_sin[i];
+        if (!(H > MIN_TRIAL_FILM)) return GBROM_REJECTED;
+        m->fv[i] = H + a_depth;
+        m->g[i] = 1.0 / m->fv[i];
+    }
+    double forces[4] = {0, 0, 0, 0};
+    for (int k = 0; k < m->n_groups; k++) {
+        group_t *g = &m->group[k];
+        for (int j = 0; j < g->s[FAM_FV]; j++) g->val[FAM_FV][j] = m->fv[g->fam_pos[FAM_FV][j]];
+        for (int j = 0; j < g->s[FAM_G]; j++) g->val[FAM_G][j] = m->g[g->fam_pos[FAM_G][j]];
+        group_psi_bar(m, g, y);
+        const int nb = g->nb, sg = g->s[FAM_G];
+        for (int r = 0; r < 2 * g->n_bearings; r++) {
+            const double *Fo = g->force + (size_t)r * sg * nb;
+            double acc = 0.0;
+            for (int s = 0; s < sg; s++) acc += dot(Fo + (size_t)s * nb, g->pb, nb) * g->val[FAM_G][s];
+            forces[g->force_rows[r]] += acc;
+        }
+    }
+    for (int i = 0; i < 4; i++) force[i] = forces[i] * m->force_scale;
+    return GBROM_OK;
+}
+
+int gbrom_min_film_ratio(const gbrom_model *m, const double *y, double *ratio, int *bearing) {
+    if (!m->has_inputs) return GBROM_BAD_INPUT;
+    double ecc[4];
+    eccentricities(m, y, ecc);
+    double h1 = 1.0 - m->growth - hypot(ecc[0], ecc[1]);
+    double h2 = 1.0 - m->growth - hypot(ecc[2], ecc[3]);
+    *ratio = h2 < h1 ? h2 : h1;
+    if (bearing) *bearing = h2 < h1 ? 2 : 1;
+    return GBROM_OK;
+}
+
+/* ================================================================================================ integrator */
+/*
+ * Port of gbrom.numerics.integrate.StiffIntegrator (see its docstring for the method): modified backward
+ * differences D[0..k+2] of the NDF, predictor Σ D[j], simplified Newton on M(d + ψ) = c f(y⁰ + d) with
+ * c = h/α_k, error estimate (κ_k γ_k + 1/(k+1)) ‖d‖, order and step selection as ode15s. The constants and the
+ * branch structure are those of the Python class, so both take the same steps.
+ */
+#define MAX_ORDER 5
+#define NEWTON_MAXITER 4
+static const double MIN_FACTOR = 0.2, MAX_FACTOR = 10.0, NEWTON_FAIL_FACTOR = 0.3, INCREASE_THRESHOLD = 1.2;
+static const double OLD_RATE_TOL_FACTOR = 0.1, RATE_MEMORY_MAX = 1e-3, STRETCH_TOL = 1e-6, SNAP_TOL = 1e-10;
+static const double SLIVER_FRAC = 1e-3, SAFETY = 0.9, NEWTON_TOL = 0.1, EPS = 2.220446049250313e-16;
+static const int SPREAD_STEPS = 4, MAX_FAILURES = 40;
+static const double KAPPA[MAX_ORDER + 1] = {0.0, -0.1850, -1.0 / 9.0, -0.0823, -0.0415, 0.0};
+
+/* Everything that defines the numerical state; copied as plain bytes by get/set_state. */
+typedef struct {
+    int64_t n, started, order, order_last, n_equal, jac_current, jac_refresh, jac_valid, lu_valid;
+    int64_t stats[6]; /* n_steps, n_rejected, n_fev, n_jev, n_lu, n_newton_failures */
+    double t, t_old, h, h_last, rate, rate_c, lu_c;
+} integ_core_t;
+
+enum { ST_STEPS, ST_REJECTED, ST_FEV, ST_JEV, ST_LU, ST_NEWTON_FAILURES };
+
+struct gbrom_integrator {
+    gbrom_model *model;
+    integ_core_t s;
+    int n;
+    double max_step, min_norm;
+    double alpha[MAX_ORDER + 1], econst[MAX_ORDER + 2], gamma[MAX_ORDER + 1];
+    int has_alg, mask_all, atol_has_zero;
+    double *rtol, *atol, *mass, *wsqrt; /* wsqrt = mask / sqrt(count) */
+    double *state;                      /* y | D (MAX_ORDER+3 rows) | J | LU | pivots: the rollback payload */
+    double *y, *D, *J, *LU, *piv;
+    double *Dk, *y_pred, *psi_m, *inv, *inv_new, *y_new, *d, *f, *dy, *rhs, *tmp; /* workspace */
+};
+
+static size_t payload_doubles(int n) { return (size_t)n * (1 + (MAX_ORDER + 3) + 2 * (size_t)n + 1); }
+
+void gbrom_integrator_free(gbrom_integrator *it) {
+    if (!it) return;
+    free(it->rtol); free(it->atol); free(it->mass); free(it->wsqrt); free(it->state);
+    free(it->Dk); free(it->y_pred); free(it->psi_m); free(it->inv); free(it->inv_new); free(it->y_new);
+    free(it->d); free(it->f); free(it->dy); free(it->rhs); free(it->tmp);
+    free(it);
+}
+
+int gbrom_integrator_new(gbrom_model *m, double t0, const double *y0, const double *rtol, const double *atol,
+                         double max_step, gbrom_integrator **out) {
+    *out = NULL;
+    if (!m->has_inputs || !isfinite(t0)) return GBROM_BAD_INPUT;
+    const int n = m->n_state;
+    for (int i = 0; i < n; i++)
+        if (!isfinite(y0[i]) || !(rtol[i] >= 0) || !(atol[i] >= 0) || !isfinite(rtol[i]) || !isfinite(atol[i]))
+            return GBROM_BAD_INPUT;
+    gbrom_integrator *it = calloc(1, sizeof *it);
+    if (!it) return GBROM_NO_MEMORY;
+    int ok = 1;
+    it->model = m;
+    it->n = n;
+    it->rtol = alloc(n, &ok); it->atol = alloc(n, &ok); it->mass = alloc(n, &ok); it->wsqrt = alloc(n, &ok);
+    it->state = alloc(payload_doubles(n), &ok);
+    it->Dk = alloc((size_t)(MAX_ORDER + 1) * n, &ok);
+    it->y_pred = alloc(n, &ok); it->psi_m = alloc(n, &ok); it->inv = alloc(n, &ok); it->inv_new = alloc(n, &ok);
+    it->y_new = alloc(n, &ok); it->d = alloc(n, &ok); it->f = alloc(n, &ok); it->dy = alloc(n, &ok);
+    it->rhs = alloc(n, &ok); it->tmp = alloc(n, &ok);
+    if (!ok) { gbrom_integrator_free(it); return GBROM_NO_MEMORY; }
+    it->y = it->state;
+    it->D = it->y + n;
+    it->J = it->D + (size_t)(MAX_ORDER + 3) * n;
+    it->LU = it->J + (size_t)n * n;
+    it->piv = it->LU + (size_t)n * n;
+    gbrom_mass_diagonal(m, it->mass);
+    int count = 0;
+    double rmax = 0.0;
+    for (int i = 0; i < n; i++) {
+        it->rtol[i] = rtol[i];
+        it->atol[i] = atol[i];
+        if (atol[i] == 0.0) it->atol_has_zero = 1;
+        if (rtol[i] > rmax) rmax = rtol[i];
+        if (it->mass[i] != 0.0) count++; /* error mask = differential rows */
+        else it->has_alg = 1;
+    }
+    if (!(rmax > 0)) { gbrom_integrator_free(it); return GBROM_BAD_INPUT; }
+    it->mask_all = !it->has_alg;
+    for (int i = 0; i < n; i++) it->wsqrt[i] = (it->mass[i] != 0.0 ? 1.0 : 0.0) / sqrt((double)count);
+    it->min_norm = 100.0 * EPS / rmax;
+    it->max_step = (max_step > 0 && !isnan(max_step)) ? max_step : INFINITY;
+    double gsum = 0.0;
+    it->gamma[0] = 0.0;
+    for (int k = 1; k <= MAX_ORDER; k++) { gsum += 1.0 / k; it->gamma[k] = gsum; }
+    for (int k = 0; k <= MAX_ORDER; k++) {
+        it->alpha[k] = (1.0 - KAPPA[k]) * it->gamma[k];
+        it->econst[k] = KAPPA[k] * it->gamma[k] + 1.0 / (k + 1);
+    }
+    it->econst[MAX_ORDER + 1] = 1.0 / (MAX_ORDER + 2); /* κ and γ are not defined beyond the last order */
+    it->s.n = n;
+    it->s.t = it->s.t_old = t0;
+    it->s.order = it->s.order_last = 1;
+    it->s.rate = -1.0;
+    memcpy(it->y, y0, sizeof(double) * n);
+    memcpy(it->D, y0, sizeof(double) * n);
+    *out = it;
+    return GBROM_OK;
+}
+
+/* ---- norms */
+static void inv_scale(const gbrom_integrator *it, const double *y, double *inv) {
+    for (int i = 0; i < it->n; i++) {
+        double sc = it->atol[i] + it->rtol[i] * fabs(y[i]);
+        if (it->atol_has_zero && sc < 2.2250738585072014e-308) sc = 2.2250738585072014e-308;
+        inv[i] = it->wsqrt[i] / sc;
+    }
+}
+
+static double wnorm(const double *x, const double *inv, int n) {
+    double acc = 0.0;
+    for (int i = 0; i < n; i++) {
+        double v = x[i] * inv[i];
+        acc += v * v;
+    }
+    return sqrt(acc);
+}
+
+/* ---- model calls (counted like the Python integrator) */
+static int call_fun(gbrom_integrator *it, const double *y, double *f) {
+    it->s.stats[ST_FEV]++;
+    int st = gbrom_rhs(it->model, y, f);
+    if (st == GBROM_OK)
+        for (int i = 0; i < it->n; i++)
+            if (!isfinite(f[i])) return GBROM_REJECTED;
+    return st;
+}
+
+static int evaluate_jacobian(gbrom_integrator *it) {
+    it->s.stats[ST_JEV]++;
+    int st = gbrom_jacobian(it->model, it->y, it->J);
+    if (st != GBROM_OK) return st;
+    for (size_t i = 0; i < (size_t)it->n * it->n; i++)
+        if (!isfinite(it->J[i])) return GBROM_REJECTED;
+    it->s.jac_valid = 1;
+    it->s.lu_valid = 0;
+    it->s.jac_current = 1;
+    it->s.jac_refresh = 0;
+    return GBROM_OK;
+}
+
+/* LU with partial pivoting of M − c J (row-major, like LAPACK getrf: first largest pivot); 0 if singular. */
+static int factor(gbrom_integrator *it, double c, int count) {
+    const int n = it->n;
+    double *A = it->LU;
+    if (count) it->s.stats[ST_LU]++;
+    it->s.lu_valid = 0;
+    for (int i = 0; i < n; i++) {
+        for (int j = 0; j < n; j++) A[(size_t)i * n + j] = it->J[(size_t)i * n + j] * (-c);
+        A[(size_t)i * n + i] += it->mass[i];
+    }
+    for (int k = 0; k < n; k++) {
+        int p = k;
+        double best = fabs(A[(size_t)k * n + k]);
+        for (int i = k + 1; i < n; i++)
+            if (fabs(A[(size_t)i * n + k]) > best) { best = fabs(A[(size_t)i * n + k]); p = i; }
+        it->piv[k] = p;
+        if (best == 0.0) return 0;
+        if (p != k)
+            for (int j = 0; j < n; j++) {
+                double t = A[(size_t)k * n + j];
+                A[(size_t)k * n + j] = A[(size_t)p * n + j];
+                A[(size_t)p * n + j] = t;
+            }
+        const double inv_piv = 1.0 / A[(size_t)k * n + k];
+        for (int i = k + 1; i < n; i++) {
+            double *ri = A + (size_t)i * n;
+            const double *rk = A + (size_t)k * n;
+            const double l = ri[k] * inv_piv;
+            ri[k] = l;
+            if (l != 0.0)
+                for (int j = k + 1; j < n; j++) ri[j] -= l * rk[j];
+        }
+    }
+    it->s.lu_valid = 1;
+    it->s.lu_c = c;
+    it->s.rate = -1.0;
+    return 1;
+}
+
+static void lu_solve(const gbrom_integrator *it, double *b) {
+    const int n = it->n;
+    const double *A = it->LU;
+    for (int k = 0; k < n; k++) {
+        int p = (int)it->piv[k];
+        if (p != k) { double t = b[k]; b[k] = b[p]; b[p] = t; }
+    }
+    for (int i = 1; i < n; i++) {
+        double acc = b[i];
+        for (int j = 0; j < i; j++) acc -= A[(size_t)i * n + j] * b[j];
+        b[i] = acc;
+    }
+    for (int i = n - 1; i >= 0; i--) {
+        double acc = b[i];
+        for (int j = i + 1; j < n; j++) acc -= A[(size_t)i * n + j] * b[j];
+        b[i] = acc / A[(size_t)i * n + i];
+    }
+}
+
+/* ---- difference-array transformations */
+/* T with D_new[:k+1] = T D[:k+1] for h -> rho h (Shampine & Reichelt 1997 §2.2): T = (R(rho) R(1))ᵀ. */
+static void rescale_matrix(int k, double rho, double T[MAX_ORDER + 1][MAX_ORDER + 1]) {
+    double R[MAX_ORDER + 1][MAX_ORDER + 1], U[MAX_ORDER + 1][MAX_ORDER + 1];
+    for (int i = 0; i <= k; i++)
+        for (int j = 0; j <= k; j++) {
+            double a = (i == 0) ? 1.0 : (j >= 1 ? (i - 1.0) / i : 0.0);
+            double b = (i >= 1 && j >= 1) ? (double)j / i : 0.0;
+            R[i][j] = (i ? R[i - 1][j] : 1.0) * (a - rho * b);
+            U[i][j] = (i ? U[i - 1][j] : 1.0) * (a - b);
+        }
+    for (int i = 0; i <= k; i++)
+        for (int j = 0; j <= k; j++) {
+            double acc = 0.0;
+            for (int l = 0; l <= k; l++) acc += R[i][l] * U[l][j];
+            T[j][i] = acc;
+        }
+}
+
+static void apply_matrix(int k, double T[MAX_ORDER + 1][MAX_ORDER + 1], const double *D, double *out, int n) {
+    for (int i = 0; i <= k; i++)
+        for (int c = 0; c < n; c++) {
+            double acc = 0.0;
+            for (int j = 0; j <= k; j++) acc += T[i][j] * D[(size_t)j * n + c];
+            out[(size_t)i * n + c] = acc;
+        }
+}
+
+/* Reach a stop time a sliver ahead by re-expressing the difference polynomial there (no step, no f call). */
+static void shift_to(gbrom_integrator *it, double t_new) {
+    const int k = (int)it->s.order_last, n = it->n;
+    const double theta = (t_new - it->s.t) / it->s.h_last;
+    double phi[MAX_ORDER + 1][MAX_ORDER + 1], S[MAX_ORDER + 1][MAX_ORDER + 1];
+    for (int i = 0; i <= k; i++) {
+        double s = theta - i, p = 1.0;
+        phi[i][0] = 1.0;
+        for (int j = 1; j <= k; j++) { p *= (s + (j - 1)) / (double)j; phi[i][j] = p; }
+    }
+    for (int j = 0; j <= k; j++)
+        for (int c = 0; c <= k; c++) {
+            double acc = 0.0, binom = 1.0;
+            for (int i = 0; i <= j; i++) {
+                acc += ((i % 2) ? -binom : binom) * phi[i][c];
+                binom = binom * (j - i) / (i + 1);
+            }
+            S[j][c] = acc;
+        }
+    apply_matrix(k, S, it->D, it->Dk, n);
+    memcpy(it->D, it->Dk, sizeof(double) * (size_t)(k + 1) * n);
+    it->s.t_old = it->s.t;
+    it->s.t = t_new;
+    memcpy(it->y, it->D, sizeof(double) * n);
+    it->s.n_equal = 0;
+    it->s.jac_current = 0;
+    it->s.stats[ST_STEPS]++;
+}
+
+/* ---- start-up */
+static double initial_step(gbrom_integrator *it, const double *y0, const double *ydot, double span) {
+    const int n = it->n;
+    double *w = it->tmp, *y1 = it->y_new, *f1 = it->f;
+    for (int i = 0; i < n; i++) {
+        double sc = it->atol[i] + it->rtol[i] * fabs(y0[i]);
+        if (it->atol_has_zero && sc < 2.2250738585072014e-308) sc = 2.2250738585072014e-308;
+        w[i] = it->wsqrt[i] / sc; /* mask & differential = the mass-matrix rows here */
+    }
+    double d0 = wnorm(y0, w, n), d1 = wnorm(ydot, w, n);
+    double h0 = (d0 < 1e-5 || d1 < 1e-5) ? 1e-6 : 0.01 * d0 / d1;
+    if (span < h0) h0 = span;
+    if (it->max_step < h0) h0 = it->max_step;
+    for (int i = 0; i < n; i++) y1[i] = y0[i] + h0 * ydot[i];
+    if (call_fun(it, y1, f1) != GBROM_OK) return h0;
+    double *diff = it->dy;
+    for (int i = 0; i < n; i++) diff[i] = (it->mass[i] != 0.0 ? f1[i] / it->mass[i] : 0.0) - ydot[i];
+    double d2 = wnorm(diff, w, n) / h0;
+    double h1 = (d1 <= 1e-15 && d2 <= 1e-15) ? fmax(1e-6, h0 * 1e-3) : pow(0.01 / fmax(d1, d2), 0.5);
+    return fmin(100 * h0, h1);
+}
+
+static int initialize(gbrom_integrator *it, double tcrit) {
+    const int n = it->n;
+    double *f0 = it->rhs, *ydot = it->d;
+    if (call_fun(it, it->y, f0) != GBROM_OK) return GBROM_FAILED;
+    for (int i = 0; i < n; i++) ydot[i] = it->mass[i] != 0.0 ? f0[i] / it->mass[i] : 0.0;
+    double span = isinf(tcrit) ? INFINITY : tcrit - it->s.t;
+    double h = initial_step(it, it->y, ydot, span);
+    h = fmin(h, it->max_step);
+    h = fmin(h, span);
+    it->s.h = it->s.h_last = h;
+    it->s.order = it->s.order_last = 1;
+    memcpy(it->D, it->y, sizeof(double) * n);
+    for (int i = 0; i < n; i++) it->D[n + i] = h * ydot[i];
+    it->s.started = 1;
+    if (!it->s.jac_valid || it->s.jac_refresh)
+        if (evaluate_jacobian(it) != GBROM_OK) return GBROM_FAILED;
+    if (it->has_alg) {
+        /* initial slope of the algebraic rows: one linearly implicit Euler solve with the first Newton matrix;
+           ∂f/∂t by a forward difference (zero here: the inputs are held), one counted f call as in Python */
+        double c = h / it->alpha[1];
+        double *f1 = it->f;
+        int st = call_fun(it, it->y, f1);
+        int have_ft = st == GBROM_OK;
+        if (!factor(it, c, 1)) return GBROM_OK;
+        double dt = fmin(sqrt(EPS) * fmax(fabs(it->s.t), h), 0.5 * h);
+        for (int i = 0; i < n; i++) {
+            double ft = have_ft ? (f1[i] - f0[i]) / dt : 0.0;
+            it->tmp[i] = c * (f0[i] + c * ft);
+        }
+        lu_solve(it, it->tmp);
+        for (int i = 0; i < n; i++)
+            if (!isfinite(it->tmp[i])) return GBROM_OK;
+        for (int i = 0; i < n; i++)
+            if (it->mass[i] == 0.0) it->D[n + i] = (h / c) * it->tmp[i];
+    }
+    return GBROM_OK;
+}
+
+/* ---- Newton iteration for M (d + ψ) = c f(y_pred + d); returns 1 when converged, *n_iter the iterations */
+static int newton(gbrom_integrator *it, double c, int *n_iter) {
+    const int n = it->n;
+    double *y = it->y_new, *d = it->d, *f = it->f, *dy = it->dy;
+    memcpy(y, it->y_pred, sizeof(double) * n);
+    memset(d, 0, sizeof(double) * n);
+    double rate = (c == it->s.rate_c) ? it->s.rate : -1.0;
+    it->s.rate_c = c;
+    const double ratio = c / it->s.lu_c;
+    const double corr = ratio == 1.0 ? 1.0 : 2.0 / (1.0 + ratio);
+    double dy_norm_old = 0.0;
+    int iter = 0;
+    for (iter = 0; iter < NEWTON_MAXITER; iter++) {
+        *n_iter = iter + 1;
+        if (call_fun(it, y, f) == GBROM_REJECTED) return 0;
+        for (int i = 0; i < n; i++) dy[i] = c * f[i] - it->psi_m[i] - it->mass[i] * d[i];
+        lu_solve(it, dy);
+        if (corr != 1.0)
+            for (int i = 0; i < n; i++) dy[i] *= corr;
+        double dy_norm = wnorm(dy, it->inv, n);
+        if (!isfinite(dy_norm)) return 0;
+        for (int i = 0; i < n; i++) { y[i] += dy[i]; d[i] += dy[i]; }
+        if (dy_norm <= it->min_norm) { /* correction at round-off level */
+            if (iter > 0) it->s.rate = fmax(0.9 * rate, dy_norm / dy_norm_old);
+            break;
+        }
+        if (iter == 0) {
+            if (0.0 <= rate && rate <= RATE_MEMORY_MAX && rate / (1.0 - rate) * dy_norm <= OLD_RATE_TOL_FACTOR * NEWTON_TOL)
+                break;
+        } else {
+            if (dy_norm > 0.9 * dy_norm_old) { it->s.rate = -1.0; return 0; }
+            rate = fmax(0.9 * rate, dy_norm / dy_norm_old);
+            it->s.rate = rate;
+            double err_it = rate / (1.0 - rate) * dy_norm;
+            if (err_it <= NEWTON_TOL) break;
+            if (iter == NEWTON_MAXITER - 1 || err_it * pow(rate, (double)(NEWTON_MAXITER - 1 - iter)) > NEWTON_TOL)
+                return 0;
+        }
+        dy_norm_old = dy_norm;
+    }
+    if (!it->mask_all) {
+        double s = 0.0;
+        for (int i = 0; i < n; i++) s += y[i];
+        if (!isfinite(s)) return 0;
+    }
+    return 1;
+}
+
+static double h_min_at(double t) { return 1e4 * EPS * fabs(t); }
+
+/* One accepted step not passing tcrit (INFINITY: unbounded); StiffIntegrator._step line by line. */
+static int step(gbrom_integrator *it, double tcrit) {
+    const int n = it->n;
+    const int bounded = !isinf(tcrit);
+    if (!it->s.started) {
+        int st = initialize(it, tcrit);
+        if (st != GBROM_OK) return st;
+    }
+    const double t = it->s.t;
+    double *D = it->D;
+    const double h_last = it->s.h_last;
+    int k = (int)it->s.order;
+    if (bounded && it->s.stats[ST_STEPS] > 0 && tcrit - t <= SLIVER_FRAC * h_last) {
+        shift_to(it, tcrit);
+        return GBROM_OK;
+    }
+    const double h_prop = fmin(it->s.h, it->max_step);
+    double h = h_prop;
+    int clipped = 0;
+    if (bounded) {
+        double remaining = tcrit - t;
+        if (remaining <= h * (1.0 + STRETCH_TOL)) {
+            h = remaining;
+            clipped = 1;
+        } else if (remaining <= SPREAD_STEPS * h * (1.0 + STRETCH_TOL)) {
+            h = remaining / ceil(remaining / (h * (1.0 + STRETCH_TOL)));
+        }
+        if (h != h_last && fabs(h - h_last) <= SNAP_TOL * h_last) h = h_last;
+    }
+    int n_fail = 0, jac_failed_here = 0, n_iter = NEWTON_MAXITER, rescaled = 0;
+    double err = 0.0, t_new = t;
+    if (it->s.jac_refresh) {
+        if (evaluate_jacobian(it) != GBROM_OK) {
+            if (!it->s.jac_valid) return GBROM_FAILED;
+            jac_failed_here = 1;
+            it->s.jac_refresh = 0;
+        }
+    }
+    for (;;) {
+        rescaled = h != h_last;
+        double *Dk = rescaled ? it->Dk : D;
+        if (rescaled) {
+            double T[MAX_ORDER + 1][MAX_ORDER + 1];
+            rescale_matrix(k, h / h_last, T);
+            apply_matrix(k, T, D, it->Dk, n);
+        }
+        t_new = clipped ? tcrit : t + h;
+        const double c = h / it->alpha[k];
+        for (int i = 0; i < n; i++) {
+            double acc = Dk[i];
+            for (int j = 1; j <= k; j++) acc += Dk[(size_t)j * n + i];
+            it->y_pred[i] = acc;
+            double psi = 0.0;
+            for (int j = 1; j <= k; j++) psi += (it->gamma[j] / it->alpha[k]) * Dk[(size_t)j * n + i];
+            it->psi_m[i] = it->mass[i] * psi;
+        }
+        inv_scale(it, it->y_pred, it->inv);
+        int converged = 0;
+        for (;;) {
+            if (!(it->s.lu_valid && c == it->s.lu_c)) {
+                converged = factor(it, c, 1) ? newton(it, c, &n_iter) : 0;
+            } else {
+                converged = newton(it, c, &n_iter);
+            }
+            if (converged) break;
+            it->s.stats[ST_NEWTON_FAILURES]++;
+            if (it->s.jac_current || jac_failed_here) break;
+            if (evaluate_jacobian(it) != GBROM_OK) { jac_failed_here = 1; break; }
+        }
+        double new_h;
+        if (converged) {
+            inv_scale(it, it->y_new, it->inv_new);
+            err = wnorm(it->d, it->inv_new, n) * it->econst[k];
+            if (!isfinite(err)) converged = 0;
+            else if (err <= 1.0) break;
+        }
+        if (converged) { /* error-test failure */
+            it->s.stats[ST_REJECTED]++;
+            n_fail++;
+            double safety = SAFETY * (2 * NEWTON_MAXITER + 1) / (2 * NEWTON_MAXITER + n_iter);
+            double fac = fmax(MIN_FACTOR, safety * pow(err, -1.0 / (k + 1)));
+            if (k > 1) {
+                for (int i = 0; i < n; i++) it->tmp[i] = Dk[(size_t)k * n + i] + it->d[i];
+                double err_m = wnorm(it->tmp, it->inv_new, n) * it->econst[k - 1];
+                if (err_m > 0) {
+                    double fac_m = fmax(MIN_FACTOR, safety * pow(err_m, -1.0 / k));
+                    if (fac_m > fac) { fac = fmin(1.0, fac_m); k -= 1; }
+                }
+            }
+            new_h = h * fac;
+        } else {
+            it->s.stats[ST_REJECTED]++;
+            n_fail++;
+            new_h = h * NEWTON_FAIL_FACTOR;
+        }
+        if (n_fail >= MAX_FAILURES) return GBROM_FAILED;
+        if (new_h < h_min_at(t)) return GBROM_FAILED;
+        clipped = clipped && new_h == h;
+        h = new_h;
+    }
+    /* accept */
+    if (rescaled) memcpy(D, it->Dk, sizeof(double) * (size_t)(k + 1) * n);
+    for (int i = 0; i < n; i++) {
+        D[(size_t)(k + 2) * n + i] = it->d[i] - D[(size_t)(k + 1) * n + i];
+        D[(size_t)(k + 1) * n + i] = it->d[i];
+    }
+    for (int j = k; j >= 0; j--)
+        for (int i = 0; i < n; i++) D[(size_t)j * n + i] += D[(size_t)(j + 1) * n + i];
+    if (h == h_last && k == it->s.order_last && it->s.n_equal > 0) it->s.n_equal++;
+    else it->s.n_equal = 1;
+    it->s.t_old = t;
+    it->s.t = t_new;
+    memcpy(it->y, D, sizeof(double) * n);
+    it->s.h_last = h;
+    it->s.order_last = k;
+    it->s.jac_current = 0;
+    it->s.stats[ST_STEPS]++;
+    /* step size and order for the next step; a shortened or max_step-limited step keeps the proposal */
+    const int capped = n_fail == 0 && (h < h_prop || h >= it->max_step);
+    int new_k = k;
+    double new_h = n_fail == 0 ? h_prop : h;
+    if (it->s.n_equal >= k + 1) {
+        double safety = SAFETY * (2 * NEWTON_MAXITER + 1) / (2 * NEWTON_MAXITER + n_iter);
+        double f_k = err > 0 ? safety * pow(err, -1.0 / (k + 1)) : INFINITY;
+        double f_m = 0.0, f_p = 0.0, e_p = INFINITY, fac;
+        if (k > 1) {
+            double e_m = wnorm(D + (size_t)k * n, it->inv_new, n) * it->econst[k - 1];
+            f_m = e_m > 0 ? safety * pow(e_m, -1.0 / k) : INFINITY;
+        }
+        if (k < MAX_ORDER) {
+            e_p = wnorm(D + (size_t)(k + 2) * n, it->inv_new, n) * it->econst[k + 1];
+            f_p = e_p > 0 ? safety * pow(e_p, -1.0 / (k + 2)) : INFINITY;
+        }
+        if (capped && f_k >= 1.0) {
+            if (e_p < err) { new_k = k + 1; fac = fmax(f_p, 1.0); }
+            else fac = f_k;
+        } else if (f_m > f_k && f_m >= f_p) {
+            new_k = k - 1; fac = f_m;
+        } else if (f_p > f_k) {
+            new_k = k + 1; fac = f_p;
+        } else {
+            fac = f_k;
+        }
+        fac = fmin(MAX_FACTOR, fac);
+        if (new_k != k || fac < 1.0 || fac >= INCREASE_THRESHOLD) {
+            new_h = h * fac;
+            if (capped && fac >= 1.0) new_h = fmax(new_h, h_prop);
+        }
+    }
+    it->s.h = fmin(new_h, it->max_step);
+    it->s.order = new_k;
+    return GBROM_OK;
+}
+
+/* Contact after an accepted step: the film vanished in a bearing. */
+static int contact(const gbrom_integrator *it) {
+    double ratio;
+    gbrom_min_film_ratio(it->model, it->y, &ratio, NULL);
+    return ratio <= 0.0;
+}
+
+int gbrom_integrator_step(gbrom_integrator *it, double tcrit) {
+    if (isnan(tcrit) || tcrit < it->s.t) return GBROM_BAD_INPUT;
+    int st = step(it, tcrit);
+    if (st != GBROM_OK) return st;
+    return contact(it) ? GBROM_CONTACT : GBROM_OK;
+}
+
+int gbrom_integrator_advance(gbrom_integrator *it, double t_end) {
+    if (!isfinite(t_end) || t_end < it->s.t) return GBROM_BAD_INPUT;
+    while (it->s.t < t_end) {
+        int st = gbrom_integrator_step(it, t_end);
+        if (st != GBROM_OK) return st;
+    }
+    return GBROM_OK;
+}
+
+int gbrom_integrator_dense(const gbrom_integrator *it, double t, double *y) {
+    const int n = it->n;
+    if (!it->s.started || it->s.stats[ST_STEPS] == 0) {
+        if (t != it->s.t) return GBROM_BAD_INPUT;
+        memcpy(y, it->y, sizeof(double) * n);
+        return GBROM_OK;
+    }
+    const double h = it->s.h_last;
+    const double slack = 1e-12 * h + 4 * EPS * fabs(it->s.t);
+    if (t < it->s.t_old - slack || t > it->s.t + slack) return GBROM_BAD_INPUT;
+    const int k = (int)it->s.order_last;
+    double p[MAX_ORDER + 1], acc = 1.0;
+    for (int m = 0; m < k; m++) {
+        acc *= (t - (it->s.t - h * m)) / (h * (m + 1.0));
+        p[m] = acc;
+    }
+    for (int i = 0; i < n; i++) {
+        double s = 0.0;
+        for (int m = 0; m < k; m++) s += p[m] * it->D[(size_t)(m + 1) * n + i];
+        y[i] = it->D[i] + s;
+    }
+    return GBROM_OK;
+}
+
+int gbrom_integrator_solve(gbrom_integrator *it, const double *t_eval, int count, double *out, int *done) {
+    const int n = it->n;
+    int k = 0;
+    *done = 0;
+    while (k < count && t_eval[k] <= it->s.t) { /* times at or before the start: the current solution */
+        memcpy(out + (size_t)k * n, it->y, sizeof(double) * n);
+        *done = ++k;
+    }
+    while (k < count) {
+        int st = gbrom_integrator_step(it, INFINITY);
+        if (st != GBROM_OK && st != GBROM_CONTACT) return st;
+        while (k < count && t_eval[k] <= it->s.t) {
+            gbrom_integrator_dense(it, t_eval[k], out + (size_t)k * n);
+            *done = ++k;
+        }
+        if (st == GBROM_CONTACT) return st;
+    }
+    return GBROM_OK;
+}
+
+double gbrom_integrator_time(const gbrom_integrator *it) { return it->s.t; }
+
+int gbrom_integrator_solution(const gbrom_integrator *it, double *y) {
+    memcpy(y, it->y, sizeof(double) * it->n);
+    return GBROM_OK;
+}
+
+int gbrom_integrator_stats(const gbrom_integrator *it, long long *stats) {
+    for (int i = 0; i < 6; i++) stats[i] = (long long)it->s.stats[i];
+    return GBROM_OK;
+}
+
+void gbrom_integrator_reset_jacobian(gbrom_integrator *it) {
+    it->s.jac_current = 0;
+    it->s.jac_refresh = 1;
+}
+
+size_t gbrom_integrator_state_size(const gbrom_integrator *it) {
+    return 8 + sizeof(integ_core_t) + sizeof(double) * payload_doubles(it->n);
+}
+
+int gbrom_integrator_get_state(const gbrom_integrator *it, void *buffer, size_t size) {
+    if (size != gbrom_integrator_state_size(it)) return GBROM_BAD_INPUT;
+    char *p = buffer;
+    memcpy(p, "GBROMIS1", 8);
+    memcpy(p + 8, &it->s, sizeof it->s);
+    memcpy(p + 8 + sizeof it->s, it->state, sizeof(double) * payload_doubles(it->n));
+    return GBROM_OK;
+}
+
+int gbrom_integrator_set_state(gbrom_integrator *it, const void *buffer, size_t size) {
+    if (size != gbrom_integrator_state_size(it)) return GBROM_BAD_INPUT;
+    const char *p = buffer;
+    integ_core_t s;
+    memcpy(&s, p + 8, sizeof s);
+    if (memcmp(p, "GBROMIS1", 8) != 0 || s.n != it->n) return GBROM_BAD_FORMAT;
+    it->s = s;
+    memcpy(it->state, p + 8 + sizeof s, sizeof(double) * payload_doubles(it->n));
+    return GBROM_OK;
+}
