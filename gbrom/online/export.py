@@ -1,4 +1,4 @@
-"""Export a :class:`~gbrom.rom.hrom.HyperReducedModel` into the flat binary layout read by the C core.
+"""Export a :class:`~gbrom.rom.reduced_model.HyperReducedModel` into the flat binary layout read by the C core.
 
 The layout is documented in ``docs/native_core.md`` (little-endian, every field 8 bytes wide so that the C side can
 read it with aligned loads):
@@ -8,7 +8,7 @@ read it with aligned loads):
     nodes     : int64 bearing[n_nodes] (0-based), float64 cos θ[n_nodes], float64 sin θ[n_nodes]
     per group : int64 group header (:data:`GROUP_HEADER`), int64 sample tables, float64 operators
 
-Only public data are used: the reduced operators of each :class:`~gbrom.rom.hrom.ReducedGroup`, its sample sets
+Only public data are used: the reduced operators of each :class:`~gbrom.rom.reduced_model.ReducedGroup`, its sample sets
 ``samples`` and the physical parameters. The sampled nodes are recomputed here from ``samples`` in the same
 order as the NumPy model (sorted unique (bearing, node) keys), so both sides evaluate the coefficient functions
 at the same angles.
@@ -23,7 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ParameterError
-from ..rom.hrom import FAMILIES, HyperReducedModel
+from ..rom.bases import FAMILIES
+from ..rom.reduced_model import HyperReducedModel
 from ..state import ROTOR_SIZE
 
 __all__ = ["FORMAT_VERSION", "GROUP_HEADER", "MAGIC", "PARAMETER_NAMES", "export_bytes", "export_model"]

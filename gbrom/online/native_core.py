@@ -29,7 +29,7 @@ import numpy as np
 from ..errors import ParameterError, SolverError
 from ..numerics.integrate import StepRejected
 from ..physics.rotor import RotorModel
-from ..rom.hrom import HyperReducedModel
+from ..rom.reduced_model import HyperReducedModel
 from .export import export_bytes
 
 __all__ = [
@@ -215,7 +215,7 @@ def _ptr(a: np.ndarray) -> int:
 
 
 class NativeModel:
-    """A :class:`~gbrom.rom.hrom.HyperReducedModel` evaluated by the C core.
+    """A :class:`~gbrom.rom.reduced_model.HyperReducedModel` evaluated by the C core.
 
     Parameters
     ----------

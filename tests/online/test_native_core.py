@@ -17,7 +17,8 @@ from gbrom.numerics.integrate import StepRejected
 from gbrom.online.export import FORMAT_VERSION, MAGIC, PARAMETER_NAMES, export_bytes
 from gbrom.online.native_core import _P, NativeModel, load_library, native_available, native_unavailable_reason
 from gbrom.parameters import ExternalLoad, Grid, OperatingPoint, PiecewiseLinear, krpm
-from gbrom.rom.hrom import FilmSnapshots, build_hrom
+from gbrom.rom.reductor import build_hrom
+from gbrom.rom.snapshots import FilmSnapshots
 from gbrom.state import StateLayout
 
 REPO = Path(__file__).resolve().parents[2]
@@ -42,7 +43,10 @@ def small_models():
     fom = FullOrderModel(grid=Grid(21, 11))
     res = fom.simulate(TRAIN_OP, revolutions=8, imbalance=True, initial_position=(0.1, 0.1, 0.0, 0.0))
     snaps = FilmSnapshots.from_result(fom, res, fom.params)
-    return {c: build_hrom(fom, snaps, coupling=c, operating_point=TRAIN_OP) for c in ("joint", "per-bearing")}
+    return {
+        c: build_hrom(fom.ops, fom.params, snaps, coupling=c, operating_point=TRAIN_OP)
+        for c in ("joint", "per-bearing")
+    }
 
 
 def _ramp_point():

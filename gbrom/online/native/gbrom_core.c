@@ -1,7 +1,7 @@
 /*
  * gbrom_core.c: right-hand side, Jacobian and outputs of the hyper-reduced rotor-bearing model.
  *
- * This is a line-by-line port of gbrom.rom.hrom.HyperReducedModel (its per-group evaluation path), of
+ * This is a line-by-line port of gbrom.rom.reduced_model.HyperReducedModel (its per-group evaluation path), of
  * gbrom.physics.film_coefficients.film_coefficients and of gbrom.physics.rotor.RotorModel. The floating-point
  * expressions follow the Python ones term by term (same operand order, pow() where Python uses **) so that
  * both sides agree to round-off; only the order of the long sums (the operator contractions) differs.
