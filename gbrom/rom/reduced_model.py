@@ -15,12 +15,9 @@ gives the paper's eq. (7):
     F̄    = Q_r (g_s ⊗ ψ̄_r)
 
 where u_s, v_s, w_s, g_s are the coefficient functions sampled at the DEIM indices only; the DEIM
-pseudo-inverses (PᵀU)⁺ are folded into the operators offline. G_r is stored on the symmetric pairs
-(i <= j) of ψ̄_r, so each evaluation is one BLAS matrix-vector product.
-
-Offline assembly never forms a grid-sized Kronecker product: because every coefficient is constant along z,
-the sum over grid rows is split into a sum over z for each circumferential node (a batched matrix product of
-rank-sized factors) followed by a contraction with the DEIM basis over the nodes.
+pseudo-inverses (PᵀU)⁺ are folded into the operators offline (:mod:`gbrom.rom.reductor`). Each term is one
+object of :mod:`gbrom.rom.terms`; the model's right-hand side, Jacobian and forces loop over them, for all groups
+of equal shapes at once (:class:`_Batch`).
 
 Online, the arrays' shapes depend only on the ranks (:meth:`HyperReducedModel.online_shapes`): the cost is
 independent of the grid.
@@ -46,6 +43,14 @@ from ..physics.film_coefficients import NGTGeometry, film_coefficients, mean_fil
 from ..physics.rotor import RotorModel
 from ..state import StateLayout
 from .bases import FAMILIES
+from .terms import (
+    ReducedCouetteTerm,
+    ReducedEdgeLifting,
+    ReducedForceTerm,
+    ReducedGroovePumpingTerm,
+    ReducedInterfaceTerm,
+    ReducedQuadraticTerm,
+)
 
 __all__ = ["HyperReducedModel", "ReducedGroup"]
 
@@ -169,6 +174,79 @@ class _Sampler:
             self.select.append(sel)
 
 
+class _Batch:
+    """Groups of a reduced model evaluated together, with their projected terms stacked along a leading axis."""
+
+    def __init__(self, groups: list[ReducedGroup], layout: StateLayout, sampler: _Sampler, ks: list[int]):
+        L = layout
+        groups = [groups[k] for k in ks]
+        g0 = groups[0]
+        self.G, self.r, self.rg, self.m_fv, self.nb = len(groups), g0.r, g0.r_gamma, g0.m_fv, g0.nb
+        films, gammas = [L.group_films[k] for k in ks], [L.group_gammas[k] for k in ks]
+        self.film = slice(films[0].start, films[-1].stop)
+        self.gamma = slice(gammas[0].start, gammas[-1].stop)
+        self.film_rows = np.stack([L.indices(sl) for sl in films])  # (G, r)
+        self.gamma_rows = np.stack([L.indices(sl) for sl in gammas])  # (G, r_Γ)
+        self.columns = np.concatenate([self.film_rows, self.gamma_rows], axis=1)  # (G, r + r_Γ)
+        self.force_rows_2d = np.array([[2 * (b - 1) + i for b in g.bearings for i in (0, 1)] for g in groups])
+        self.force_rows = self.force_rows_2d.ravel()
+        nu = sampler.theta.size
+        select = [sampler.select[k] for k in ks]
+        self.function = {name: np.stack([sel[name][0] for sel in select]) for name in FAMILIES}
+        self.node = {name: np.stack([sel[name][1] for sel in select]) for name in FAMILIES}
+        self.bearing = {name: np.stack([sel[name][2] for sel in select]) for name in FAMILIES}
+        self.flat = {name: self.function[name] * nu + self.node[name] for name in FAMILIES}
+
+        def stack(name):
+            return np.stack([getattr(g, name) for g in groups])
+
+        self.edge = ReducedEdgeLifting(stack("edge"))
+        quadratic = ReducedQuadraticTerm(stack("quadratic"), pair_indices(self.nb))
+        # summed in this order: quadratic, groove pumping, Couette
+        self.film_terms = (quadratic, ReducedGroovePumpingTerm(stack("cs")), ReducedCouetteTerm(stack("linear")))
+        self.interface = ReducedInterfaceTerm(stack("interface"), stack("interface_source"))
+        self.force = ReducedForceTerm(stack("force"))
+
+    def values(self, co) -> dict[str, np.ndarray]:
+        """Sampled coefficient values per family, (G, s)."""
+        return {
+            "f_v": co.f_v.take(self.flat["f_v"]),
+            "g": co.g.take(self.flat["g"]),
+            "u": co.u.ravel().take(self.flat["u"]),
+            "v": co.v.ravel().take(self.flat["v"]),
+            "w": co.w.ravel().take(self.flat["w"]),
+        }
+
+    def derivatives(self, co, E: np.ndarray) -> dict[str, np.ndarray]:
+        """d(sampled values)/dq per family, (G, s, 4), through the bearing eccentricities (E = ∂ε/∂q)."""
+        out = {}
+        for name in FAMILIES:
+            f, node, b = self.function[name], self.node[name], self.bearing[name]
+            if name in ("f_v", "g"):
+                d = getattr(co, "d_" + name)[:, node]  # (2, G, s)
+            else:
+                d = getattr(co, "d_" + name)[:, f, node]
+            out[name] = d[0][..., None] * E[2 * b] + d[1][..., None] * E[2 * b + 1]
+        return out
+
+    def extended(self, y: np.ndarray, fv_s: np.ndarray, cond) -> np.ndarray:
+        """ψ̄_r = [P_edge c_fv ; a ; b] of each group, (G, nb)."""
+        G, r, m_fv = self.G, self.r, self.m_fv
+        pb = np.empty((G, self.nb))
+        pb[:, :m_fv] = self.edge.apply(None, fv_s, cond)
+        pb[:, m_fv : m_fv + r] = y[self.film].reshape(G, r)
+        pb[:, m_fv + r :] = y[self.gamma].reshape(G, self.rg)
+        return pb
+
+    def extended_states(self, states: np.ndarray, edge: np.ndarray) -> np.ndarray:
+        """ψ̄_r of many states (rows of ``states``) given their edge coordinates (k, G, m_fv) -> (k, G, nb)."""
+        k = states.shape[0]
+        G, r = self.G, self.r
+        film = states[:, self.film].reshape(k, G, r)
+        gamma = states[:, self.gamma].reshape(k, G, self.rg)
+        return np.concatenate([edge, film, gamma], axis=2)
+
+
 class HyperReducedModel(TransientModel):
     """Online hyper-reduced model of the rotor on two HGJBs.
 
@@ -206,27 +284,8 @@ class HyperReducedModel(TransientModel):
         self.layout = StateLayout.reduced([g.r for g in self.groups], [g.r_gamma for g in self.groups])
         self._film_slices, self._gamma_slices = self.layout.group_films, self.layout.group_gammas
         self._sampler = _Sampler(self.groups, self.n_theta - 1)
-        self._pairs = [pair_indices(g.nb) for g in self.groups]
         self._E = bearing_eccentricity_jacobian(*self.arms)
-        self._force_rows = []
-        for g in self.groups:
-            rows = []
-            for b in g.bearings:
-                rows += [2 * (b - 1), 2 * (b - 1) + 1]
-            self._force_rows.append(np.array(rows))
-        # flattened operators for single BLAS calls
-        # Operators flattened so that each term is two small matrix-vector products, ψ̄_r first, then the
-        # sampled coefficients: no outer product is ever formed online.
-        self._cs2 = [np.ascontiguousarray(g.cs.transpose(0, 1, 2).reshape(-1, g.nb)) for g in self.groups]
-        self._quad2 = [np.ascontiguousarray(g.quadratic.reshape(-1, g.quadratic.shape[2])) for g in self.groups]
-        self._if2 = [np.ascontiguousarray(g.interface.reshape(-1, g.nb)) for g in self.groups]
-        self._force2 = [np.ascontiguousarray(g.force.reshape(-1, g.nb)) for g in self.groups]
-        self._pair_flat = [iu * g.nb + ju for g, (iu, ju) in zip(self.groups, self._pairs, strict=True)]
-        nu = self._sampler.theta.size
-        self._flat = []
-        for sel in self._sampler.select:
-            self._flat.append({name: (f * nu + pos) for name, (f, pos, _b) in sel.items()})
-        self._build_stacked()
+        self._batches = self._make_batches()
 
     # ---------------------------------------------------------------------------------------------
     def online_shapes(self) -> dict[str, tuple[int, ...]]:
@@ -262,7 +321,21 @@ class HyperReducedModel(TransientModel):
         return rt, at
 
     # ---------------------------------------------------------------------------------------------
+    def _make_batches(self) -> list[_Batch]:
+        """Groups evaluated together: all of them when their shapes agree and their coordinates are contiguous
+        (per-bearing coupling: one batched product per term for both bearings), else one batch per group."""
+        g0 = self.groups[0]
+        same = all(
+            g.arrays().keys() == g0.arrays().keys()
+            and all(a.shape == b.shape for a, b in zip(g.arrays().values(), g0.arrays().values(), strict=True))
+            for g in self.groups
+        )
+        if same:
+            return [_Batch(self.groups, self.layout, self._sampler, list(range(len(self.groups))))]
+        return [_Batch(self.groups, self.layout, self._sampler, [k]) for k in range(len(self.groups))]
+
     def _sample(self, q, cond, derivatives):
+        """The coefficient functions at the sampled nodes (one call for every group and family)."""
         ecc = self.bearing_eccentricities(q)
         s = self._sampler
         co = film_coefficients(
@@ -270,205 +343,83 @@ class HyperReducedModel(TransientModel):
         )
         if not np.all(co.H > _MIN_TRIAL_FILM):
             raise StepRejected("non-positive film thickness in a trial state")
-        return ecc, co
+        return co
 
-    @staticmethod
-    def _values(co, sel):
-        f, pos, _ = sel["f_v"]
-        out = {"f_v": co.f_v[pos], "g": co.g[sel["g"][1]]}
-        for name in ("u", "v", "w"):
-            f, pos, _ = sel[name]
-            out[name] = getattr(co, name)[f, pos]
-        return out
-
-    def _derivatives(self, co, sel):
-        """d(sampled values)/dq, shape (s, 4) per family."""
-        E = self._E
-        out = {}
-        for name in FAMILIES:
-            f, pos, b = sel[name]
-            if name == "f_v":
-                d = co.d_f_v[:, pos]
-            elif name == "g":
-                d = co.d_g[:, pos]
-            else:
-                d = getattr(co, "d_" + name)[:, f, pos]  # (2, s)
-            out[name] = d[0][:, None] * E[2 * b] + d[1][:, None] * E[2 * b + 1]
-        return out
-
-    def _psi_bar(self, g: ReducedGroup, vals, y, k, cond):
-        e = cond.edge_pressure * (g.edge @ vals["f_v"])
-        return np.concatenate([e, y[self._film_slices[k]], y[self._gamma_slices[k]]])
-
-    def _evaluate(self, tau, y, rotor, derivatives):
-        cond = rotor.conditions(tau)
-        ecc, co = self._sample(y[StateLayout.position], cond, derivatives)
-        return cond, ecc, co
-
-    def _build_stacked(self) -> None:
-        """Batched operators when every group has the same shapes (per-bearing coupling): one BLAS call per
-        term for both bearings instead of a Python loop over the groups."""
-        self._stacked = None
-        g0 = self.groups[0]
-        if len(self.groups) < 2 or any(g.arrays().keys() != g0.arrays().keys() for g in self.groups):
-            return
-        if any(
-            any(a.shape != b.shape for a, b in zip(g.arrays().values(), g0.arrays().values(), strict=True))
-            for g in self.groups
-        ):
-            return
-        G = len(self.groups)
-        st = {
-            "edge": np.stack([g.edge for g in self.groups]),
-            "linear": np.stack([g.linear for g in self.groups]),
-            "cs": np.stack(self._cs2),
-            "quad": np.stack(self._quad2),
-            "interface": np.stack(self._if2),
-            "source": np.stack([g.interface_source for g in self.groups]),
-            "force": np.stack(self._force2),
-            "flat": {name: np.stack([fl[name] for fl in self._flat]) for name in FAMILIES},
-            "G": G,
-            "r": g0.r,
-            "rg": g0.r_gamma,
-            "m_fv": g0.m_fv,
-            "nb": g0.nb,
-            "s_g": g0.force.shape[1],
-            "film": slice(self._film_slices[0].start, self._film_slices[-1].stop),
-            "gamma": slice(self._gamma_slices[0].start, self._gamma_slices[-1].stop),
-            "force_rows": np.concatenate(self._force_rows),
-            "pair_flat": self._pair_flat[0],
-        }
-        contiguous = all(
-            self._film_slices[k].start == self._film_slices[k - 1].stop
-            and self._gamma_slices[k].start == self._gamma_slices[k - 1].stop
-            for k in range(1, G)
-        )
-        if contiguous:
-            self._stacked = st
-
-    def _rhs_stacked(self, cond, co, y, f) -> np.ndarray:
-        st = self._stacked
-        G, r, rg, m_fv, nb = st["G"], st["r"], st["rg"], st["m_fv"], st["nb"]
-        fl = st["flat"]
-        PB = np.empty((G, nb))
-        PB[:, :m_fv] = np.matmul(st["edge"], co.f_v.take(fl["f_v"])[:, :, None])[:, :, 0] * cond.edge_pressure
-        PB[:, m_fv : m_fv + r] = y[st["film"]].reshape(G, r)
-        PB[:, m_fv + r :] = y[st["gamma"]].reshape(G, rg)
-        pairs = (PB[:, :, None] * PB[:, None, :]).reshape(G, nb * nb).take(st["pair_flat"], axis=1)
-        v_s = co.v.ravel().take(fl["v"])
-        u_s = co.u.ravel().take(fl["u"])
-        w_s = co.w.ravel().take(fl["w"])
-        film = np.matmul(np.matmul(st["quad"], pairs[:, :, None]).reshape(G, r, -1), v_s[:, :, None])[:, :, 0]
-        film += cond.cs * np.matmul(np.matmul(st["cs"], PB[:, :, None]).reshape(G, r, -1), u_s[:, :, None])[:, :, 0]
-        film -= cond.couette * np.matmul(st["linear"], PB[:, :, None])[:, :, 0]
-        f[st["film"]] = film.ravel()
-        gam = np.matmul(np.matmul(st["interface"], PB[:, :, None]).reshape(G, rg, -1), w_s[:, :, None])[:, :, 0]
-        gam -= cond.cs * np.matmul(st["source"], w_s[:, :, None])[:, :, 0]
-        f[st["gamma"]] = gam.ravel()
-        g_s = co.g.take(fl["g"])
-        frc = np.matmul(np.matmul(st["force"], PB[:, :, None]).reshape(G, -1, st["s_g"]), g_s[:, :, None])[:, :, 0]
-        forces = np.zeros(4)
-        forces[st["force_rows"]] = frc.ravel()
-        return forces
+    def _sampled_mean_film(self, position, growth_ratio):
+        """Mean film f_v at the sampled nodes for one position (4,) or many (4, k) -> (nu,) or (k, nu), in closed
+        form (the forces need only f_v and g = 1/f_v), with the smallest ridge film."""
+        ecc = self.bearing_eccentricities(position)
+        s = self._sampler
+        if ecc.ndim == 3:
+            ecc = ecc.transpose(2, 0, 1)[:, s.bearing]  # (k, nu, 2)
+            H = ridge_film_thickness(ecc[..., 0], ecc[..., 1], np.asarray(growth_ratio)[:, None], s.cos_sin)
+        else:
+            H = ridge_film_thickness(ecc[s.bearing, 0], ecc[s.bearing, 1], growth_ratio, s.cos_sin)
+        return mean_film(H, self.geometry), np.min(H)
 
     def rhs(self, tau: float, y: np.ndarray, rotor: RotorModel) -> np.ndarray:
         """Reduced right-hand side f_r(τ, y_r) of M_r y_r' = f_r."""
-        cond, _ecc, co = self._evaluate(tau, y, rotor, False)
-        L = self.layout
-        if self._stacked is not None:
-            f = np.empty(L.size)
-            forces = self._rhs_stacked(cond, co, y, f)
-            f[StateLayout.position] = y[StateLayout.velocity]
-            f[StateLayout.velocity] = rotor.generalized_forces(
-                y[StateLayout.velocity], y[StateLayout.angle], forces, cond
-            )
-            f[StateLayout.angle] = cond.speed_ratio
-            return f
-        f = np.empty(L.size)
+        cond = rotor.conditions(tau)
+        co = self._sample(y[StateLayout.position], cond, False)
+        f = np.empty(self.layout.size)
         forces = np.zeros(4)
-        u_all, v_all, w_all = co.u.ravel(), co.v.ravel(), co.w.ravel()
-        for k, g in enumerate(self.groups):
-            fl = self._flat[k]
-            pb = np.empty(g.nb)
-            pb[: g.m_fv] = cond.edge_pressure * (g.edge @ co.f_v.take(fl["f_v"]))
-            pb[g.m_fv : g.m_fv + g.r] = y[self._film_slices[k]]
-            pb[g.m_fv + g.r :] = y[self._gamma_slices[k]]
-            pairs = np.multiply.outer(pb, pb).ravel().take(self._pair_flat[k])
-            film = (self._quad2[k] @ pairs).reshape(g.r, -1) @ v_all.take(fl["v"])
-            film += (cond.cs * (self._cs2[k] @ pb)).reshape(g.r, -1) @ u_all.take(fl["u"])
-            film -= cond.couette * (g.linear @ pb)
-            f[self._film_slices[k]] = film
-            w_s = w_all.take(fl["w"])
-            f[self._gamma_slices[k]] = (self._if2[k] @ pb).reshape(g.r_gamma, -1) @ w_s - cond.cs * (
-                g.interface_source @ w_s
-            )
-            forces[self._force_rows[k]] += (self._force2[k] @ pb).reshape(-1, g.force.shape[1]) @ co.g.take(fl["g"])
+        for bt in self._batches:
+            c = bt.values(co)
+            pb = bt.extended(y, c["f_v"], cond)
+            film = None
+            for term in bt.film_terms:
+                film = term.apply(pb, c.get(term.family), cond, film)
+            f[bt.film] = film.ravel()
+            f[bt.gamma] = bt.interface.apply(pb, c["w"], cond).ravel()
+            forces[bt.force_rows] = bt.force.apply(pb, c["g"], cond).ravel()
         f[StateLayout.position] = y[StateLayout.velocity]
         f[StateLayout.velocity] = rotor.generalized_forces(y[StateLayout.velocity], y[StateLayout.angle], forces, cond)
         f[StateLayout.angle] = cond.speed_ratio
         return f
 
-    def bearing_forces(self, tau, y, rotor) -> np.ndarray:
-        """Nondimensional aerodynamic forces [F̄x¹, F̄y¹, F̄x², F̄y²]."""
-        cond, _ecc, co = self._evaluate(tau, y, rotor, False)
-        forces = np.zeros(4)
-        for k, g in enumerate(self.groups):
-            vals = self._values(co, self._sampler.select[k])
-            pb = self._psi_bar(g, vals, y, k, cond)
-            forces[self._force_rows[k]] += (self._force2[k] @ pb).reshape(-1, g.force.shape[1]) @ vals["g"]
-        return forces
-
     def jacobian(self, tau: float, y: np.ndarray, rotor: RotorModel) -> np.ndarray:
         """Analytic dense Jacobian ∂f_r/∂y_r (reduced coordinates and rotor states)."""
-        cond, _ecc, co = self._evaluate(tau, y, rotor, True)
-        L = self.layout
-        N = L.size
+        cond = rotor.conditions(tau)
+        co = self._sample(y[StateLayout.position], cond, True)
+        N = self.layout.size
         J = np.zeros((N, N))
         dF = np.zeros((4, N))  # d forces / d y
-        for k, g in enumerate(self.groups):
-            sel = self._sampler.select[k]
-            vals = self._values(co, sel)
-            dvals = self._derivatives(co, sel)
-            pb = self._psi_bar(g, vals, y, k, cond)
-            nb, r, rg = g.nb, g.r, g.r_gamma
-            iu, ju = self._pairs[k]
-            cols = np.r_[
-                np.arange(self._film_slices[k].start, self._film_slices[k].stop),
-                np.arange(self._gamma_slices[k].start, self._gamma_slices[k].stop),
-            ]
-            de_dq = cond.edge_pressure * (g.edge @ dvals["f_v"])  # (m_fv, 4)
-            fr = self._film_slices[k]
-            gr = self._gamma_slices[k]
-            # film rows: d/dψ̄
-            Fu = np.tensordot(g.cs, vals["u"], axes=([1], [0]))  # (r, nb)
-            Gv = np.tensordot(g.quadratic, vals["v"], axes=([1], [0]))  # (r, n_pairs)
-            Msym = np.zeros((r, nb, nb))
-            Msym[:, iu, ju] = Gv
-            Msym[:, ju, iu] += Gv
-            Jpsi = -cond.couette * g.linear + cond.cs * Fu + Msym @ pb  # (∂/∂ψ_i of Σ_p G_p ψ_i ψ_j)
-            # film rows: d/dq through the sampled coefficients and the edge
-            Ju_q = cond.cs * (np.tensordot(g.cs, pb, axes=([2], [0])) @ dvals["u"])  # (r, 4)
-            Jv_q = np.tensordot(g.quadratic, pb[iu] * pb[ju], axes=([2], [0])) @ dvals["v"]
-            J[fr, 0:4] = Ju_q + Jv_q + Jpsi[:, : g.m_fv] @ de_dq
-            J[fr, cols] = Jpsi[:, g.m_fv :]
-            # mid-plane rows
-            Kw = np.tensordot(g.interface, vals["w"], axes=([1], [0]))  # (rg, nb)
-            Kq = (np.tensordot(g.interface, pb, axes=([2], [0])) - cond.cs * g.interface_source) @ dvals["w"]
-            J[gr, 0:4] = Kq + Kw[:, : g.m_fv] @ de_dq
-            J[gr, cols] = Kw[:, g.m_fv :]
-            # forces
-            Qg = np.tensordot(g.force, vals["g"], axes=([1], [0]))  # (nf, nb)
-            Qq = np.einsum("fsj,j->fs", g.force, pb) @ dvals["g"]  # (nf, 4)
-            rows = self._force_rows[k]
-            dF[rows, 0:4] += Qq + Qg[:, : g.m_fv] @ de_dq
-            dF[np.ix_(rows, cols)] += Qg[:, g.m_fv :]
-            del nb, rg
+        pos = StateLayout.position
+        for bt in self._batches:
+            c, dc = bt.values(co), bt.derivatives(co, self._E)
+            pb = bt.extended(y, c["f_v"], cond)
+            m_fv = bt.m_fv
+            de_dq = np.matmul(bt.edge.coefficient_jacobian(pb, cond), dc["f_v"])  # (G, m_fv, 4)
+            for rows, terms, out in (
+                (bt.film_rows, bt.film_terms, J),
+                (bt.gamma_rows, (bt.interface,), J),
+                (bt.force_rows_2d, (bt.force,), dF),
+            ):
+                jp = sum(term.psi_jacobian(pb, c.get(term.family), cond) for term in terms)  # (G, rows, nb)
+                jq = np.matmul(jp[:, :, :m_fv], de_dq)
+                for term in terms:
+                    if term.family is not None:
+                        jq += np.matmul(term.coefficient_jacobian(pb, cond), dc[term.family])
+                out[rows.ravel(), pos] += jq.reshape(-1, jq.shape[2])
+                out[rows[:, :, None], bt.columns[:, None, :]] += jp[:, :, m_fv:]
         T = rotor.T
         J[StateLayout.velocity, :] = T @ dF
         J[StateLayout.velocity, StateLayout.velocity] += rotor.gyroscopic_matrix(cond)
         J[StateLayout.velocity, StateLayout.angle] += rotor.angle_derivative(y[StateLayout.angle], cond)
         J[StateLayout.position, StateLayout.velocity] = np.eye(4)
         return J
+
+    def bearing_forces(self, tau: float, y: np.ndarray, rotor: RotorModel) -> np.ndarray:
+        """Nondimensional aerodynamic forces [F̄x¹, F̄y¹, F̄x², F̄y²] (f_v and g in closed form at their nodes)."""
+        cond = rotor.conditions(tau)
+        fv, h_min = self._sampled_mean_film(y[StateLayout.position], cond.growth_ratio)
+        if h_min <= _MIN_TRIAL_FILM:
+            raise StepRejected("non-positive film thickness in a trial state")
+        forces = np.zeros(4)
+        for bt in self._batches:
+            pb = bt.extended(y, fv.take(bt.flat["f_v"]), cond)
+            forces[bt.force_rows] = bt.force.apply(pb, 1.0 / fv.take(bt.flat["g"]), cond).ravel()
+        return forces
 
     # ---------------------------------------------------------------------------------------------
     def project_state(self, fom_state: np.ndarray) -> np.ndarray:
@@ -503,42 +454,8 @@ class HyperReducedModel(TransientModel):
             raise ParameterError("no initial state for the reduced steady state")
         return np.array(self.info["concentric_state"], dtype=float)
 
-    def _forces_closed_form(self, y, cond) -> np.ndarray | None:
-        """Bearing forces [F̄x¹, F̄y¹, F̄x², F̄y²] with g and f_v in closed form at their sampled nodes (no
-        coefficient functions; batched groups only, else None)."""
-        st = self._stacked
-        if st is None:
-            return None
-        ecc = self.bearing_eccentricities(y[StateLayout.position])
-        s = self._sampler
-        fl = st["flat"]
-        fv = mean_film(
-            ridge_film_thickness(ecc[s.bearing, 0], ecc[s.bearing, 1], cond.growth_ratio, s.cos_sin), self.geometry
-        )
-        G, r, m_fv, nb = st["G"], st["r"], st["m_fv"], st["nb"]
-        PB = np.empty((G, nb))
-        PB[:, :m_fv] = np.matmul(st["edge"], fv.take(fl["f_v"])[:, :, None])[:, :, 0] * cond.edge_pressure
-        PB[:, m_fv : m_fv + r] = y[st["film"]].reshape(G, r)
-        PB[:, m_fv + r :] = y[st["gamma"]].reshape(G, st["rg"])
-        g_s = 1.0 / fv.take(fl["g"])
-        frc = np.matmul(np.matmul(st["force"], PB[:, :, None]).reshape(G, -1, st["s_g"]), g_s[:, :, None])[:, :, 0]
-        forces = np.zeros(4)
-        forces[st["force_rows"]] = frc.ravel()
-        return forces
-
     def outputs(self, tau, y, rotor, store_pressure=False) -> dict:
-        if not store_pressure:  # g and f_v in closed form at the sampled nodes: no coefficient functions needed
-            cond = rotor.conditions(tau)
-            forces = self._forces_closed_form(y, cond)
-            if forces is None:
-                out = self.outputs_batch(np.array([tau]), np.asarray(y)[None, :], rotor)
-                return {k: v[0] for k, v in out.items()}
-            ecc = self.bearing_eccentricities(y[StateLayout.position])
-            return {
-                "eccentricity": ecc,
-                "force": forces.reshape(2, 2) * rotor.groups.force_scale,
-                "min_film": (1.0 - cond.growth_ratio - np.hypot(ecc[:, 0], ecc[:, 1])) * self.params.ridge_clearance,
-            }
+        """Physical outputs at one state: eccentricities, forces [N], minimum films [m] (and pressure [Pa])."""
         cond = rotor.conditions(tau)
         forces = self.bearing_forces(tau, y, rotor)
         ecc = self.bearing_eccentricities(y[StateLayout.position])
@@ -558,19 +475,15 @@ class HyperReducedModel(TransientModel):
         conds = [rotor.conditions(t) for t in taus]
         rg = np.array([c.growth_ratio for c in conds])
         pe = np.array([c.edge_pressure for c in conds])
-        ecc = self.bearing_eccentricities(states[:, StateLayout.position].T).transpose(2, 0, 1)  # (k, 2, 2)
-        s = self._sampler
-        H = ridge_film_thickness(ecc[:, s.bearing, 0], ecc[:, s.bearing, 1], rg[:, None], s.cos_sin)
-        if np.any(H <= _MIN_TRIAL_FILM):
+        position = states[:, StateLayout.position].T
+        ecc = self.bearing_eccentricities(position).transpose(2, 0, 1)  # (k, 2, 2)
+        fv, h_min = self._sampled_mean_film(position, rg)  # (k, nu)
+        if h_min <= _MIN_TRIAL_FILM:
             raise ParameterError("an output state has a non-positive film thickness")
-        fv = mean_film(H, self.geometry)
         forces = np.zeros((k, 4))
-        for j, g in enumerate(self.groups):
-            sel = s.select[j]
-            e = pe[:, None] * (fv[:, sel["f_v"][1]] @ g.edge.T)
-            pb = np.concatenate([e, states[:, self._film_slices[j]], states[:, self._gamma_slices[j]]], axis=1)
-            gs = 1.0 / fv[:, sel["g"][1]]
-            forces[:, self._force_rows[j]] += np.einsum("fsj,ks,kj->kf", g.force, gs, pb)
+        for bt in self._batches:
+            pb = bt.extended_states(states, bt.edge.apply_states(fv[:, bt.flat["f_v"]], pe))
+            forces[:, bt.force_rows] = bt.force.apply_states(pb, 1.0 / fv[:, bt.flat["g"]]).reshape(k, -1)
         out = {
             "eccentricity": ecc,
             "force": forces.reshape(k, 2, 2) * rotor.groups.force_scale,

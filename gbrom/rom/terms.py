@@ -1,0 +1,297 @@
+"""The projected terms of the h-ROM (eq. 7), evaluated for a batch of G groups of equal shapes at once.
+
+Each full-order term of :mod:`gbrom.discretization.terms` projects (Galerkin on V, DEIM on its coefficient family,
+the pseudo-inverse (PᵀU)⁺ folded in offline) to an object here that acts on the extended reduced vector
+ψ̄_r = [P_edge c_fv ; a ; b] (shape (G, nb)) and on the coefficient values sampled at the DEIM nodes (shape
+(G, s)):
+
+    film rows   −Λ_c A_r ψ̄_r,   c_s (F_r ψ̄_r) u_s,   (G_r (ψ̄_r ⊗ ψ̄_r)) v_s
+    mid-plane   (K_r ψ̄_r) w_s − c_s S_r w_s
+    force       (Q_r ψ̄_r) g_s
+
+Every term owns its evaluation (:meth:`~ReducedTerm.apply`), its Jacobians with respect to ψ̄_r and to the
+sampled coefficients, and a finite-difference check (:meth:`~ReducedTerm.verify`). The operators are flattened so
+that each evaluation is two small batched matrix products, ψ̄_r first, then the sampled coefficients: no outer
+product of operators and coefficients is formed online. The quadratic operator acts on the symmetric pairs
+(i <= j) of ψ̄_r.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "ReducedCouetteTerm",
+    "ReducedEdgeLifting",
+    "ReducedForceTerm",
+    "ReducedGroovePumpingTerm",
+    "ReducedInterfaceTerm",
+    "ReducedQuadraticTerm",
+    "ReducedTerm",
+]
+
+
+def _mv(A: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Batched matrix-vector product: A (G, p, q), x (G, q) -> (G, p)."""
+    return np.matmul(A, x[:, :, None])[:, :, 0]
+
+
+class ReducedTerm:
+    """One projected term for a batch of groups.
+
+    Attributes
+    ----------
+    family : str or None
+        Sampled coefficient family the term is linear in.
+    rows : int
+        Rows of the term per group (r, r_Γ or the group's force components).
+    """
+
+    family: str | None = None
+    rows = 0
+
+    def apply(self, pb: np.ndarray, c: np.ndarray | None, cond, out: np.ndarray | None = None) -> np.ndarray:
+        """The term (G, rows) at ψ̄_r ``pb`` (G, nb) and sampled coefficients ``c`` (G, s) (added to ``out``)."""
+        raise NotImplementedError
+
+    def psi_jacobian(self, pb: np.ndarray, c: np.ndarray | None, cond) -> np.ndarray:
+        """∂(term)/∂ψ̄_r, shape (G, rows, nb)."""
+        raise NotImplementedError
+
+    def coefficient_jacobian(self, pb: np.ndarray, cond) -> np.ndarray | None:
+        """∂(term)/∂c (the term is linear in c), shape (G, rows, s); None if the term has no family."""
+        return None
+
+    def sizes(self) -> tuple[int, int, int]:
+        """(G, nb, s): batch size, length of ψ̄_r, number of samples of the family (0 without)."""
+        raise NotImplementedError
+
+    def verify(self, *, seed: int = 0, step: float = 1e-6) -> float:
+        """Largest relative error of both Jacobians against central finite differences at a random point."""
+        from ..discretization.terms import FilmConditions
+
+        G, nb, s = self.sizes()
+        rng = np.random.default_rng(seed)
+        cond = FilmConditions(couette=25.0, cs=-25.0, edge_pressure=1.3)
+        pb = rng.standard_normal((G, nb))
+        c = rng.standard_normal((G, s)) if s else None
+        J = self.psi_jacobian(pb, c, cond)
+        fd = np.empty_like(J)
+        for i in range(nb):
+            e = np.zeros((G, nb))
+            e[:, i] = step
+            fd[:, :, i] = (self.apply(pb + e, c, cond) - self.apply(pb - e, c, cond)) / (2 * step)
+        errors = [np.max(np.abs(J - fd)) / max(np.max(np.abs(J)), 1e-300)]
+        if s:
+            Jc = self.coefficient_jacobian(pb, cond)
+            fdc = np.empty_like(Jc)
+            for i in range(s):
+                e = np.zeros((G, s))
+                e[:, i] = step
+                fdc[:, :, i] = (self.apply(pb, c + e, cond) - self.apply(pb, c - e, cond)) / (2 * step)
+            errors.append(np.max(np.abs(Jc - fdc)) / max(np.max(np.abs(Jc)), 1e-300))
+        return float(max(errors))
+
+
+class ReducedEdgeLifting(ReducedTerm):
+    """The edge coordinates P_edge c_fv = P_edge (PᵀU_fv)⁺ f_v,s of ψ̄_r (the Dirichlet rows, lifted).
+
+    Parameters
+    ----------
+    edge : ndarray (G, m_fv, s_fv)
+    """
+
+    family = "f_v"
+
+    def __init__(self, edge: np.ndarray):
+        self.edge = edge
+        self.rows = edge.shape[1]
+
+    def apply(self, pb, c, cond, out=None):
+        term = _mv(self.edge, c) * cond.edge_pressure
+        return term if out is None else out + term
+
+    def apply_states(self, fv_s: np.ndarray, edge_pressure: np.ndarray) -> np.ndarray:
+        """For many states: f_v,s (k, G, s), P_edge (k,) -> (k, G, m_fv)."""
+        return np.einsum("gms,kgs->kgm", self.edge, fv_s) * edge_pressure[:, None, None]
+
+    def psi_jacobian(self, pb, c, cond):
+        return np.zeros((*self.edge.shape[:2], pb.shape[1]))
+
+    def coefficient_jacobian(self, pb, cond):
+        return cond.edge_pressure * self.edge
+
+    def sizes(self):
+        return self.edge.shape[0], 1, self.edge.shape[2]
+
+
+class ReducedCouetteTerm(ReducedTerm):
+    """−Λ_c A_r ψ̄_r.
+
+    Parameters
+    ----------
+    linear : ndarray (G, r, nb)
+    """
+
+    def __init__(self, linear: np.ndarray):
+        self.linear = linear
+        self.rows = linear.shape[1]
+
+    def apply(self, pb, c, cond, out=None):
+        term = cond.couette * _mv(self.linear, pb)
+        return -term if out is None else out - term
+
+    def psi_jacobian(self, pb, c, cond):
+        return -cond.couette * self.linear
+
+    def sizes(self):
+        return self.linear.shape[0], self.linear.shape[2], 0
+
+
+class ReducedGroovePumpingTerm(ReducedTerm):
+    """c_s (F_r ψ̄_r) u_s.
+
+    Parameters
+    ----------
+    cs : ndarray (G, r, s_u, nb)
+    """
+
+    family = "u"
+
+    def __init__(self, cs: np.ndarray):
+        G, r, s, nb = cs.shape
+        self.cs, self.rows, self._s = cs, r, s
+        self._flat = np.ascontiguousarray(cs.reshape(G, r * s, nb))
+
+    def _operator_times_psi(self, pb):
+        return _mv(self._flat, pb).reshape(pb.shape[0], self.rows, self._s)
+
+    def apply(self, pb, c, cond, out=None):
+        term = cond.cs * _mv(self._operator_times_psi(pb), c)
+        return term if out is None else out + term
+
+    def psi_jacobian(self, pb, c, cond):
+        return cond.cs * np.matmul(c[:, None, None, :], self.cs)[:, :, 0, :]
+
+    def coefficient_jacobian(self, pb, cond):
+        return cond.cs * self._operator_times_psi(pb)
+
+    def sizes(self):
+        return self.cs.shape[0], self.cs.shape[3], self._s
+
+
+class ReducedQuadraticTerm(ReducedTerm):
+    """(G_r (ψ̄_r ⊗ ψ̄_r)) v_s on the symmetric pairs (i <= j) of ψ̄_r.
+
+    Parameters
+    ----------
+    quadratic : ndarray (G, r, s_v, n_pairs)
+    pairs : (ndarray, ndarray)
+        The pairs (i, j), i <= j.
+    """
+
+    family = "v"
+
+    def __init__(self, quadratic: np.ndarray, pairs: tuple[np.ndarray, np.ndarray]):
+        G, r, s, npairs = quadratic.shape
+        self.quadratic, self.rows, self._s = quadratic, r, s
+        self.pairs = pairs
+        self._nb = int(pairs[1].max()) + 1
+        self._pair_flat = pairs[0] * self._nb + pairs[1]
+        self._flat = np.ascontiguousarray(quadratic.reshape(G, r * s, npairs))
+
+    def _pair_products(self, pb):
+        G, nb = pb.shape
+        return (pb[:, :, None] * pb[:, None, :]).reshape(G, nb * nb).take(self._pair_flat, axis=1)
+
+    def _operator_times_pairs(self, pb):
+        return _mv(self._flat, self._pair_products(pb)).reshape(pb.shape[0], self.rows, self._s)
+
+    def apply(self, pb, c, cond, out=None):
+        term = _mv(self._operator_times_pairs(pb), c)
+        return term if out is None else out + term
+
+    def psi_jacobian(self, pb, c, cond):
+        G, nb = pb.shape
+        iu, ju = self.pairs
+        Gv = np.matmul(c[:, None, None, :], self.quadratic)[:, :, 0, :]  # (G, r, n_pairs)
+        sym = np.zeros((G, self.rows, nb, nb))
+        sym[:, :, iu, ju] = Gv
+        sym[:, :, ju, iu] += Gv  # ∂/∂ψ_i of Σ_p G_p ψ_i ψ_j
+        return np.matmul(sym, pb[:, None, :, None])[..., 0]
+
+    def coefficient_jacobian(self, pb, cond):
+        return self._operator_times_pairs(pb)
+
+    def sizes(self):
+        return self.quadratic.shape[0], self._nb, self._s
+
+
+class ReducedInterfaceTerm(ReducedTerm):
+    """(K_r ψ̄_r) w_s − c_s S_r w_s.
+
+    Parameters
+    ----------
+    interface : ndarray (G, r_Γ, s_w, nb)
+    source : ndarray (G, r_Γ, s_w)
+    """
+
+    family = "w"
+
+    def __init__(self, interface: np.ndarray, source: np.ndarray):
+        G, rg, s, nb = interface.shape
+        self.interface, self.source, self.rows, self._s = interface, source, rg, s
+        self._flat = np.ascontiguousarray(interface.reshape(G, rg * s, nb))
+
+    def _operator_times_psi(self, pb):
+        return _mv(self._flat, pb).reshape(pb.shape[0], self.rows, self._s)
+
+    def apply(self, pb, c, cond, out=None):
+        term = _mv(self._operator_times_psi(pb), c)
+        term -= cond.cs * _mv(self.source, c)
+        return term if out is None else out + term
+
+    def psi_jacobian(self, pb, c, cond):
+        return np.matmul(c[:, None, None, :], self.interface)[:, :, 0, :]
+
+    def coefficient_jacobian(self, pb, cond):
+        return self._operator_times_psi(pb) - cond.cs * self.source
+
+    def sizes(self):
+        return self.interface.shape[0], self.interface.shape[3], self._s
+
+
+class ReducedForceTerm(ReducedTerm):
+    """(Q_r ψ̄_r) g_s: the force components (F̄_x, F̄_y) of each bearing of a group.
+
+    Parameters
+    ----------
+    force : ndarray (G, n_f, s_g, nb)
+    """
+
+    family = "g"
+
+    def __init__(self, force: np.ndarray):
+        G, nf, s, nb = force.shape
+        self.force, self.rows, self._s = force, nf, s
+        self._flat = np.ascontiguousarray(force.reshape(G, nf * s, nb))
+
+    def _operator_times_psi(self, pb):
+        return _mv(self._flat, pb).reshape(pb.shape[0], self.rows, self._s)
+
+    def apply(self, pb, c, cond, out=None):
+        term = _mv(self._operator_times_psi(pb), c)
+        return term if out is None else out + term
+
+    def apply_states(self, pb: np.ndarray, g_s: np.ndarray) -> np.ndarray:
+        """For many states: ψ̄_r (k, G, nb), g_s (k, G, s) -> (k, G, n_f)."""
+        return np.einsum("gfsj,kgs,kgj->kgf", self.force, g_s, pb)
+
+    def psi_jacobian(self, pb, c, cond):
+        return np.matmul(c[:, None, None, :], self.force)[:, :, 0, :]
+
+    def coefficient_jacobian(self, pb, cond):
+        return self._operator_times_psi(pb)
+
+    def sizes(self):
+        return self.force.shape[0], self.force.shape[3], self._s
