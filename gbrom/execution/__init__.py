@@ -1,1 +1,1 @@
-"""execution stage."""
+"""The executor seam (serial, processes, Dask), progress reports and import closures of sources (cache keys)."""

@@ -1,1 +1,1 @@
-"""numerics stage."""
+"""Time integration (BDF/NDF with a mass matrix), damped Newton and the BLAS thread policy."""

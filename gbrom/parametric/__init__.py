@@ -1,1 +1,1 @@
-"""parametric stage."""
+"""The parametric model over (ω, Λ): training (offline), per-point data, model files and adaptation."""

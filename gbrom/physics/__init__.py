@@ -1,0 +1,1 @@
+"""Narrow-groove-theory coefficient functions, clearance and eccentricity maps, the rigid rotor."""

@@ -1,1 +1,1 @@
-"""rom stage."""
+"""The hyper-reduced model: snapshots, bases, the reductor (offline assembly) and the reduced model with its terms."""
