@@ -14,8 +14,9 @@ only fills the data array (no dense n × n matrix, no sparse matrix arithmetic i
 
 from __future__ import annotations
 
+import copy
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -33,10 +34,84 @@ from ..state import StateLayout
 from .results import SteadyState
 from .transient import TransientModel
 
-__all__ = ["FullOrderModel", "SteadyBearingSolution", "SteadyState"]
+__all__ = ["FullOrderModel", "SolverSettings", "SteadyBearingSolution", "SteadyState"]
 
 #: Smallest ridge film H_r = h_r/c a trial state may have before the step is rejected.
 _MIN_TRIAL_FILM = 1e-6
+
+
+#: SuperLU column orderings accepted by :class:`SolverSettings` (see :func:`scipy.sparse.linalg.splu`).
+_ORDERINGS = ("MMD_AT_PLUS_A", "COLAMD", "MMD_ATA", "NATURAL")
+
+
+@dataclass(frozen=True)
+class SolverSettings:
+    """Time-integration settings of the full-order model (one place for all of them; docs/fom_baseline.md).
+
+    Attributes
+    ----------
+    rtol, atol : float
+        Default tolerances of :meth:`FullOrderModel.simulate` on the nondimensional state (an explicit
+        ``rtol``/``atol`` argument of ``simulate`` wins).
+    lu_reuse_tol : float
+        :class:`~gbrom.numerics.integrate.StiffIntegrator`'s ``lu_reuse_tol``: the LU of ``M − c J`` is kept
+        while ``c`` changes by at most this fraction, in [0, 1).
+    bordered_solve : bool
+        Solve the Newton systems as bordered systems: SuperLU factors only the sparse film block, the 9 rotor
+        rows/columns (positions, velocities, angle), which couple densely to every film node, are eliminated by a
+        9 × 9 Schur complement. The same solution to round-off at about half the factorisation time.
+    ordering : str
+        SuperLU's column ordering (``permc_spec``): minimum degree on AᵀA + A halves the fill against the
+        default COLAMD on these 2-D stencils.
+
+    Notes
+    -----
+    :meth:`default` (the FOM's default) keeps the tolerances and the step sequence of the reference results in the
+    tests and in docs/results.md; :meth:`legacy` is the solver before issue 10 (plain sparse LU);
+    :meth:`tuned` is the fastest honest baseline, every h-ROM speed-up is quoted against it.
+    """
+
+    rtol: float = 1e-6
+    atol: float = 1e-8
+    lu_reuse_tol: float = 0.0
+    bordered_solve: bool = True
+    ordering: str = "MMD_AT_PLUS_A"
+
+    def __post_init__(self) -> None:
+        for name in ("rtol", "atol"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and 0.0 < v < 1.0):
+                raise ParameterError(f"SolverSettings.{name} must be a number in (0, 1), got {v!r}")
+        if not (isinstance(self.lu_reuse_tol, (int, float)) and 0.0 <= self.lu_reuse_tol < 1.0):
+            raise ParameterError(f"SolverSettings.lu_reuse_tol must be in [0, 1), got {self.lu_reuse_tol!r}")
+        if not isinstance(self.bordered_solve, bool):
+            raise ParameterError(f"SolverSettings.bordered_solve must be a bool, got {self.bordered_solve!r}")
+        if self.ordering not in _ORDERINGS:
+            raise ParameterError(f"SolverSettings.ordering must be one of {_ORDERINGS}, got {self.ordering!r}")
+
+    @classmethod
+    def default(cls) -> SolverSettings:
+        """The FOM's default: rtol 1e-6, no LU reuse (the reference step sequence), bordered solve."""
+        return cls()
+
+    @classmethod
+    def legacy(cls) -> SolverSettings:
+        """The FOM's solver before issue 10: as :meth:`default` but with the plain sparse LU of the whole matrix."""
+        return cls(bordered_solve=False)
+
+    @classmethod
+    def tuned(cls) -> SolverSettings:
+        """The tuned baseline: rtol 1e-5 from the error budget, LU reuse 0.3, bordered solve.
+
+        rtol 1e-5 keeps the FOM's own time-stepping error at 0.02–0.03 % of the orbit (paper metric, against an
+        rtol 1e-9 FOM, 20 revolutions at the four test points), a tenth of the h-ROM's smallest reduction error
+        at the paper's off-grid points (0.28 % at #3; 0.76–0.87 % at #2/#4); rtol 3e-5 would give 0.07 %.
+        """
+        return cls(rtol=1e-5, lu_reuse_tol=0.3, bordered_solve=True)
+
+    def replace(self, **changes) -> SolverSettings:
+        """A copy with some fields changed (validated)."""
+        return replace(self, **changes)
 
 
 @dataclass(frozen=True)
@@ -73,6 +148,9 @@ class FullOrderModel(TransientModel):
         Physical parameters (SI); default the paper's §5.1 set.
     grid : Grid, optional
         Finite-difference grid of each half bearing; default 40 × 40.
+    solver : SolverSettings, optional
+        Time-integration settings; default :meth:`SolverSettings.default`. :meth:`SolverSettings.tuned` is the
+        fast baseline of the benchmarks.
 
     Examples
     --------
@@ -83,13 +161,21 @@ class FullOrderModel(TransientModel):
 
     kind = "FOM"
 
-    def __init__(self, params: RotorBearingParameters | None = None, grid: Grid | None = None):
+    def __init__(
+        self,
+        params: RotorBearingParameters | None = None,
+        grid: Grid | None = None,
+        solver: SolverSettings | None = None,
+    ):
         self.params = params if params is not None else RotorBearingParameters()
         self.grid = grid if grid is not None else Grid()
+        self.solver = solver if solver is not None else SolverSettings.default()
         if not isinstance(self.params, RotorBearingParameters):
             raise ParameterError("params must be a RotorBearingParameters")
         if not isinstance(self.grid, Grid):
             raise ParameterError("grid must be a Grid")
+        if not isinstance(self.solver, SolverSettings):
+            raise ParameterError("solver must be a SolverSettings")
         self.ops = FilmOperators(self.grid, self.params.half_length_ratio)
         self.geometry = NGTGeometry.from_parameters(self.params)
         self.layout = self.ops.state_layout
@@ -447,10 +533,34 @@ class FullOrderModel(TransientModel):
     def describe(self) -> dict:
         return {"kind": self.kind, "grid": self.grid.label(), "unknowns": self.layout.size}
 
+    @staticmethod
+    def tuned_solver_settings() -> SolverSettings:
+        """The tuned baseline's settings (:meth:`SolverSettings.tuned`)."""
+        return SolverSettings.tuned()
+
+    def with_solver(self, solver: SolverSettings) -> FullOrderModel:
+        """The same model (operators shared, not rebuilt) with other time-integration settings."""
+        if not isinstance(solver, SolverSettings):
+            raise ParameterError("solver must be a SolverSettings")
+        other = copy.copy(self)
+        other.solver = solver
+        return other
+
+    def rotor_indices(self) -> np.ndarray:
+        """State indices of the rotor: positions, velocities and angle (the border of the bordered solve)."""
+        L = self.layout
+        return np.r_[L.indices(L.position), L.indices(L.velocity), [L.angle]].astype(np.int64)
+
     def integrator_options(self) -> dict:
-        """Options for the stiff integrator: minimum-degree ordering on AᵀA + A halves the LU fill and the
-        solve time against SuperLU's default COLAMD (60 × 60: 1.3 ms vs 2.7 ms per solve)."""
-        return {"splu_options": {"permc_spec": "MMD_AT_PLUS_A"}}
+        """Options for the stiff integrator from :attr:`solver` (ordering, LU reuse, bordered solve)."""
+        opts = {"splu_options": {"permc_spec": self.solver.ordering}, "lu_reuse_tol": self.solver.lu_reuse_tol}
+        if self.solver.bordered_solve:
+            opts["border"] = self.rotor_indices()
+        return opts
+
+    def default_tolerances(self) -> tuple[float, float]:
+        """(rtol, atol) of :meth:`simulate` when not given: those of :attr:`solver`."""
+        return self.solver.rtol, self.solver.atol
 
     def tolerances(self, rtol: float, atol: float) -> tuple[float, float]:
         """Integrator tolerances (rtol, atol) on the state: the nodal values ψ are of order one, scalars suffice."""

@@ -28,6 +28,10 @@ class TransientModel(RotorBearingSystem):
     """The dynamical-system contract plus the transient simulation, base of
     :class:`~gbrom.model.fom.FullOrderModel` and :class:`~gbrom.rom.reduced_model.HyperReducedModel`."""
 
+    def default_tolerances(self) -> tuple[float, float]:
+        """(rtol, atol) of :meth:`simulate` when none are given (the FOM takes them from its solver settings)."""
+        return 1e-6, 1e-8
+
     def simulate(
         self,
         operating_point: OperatingPoint,
@@ -38,8 +42,8 @@ class TransientModel(RotorBearingSystem):
         imbalance: bool = True,
         load: ExternalLoad | None = None,
         store_pressure: bool = False,
-        rtol: float = 1e-6,
-        atol: float = 1e-8,
+        rtol: float | None = None,
+        atol: float | None = None,
         max_step: float | None = None,
         initial_state: np.ndarray | None = None,
     ) -> SimulationResult:
@@ -61,8 +65,8 @@ class TransientModel(RotorBearingSystem):
             Replaces the operating point's external load.
         store_pressure : bool
             Keep the pressure fields at the output times (memory: 2 n_z (n_θ−1) per sample).
-        rtol, atol : float
-            Integrator tolerances (on the nondimensional state).
+        rtol, atol : float, optional
+            Integrator tolerances (on the nondimensional state); default :meth:`default_tolerances`.
         max_step : float, optional
             Largest integrator step in revolutions.
         initial_state : ndarray, optional
@@ -84,6 +88,9 @@ class TransientModel(RotorBearingSystem):
                 operating_point.reference_pressure,
             )
         check_duration(revolutions, outputs_per_revolution)
+        default_rtol, default_atol = self.default_tolerances()
+        rtol = default_rtol if rtol is None else rtol
+        atol = default_atol if atol is None else atol
         rotor = self.rotor_model(operating_point, imbalance=imbalance)
         t_start = _time.perf_counter()
         if initial_state is None:

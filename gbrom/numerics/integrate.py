@@ -214,6 +214,91 @@ def _as_float(x: Any) -> float:
     return float(np.asarray(x).item())
 
 
+class _BorderedFactors:
+    """LU factors of a bordered matrix ``[[A_ii, A_ib], [A_bi, A_bb]]`` (see ``StiffIntegrator(border=...)``).
+
+    Holds SuperLU's factors of the sparse block ``A_ii``, ``Z = A_ii⁻¹ A_ib`` (only its columns that are not
+    zero: the border columns that reach the sparse block), the dense border rows ``A_bi`` and LAPACK's LU of the
+    Schur complement ``S = A_bb - A_bi Z``.
+    """
+
+    __slots__ = ("_lu", "_n", "_pattern", "_piv", "_row_border", "_schur", "_z")
+
+    def __init__(self, pattern: _BorderedPattern, lu: Any, z: np.ndarray, row_border: np.ndarray, schur, piv):
+        self._pattern, self._lu, self._z, self._row_border = pattern, lu, z, row_border
+        self._schur, self._piv = schur, piv
+        self._n = pattern.interior.size + pattern.border.size
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        """Solve ``A x = b`` (one sparse solve with ``A_ii``, two small dense products, one ``b × b`` solve)."""
+        p = self._pattern
+        x_i = self._lu.solve(b[p.interior])
+        x_b = _getrs(self._schur, self._piv, b[p.border] - self._row_border @ x_i)[0]
+        x_i -= self._z @ x_b[p.coupled_columns]
+        x = np.empty(self._n)
+        x[p.interior] = x_i
+        x[p.border] = x_b
+        return x
+
+
+class _BorderedPattern:
+    """Index maps from the CSC data of the Newton matrix to its blocks for a bordered solve.
+
+    Built once per sparsity pattern: the sparse block ``A_ii`` gets its own CSC pattern, whose data is gathered
+    from the full matrix's data array at each factorisation; the border blocks are filled as dense arrays.
+    """
+
+    def __init__(self, A: sp.csc_array, border: np.ndarray):
+        n = A.shape[0]
+        self.border = border
+        self.interior = np.setdiff1d(np.arange(n), border)
+        # probe: each stored entry carries its (1-based) position in A.data through the slicing
+        probe = sp.csc_array((np.arange(1, A.nnz + 1, dtype=float), A.indices, A.indptr), shape=A.shape)
+        rows_i = probe[self.interior, :]
+        a_ii = sp.csc_array(rows_i[:, self.interior])
+        a_ii.sort_indices()
+        self.pos_ii = a_ii.data.astype(np.int64) - 1
+        self.block_ii = sp.csc_array((np.zeros(a_ii.nnz), a_ii.indices.copy(), a_ii.indptr.copy()), shape=a_ii.shape)
+        self.block_ii.has_sorted_indices = True
+        rows_b = probe[self.border, :]
+
+        def dense_map(block) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
+            d = np.asarray(block.toarray())
+            flat = np.flatnonzero(d)
+            return flat, d.ravel()[flat].astype(np.int64) - 1, d.shape
+
+        self.map_ib = dense_map(rows_i[:, border])
+        self.map_bi = dense_map(rows_b[:, self.interior])
+        self.map_bb = dense_map(rows_b[:, border])
+        # only the border columns that reach the sparse block need a solve with A_ii
+        self.coupled_columns = np.flatnonzero(np.asarray(abs(rows_i[:, border]).sum(axis=0)).ravel())
+
+    @staticmethod
+    def _fill(data: np.ndarray, mapping) -> np.ndarray:
+        flat, src, shape = mapping
+        out = np.zeros(shape[0] * shape[1])
+        out[flat] = data[src]
+        return out.reshape(shape)
+
+    def factor(self, data: np.ndarray, splu_options: dict) -> _BorderedFactors | bool | None:
+        """Factor the matrix with CSC data ``data``; False if singular, None if ``A_ii`` is singular (fall back)."""
+        self.block_ii.data[:] = data[self.pos_ii]
+        try:
+            lu = splu(self.block_ii, **splu_options)
+        except RuntimeError:
+            return None
+        cols = self.coupled_columns
+        a_ib = self._fill(data, self.map_ib)[:, cols]
+        z = lu.solve(np.asfortranarray(a_ib)).reshape(-1, cols.size) if cols.size else a_ib
+        a_bi = self._fill(data, self.map_bi)
+        schur = self._fill(data, self.map_bb)
+        schur[:, cols] -= a_bi @ z
+        lu_s, piv, info = _getrf(np.asfortranarray(schur), overwrite_a=True)
+        if info != 0 or not np.all(np.isfinite(lu_s)):
+            return False
+        return _BorderedFactors(self, lu, z, a_bi, lu_s, piv)
+
+
 class StiffIntegrator:
     """Variable-order (1..5), variable-step NDF/BDF integrator for ``M y' = f(t, y)``, ``M`` diagonal.
 
@@ -278,6 +363,15 @@ class StiffIntegrator:
         sparse systems (e.g. 0.3: -35 to -65 % LUs on the benchmarks), not for small dense ones,
         where an extra ``fun`` call costs more than an LU.  Default 0: refactor whenever ``c``
         changes, so that dense and sparse Jacobians of the same problem take the same steps.
+    border : array_like of int, optional
+        Sparse Jacobians only: indices of a few rows/columns (the same set for both) that couple densely to the
+        rest, e.g. the rigid-body unknowns of a rotor on fluid films.  The Newton matrix is then solved as a
+        bordered system: SuperLU factors only the remaining sparse block ``A_ii`` (whose ordering is no longer
+        spoiled by the dense rows and columns), the ``b × b`` Schur complement
+        ``S = A_bb - A_bi A_ii⁻¹ A_ib`` is factored densely, and each solve costs one sparse solve with ``A_ii``
+        plus ``O(b n)`` dense work.  The solution is the same as the plain sparse LU's to round-off.  If
+        ``A_ii`` is singular the plain LU of the whole matrix is used for that factorisation.  Ignored for dense
+        Jacobians.  Default: none (plain sparse LU).
     on_step : callable, optional
         ``on_step(t, y)`` called after every accepted step with a read-only view of ``y``.  An
         exception raised by it propagates out of :meth:`step`/:meth:`advance`/:meth:`solve`;
@@ -363,6 +457,7 @@ class StiffIntegrator:
         max_failures: int = 40,
         splu_options: dict[str, Any] | None = None,
         lu_reuse_tol: float = 0.0,
+        border: np.ndarray | None = None,
         on_step: Callable[[float, np.ndarray], Any] | None = None,
     ) -> None:
         if not callable(fun):
@@ -479,6 +574,18 @@ class StiffIntegrator:
         if splu_options is not None and not isinstance(splu_options, dict):
             raise ValueError("splu_options must be a dict of keyword arguments for splu")
         self._splu_options = dict(splu_options or {})
+        if border is None:
+            self._border: np.ndarray | None = None
+        else:
+            b_idx = np.asarray(border)
+            if b_idx.ndim != 1 or b_idx.size == 0 or not np.issubdtype(b_idx.dtype, np.integer):
+                raise ValueError("border must be a non-empty 1-D array of integer indices")
+            if b_idx.min() < 0 or b_idx.max() >= n or np.unique(b_idx).size != b_idx.size:
+                raise ValueError(f"border must hold distinct indices in [0, {n - 1}]")
+            if b_idx.size >= n:
+                raise ValueError("border must leave at least one unknown in the sparse block")
+            self._border = np.sort(b_idx).astype(np.int64)
+        self._bordered: _BorderedPattern | None = None
         self.on_step = on_step
 
         kappa = _KAPPA_NDF.copy() if method == "ndf" else np.zeros(_MAX_ORDER + 1)
@@ -520,6 +627,7 @@ class StiffIntegrator:
         self._lu_c = 0.0
         self._lu_dense: tuple[np.ndarray, np.ndarray] | None = None
         self._lu_sparse: Any = None
+        self._sparse_solve: Callable[[np.ndarray], np.ndarray] | None = None
 
         # numerical state
         self.t = t0
@@ -645,6 +753,8 @@ class StiffIntegrator:
         self._A.has_sorted_indices = True
         self._A_jpos = jpos
         self._A_diag = diag
+        if self._border is not None:
+            self._bordered = _BorderedPattern(self._A, self._border)
 
     def _evaluate_jacobian(self) -> str | None:
         """Evaluate J at the accepted state ``(t, y)``; return a failure reason or None."""
@@ -708,10 +818,20 @@ class StiffIntegrator:
                 A.data.fill(0.0)
                 A.data[self._A_jpos] = self._Jdata * (-c)
             A.data[self._A_diag] += self._mass_diag
-            try:
-                self._lu_sparse = splu(A, **self._splu_options)
-            except RuntimeError:
-                return False
+            factors = None
+            if self._bordered is not None:
+                factors = self._bordered.factor(A.data, self._splu_options)
+                if factors is False:
+                    return False
+            if factors is not None:
+                self._lu_sparse = factors
+                self._sparse_solve = factors.solve
+            else:
+                try:
+                    self._lu_sparse = splu(A, **self._splu_options)
+                except RuntimeError:
+                    return False
+                self._sparse_solve = self._lu_sparse.solve
         else:  # pragma: no cover - guarded by callers
             raise RuntimeError("no Jacobian available")
         self._lu_valid = True
@@ -725,7 +845,7 @@ class StiffIntegrator:
             assert self._lu_dense is not None
             x, _ = _getrs(self._lu_dense[0], self._lu_dense[1], b)
             return x
-        return self._lu_sparse.solve(b)
+        return self._sparse_solve(b)
 
     # ------------------------------------------------------------------ start-up
     def _initialize(self, tcrit: float | None) -> None:
@@ -854,7 +974,7 @@ class StiffIntegrator:
             assert self._lu_dense is not None
             lu, piv = self._lu_dense
         else:
-            sparse_solve = self._lu_sparse.solve
+            sparse_solve = self._sparse_solve
         y = y_pred.copy()
         d = np.zeros(self._n)
         rate = self._rate if c == self._rate_c else -1.0
