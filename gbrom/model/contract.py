@@ -24,7 +24,7 @@ import scipy.sparse.linalg as spla
 from ..errors import ParameterError, RotorContactError, SolverError
 from ..numerics.newton import damped_newton
 from ..parameters import OperatingPoint, RotorBearingParameters
-from ..physics.clearance import bearing_eccentricities
+from ..physics.clearance import bearing_eccentricities, minimum_film_ratio
 from ..physics.rotor import RotorModel
 from ..state import StateLayout
 from .results import SteadyState
@@ -95,7 +95,7 @@ class RotorBearingSystem(ABC):
         """
         cond = rotor.conditions(tau)
         ecc = self.bearing_eccentricities(y[StateLayout.position])
-        return 1.0 - cond.growth_ratio - np.hypot(ecc[:, 0], ecc[:, 1]), ecc, cond
+        return minimum_film_ratio(ecc, cond.growth_ratio), ecc, cond
 
     def contact_error(self, tau: float, y: np.ndarray, rotor: RotorModel, time_offset: float = 0.0):
         """The :class:`RotorContactError` describing the bearing closest to contact at (τ, y).

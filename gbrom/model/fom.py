@@ -26,7 +26,7 @@ from ..discretization.terms import FilmConditions, film_terms
 from ..errors import ParameterError, SolverError
 from ..numerics.integrate import StepRejected
 from ..parameters import Grid, RotorBearingParameters
-from ..physics.clearance import ridge_film_thickness
+from ..physics.clearance import minimum_film_ratio, ridge_film_thickness
 from ..physics.film_coefficients import NGTGeometry, film_coefficients, mean_film
 from ..physics.rotor import InstantConditions, RotorModel
 from ..state import StateLayout
@@ -197,7 +197,7 @@ class FullOrderModel(TransientModel):
             return np.where(c < m * (nz - 1), film0 + (c - m), gam0 + (c - m * (nz - 1)))
 
         pos, vel, angle = L.indices(L.position), L.indices(L.velocity), L.angle
-        npos = pos.size
+        npos = self._n_position = pos.size
         rows, cols = [], []
         self._block_sizes = []
 
@@ -280,8 +280,8 @@ class FullOrderModel(TransientModel):
         blocks.append((rotor.T @ dF_deps @ E).ravel())
         blocks.append(rotor.gyroscopic_matrix(cond).ravel())
         blocks.append(rotor.angle_derivative(y[StateLayout.angle], cond))
-        blocks.append(np.ones(4))
-        blocks.append(np.zeros(5))
+        blocks.append(np.ones(self._n_position))  # kinematic rows: ∂(position')/∂velocity = I
+        blocks.append(np.zeros(self._n_position + 1))  # structural zeros on the position and angle diagonal
         data = np.concatenate(blocks)
         return sp.csc_matrix((data[self._jac_perm], self._jac_indices, self._jac_indptr), shape=(L.size, L.size))
 
@@ -405,8 +405,7 @@ class FullOrderModel(TransientModel):
         out = {
             "eccentricity": ev.ecc.copy(),
             "force": ev.forces.reshape(2, 2) * rotor.groups.force_scale,
-            "min_film": (1.0 - ev.cond.growth_ratio - np.hypot(ev.ecc[:, 0], ev.ecc[:, 1]))
-            * self.params.ridge_clearance,
+            "min_film": minimum_film_ratio(ev.ecc, ev.cond.growth_ratio) * self.params.ridge_clearance,
         }
         if store_pressure:
             m = self.ops.m
@@ -438,7 +437,7 @@ class FullOrderModel(TransientModel):
         out = {
             "eccentricity": ecc,
             "force": forces * rotor.groups.force_scale,
-            "min_film": (1.0 - rg[:, None] - np.hypot(ecc[:, :, 0], ecc[:, :, 1])) * self.params.ridge_clearance,
+            "min_film": minimum_film_ratio(ecc, rg[:, None]) * self.params.ridge_clearance,
         }
         if store_pressure:
             out["pressure"] = pressure * rotor.groups.reference_pressure

@@ -16,6 +16,7 @@ import numpy as np
 __all__ = [
     "bearing_eccentricities",
     "bearing_eccentricity_jacobian",
+    "minimum_film_ratio",
     "ridge_film",
     "ridge_film_thickness",
     "rotor_position_from_bearings",
@@ -50,6 +51,19 @@ def bearing_eccentricities(q: np.ndarray, arm1: float, arm2: float) -> np.ndarra
     """
     e = bearing_eccentricity_jacobian(arm1, arm2) @ np.asarray(q, dtype=float)
     return e.reshape(2, 2, *e.shape[1:])
+
+
+def minimum_film_ratio(eccentricity: np.ndarray, growth_ratio) -> np.ndarray:
+    """Smallest ridge film of each bearing over the clearance, h_min/c = 1 − r̄_g − |ε^b| (<= 0: contact).
+
+    Parameters
+    ----------
+    eccentricity : ndarray (..., 2)
+        Bearing eccentricity ratios (ε_x, ε_y) in the last axis.
+    growth_ratio : float or ndarray
+        r̄_g = r_g/c (broadcast against the leading axes).
+    """
+    return 1.0 - growth_ratio - np.hypot(eccentricity[..., 0], eccentricity[..., 1])
 
 
 def rotor_position_from_bearings(eps1: np.ndarray, eps2: np.ndarray, arm1: float, arm2: float) -> np.ndarray:

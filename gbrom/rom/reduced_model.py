@@ -38,7 +38,7 @@ from ..errors import ParameterError
 from ..model.transient import TransientModel
 from ..numerics.integrate import StepRejected
 from ..parameters import RotorBearingParameters
-from ..physics.clearance import bearing_eccentricity_jacobian, ridge_film_thickness
+from ..physics.clearance import bearing_eccentricity_jacobian, minimum_film_ratio, ridge_film_thickness
 from ..physics.film_coefficients import NGTGeometry, film_coefficients, mean_film
 from ..physics.rotor import RotorModel
 from ..state import StateLayout
@@ -462,7 +462,7 @@ class HyperReducedModel(TransientModel):
         out = {
             "eccentricity": ecc,
             "force": forces.reshape(2, 2) * rotor.groups.force_scale,
-            "min_film": (1.0 - cond.growth_ratio - np.hypot(ecc[:, 0], ecc[:, 1])) * self.params.ridge_clearance,
+            "min_film": minimum_film_ratio(ecc, cond.growth_ratio) * self.params.ridge_clearance,
         }
         if store_pressure:
             out["pressure"] = self.reconstruct_pressure(tau, y, rotor) * rotor.groups.reference_pressure
@@ -487,7 +487,7 @@ class HyperReducedModel(TransientModel):
         out = {
             "eccentricity": ecc,
             "force": forces.reshape(k, 2, 2) * rotor.groups.force_scale,
-            "min_film": (1.0 - rg[:, None] - np.hypot(ecc[:, :, 0], ecc[:, :, 1])) * self.params.ridge_clearance,
+            "min_film": minimum_film_ratio(ecc, rg[:, None]) * self.params.ridge_clearance,
         }
         if store_pressure:
             out["pressure"] = np.stack(
