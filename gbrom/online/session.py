@@ -3,7 +3,8 @@
 :class:`OnlineSession` is what a co-simulation step or a time-varying run needs on top of a
 :class:`~gbrom.rom.reduced_model.HyperReducedModel`: fixed reference scales (ω_ref, p_ref) chosen at start,
 inputs (ω, Λ, external load) that may change between steps, re-adaptation of the reduced bases when (ω, Λ) has
-moved by more than ``adapt_tolerance`` (normalised distance on the training grid) with the reduced state carried
+moved by more than ``adapt_tolerance`` (normalised distance on the training grid; for a model with offline
+operators, when the point has crossed into another training cell) with the reduced state carried
 across by projection (a_new = V_newᵀ V_old a_old, mid-plane coordinates re-solved), and a complete, plain-data numerical
 state (:meth:`get_state`/:meth:`set_state`) for rollback: adaptation is deterministic, so restoring the adapted
 point and the integrator history reproduces a run bit for bit.
@@ -89,6 +90,20 @@ class OnlineSession:
     # ------------------------------------------------------------------------------------------------
     def _norm_distance(self, a, b) -> float:
         return self.model.point_distance(a, b)
+
+    def _moved_away(self, point) -> bool:
+        """Whether ``point`` needs another reduced model than the adapted one.
+
+        Hook for models with offline operators: a model whose :meth:`adaptation_key` is not None (the training cell)
+        serves every point of its cell unchanged, so it is replaced only when the key changes (a cell boundary is
+        crossed); otherwise (online adaptation) when the point has moved by more than ``adapt_tolerance``.
+        """
+        key = getattr(self.model, "adaptation_key", None)
+        if key is not None:
+            k = key(*point)
+            if k is not None:
+                return k != key(*self.adapted_point)
+        return self._norm_distance(point, self.adapted_point) > self.adapt_tolerance
 
     def _adapt(self, speed, lam):
         with warnings.catch_warnings():
@@ -193,7 +208,7 @@ class OnlineSession:
         if not self.op.is_constant:
             t = self.time0 + tau / self.reference_speed
             p = (self.op.speed_at(t), self.op.compressibility_number_at(t))
-            if self._norm_distance(p, self.adapted_point) > self.adapt_tolerance:
+            if self._moved_away(p):
                 raise _Readapt
 
     def set_inputs(self, operating_point: OperatingPoint) -> None:
@@ -215,7 +230,7 @@ class OnlineSession:
         t = self.time
         p = (operating_point.speed_at(t), operating_point.compressibility_number_at(t))
         self.model.check_domain(*p, allow_extrapolation=self.allow_extrapolation, strict=self.strict)
-        if self._norm_distance(p, self.adapted_point) > self.adapt_tolerance:
+        if self._moved_away(p):
             with single_threaded_blas():
                 self._readapt()
 

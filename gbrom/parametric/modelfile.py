@@ -7,7 +7,15 @@ Layout of a model file (format version :data:`FORMAT_VERSION`):
   ``ranks``, ``coupling``, adaptation defaults and the ``checksum`` (SHA-256 of every array's name, dtype, shape
   and bytes, in sorted order);
 * ``p{i}.g{k}.{name}`` arrays: for training point i and bearing group k, the POD bases (``film``, ``gamma``) and
-  DEIM bases (``deim.{family}``) with their singular values (``….sv``) and the RMS nodal ψ (``psi_scale``).
+  DEIM bases (``deim.{family}``) with their singular values (``….sv``) and the RMS nodal ψ (``psi_scale``);
+* since version 2, the offline operators (:class:`~gbrom.parametric.pointdata.OfflineModel`, described in the
+  metadata's ``offline`` entry: kind, domains, corners, storage dtype): ``o{c}.g{k}.{name}`` for offline model c and
+  group k, the online arrays of :meth:`~gbrom.rom.reduced_model.ReducedGroup.arrays`, its bases ``o{c}.g{k}.basis.film``
+  and ``….basis.gamma`` and ``o{c}.concentric_state``. The large operators (quadratic, c_s) are stored in
+  ``operator_dtype`` (float32 by default: the shipped 40 × 40 model stays < 20 MB; relative change 6e-8) and
+  computed with in float64.
+
+Version 1 files (no offline operators) still load; their default method stays the online one they were saved with.
 
 Bases are stored in float32 (compressed) and re-orthonormalised on load by the closest orthonormal matrix
 U (UᵀU)^{-1/2}, which moves them by O(1e-7): far below the reduced model's error. Singular values stay float64.
@@ -24,15 +32,20 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
-from ..errors import ModelFileError
+from ..errors import ModelFileError, ParameterError
 from ..parameters import RotorBearingParameters
 from ..rom.bases import FAMILIES, ReductionRanks
-from .pointdata import PointBases, TrainingPlan
+from ..rom.reduced_model import ReducedGroup
+from .pointdata import OfflineModel, PointBases, TrainingPlan
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "load_model", "read_metadata", "save_model"]
 
 FORMAT = "gbrom-parametric-model"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+#: Versions this gbrom reads (1: bases only, online adaptation; 2: plus offline operators).
+READABLE_VERSIONS = (1, 2)
+#: Offline operators stored in ``operator_dtype`` (the others always in float64).
+_LARGE_OPERATORS = ("quadratic", "cs")
 _RELATIVE_SV_CUTOFF = 1e-10
 
 
@@ -53,8 +66,13 @@ def _trim(U: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return U[:, :keep], s[:keep]
 
 
-def save_model(model, path: str | Path, *, compress: bool = True) -> Path:
+def save_model(model, path: str | Path, *, compress: bool = True, operator_dtype: str = "float32") -> Path:
     """Write a :class:`~gbrom.parametric.parametric_model.ParametricModel` to ``path`` (``.npz``).
+
+    Parameters
+    ----------
+    operator_dtype : {"float32", "float64"}
+        Storage of the large offline operators (quadratic, c_s); they are computed with in float64 either way.
 
     Returns
     -------
@@ -72,6 +90,30 @@ def save_model(model, path: str | Path, *, compress: bool = True) -> Path:
                 arrays[pre + name] = U.astype(np.float32)
                 arrays[pre + name + ".sv"] = np.asarray(s, dtype=np.float64)
             arrays[pre + "psi_scale"] = np.array(pb.psi_scale[k], dtype=np.float64)
+    if operator_dtype not in ("float32", "float64"):
+        raise ValueError(f"operator_dtype must be 'float32' or 'float64', got {operator_dtype!r}")
+    offline = []
+    for c, om in enumerate(model.offline):
+        for k, g in enumerate(om.groups):
+            pre = f"o{c}.g{k}."
+            for name, a in g.arrays().items():
+                if name in _LARGE_OPERATORS:
+                    dtype = operator_dtype
+                else:
+                    dtype = np.int64 if name.startswith("samples") else np.float64
+                arrays[pre + name] = np.asarray(a, dtype=dtype)
+            arrays[pre + "basis.film"] = om.film[k].astype(np.float32)
+            arrays[pre + "basis.gamma"] = om.gamma[k].astype(np.float32)
+        arrays[f"o{c}.concentric_state"] = np.asarray(om.concentric_state, dtype=np.float64)
+        offline.append(
+            {
+                "kind": om.kind,
+                "speed_range": list(om.speed_range),
+                "compressibility_range": list(om.compressibility_range),
+                "corners": list(om.corners),
+                "bearings": [list(g.bearings) for g in om.groups],
+            }
+        )
     meta = {
         "format": FORMAT,
         "format_version": FORMAT_VERSION,
@@ -88,6 +130,7 @@ def save_model(model, path: str | Path, *, compress: bool = True) -> Path:
         "n_points": len(model.points),
         "n_groups": len(model.points[0].film),
         "training_time_s": model.info.get("training_time"),
+        "offline": {"operator_dtype": operator_dtype, "models": offline},
         "checksum": _checksum(arrays),
     }
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -142,14 +185,13 @@ def load_model(path: str | Path, *, params: RotorBearingParameters | None = None
     ModelFileError
         Missing file, another format version, corrupted payload (checksum), or a mismatch with ``params``/``grid``.
     """
-    from .parametric_model import ParametricModel
-
     path = Path(path)
     meta = read_metadata(path)
-    if meta.get("format_version") != FORMAT_VERSION:
+    if meta.get("format_version") not in READABLE_VERSIONS:
         raise ModelFileError(
             f"{path} has model format version {meta.get('format_version')!r}; this gbrom ({__version__}) reads "
-            f"version {FORMAT_VERSION}: retrain or convert the model"
+            f"versions {', '.join(map(str, READABLE_VERSIONS))}: retrain the model (scripts/train_default_model.py "
+            "or gbrom train)"
         )
     try:
         with np.load(path, allow_pickle=False) as data:
@@ -174,9 +216,28 @@ def load_model(path: str | Path, *, params: RotorBearingParameters | None = None
     try:
         with single_threaded_blas():  # bit-identical bases whatever the BLAS thread count
             points = _read_points(arrays, plan, meta)
+            offline = _read_offline(arrays, meta)
     except KeyError as exc:
         raise ModelFileError(f"{path}: missing array {exc}") from None
-    model = ParametricModel(
+    except (TypeError, ValueError) as exc:
+        raise ModelFileError(f"{path}: invalid offline operators ({exc})") from None
+    if meta["method"] == "offline" and not offline:
+        raise ModelFileError(f"{path}: default method 'offline' but the file carries no offline operators")
+    try:
+        model = _model(path, meta, file_params, plan, ranks, points, offline)
+    except ParameterError as exc:
+        raise ModelFileError(f"{path}: inconsistent model ({exc})") from None
+    for pb in points:
+        for k in range(len(pb.film)):
+            if pb.film[k][0].shape[1] < ranks.film or pb.gamma[k][0].shape[1] < ranks.gamma:
+                raise ModelFileError(f"{path}: stored bases have fewer modes than the online ranks")
+    return model
+
+
+def _model(path, meta, file_params, plan, ranks, points, offline):
+    from .parametric_model import ParametricModel
+
+    return ParametricModel(
         file_params,
         plan,
         ranks,
@@ -190,13 +251,10 @@ def load_model(path: str | Path, *, params: RotorBearingParameters | None = None
             "code_version": meta.get("code_version"),
             "path": str(path),
             "gbrom_version": meta.get("gbrom_version"),
+            "format_version": meta.get("format_version"),
         },
+        offline=offline,
     )
-    for pb in points:
-        for k in range(len(pb.film)):
-            if pb.film[k][0].shape[1] < ranks.film or pb.gamma[k][0].shape[1] < ranks.gamma:
-                raise ModelFileError(f"{path}: stored bases have fewer modes than the online ranks")
-    return model
 
 
 def _read_points(arrays, plan, meta) -> list[PointBases]:
@@ -215,3 +273,32 @@ def _read_points(arrays, plan, meta) -> list[PointBases]:
             scale.append(float(arrays[pre + "psi_scale"]))
         points.append(PointBases(w, lam, film, gamma, deim, scale))
     return points
+
+
+def _read_offline(arrays, meta) -> list[OfflineModel]:
+    """The offline models of a version-2 file (none for version 1)."""
+    entries = (meta.get("offline") or {}).get("models", [])
+    models = []
+    for c, entry in enumerate(entries):
+        groups, film, gamma = [], [], []
+        for k, bearings in enumerate(entry["bearings"]):
+            pre = f"o{c}.g{k}."
+            names = ("edge", "linear", "cs", "quadratic", "interface", "interface_source", "force", "psi_scale")
+            group = {name: np.asarray(arrays[pre + name], dtype=np.float64) for name in names}
+            group.update({f"samples_{f}": arrays[pre + f"samples_{f}"] for f in FAMILIES})
+            groups.append(ReducedGroup.from_arrays(bearings, group))
+            film.append(_orthonormalize(arrays[pre + "basis.film"]))
+            gamma.append(_orthonormalize(arrays[pre + "basis.gamma"]))
+        models.append(
+            OfflineModel(
+                entry["kind"],
+                tuple(float(x) for x in entry["speed_range"]),
+                tuple(float(x) for x in entry["compressibility_range"]),
+                tuple(int(i) for i in entry["corners"]),
+                groups,
+                film,
+                gamma,
+                np.asarray(arrays[f"o{c}.concentric_state"], dtype=np.float64),
+            )
+        )
+    return models

@@ -1,6 +1,17 @@
-"""Parametric h-ROM over (rotor speed, compressibility number): adaptation of the reduced bases to any point.
+"""Parametric h-ROM over (rotor speed, compressibility number): a ready reduced model for any point.
 
 :meth:`ParametricModel.adapt` returns a ready :class:`~gbrom.rom.reduced_model.HyperReducedModel` at (ω, Λ) by one of
+
+* ``"offline"`` (the default when the model carries offline operators): no assembly online. The reduced operators
+  do not depend on (ω, Λ) (these enter only as scalars: Λ, c_s, σ, p_a, radial growth), so fixed bases are
+  assembled offline (:meth:`ParametricModel.build_offline`) and stored in the model file: one per training cell
+  (the union of its four corners' bases, :class:`~gbrom.parametric.pointdata.OfflineModel` ``kind="cell"``) or one
+  global basis; online a point only selects the model of its cell (microseconds). A time-varying point that
+  crosses a cell boundary changes model with the state projected (the online session, keyed by
+  :meth:`ParametricModel.adaptation_key`);
+
+The online methods below assemble the operators of adapted bases at every call (140-300 ms at 40 × 40); they
+reproduce the paper's Table 2:
 
 * ``"grassmann"``: ITSGM (the paper's §4, Amsallem & Farhat 2008): every training basis is mapped to the tangent
   space of the Grassmann manifold at a reference basis by the log map, the tangent vectors are combined with the
@@ -21,6 +32,7 @@ along the way (the state carried across by projection, a_new = V_newᵀ V_old a_
 
 from __future__ import annotations
 
+import copy
 import math
 import time as _time
 import warnings
@@ -42,11 +54,13 @@ from ..reduction import (
 from ..rom.bases import FAMILIES, GroupBases, ReductionRanks
 from ..rom.reduced_model import HyperReducedModel
 from ..rom.reductor import assemble_group, reconstruction_data
-from .pointdata import PointBases, TrainingPlan
+from .pointdata import OfflineModel, PointBases, TrainingPlan
 
 __all__ = ["ADAPT_METHODS", "AdaptedPoint", "ParametricModel"]
 
-ADAPT_METHODS = ("grassmann", "union", "nearest")
+ADAPT_METHODS = ("offline", "grassmann", "union", "nearest")
+#: Kinds of offline operators :meth:`ParametricModel.build_offline` assembles.
+OFFLINE_KINDS = ("cells", "global")
 
 
 @dataclass(frozen=True)
@@ -77,13 +91,15 @@ class ParametricModel:
     points : list of PointBases
         Training points in the order of ``plan.points``.
     method : str
-        Default adaptation method.
+        Default adaptation method (one of :data:`ADAPT_METHODS`; "offline" needs ``offline``).
     weights : str
         Interpolation weights: "linear" (multilinear on the containing cell) or "lagrange" (whole grid).
     max_extrapolation : float
         Largest normalised distance outside the training box accepted without ``allow_extrapolation``.
     info : dict
         Training diagnostics (timings, code version, creation date).
+    offline : list of OfflineModel
+        Reduced models assembled offline (one per training cell, or one global one); empty for a model without.
     """
 
     params: RotorBearingParameters
@@ -95,12 +111,16 @@ class ParametricModel:
     weights: str = "linear"
     max_extrapolation: float = 0.25
     info: dict = field(default_factory=dict)
+    offline: list[OfflineModel] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         if self.coupling not in ("joint", "per-bearing"):
             raise ParameterError(f"coupling must be 'joint' or 'per-bearing', got {self.coupling!r}")
         if len(self.points) != len(self.plan.points):
             raise ParameterError("one PointBases per training point is needed")
+        if self.method not in ADAPT_METHODS:
+            raise ParameterError(f"method must be one of {ADAPT_METHODS}, got {self.method!r}")
+        self._check_offline()
         self._film_operators = None
         self._cache: dict = {}
 
@@ -201,8 +221,9 @@ class ParametricModel:
             Rotor speed ω [rad/s].
         compressibility_number : float
             Λ [-].
-        method : {"grassmann", "union", "nearest"}, optional
-            Adaptation method (default ``self.method``).
+        method : {"offline", "grassmann", "union", "nearest"}, optional
+            Adaptation method (default ``self.method``): "offline" selects a model assembled offline (no assembly;
+            ``weights`` and ``ranks`` do not apply), the others assemble the operators of adapted bases.
         weights : {"linear", "lagrange"}, optional
             Interpolation weights on the training grid (default ``self.weights``).
         allow_extrapolation : bool
@@ -218,6 +239,10 @@ class ParametricModel:
         kind = weights or self.weights
         if kind not in ("linear", "lagrange", "nearest"):
             raise ParameterError(f"weights must be 'linear', 'lagrange' or 'nearest', got {kind!r}")
+        if method == "offline":
+            if ranks is not None:
+                raise ParameterError("ranks apply to the online methods only: offline operators have fixed ranks")
+            return self._select_offline(speed, compressibility_number, allow_extrapolation, strict)
         ranks = ranks or self.ranks
         from ..numerics.blas import single_threaded_blas
 
@@ -347,6 +372,159 @@ class ParametricModel:
         scale = sum(wts[i] * pts[i].psi_scale[k] for i in ids) / sum(wts[i] for i in ids)
         return GroupBases(tuple(gb), V, VG, deim, float(scale)), float(np.nanmax(angs)) if angs else 0.0
 
+    # ---------------------------------------------------------------------------------------------
+    # Offline operators: fixed bases assembled once, selected online.
+    def _check_offline(self) -> None:
+        kinds = {om.kind for om in self.offline}
+        if len(kinds) > 1:
+            raise ParameterError(f"offline models must all be cells or one global model, got kinds {sorted(kinds)}")
+        if kinds == {"global"} and len(self.offline) != 1:
+            raise ParameterError(f"a global offline basis is one model, got {len(self.offline)}")
+        if kinds == {"cell"} and len(self.offline) != self._n_cells():
+            raise ParameterError(f"one offline model per training cell ({self._n_cells()}) is needed")
+        if self.method == "offline" and not self.offline:
+            raise ParameterError(
+                "method 'offline' needs offline operators: call build_offline() or choose an online method"
+            )
+        self._film_operators = getattr(self, "_film_operators", None)
+        self._offline_cache: dict = {}
+
+    def _cell_counts(self) -> tuple[int, int]:
+        s, lam = self.axes
+        return max(1, s.size - 1), max(1, lam.size - 1)
+
+    def _n_cells(self) -> int:
+        a, b = self._cell_counts()
+        return a * b
+
+    def offline_index(self, speed: float, compressibility_number: float) -> int:
+        """Index in ``self.offline`` of the model serving (ω, Λ): its training cell (clamped to the box for
+        extrapolated points; a point on a cell edge belongs to the cell above it, the box's upper edge to the last
+        cell), or 0 for a global basis."""
+        if not self.offline:
+            raise ParameterError("this model carries no offline operators")
+        if self.offline[0].kind == "global":
+            return 0
+        n_s, n_l = self._cell_counts()
+        idx = []
+        for axis, value, n in zip(self.axes, (speed, compressibility_number), (n_s, n_l), strict=True):
+            idx.append(int(np.clip(np.searchsorted(axis, value, side="right") - 1, 0, n - 1)))
+        return idx[0] * n_l + idx[1]
+
+    def adaptation_key(self, speed: float, compressibility_number: float):
+        """What identifies the reduced model :meth:`adapt` returns at (ω, Λ) with the default method, or None when
+        every point gets its own (online methods). The online session re-adapts a time-varying point only when the
+        key changes (a cell boundary crossed), instead of by distance."""
+        if self.method != "offline":
+            return None
+        return ("offline", self.offline_index(speed, compressibility_number))
+
+    def build_offline(
+        self, kind: str = "cells", ranks: ReductionRanks | None = None, *, progress=None
+    ) -> list[OfflineModel]:
+        """Assemble the offline operators (replacing any present); ``method="offline"`` then selects them.
+
+        Parameters
+        ----------
+        kind : {"cells", "global"}
+            "cells": one model per training cell, its bases the union (POD of the singular-value-weighted bases,
+            as the "union" adaptation) of its four corners' bases with equal weights, at ``ranks``; "global": one
+            model from the union of every training point's bases.
+        ranks : ReductionRanks, optional
+            Ranks of the offline bases (default ``self.ranks``; a global basis needs more, e.g. film 30).
+        progress : callable, optional
+            Called with (done, total) after each model.
+        """
+        if kind not in OFFLINE_KINDS:
+            raise ParameterError(f"kind must be one of {OFFLINE_KINDS}, got {kind!r}")
+        ranks = ranks or self.ranks
+        s, lam = self.axes
+        if kind == "global":
+            domains = [(tuple(range(len(self.points))), (s[0], s[-1]), (lam[0], lam[-1]))]
+        else:
+            n_s, n_l = self._cell_counts()
+            domains = []
+            for i in range(n_s):
+                for j in range(n_l):
+                    si, lj = sorted({i, min(i + 1, s.size - 1)}), sorted({j, min(j + 1, lam.size - 1)})
+                    corners = tuple(int(a * lam.size + b) for a in si for b in lj)
+                    domains.append((corners, (s[si[0]], s[si[-1]]), (lam[lj[0]], lam[lj[-1]])))
+        from ..numerics.blas import single_threaded_blas
+
+        models = []
+        for n, (corners, sr, lr) in enumerate(domains):
+            centre = (0.5 * (sr[0] + sr[1]), 0.5 * (lr[0] + lr[1]))
+            with single_threaded_blas():
+                rom = self._adapt(
+                    *centre,
+                    "union",
+                    self.weights,
+                    ranks,
+                    True,
+                    False,
+                    weights_override={c: 1.0 / len(corners) for c in corners},
+                    concentric_at=centre,
+                )
+            models.append(
+                OfflineModel(
+                    "global" if kind == "global" else "cell",
+                    (float(sr[0]), float(sr[1])),
+                    (float(lr[0]), float(lr[1])),
+                    corners,
+                    rom.groups,
+                    list(rom.reconstruction["film"]),
+                    list(rom.reconstruction["gamma"]),
+                    np.asarray(rom.info["concentric_state"], dtype=float),
+                )
+            )
+            if progress is not None:
+                progress(n + 1, len(domains))
+        self.offline = models
+        self._check_offline()
+        return models
+
+    def _offline_hrom(self, index: int) -> HyperReducedModel:
+        """The reduced model of ``self.offline[index]`` (built once: no assembly, only the online set-up)."""
+        if index not in self._offline_cache:
+            om = self.offline[index]
+            ops = self.film_operators()
+            layout = ops.state_layout
+            rec = {
+                "operators": ops,
+                "film": om.film,
+                "gamma": om.gamma,
+                "film_slices": layout.film,
+                "gamma_slices": layout.gamma,
+            }
+            info = {
+                "grid": self.plan.grid.label(),
+                "coupling": self.coupling,
+                "fom_differential_size": int(layout.differential_mask().sum()),
+                "concentric_state": om.concentric_state,
+                "offline": {"kind": om.kind, "index": index, "corners": om.corners},
+            }
+            self._offline_cache[index] = HyperReducedModel(self.params, self.plan.grid.n_theta, om.groups, info, rec)
+        return self._offline_cache[index]
+
+    def _select_offline(self, speed, compressibility_number, allow_extrapolation, strict) -> HyperReducedModel:
+        t0 = _time.perf_counter()
+        if not self.offline:
+            raise ParameterError(
+                "this model carries no offline operators (a format-1 model file?): build_offline() or pass an online "
+                f"method ({', '.join(m for m in ADAPT_METHODS if m != 'offline')})"
+            )
+        dist = self.check_domain(speed, compressibility_number, allow_extrapolation=allow_extrapolation, strict=strict)
+        index = self.offline_index(speed, compressibility_number)
+        model = copy.copy(self._offline_hrom(index))  # shares the online arrays; its own info
+        elapsed = _time.perf_counter() - t0
+        weights = {c: 1.0 / len(self.offline[index].corners) for c in self.offline[index].corners}
+        model.info = {
+            **model.info,
+            "adapted": AdaptedPoint(float(speed), float(compressibility_number), "offline", dist, weights, elapsed),
+            "adapt_time": elapsed,
+        }
+        return model
+
     def _reference(self, speed, lam, ids):
         return min(ids, key=lambda i: self.point_distance(self.plan.points[i], (speed, lam)))
 
@@ -417,4 +595,9 @@ class ParametricModel:
             "training_box": {"speed_rad_s": box["speed"], "compressibility_number": box["compressibility_number"]},
             "method": self.method,
             "weights": self.weights,
+            "offline": (
+                {"kind": self.offline[0].kind, "models": len(self.offline), "ranks": self.offline[0].groups[0].r}
+                if self.offline
+                else None
+            ),
         }

@@ -15,7 +15,7 @@ import numpy as np
 from ..errors import ParameterError
 from ..parameters import Grid, krpm
 
-__all__ = ["PointBases", "TrainingPlan"]
+__all__ = ["OfflineModel", "PointBases", "TrainingPlan"]
 
 
 @dataclass(frozen=True)
@@ -114,3 +114,51 @@ class PointBases:
     deim: list[dict[str, tuple[np.ndarray, np.ndarray]]]
     psi_scale: list[float]
     stats: dict = field(default_factory=dict)
+
+
+@dataclass
+class OfflineModel:
+    """One reduced model assembled offline: the online operators of a fixed basis and the domain it serves.
+
+    The reduced operators do not depend on (ω, Λ) (these enter the online model only as scalars: Λ, c_s, σ, p_a and
+    the radial growth), so a fixed basis can be assembled once, offline, and stored in the model file; online, a
+    point only selects its model.
+
+    Attributes
+    ----------
+    kind : {"cell", "global"}
+        "cell": the union of the bases of the four corners of one training cell, serving the points of that cell;
+        "global": the union of every training point's bases, serving the whole box.
+    speed_range : (float, float)
+        Speeds the model serves [rad/s] (its cell, or the training box).
+    compressibility_range : (float, float)
+        Λ values it serves.
+    corners : tuple of int
+        Indices (in ``TrainingPlan.points``) of the training points whose bases were combined.
+    groups : list of ReducedGroup
+        The online operators, one per bearing group.
+    film, gamma : list of ndarray
+        The POD bases of each group (to project full-order states and carry states between models).
+    concentric_state : ndarray
+        Reduced image of the concentric state at the domain's centre (seeds the reduced steady-state Newton).
+    """
+
+    kind: str
+    speed_range: tuple[float, float]
+    compressibility_range: tuple[float, float]
+    corners: tuple[int, ...]
+    groups: list
+    film: list[np.ndarray]
+    gamma: list[np.ndarray]
+    concentric_state: np.ndarray
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("cell", "global"):
+            raise ParameterError(f"kind must be 'cell' or 'global', got {self.kind!r}")
+        if not (len(self.groups) == len(self.film) == len(self.gamma) >= 1):
+            raise ParameterError("one film and one mid-plane basis per reduced group are needed")
+
+    @property
+    def centre(self) -> tuple[float, float]:
+        """Centre (ω [rad/s], Λ) of the domain the model serves."""
+        return (0.5 * sum(self.speed_range), 0.5 * sum(self.compressibility_range))

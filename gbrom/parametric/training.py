@@ -48,6 +48,9 @@ __all__ = [
 #: closure, so that any change of the model, the integrator or the physics invalidates cached snapshots.
 SNAPSHOT_MODULES = ("model.fom", "model.transient", "rom.snapshots")
 
+#: Ranks of a global offline basis relative to the one-point ranks (it serves the whole training box).
+GLOBAL_RANK_FACTOR = 1.5
+
 
 def snapshot_sources(package_dir: str | Path | None = None) -> dict[str, Path]:
     """Source files the cached snapshots depend on: the import closure of :data:`SNAPSHOT_MODULES`.
@@ -255,15 +258,31 @@ def train_parametric_model(
     *,
     ranks: ReductionRanks | None = None,
     coupling: str = "per-bearing",
-    method: str = "union",
+    method: str = "offline",
     weights: str = "linear",
+    offline: str | None = "global",
+    offline_ranks: ReductionRanks | None = None,
     executor="serial",
     workers=None,
     scheduler=None,
     cache_dir=None,
     progress: bool = True,
 ) -> ParametricModel:
-    """Train a parametric model over the plan's tensor grid (FOM snapshots, POD and DEIM bases per point)."""
+    """Train a parametric model over the plan's tensor grid (FOM snapshots, POD and DEIM bases per point), then
+    assemble its offline operators.
+
+    Parameters
+    ----------
+    method : str
+        Default of :meth:`ParametricModel.adapt` ("offline": select the offline operators, no online assembly).
+    offline : {"global", "cells"} or None
+        Offline operators to assemble (:meth:`ParametricModel.build_offline`); None: none (then ``method`` must be
+        an online one). Default "global": one basis for the whole box, the most accurate at the paper's and at
+        validation points (scripts/compare_offline_operators.py: 0.06-0.17 % at the paper's points vs 0.29-1.6 %
+        per cell).
+    offline_ranks : ReductionRanks, optional
+        Ranks of the offline bases (default ``ranks``, × 1.5 for a global basis).
+    """
     params = params or RotorBearingParameters()
     if ranks is None:
         ranks = ReductionRanks() if coupling == "joint" else ReductionRanks.recommended()
@@ -285,4 +304,13 @@ def train_parametric_model(
         "created": datetime.now(UTC).isoformat(timespec="seconds"),
         "point_stats": [p.stats for p in pts],
     }
-    return ParametricModel(params, plan, ranks, coupling, pts, method=method, weights=weights, info=info)
+    model = ParametricModel(params, plan, ranks, coupling, pts, method="union", weights=weights, info=info)
+    if offline is not None:
+        t1 = _time.perf_counter()
+        if offline_ranks is None:
+            offline_ranks = ranks.scaled(GLOBAL_RANK_FACTOR) if offline == "global" else ranks
+        model.build_offline(offline, offline_ranks)
+        info["offline_assembly_time"] = _time.perf_counter() - t1
+    model.method = method
+    model._check_offline()  # a default "offline" method needs the operators
+    return model

@@ -7,7 +7,8 @@ quadratic terms), w (4 mid-plane coefficients) and g = 1/f_v (pressures in the f
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+import math
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -75,6 +76,15 @@ class ReductionRanks:
     def per_bearing_default(cls) -> ReductionRanks:
         """Half of the paper's ranks, for one bearing of a block-diagonal (per-bearing) basis."""
         return cls(film=13, gamma=8, f_v=3, u=8, v=15, w=8, g=4)
+
+    def scaled(self, factor: float) -> ReductionRanks:
+        """These ranks multiplied by ``factor`` (rounded down, at least 1), e.g. for a global basis that serves the
+        whole training box (1.5 × the one-point ranks: below 1 % at the paper's points, measured by
+        scripts/compare_offline_operators.py)."""
+        if not (math.isfinite(factor) and factor > 0):
+            raise ParameterError(f"factor must be a finite number > 0, got {factor!r}")
+        names = ("film", "gamma", "f_v", "u", "v", "w", "g")
+        return replace(self, **{k: max(1, math.floor(factor * getattr(self, k))) for k in names})
 
     @classmethod
     def recommended(cls) -> ReductionRanks:
