@@ -5,7 +5,7 @@ Test points at 40 × 40 with imbalance, 20 revolutions, 50 outputs per revolutio
 For each adaptation scheme it prints the error per bearing (paper metric) and the speed-up over the FOM measured
 side by side in this process, with the adaptation time counted in.
 
-    python scripts/reproduce_table2.py [--model models/default-40x40.npz] [--methods union grassmann]
+    python scripts/reproduce_table2.py [--model models/default-40x40.npz] [--methods offline union grassmann]
            [--json out/table2.json]
 
 The model must have been trained on the paper's grid {50, 100, 150} krpm × {10, 25, 50} (the default model is).
@@ -64,7 +64,7 @@ def run(
             t0 = time.perf_counter()
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
-                rom = model.adapt(krpm(w), lam, method=method, ranks=ranks)
+                rom = model.adapt(krpm(w), lam, method=method, ranks=None if method == "offline" else ranks)
             t_adapt = time.perf_counter() - t0
             res = rom.simulate(
                 op,
@@ -104,7 +104,14 @@ def run(
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", default="models/default-40x40.npz")
-    ap.add_argument("--methods", nargs="+", default=["union", "grassmann"])
+    ap.add_argument(
+        "--methods",
+        nargs="+",
+        default=["offline", "union", "grassmann"],
+        choices=["offline", "union", "grassmann", "nearest"],
+        help="offline: the model file's offline operators (selection, no assembly; fixed ranks); the others adapt "
+        "the bases and assemble online (the paper's ITSGM is 'grassmann')",
+    )
     ap.add_argument("--revolutions", type=float, default=20.0)
     ap.add_argument("--paper-ranks", action="store_true", help="use half the paper's ranks per bearing")
     ap.add_argument("--json", type=Path, default=None)
