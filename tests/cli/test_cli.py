@@ -549,7 +549,7 @@ def test_info_model(model_file):
     assert result.exit_code == 0, result.output
     out = result.output
     for needle in (
-        "version 1",
+        "version 2",  # model file format (offline operators since 2)
         "gbrom version",
         "created",
         "21x11",
