@@ -64,10 +64,11 @@ from .options import GRID, LAMBDAS, RANKS, REVOLUTIONS, SPEEDS, _fmt_s, _size
 )
 @click.option(
     "--adapt-method",
-    type=click.Choice(["union", "grassmann", "nearest"]),
-    default="union",
+    type=click.Choice(["offline", "union", "grassmann", "nearest"]),
+    default="offline",
     show_default=True,
-    help="Default adaptation of the bases to a new point.",
+    help="Default adaptation to a new point: 'offline' selects operators assembled at training time (one global "
+    "basis, no online assembly); the others interpolate the bases and assemble online.",
 )
 @click.option(
     "--workers",

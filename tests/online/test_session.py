@@ -1,5 +1,6 @@
 """Online session of a parametric h-ROM: stepping, rollback, changing inputs, contact, bad inputs, schedules."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -69,7 +70,16 @@ def test_state_is_plain_data(model):
 
 
 def test_input_change_mid_run(model):
-    """A side load from t = 1 ms on moves the orbit towards +y; a far speed re-adapts the bases there."""
+    """A side load from t = 1 ms on moves the orbit towards +y; with online adaptation ("union") a far speed
+    re-adapts the bases there, with the shipped default (one global basis assembled offline) it keeps its model."""
+    offline = _started(model)
+    offline.advance(1e-3)
+    n = offline.n_adaptations
+    offline.set_inputs(OperatingPoint(krpm(130), LAM))
+    offline.advance(1.5e-3)
+    assert model.method == "offline" and offline.n_adaptations == n
+
+    model = dataclasses.replace(model, method="union")
     base = _started(model)
     pushed = _started(model)
     base.advance(1e-3)
