@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import copy
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -50,6 +50,7 @@ from .terms import (
     ReducedGroovePumpingTerm,
     ReducedInterfaceTerm,
     ReducedQuadraticTerm,
+    quadratic_storage,
 )
 
 __all__ = ["HyperReducedModel", "ReducedGroup"]
@@ -544,6 +545,14 @@ class HyperReducedModel(TransientModel):
             raise ParameterError("params must be a RotorBearingParameters")
         other = copy.copy(self)
         other.params = params
+        return other
+
+    def with_quadratic_storage(self, dtype) -> HyperReducedModel:
+        """The same model with its quadratic operators G_r stored in ``dtype`` ("float64" or "float32"; evaluated
+        in float64 either way, see :class:`~gbrom.rom.terms.ReducedQuadraticTerm` and docs/nonlinear_term.md)."""
+        other = copy.copy(self)
+        other.groups = [replace(g, quadratic=quadratic_storage(g.quadratic, dtype)) for g in self.groups]
+        other._batches = other._make_batches()
         return other
 
     def transfer_state(self, y: np.ndarray, source: HyperReducedModel) -> np.ndarray:

@@ -20,7 +20,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import ParameterError
+
 __all__ = [
+    "QUADRATIC_STORAGE_DTYPES",
     "ReducedCouetteTerm",
     "ReducedEdgeLifting",
     "ReducedForceTerm",
@@ -28,7 +31,31 @@ __all__ = [
     "ReducedInterfaceTerm",
     "ReducedQuadraticTerm",
     "ReducedTerm",
+    "quadratic_storage",
 ]
+
+#: Storage precisions of the quadratic operator G_r (evaluation is float64 in both).
+QUADRATIC_STORAGE_DTYPES = (np.dtype(np.float64), np.dtype(np.float32))
+
+
+def quadratic_storage(quadratic: np.ndarray, dtype) -> np.ndarray:
+    """The quadratic operator G_r rounded to its storage precision (round to nearest).
+
+    Parameters
+    ----------
+    quadratic : ndarray
+        The operator as assembled (float64).
+    dtype : {"float64", "float32"} or numpy dtype
+        Storage precision; float32 halves the bytes of the operator at a relative rounding of 2⁻²⁴ ≈ 6e-8 per entry.
+    """
+    dt = np.dtype(dtype)
+    if dt not in QUADRATIC_STORAGE_DTYPES:
+        names = ", ".join(d.name for d in QUADRATIC_STORAGE_DTYPES)
+        raise ParameterError(f"quadratic storage dtype must be one of {names}, got {dt.name}")
+    q = np.asarray(quadratic)
+    if dt == np.float32 and np.any(np.abs(q) > np.finfo(np.float32).max):
+        raise ParameterError("the quadratic operator has entries beyond the float32 range")
+    return np.ascontiguousarray(q, dtype=dt)
 
 
 def _mv(A: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -183,9 +210,18 @@ class ReducedGroovePumpingTerm(ReducedTerm):
 class ReducedQuadraticTerm(ReducedTerm):
     """(G_r (ψ̄_r ⊗ ψ̄_r)) v_s on the symmetric pairs (i <= j) of ψ̄_r.
 
+    The operator may be stored in float32 (half the bytes a compiled core streams per right-hand side, see
+    docs/nonlinear_term.md); it is always *evaluated* in float64: the pair products, the products with the
+    operator's entries and every sum. A float32 operator is widened once here (exactly: every float32 is a
+    float64), so this term computes what a core streaming the float32 array and accumulating in float64 computes,
+    up to the order of the float64 sums. The term stays a smooth function of ψ̄_r (rounding the *operator* is a
+    fixed perturbation of it, not noise), so Newton converges on it as on the float64 one; float32 accumulation
+    would not be (it rounds every partial sum of terms that cancel to ~2 %).
+
     Parameters
     ----------
-    quadratic : ndarray (G, r, s_v, n_pairs)
+    quadratic : ndarray (G, r, s_v, n_pairs), float64 or float32
+        The operator, in its storage precision.
     pairs : (ndarray, ndarray)
         The pairs (i, j), i <= j.
     """
@@ -193,6 +229,12 @@ class ReducedQuadraticTerm(ReducedTerm):
     family = "v"
 
     def __init__(self, quadratic: np.ndarray, pairs: tuple[np.ndarray, np.ndarray]):
+        if quadratic.dtype not in QUADRATIC_STORAGE_DTYPES:
+            names = ", ".join(np.dtype(d).name for d in QUADRATIC_STORAGE_DTYPES)
+            raise ParameterError(f"quadratic operator dtype must be one of {names}, got {quadratic.dtype}")
+        self.storage_dtype = np.dtype(quadratic.dtype)
+        self.storage_bytes = int(quadratic.nbytes)
+        quadratic = quadratic.astype(np.float64, copy=False)
         G, r, s, npairs = quadratic.shape
         self.quadratic, self.rows, self._s = quadratic, r, s
         self.pairs = pairs
