@@ -10,7 +10,9 @@ FOM references, 20 revolutions, imbalance on, ``gbrom.analysis.metrics.orbit_err
     right-hand side and per quadratic term;
 (b) ``ranks``: the DEIM rank s_v of the quadratic coefficients and the film rank r: orbit error, bytes of G_r,
     µs per right-hand side;
-(c) ``unassembled``: the cost model of unassembled DEIM of the film residual (see docs/nonlinear_term.md).
+(c) ``unassembled`` (time-boxed, partial): unassembled DEIM of the film residual as a static proxy — its reduced
+    film rhs against the Galerkin rhs at FOM states, next to today's assembled term — and its online kernel's cost
+    (no transient, no Newton; see docs/nonlinear_term.md).
 
 Timings are best of ``--repeats`` on single-threaded BLAS, measured side by side in one process (the machine may
 be shared: compare ratios).
@@ -257,6 +259,129 @@ def part_ranks(model, refs, points, repeats) -> list[dict]:
     return rows
 
 
+def _film_rows_reduced(fom, rom, states, rotor):
+    """Per bearing, at FOM states: the Galerkin film rhs Vᵀ f(V̄ψ̄_r) of the reconstructed state (no
+    hyper-reduction), the FOM film residual rows f(V̄ψ̄_r) themselves, and the h-ROM's (assembled DEIM) film rhs."""
+    L, rec = fom.layout, rom.reconstruction
+    galerkin, residual, assembled = {1: [], 2: []}, {1: [], 2: []}, {1: [], 2: []}
+    for y in states:
+        yr = rom.project_state(y)
+        full = np.array(y, dtype=float)
+        for k, g in enumerate(rom.groups):
+            (b,) = g.bearings
+            full[L.film[b]] = rec["film"][k] @ yr[rom.layout.group_films[k]]
+            full[L.gamma[b]] = rec["gamma"][k] @ yr[rom.layout.group_gammas[k]]
+        f_full = fom.rhs(0.0, full, rotor)
+        f_rom = rom.rhs(0.0, yr, rotor)
+        for k, g in enumerate(rom.groups):
+            (b,) = g.bearings
+            residual[b].append(f_full[L.film[b]])
+            galerkin[b].append(rec["film"][k].T @ f_full[L.film[b]])
+            assembled[b].append(f_rom[rom.layout.group_films[k]])
+    return ({b: np.array(v) for b, v in d.items()} for d in (galerkin, residual, assembled))
+
+
+def part_unassembled(model, points, repeats, modes=(40, 60), samples=(60, 120)) -> dict:
+    """(c), time-boxed: a static proxy of unassembled DEIM of the film residual (no transient, no Newton).
+
+    The film residual f(V̄ψ̄_r) of each bearing is reduced by POD (``modes``) of its values at the states of a FOM
+    run at the training point (100 krpm, Λ = 25) from #2's initial condition, sampled by QDEIM with oversampling
+    (``samples`` rows per bearing), and Galerkin-projected with (VᵀU)(PᵀU)⁺. At the FOM states of the test points
+    its reduced film rhs is compared with the Galerkin rhs Vᵀ f(V̄ψ̄_r) of the same reconstructed state (relative
+    Frobenius error over the run), and so is today's assembled h-ROM rhs (DEIM of the coefficients, s_v = 20).
+    The online kernel's cost is timed on arrays of its shapes.
+    """
+    from gbrom.reduction.deim import EmpiricalInterpolation
+    from gbrom.rom.reductor import _extended_basis
+
+    fom = FullOrderModel(model.params, model.plan.grid)
+    runs = {}
+    for key in sorted({"#2", *points}):
+        w, lam, e0 = TEST_POINTS[key]
+        op = OperatingPoint(krpm(w), lam)
+        res = fom.simulate(op, revolutions=REVOLUTIONS, outputs_per_revolution=OUTPUTS, initial_position=e0)
+        rom = model.adapt(krpm(w), lam)
+        runs[key] = (res.states[::2], rom, rom.rotor_model(op, imbalance=True))
+    train_states, train_rom, train_rotor = runs["#2"]
+    _, train_residual, _ = _film_rows_reduced(fom, train_rom, train_states, train_rotor)
+    rows = {}
+    for nm in modes:
+        for ns in samples:
+            if ns < nm:
+                continue
+            deim = {}
+            for b in (1, 2):
+                U = np.linalg.svd(train_residual[b].T, full_matrices=False)[0][:, :nm]
+                deim[b] = EmpiricalInterpolation.from_basis(U, "qdeim", oversampling=ns - nm)
+            errs = {}
+            for key in points:
+                states, rom, rotor = runs[key]
+                gal, resid, assembled = _film_rows_reduced(fom, rom, states, rotor)
+                e_un, e_as = [], []
+                for k, g in enumerate(rom.groups):
+                    (b,) = g.bearings
+                    V = rom.reconstruction["film"][k]
+                    ei = deim[b]
+                    # (VᵀU)(PᵀU)⁺: with the adapted V of the test point, U and P from the training point
+                    M = (V.T @ ei.basis) @ ei.sampled_pinv
+                    un = resid[b][:, ei.indices] @ M.T
+                    e_un.append(np.linalg.norm(un - gal[b]) / np.linalg.norm(gal[b]))
+                    e_as.append(np.linalg.norm(assembled[b] - gal[b]) / np.linalg.norm(gal[b]))
+                errs[key] = {"unassembled": max(e_un), "assembled": max(e_as)}
+            rows[f"{nm} modes, {ns} samples"] = errs
+            print(
+                f"  U rank {nm:3d}, {ns:3d} samples/bearing: film-rhs error vs Galerkin "
+                + "  ".join(
+                    f"{k} unassembled {100 * v['unassembled']:.3f} % (assembled {100 * v['assembled']:.3f} %)"
+                    for k, v in errs.items()
+                ),
+                flush=True,
+            )
+    # the online kernel per bearing: fields of the 6 stencils at the sampled rows from ψ̄_r, the 9 + 3 + 1 terms
+    # with coefficients at the rows' nodes, the projection M (r × n_s)
+    rom = runs[points[0]][1]
+    g = rom.groups[0]
+    ops = rom.reconstruction["operators"]
+    Vb = _extended_basis(ops, rom.reconstruction["bases"][0], 0)
+    rng = np.random.default_rng(0)
+    timing = {}
+    for ns in samples:
+        rows_p = np.sort(rng.choice(ops.n, ns, replace=False))
+        SV = np.stack([(ops.operators[name] @ Vb)[rows_p] for name in ops.operators if name in _STENCILS])
+        SV2 = np.ascontiguousarray(np.concatenate([SV, SV]).reshape(2, -1, g.nb))  # both bearings
+        M2 = rng.standard_normal((2, g.r, ns))
+        pb = rng.standard_normal((2, g.nb, 1))
+        cv = rng.standard_normal((2, 13, ns))
+
+        def kernel(SV2=SV2, M2=M2, pb=pb, cv=cv, ns=ns):
+            F = np.matmul(SV2, pb).reshape(2, len(_STENCILS), ns)
+            # 9 quadratic products, 3 groove-pumping and 1 Couette term, each a product with its coefficient row
+            r = cv[:, 0] * F[:, 1]
+            for k in range(9):
+                r = r + cv[:, 1 + k % 12] * F[:, k % 6] * F[:, (k + 1) % 6]
+            for k in range(3):
+                r = r + cv[:, 10 + k] * F[:, k]
+            return np.matmul(M2, r[:, :, None])
+
+        nbytes = SV2.nbytes + M2.nbytes
+        flops = 2 * SV2.size + 2 * M2.size + 2 * 13 * 2 * ns * 2
+        timing[ns] = {
+            "kernel_us": 1e6 * best_time(kernel, 500, repeats),
+            "bytes": int(nbytes),
+            "flops": int(flops),
+            "distinct_nodes": int(np.unique(rows_p % ops.m).size),
+        }
+        print(
+            f"  kernel, {ns} samples/bearing: {timing[ns]['kernel_us']:.1f} µs (excl. coefficient functions at"
+            f" {timing[ns]['distinct_nodes']} nodes/bearing), {nbytes / 1e3:.0f} kB, {flops / 1e3:.0f} kflop",
+            flush=True,
+        )
+    return {"accuracy": rows, "kernel": timing}
+
+
+_STENCILS = ("id", "theta", "thetatheta", "z", "zz", "thetaz")
+
+
 def _jsonable(obj):
     if isinstance(obj, dict):
         return {k: _jsonable(v) for k, v in obj.items()}
@@ -272,7 +397,7 @@ def _jsonable(obj):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", default="models/default-40x40.npz")
-    ap.add_argument("--parts", nargs="+", default=["precision", "ranks"], choices=["precision", "ranks"])
+    ap.add_argument("--parts", nargs="+", default=["precision", "ranks"], choices=["precision", "ranks", "unassembled"])
     ap.add_argument("--points", nargs="+", default=list(TEST_POINTS), choices=list(TEST_POINTS))
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--fom-cache", type=Path, help="npz file caching the FOM reference orbits between runs")
@@ -289,6 +414,9 @@ def main() -> None:
         if "ranks" in args.parts:
             print("(b) ranks of the quadratic term", flush=True)
             out["ranks"] = part_ranks(model, refs, args.points, args.repeats)
+        if "unassembled" in args.parts:
+            print("(c) unassembled DEIM of the film residual (static proxy and kernel cost)", flush=True)
+            out["unassembled"] = part_unassembled(model, args.points, args.repeats)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(_jsonable(out), indent=1))
