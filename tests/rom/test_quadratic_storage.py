@@ -23,8 +23,11 @@ E0 = (0.2, 0.2, math.radians(3.0), -math.radians(3.0))
 
 @pytest.fixture(scope="module")
 def shipped():
-    """The shipped model adapted at test point #4, in float64 and with its quadratic operators in float32."""
-    rom64 = load_model("models/default-40x40.npz").adapt(krpm(87.0), 38.0)
+    """The shipped model adapted at test point #4, in float64 and with its quadratic operators in float32.
+
+    The union adaptation assembles the operators online in float64 (the shipped offline operators are already
+    stored in float32, which would leave nothing to compare)."""
+    rom64 = load_model("models/default-40x40.npz").adapt(krpm(87.0), 38.0, method="union")
     return rom64, rom64.with_quadratic_storage("float32")
 
 
