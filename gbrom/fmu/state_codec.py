@@ -7,8 +7,8 @@ tuples stay tuples, floats go through ``repr`` (exact round trip, NaN and infini
 non-string keys are kept as pairs. The FMU slave encodes the backend state when the importer takes an FMU state,
 so that serializing it is plain ``json.dumps``.
 
-(``gbrom.numerics.integrate.state_to_jsonable`` covers only the integrator's flat dict of arrays; FMU states are
-nested and come from any backend, hence this general codec.)
+FMU states are nested and come from any backend (the integrator's state is one flat dict inside), hence one
+general codec here and none in the integrator.
 """
 
 from __future__ import annotations

@@ -44,8 +44,6 @@ __all__ = [
     "IntegratorStats",
     "StepRejected",
     "StiffIntegrator",
-    "state_from_jsonable",
-    "state_to_jsonable",
 ]
 
 EPS = float(np.finfo(float).eps)
@@ -1382,9 +1380,8 @@ class StiffIntegrator:
         refactors them from the stored Jacobian and ``lu_c``, which is deterministic.
 
         Every value is an ``int``, ``float``, ``bool`` or numeric ``ndarray``, so the dict
-        survives ``np.savez(file, **state)`` / ``dict(np.load(file))`` unchanged (no pickling)
-        and :func:`state_to_jsonable` / :func:`state_from_jsonable` for JSON.  All arrays are
-        copies.
+        survives ``np.savez(file, **state)`` / ``dict(np.load(file))`` unchanged (no pickling);
+        All arrays are copies.
         """
         empty_f = np.zeros(0)
         empty_i = np.zeros(0, dtype=np.int32)
@@ -1505,37 +1502,3 @@ class StiffIntegrator:
             f"StiffIntegrator(n={self._n}, method={self._method!r}, t={self.t:.6g}, h={self.h:.3g}, "
             f"order={self.order}, steps={self.stats.n_steps})"
         )
-
-
-def state_to_jsonable(state: dict[str, Any]) -> dict[str, Any]:
-    """Convert a :meth:`StiffIntegrator.get_state` dict to JSON-serialisable Python objects.
-
-    Arrays become ``{"__ndarray__": flat list, "dtype": str, "shape": list}``; scalars become
-    Python ``int``/``float``/``bool``.  Floats are written by :mod:`json` with ``repr`` and read
-    back exactly, so the round trip is bit-identical; non-finite floats need ``json``'s default
-    ``allow_nan=True``.
-    """
-    out: dict[str, Any] = {}
-    for key, value in state.items():
-        if isinstance(value, np.ndarray) and value.ndim > 0:
-            out[key] = {
-                "__ndarray__": value.ravel().tolist(),
-                "dtype": value.dtype.str,
-                "shape": list(value.shape),
-            }
-        elif isinstance(value, np.ndarray | np.generic):
-            out[key] = value.item()
-        else:
-            out[key] = value
-    return out
-
-
-def state_from_jsonable(obj: dict[str, Any]) -> dict[str, Any]:
-    """Inverse of :func:`state_to_jsonable`."""
-    out: dict[str, Any] = {}
-    for key, value in obj.items():
-        if isinstance(value, dict) and "__ndarray__" in value:
-            out[key] = np.array(value["__ndarray__"], dtype=np.dtype(value["dtype"])).reshape(value["shape"])
-        else:
-            out[key] = value
-    return out

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import io
 import itertools
-import json
 
 import numpy as np
 import pytest
@@ -18,8 +17,6 @@ from gbrom.numerics.integrate import (
     IntegratorStats,
     StepRejected,
     StiffIntegrator,
-    state_from_jsonable,
-    state_to_jsonable,
 )
 
 # ----------------------------------------------------------------------------- test problems
@@ -508,11 +505,7 @@ def _savez_roundtrip(state):
         return {k: data[k] for k in data.files}
 
 
-def _json_roundtrip(state):
-    return state_from_jsonable(json.loads(json.dumps(state_to_jsonable(state))))
-
-
-@pytest.mark.parametrize("transform", [None, _savez_roundtrip, _json_roundtrip], ids=["dict", "savez", "json"])
+@pytest.mark.parametrize("transform", [None, _savez_roundtrip], ids=["dict", "savez"])
 def test_state_restore_bit_identical_dense_dae(transform):
     def make():
         return StiffIntegrator(
@@ -532,7 +525,7 @@ def test_state_restore_bit_identical_dense_dae(transform):
             assert value.dtype != object
 
 
-@pytest.mark.parametrize("transform", [None, _savez_roundtrip, _json_roundtrip], ids=["dict", "savez", "json"])
+@pytest.mark.parametrize("transform", [None, _savez_roundtrip], ids=["dict", "savez"])
 def test_state_restore_bit_identical_sparse(transform):
     def make():
         f, jac, u0, mass = heat_problem(120, sparse=True)
@@ -551,7 +544,7 @@ def test_state_restore_bit_identical_nonlinear_with_jacobian_refreshes():
 
     # restore in the middle of the first relaxation jump
     _check_restore(make, 806.0, [807.0, 900.0, 1700.0])
-    _check_restore(make, 10.0, [20.0], transform=_json_roundtrip)
+    _check_restore(make, 10.0, [20.0], transform=_savez_roundtrip)
 
 
 def test_state_before_first_step_and_fd_jacobian():
@@ -799,7 +792,7 @@ def test_state_restore_bit_identical_between_single_steps():
         integ = make()
         for _ in range(n_before):
             integ.step()
-        saved = _json_roundtrip(integ.get_state())
+        saved = _savez_roundtrip(integ.get_state())
         ys_a = []
         for _ in range(150):
             integ.step()
