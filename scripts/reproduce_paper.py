@@ -66,7 +66,7 @@ def main(argv=None) -> None:
     print("Table 2 ...", flush=True)
     model = load_model(args.model)
     fom_refs: dict = {}
-    t2 = reproduce_table2.run(model, ["union", "grassmann"], fom_results=fom_refs)
+    t2 = reproduce_table2.run(model, ["offline", "union", "grassmann"], fom_results=fom_refs)
 
     print("stability map ...", flush=True)
     speeds = np.linspace(50, 150, 6 if args.quick else 11)
@@ -85,7 +85,7 @@ def main(argv=None) -> None:
         fom_refs[key][0],
         [res_rom],
         figdir / "test_point_4_comparison.png",
-        labels=["union adaptation"],
+        labels=[f"h-ROM ({model.method})"],
         title="Test point #4 (87 krpm, Λ = 38, ε₀ = [0.2, 0.2, 3°, −3°])",
     )
     plots.plot_orbits(
@@ -161,11 +161,18 @@ def main(argv=None) -> None:
             f"{_fmt_err(r['paper_error_percent'])} | ×{r['speedup']:.1f} | ×{r['paper_speedup']:g} | "
             f"{r['adapt_s']:.2f} | {r['fom_s']:.2f} / {r['rom_total_s']:.2f} |"
         )
-    worst_union = max(max(r["error_percent"]) for r in t2 if r["method"] == "union")
+    worst = {m: max(max(r["error_percent"]) for r in t2 if r["method"] == m) for m in ("offline", "union")}
     lines += [
         "",
-        f"Union-of-neighbours adaptation (the default): worst error {worst_union:.2f} % over the four points "
-        "(goal: below 2 %). ITSGM (the paper's scheme) at the same ranks reproduces the paper's weak spot at the "
+        f"The default (`offline`): one global basis per bearing with its reduced operators assembled at training "
+        f"time, so adapting to (ω, Λ) is a selection and nothing is assembled online; worst error "
+        f"{worst['offline']:.2f} % over the four points. Union-of-neighbours adaptation (the previous default, "
+        f"assembled online): worst error {worst['union']:.2f} %. The comparison of per-cell bases, the global basis "
+        "and online adaptation at validation points off the training grid is in "
+        "`scripts/compare_offline_operators.py`; the tuned FOM baseline in [fom_baseline.md](fom_baseline.md), the "
+        "nonlinear-term study in [nonlinear_term.md](nonlinear_term.md), the compiled online core in "
+        "[native_core.md](native_core.md). ITSGM (the paper's scheme) at the same ranks reproduces the paper's weak "
+        "spot at the "
         "off-grid points #3/#4: the principal angles between neighbouring training bases approach π/2 (the "
         "Grassmann logarithm warns), so interpolating in a tangent space is ill-conditioned there.",
         "",
