@@ -22,9 +22,9 @@ import time
 import numpy as np
 
 from gbrom.numerics.blas import single_threaded_blas
-from gbrom.online.native_core import NativeIntegrator, NativeModel, native_available, native_unavailable_reason
 from gbrom.parameters import OperatingPoint, krpm
 from gbrom.parametric.modelfile import load_model
+from gbrom.rom.native.binding import NativeIntegrator, NativeModel, native_available, native_unavailable_reason
 
 POINT_4 = (87.0, 38.0, (0.2, 0.2, math.radians(3.0), -math.radians(3.0)))
 COUNTERS = ("n_steps", "n_rejected", "n_fev", "n_jev", "n_lu")

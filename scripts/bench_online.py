@@ -108,7 +108,7 @@ def run_hrom(model, sc: dict):
 
 def run_native(model, sc: dict):
     """The C core on the adapted h-ROM (eccentricities at the output times, wall, counters, loop time)."""
-    from gbrom.online.native_core import NativeIntegrator, NativeModel
+    from gbrom.rom.native.binding import NativeIntegrator, NativeModel
 
     t0 = time.perf_counter()
     rom = adapt_hrom(model, sc)
@@ -186,7 +186,7 @@ def main(argv=None) -> None:
         "FOM tuned": lambda sc: run_fom(fom_tuned, sc),
         "h-ROM": lambda sc: run_hrom(model, sc),
     }
-    from gbrom.online.native_core import native_available, native_unavailable_reason
+    from gbrom.rom.native.binding import native_available, native_unavailable_reason
 
     c_note = None
     if native_available():

@@ -1,1 +1,1 @@
-"""Online use of a parametric h-ROM: the stepping session with changing inputs and the compiled C core."""
+"""Online use of a parametric h-ROM: the stepping session with changing inputs (NumPy or compiled engine)."""

@@ -14,9 +14,9 @@ import pytest
 from gbrom.errors import ParameterError
 from gbrom.model.fom import FullOrderModel
 from gbrom.numerics.integrate import StepRejected
-from gbrom.online.export import FORMAT_VERSION, MAGIC, PARAMETER_NAMES, export_bytes
-from gbrom.online.native_core import _P, NativeModel, load_library, native_available, native_unavailable_reason
 from gbrom.parameters import ExternalLoad, Grid, OperatingPoint, PiecewiseLinear, krpm
+from gbrom.rom.native.binding import _P, NativeModel, load_library, native_available, native_unavailable_reason
+from gbrom.rom.native.export import FORMAT_VERSION, MAGIC, PARAMETER_NAMES, export_bytes
 from gbrom.rom.reductor import build_hrom
 from gbrom.rom.snapshots import FilmSnapshots
 from gbrom.state import StateLayout
@@ -192,7 +192,7 @@ def test_export_layout_header_and_corrupt_buffers_are_rejected(shipped):
 @needs_native
 def test_exported_file_loads_without_python_objects(shipped, tmp_path):
     """A native host reads the model file itself (gbrom_model_load_file) and gets the same right-hand side."""
-    from gbrom.online.export import export_model
+    from gbrom.rom.native.export import export_model
 
     path = export_model(shipped, tmp_path / "model.gbromcr")
     lib = load_library()
@@ -235,7 +235,7 @@ PROBE = """
     import warnings
     warnings.simplefilter("always")
     with warnings.catch_warnings(record=True) as caught:
-        from gbrom.online.native_core import native_available, native_unavailable_reason, library_path
+        from gbrom.rom.native.binding import native_available, native_unavailable_reason, library_path
         first = native_available()
         second = native_available()
     print(first, second, library_path().exists())

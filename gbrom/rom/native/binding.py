@@ -1,4 +1,4 @@
-"""The compiled online core (``native/gbrom_core.c``): built on first use, loaded through :mod:`ctypes`.
+"""The compiled online core (``gbrom_core.c`` beside this module): built on first use, loaded through :mod:`ctypes`.
 
 The C sources ship with the package. On first use they are compiled with the system C compiler into a per-user
 cache, ``~/.cache/gbrom/native/<hash>/libgbrom_core.so`` (``$XDG_CACHE_HOME`` is honoured; ``GBROM_NATIVE_CACHE``
@@ -26,10 +26,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ParameterError, SolverError
-from ..numerics.integrate import StepRejected
-from ..physics.rotor import RotorModel
-from ..rom.reduced_model import HyperReducedModel
+from ...errors import ParameterError, SolverError
+from ...numerics.integrate import StepRejected
+from ...physics.rotor import RotorModel
+from ..reduced_model import HyperReducedModel
 from .export import export_bytes
 
 __all__ = [
@@ -60,7 +60,7 @@ class _NativeBuildError(RuntimeError):
 
 
 def _source_dir() -> Path:
-    return Path(__file__).with_name("native")
+    return Path(__file__).parent
 
 
 def _cache_root() -> Path:
@@ -220,7 +220,7 @@ class NativeModel:
     Parameters
     ----------
     model : HyperReducedModel
-        Exported with :func:`~gbrom.online.export.export_bytes` and loaded into the library.
+        Exported with :func:`~gbrom.rom.native.export.export_bytes` and loaded into the library.
 
     Raises
     ------

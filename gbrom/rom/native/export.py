@@ -22,10 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ParameterError
-from ..rom.bases import FAMILIES
-from ..rom.reduced_model import HyperReducedModel
-from ..state import ROTOR_SIZE
+from ...errors import ParameterError
+from ...state import ROTOR_SIZE
+from ..bases import FAMILIES
+from ..reduced_model import HyperReducedModel
 
 __all__ = ["FORMAT_VERSION", "GROUP_HEADER", "MAGIC", "PARAMETER_NAMES", "export_bytes", "export_model"]
 

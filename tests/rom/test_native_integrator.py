@@ -9,8 +9,8 @@ import pytest
 
 from gbrom.errors import ParameterError, RotorContactError
 from gbrom.numerics.integrate import StiffIntegrator
-from gbrom.online.native_core import NativeIntegrator, NativeModel, native_available, native_unavailable_reason
 from gbrom.parameters import ExternalLoad, OperatingPoint, krpm
+from gbrom.rom.native.binding import NativeIntegrator, NativeModel, native_available, native_unavailable_reason
 
 REPO = Path(__file__).resolve().parents[2]
 POINT_4 = OperatingPoint(krpm(87), 38.0)  # scripts/reproduce_table2.py TEST_POINTS["#4"]
