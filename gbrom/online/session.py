@@ -10,6 +10,18 @@ point and the integrator history reproduces a run bit for bit.
 
 The FMU backend (:mod:`gbrom.fmu.backend`) is a thin wrapper of this class; :func:`simulate_varying` drives it
 along prescribed schedules ω(t), Λ(t).
+
+Engines: ``engine="auto"`` (default) steps on the compiled core (:mod:`gbrom.rom.native`) when it is built and on
+the NumPy reduced model otherwise (one warning per process); ``"native"`` and ``"numpy"`` force one. Both take the
+same steps: the stepping logic below is shared, only the integrator differs.
+
+Inputs that change without restarts (``docs/native_core.md``, "Changing inputs"): a new ω, Λ or load keeps the
+integrator's history, step size and Jacobian — the right-hand side just sees the new scalars from the current time
+on. Only a jump beyond :data:`SPEED_JUMP` / :data:`COMPRESSIBILITY_JUMP` (relative) or :data:`LOAD_JUMP` (a fraction
+of the rotor weight) restarts the integrator from the state at the current time. While inputs keep changing,
+:meth:`OnlineSession.advance` lands exactly on each communication point (the change then falls on a step boundary);
+while they hold, it steps freely past it and interpolates. A change that finds the integrator already past the
+current time takes its last step back (a snapshot of the state before it) and lands on the current time first.
 """
 
 from __future__ import annotations
@@ -23,9 +35,125 @@ from ..errors import ParameterError, SolverError
 from ..numerics.blas import single_threaded_blas
 from ..numerics.integrate import IntegrationError, StiffIntegrator
 from ..parameters import ExternalLoad, OperatingPoint, ambient_pressure
+from ..rom.native.driver import native_model_for, resolve_engine
 from ..state import StateLayout
 
-__all__ = ["OnlineSession", "simulate_varying"]
+__all__ = ["COMPRESSIBILITY_JUMP", "LOAD_JUMP", "SPEED_JUMP", "OnlineSession", "simulate_varying"]
+
+#: A relative change of ω above this between two steps restarts the integrator (below it, the history is kept).
+SPEED_JUMP = 0.02
+#: The same for Λ.
+COMPRESSIBILITY_JUMP = 0.02
+#: A change of an external force above this fraction of the rotor weight m g (of a moment: of m g times the
+#: larger bearing distance) restarts the integrator.
+LOAD_JUMP = 0.1
+
+
+class _NumpyStepper:
+    """The NumPy integrator on the session's reduced model (the reference engine)."""
+
+    engine = "numpy"
+
+    def __init__(self, session, tau, y, rtol, atol, max_h):
+        rom = session.rom
+        self.rom = rom
+        self.integ = StiffIntegrator(
+            lambda t, yy: rom.rhs(t, yy, session.rotor),  # session.rotor read at every call: new inputs apply
+            lambda t, yy: rom.jacobian(t, yy, session.rotor),
+            tau,
+            y,
+            mass=rom.mass_diagonal(session.rotor),
+            rtol=rtol,
+            atol=atol,
+            max_step=max_h,
+            error_mask=rom.layout.differential_mask(),
+        )
+
+    t = property(lambda self: self.integ.t)
+    y = property(lambda self: self.integ.y)
+
+    def dense(self, tau):
+        return self.integ.dense(tau)
+
+    def set_rotor(self, rotor) -> None:
+        pass  # the right-hand side reads session.rotor
+
+    def step(self, tcrit, hook) -> None:
+        """One accepted step not past ``tcrit`` (None: free); ``hook(τ, y)`` after it (contact, re-adaptation)."""
+        self.integ.on_step = hook
+        if tcrit is None:
+            self.integ.step()
+        else:
+            self.integ._step(tcrit)  # one step of advance(tcrit): lands exactly on tcrit
+
+    def reset_jacobian(self) -> None:
+        self.integ.reset_jacobian()
+
+    @property
+    def stats(self) -> dict:
+        st = self.integ.stats
+        return {k: int(getattr(st, k)) for k in ("n_steps", "n_rejected", "n_fev", "n_jev", "n_lu")}
+
+    def get_state(self) -> dict:
+        return self.integ.get_state()
+
+    def set_state(self, state) -> None:
+        self.integ.set_state(state)
+
+
+class _NativeStepper:
+    """The compiled core's integrator (:class:`~gbrom.rom.native.binding.NativeIntegrator`) on the session's model."""
+
+    engine = "native"
+
+    def __init__(self, session, tau, y, rtol, atol, max_h):
+        from ..rom.native.binding import NativeIntegrator
+
+        self.session = session
+        self.rom = session.rom
+        self.native = native_model_for(session.rom)
+        self.set_rotor(session.rotor)
+        self.integ = NativeIntegrator(self.native, y, tolerances=(rtol, atol), t0=tau, max_step=max_h)
+
+    t = property(lambda self: self.integ.t)
+    y = property(lambda self: self.integ.y)
+
+    def dense(self, tau):
+        tau = np.asarray(tau, dtype=float)
+        if tau.ndim == 0:
+            return self.integ.dense(float(tau))
+        return np.stack([self.integ.dense(float(x)) for x in tau])
+
+    def set_rotor(self, rotor) -> None:
+        """New inputs for the C model: held when constant, else followed at every evaluation (as rotor.conditions)."""
+        self.native.set_rotor(rotor, follow=True)
+
+    def step(self, tcrit, hook) -> None:
+        if self.integ.step(tcrit):
+            s = self.session
+            raise self.rom.contact_error(self.integ.t, self.integ.y, s.rotor, time_offset=s.time0)
+        hook(self.integ.t, self.integ.y)
+
+    def reset_jacobian(self) -> None:
+        self.integ.reset_jacobian()
+
+    @property
+    def stats(self) -> dict:
+        st = self.integ.stats
+        return {k: st[k] for k in ("n_steps", "n_rejected", "n_fev", "n_jev", "n_lu")}
+
+    def get_state(self) -> dict:
+        return {
+            "engine": "native",
+            "t": self.integ.t,
+            "y": self.integ.y,
+            "bytes": np.frombuffer(self.integ.get_state(), dtype=np.uint8).copy(),
+        }
+
+    def set_state(self, state) -> None:
+        if state.get("engine") != "native":
+            raise ParameterError("this state was saved by the NumPy engine; restore it into an engine='numpy' session")
+        self.integ.set_state(np.asarray(state["bytes"], dtype=np.uint8).tobytes())
 
 
 class _Readapt(Exception):
@@ -45,12 +173,15 @@ class OnlineSession:
         Raise :class:`~gbrom.errors.OutOfDomainError` outside the training box.
     allow_extrapolation : bool
         Accept points beyond the model's ``max_extrapolation`` (with a warning).
-    rtol, atol : float
-        Integrator tolerances.
+    rtol, atol : float, optional
+        Integrator tolerances; default the reduced model's error budget (:mod:`gbrom.rom.error_budget`).
     max_step : float, optional
         Largest internal step [s].
     imbalance : ((U1 [kg m], phase1 [rad]), (U2, phase2)), optional
         Imbalances (default those of the model's parameters).
+    engine : {"auto", "native", "numpy"}
+        The compiled core ("auto": when it is built, else NumPy with one warning per process) or the NumPy
+        reference; both take the same steps.
     """
 
     def __init__(
@@ -60,18 +191,23 @@ class OnlineSession:
         adapt_tolerance: float = 0.05,
         strict: bool = False,
         allow_extrapolation: bool = False,
-        rtol: float = 1e-6,
-        atol: float = 1e-8,
+        rtol: float | None = None,
+        atol: float | None = None,
         max_step: float | None = None,
         imbalance=None,
+        engine: str = "auto",
     ):
+        from ..rom.error_budget import HROM_ATOL, HROM_RTOL
+
         self.model = model
+        self.engine = resolve_engine(engine)  # "native" or "numpy" (ENGINES lists what may be asked for)
         if not (adapt_tolerance > 0 and math.isfinite(adapt_tolerance)):
             raise ParameterError(f"adapt_tolerance must be > 0, got {adapt_tolerance!r}")
         self.adapt_tolerance = float(adapt_tolerance)
         self.strict = bool(strict)
         self.allow_extrapolation = bool(allow_extrapolation)
-        self.rtol, self.atol = float(rtol), float(atol)
+        self.rtol = HROM_RTOL if rtol is None else float(rtol)
+        self.atol = HROM_ATOL if atol is None else float(atol)
         if max_step is not None and not (max_step > 0):
             raise ParameterError(f"max_step must be > 0 s, got {max_step!r}")
         self.max_step = max_step
@@ -85,6 +221,12 @@ class OnlineSession:
         self.started = False
         self.n_adaptations = 0
         self.adapt_time = 0.0
+        self.n_restarts = 0  # input jumps beyond the thresholds (and adaptations) that restarted the integrator
+        self.n_retractions = 0  # steps taken back because inputs changed behind the integrator
+        self._landing = False  # land on communication points (inputs are changing)
+        self._before_step = None  # integrator state before its last free step (to take it back)
+        self.integ = None
+        self._retired: dict[str, int] = {}  # counts of the integrators replaced by restarts and adaptations
 
     # ------------------------------------------------------------------------------------------------
     def _norm_distance(self, a, b) -> float:
@@ -109,20 +251,25 @@ class OnlineSession:
         return self.rom.rotor_model(self._with_reference(op), imbalance)
 
     def _new_integrator(self, tau, y):
-        M = self.rom.mass_diagonal(self.rotor)
         max_h = np.inf if self.max_step is None else self.max_step * self.reference_speed
+        self._before_step = None
+        if getattr(self, "integ", None) is not None:  # keep the counts of the integrator being replaced
+            for k, v in self.integ.stats.items():
+                self._retired[k] = self._retired.get(k, 0) + v
         rtol, atol = self.rom.tolerances(self.rtol, self.atol)
-        self.integ = StiffIntegrator(
-            lambda t, yy: self.rom.rhs(t, yy, self.rotor),
-            lambda t, yy: self.rom.jacobian(t, yy, self.rotor),
-            tau,
-            y,
-            mass=M,
-            rtol=rtol,
-            atol=atol,
-            max_step=max_h,
-            error_mask=self.rom.layout.differential_mask(),
-        )
+        stepper = _NativeStepper if self.engine == "native" else _NumpyStepper
+        self.integ = stepper(self, tau, y, rtol, atol, max_h)
+
+    @property
+    def stats(self) -> dict:
+        """Counters since start (steps, rejected, f, J, LU, summed over restarts) and of the session (adaptations,
+        restarts, retractions)."""
+        return {
+            **{k: v + self._retired.get(k, 0) for k, v in self.integ.stats.items()},
+            "n_adaptations": self.n_adaptations,
+            "n_restarts": self.n_restarts,
+            "n_retractions": self.n_retractions,
+        }
 
     # ------------------------------------------------------------------------------------------------
     def start(
@@ -151,6 +298,9 @@ class OnlineSession:
         self.time0 = float(time)
         self.imbalance = bool(imbalance)
         self.adapted_point = (speed, lam)
+        self.integ, self._retired = None, {}
+        self.n_restarts = self.n_retractions = 0
+        self._landing = False
         with single_threaded_blas():
             self.rom = self._adapt(speed, lam)
             op = OperatingPoint(speed, lam, load or ExternalLoad())
@@ -196,54 +346,82 @@ class OnlineSession:
             if self._norm_distance(p, self.adapted_point) > self.adapt_tolerance:
                 raise _Readapt
 
+    def _is_jump(self, old: OperatingPoint, new: OperatingPoint, t: float) -> bool:
+        """True when the inputs change at time ``t`` [s] by more than the restart thresholds."""
+        w0, w1 = old.speed_at(t), new.speed_at(t)
+        l0, l1 = old.compressibility_number_at(t), new.compressibility_number_at(t)
+        if abs(w1 - w0) > SPEED_JUMP * abs(w0) or abs(l1 - l0) > COMPRESSIBILITY_JUMP * abs(l0):
+            return True
+        p = self.params
+        weight = p.rotor_mass * p.gravity
+        arm = max(p.bearing1_distance, p.bearing2_distance)
+        dl = np.abs(new.load.at(t) - old.load.at(t))
+        return bool(np.any(dl[:2] > LOAD_JUMP * weight) or np.any(dl[2:] > LOAD_JUMP * weight * arm))
+
     def set_inputs(self, operating_point: OperatingPoint) -> None:
         """New inputs (schedules or constants) from the current time on; re-adapts if they moved far.
 
-        If the integrator has already stepped past the current time (co-simulation coasting), it restarts from
-        the interpolated state at the current time with the new inputs.
+        The integrator keeps its history, step size and Jacobian (the right-hand side sees the new inputs from the
+        current time on), unless the inputs jump beyond :data:`SPEED_JUMP`, :data:`COMPRESSIBILITY_JUMP` or
+        :data:`LOAD_JUMP`: then it restarts from the state at the current time. If it has already stepped past the
+        current time with the old inputs (coasting), that step is taken back and redone to land on the current
+        time first. From now on :meth:`advance` lands on its end times (the inputs are changing).
         """
         if not self.started:
             raise ParameterError("start() the session first")
-        self.op = operating_point
-        self.rotor = self._rotor(operating_point, self.imbalance)
-        if self.integ.t > self.tau_now:
-            with single_threaded_blas():
-                y = self.rom.consistent_gamma(self.tau_now, self.integ.dense(self.tau_now), self.rotor)
-                self._new_integrator(self.tau_now, y)
-        else:
-            self.integ.reset_jacobian()
         t = self.time
         p = (operating_point.speed_at(t), operating_point.compressibility_number_at(t))
         self.model.check_domain(*p, allow_extrapolation=self.allow_extrapolation, strict=self.strict)
-        if self._norm_distance(p, self.adapted_point) > self.adapt_tolerance:
-            with single_threaded_blas():
+        jump = self._is_jump(self.op, operating_point, t)
+        with single_threaded_blas():
+            if self.integ.t > self.tau_now and not jump and self._before_step is not None:
+                self.integ.set_state(self._before_step)  # take the step past the current time back ...
+                self._before_step = None
+                self.n_retractions += 1
+                while self.integ.t < self.tau_now:  # ... and land on it with the old inputs
+                    self._guarded(lambda: self.integ.step(self.tau_now, self._hook))
+            self.op = operating_point
+            self.rotor = self._rotor(operating_point, self.imbalance)
+            self.integ.set_rotor(self.rotor)
+            self._landing = True
+            if jump or self.integ.t != self.tau_now:
+                y = self.integ.y if self.integ.t == self.tau_now else self.integ.dense(self.tau_now)
+                y = self.rom.consistent_gamma(self.tau_now, y, self.rotor)
+                self._new_integrator(self.tau_now, y)
+                self.n_restarts += 1
+            if self._norm_distance(p, self.adapted_point) > self.adapt_tolerance:
                 self._readapt()
 
     def step(self) -> None:
         """One accepted integrator step (re-adapting when the operating point has moved far)."""
         with single_threaded_blas():
-            self._guarded(self.integ.step)
+            self._guarded(lambda: self.integ.step(None, self._hook))
         self.tau_now = self.integ.t
 
     def advance(self, t_end: float) -> None:
         """Move the current time to ``t_end`` [s].
 
-        The integrator keeps its own steps (it does not shorten them to land on ``t_end``: a co-simulation step
-        may be much shorter than a natural step) and the state at ``t_end`` is its dense output; inputs that
-        change at ``t_end`` restart it there (:meth:`set_inputs`).
+        While the inputs hold (no :meth:`set_inputs` since the last call), the integrator keeps its own steps: it
+        does not shorten them to land on ``t_end`` (a co-simulation step may be much shorter than a natural step)
+        and the state at ``t_end`` is its dense output. After :meth:`set_inputs` it lands exactly on ``t_end``, so
+        that the next input change falls on a step boundary and keeps the integrator's history.
         """
         if not self.started:
             raise ParameterError("start() the session first")
         if not (math.isfinite(t_end) and t_end >= self.time - 1e-15 * max(1.0, abs(t_end))):
             raise ParameterError(f"t_end must be >= the current time {self.time!r} s, got {t_end!r}")
         tau_end = max(self._tau(t_end), self.tau_now)
+        landing, self._landing = self._landing, False
         with single_threaded_blas():
             while self.integ.t < tau_end:
-                self._guarded(self.integ.step)
+                if landing:
+                    self._guarded(lambda: self.integ.step(tau_end, self._hook))
+                else:
+                    self._before_step = self.integ.get_state()
+                    self._guarded(lambda: self.integ.step(None, self._hook))
         self.tau_now = tau_end
 
     def _guarded(self, fn):
-        self.integ.on_step = self._hook
         try:
             fn()
         except _Readapt:
@@ -279,9 +457,15 @@ class OnlineSession:
             "reference": [self.reference_speed, self.reference_pressure],
             "adapted_point": list(self.adapted_point),
             "imbalance": self.imbalance,
+            "engine": self.engine,
             "integrator": self.integ.get_state(),
+            "before_step": _copy_tree(self._before_step),
+            "landing": self._landing,
             "tau_now": self.tau_now,
             "n_adaptations": self.n_adaptations,
+            "n_restarts": self.n_restarts,
+            "n_retractions": self.n_retractions,
+            "retired_counts": dict(self._retired),
         }
 
     def set_state(self, state: dict, operating_point: OperatingPoint | None = None) -> None:
@@ -292,6 +476,9 @@ class OnlineSession:
         self.time0 = float(state["time0"])
         self.reference_speed, self.reference_pressure = (float(x) for x in state["reference"])
         self.imbalance = bool(state["imbalance"])
+        engine = state.get("engine", "numpy")
+        if engine != self.engine:
+            raise ParameterError(f"the state was saved by the {engine!r} engine, this session runs {self.engine!r}")
         point = tuple(float(x) for x in state["adapted_point"])
         with single_threaded_blas():
             if not self.started or tuple(self.adapted_point) != point:
@@ -301,11 +488,24 @@ class OnlineSession:
             self.op = op
             self.rotor = self._rotor(op, self.imbalance)
             istate = state["integrator"]
+            self.integ = None
             self._new_integrator(float(istate["t"]), np.asarray(istate["y"], dtype=float))
             self.integ.set_state(istate)
+        self._before_step = _copy_tree(state.get("before_step"))
+        self._landing = bool(state.get("landing", False))
         self.tau_now = float(state["tau_now"])
         self.n_adaptations = int(state.get("n_adaptations", 0))
+        self.n_restarts = int(state.get("n_restarts", 0))
+        self.n_retractions = int(state.get("n_retractions", 0))
+        self._retired = {k: int(v) for k, v in state.get("retired_counts", {}).items()}
         self.started = True
+
+
+def _copy_tree(state):
+    """A copy of an integrator state (a dict of arrays and scalars, or None) that shares no arrays."""
+    if state is None:
+        return None
+    return {k: np.array(v, copy=True) if isinstance(v, np.ndarray) else v for k, v in state.items()}
 
 
 def simulate_varying(
@@ -317,9 +517,10 @@ def simulate_varying(
     initial_position=(0.0, 0.0, 0.0, 0.0),
     imbalance: bool = True,
     adapt_tolerance: float = 0.05,
-    rtol: float = 1e-6,
-    atol: float = 1e-8,
+    rtol: float | None = None,
+    atol: float | None = None,
     allow_extrapolation: bool = False,
+    engine: str = "auto",
     **unused,
 ):
     """Simulate a parametric model along time-varying ω(t), Λ(t) with re-adaptation of the bases.
@@ -338,7 +539,12 @@ def simulate_varying(
     check_duration(revolutions, outputs_per_revolution)
     w0, l0 = operating_point.speed_at(0.0), operating_point.compressibility_number_at(0.0)
     sess = OnlineSession(
-        model, adapt_tolerance=adapt_tolerance, rtol=rtol, atol=atol, allow_extrapolation=allow_extrapolation
+        model,
+        adapt_tolerance=adapt_tolerance,
+        rtol=rtol,
+        atol=atol,
+        allow_extrapolation=allow_extrapolation,
+        engine=engine,
     )
     t0 = _time.perf_counter()
     ref = operating_point.groups(sess.params)  # the same reference scales (and so the same τ_end) as the FOM's
@@ -382,7 +588,8 @@ def simulate_varying(
             "n_adaptations": sess.n_adaptations,
             "adapt_time": sess.adapt_time,
             "revolutions": revolutions,
-            "n_steps": sess.integ.stats.n_steps,
+            **{k: v for k, v in sess.stats.items() if k != "n_adaptations"},
+            "engine": sess.engine,
         },
         describe={"kind": "h-ROM", "parametric": True, "adapt_tolerance": adapt_tolerance},
     )

@@ -43,6 +43,7 @@ from ..physics.film_coefficients import NGTGeometry, film_coefficients, mean_fil
 from ..physics.rotor import RotorModel
 from ..state import StateLayout
 from .bases import FAMILIES
+from .error_budget import HROM_ATOL, HROM_RTOL
 from .terms import (
     ReducedCouetteTerm,
     ReducedEdgeLifting,
@@ -298,6 +299,19 @@ class HyperReducedModel(TransientModel):
 
     def integrator_options(self) -> dict:
         return {}
+
+    def default_tolerances(self) -> tuple[float, float]:
+        """(rtol, atol) when none are given: the measured error budget of :mod:`gbrom.rom.error_budget`."""
+        return HROM_RTOL, HROM_ATOL
+
+    def simulate(self, operating_point, *, engine: str = "auto", **options):
+        """:meth:`TransientModel.simulate`, on the compiled core (``engine="native"``; "auto": when it is built)
+        or the NumPy reference (``engine="numpy"``); :mod:`gbrom.rom.native.driver`."""
+        from .native.driver import resolve_engine, simulate_native
+
+        if resolve_engine(engine) == "native":
+            return simulate_native(self, operating_point, **options)
+        return super().simulate(operating_point, **options)
 
     def tolerances(self, rtol: float, atol: float) -> tuple[np.ndarray, np.ndarray]:
         """Per-component integrator tolerances that reproduce the FOM's error norm.

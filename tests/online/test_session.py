@@ -42,7 +42,7 @@ def test_step_advances_one_accepted_step(model):
     t0 = s.time
     s.step()
     assert s.time > t0
-    assert s.integ.stats.n_steps == 1
+    assert s.stats["n_steps"] == 1
 
 
 def test_get_state_set_state_rollback_is_bit_identical(model):

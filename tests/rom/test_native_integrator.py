@@ -36,7 +36,7 @@ def _native(model, op, imbalance=True):
 
 
 def test_twenty_revolutions_at_test_point_4_take_the_numpy_steps(shipped):
-    ref = shipped.simulate(POINT_4, revolutions=20, initial_position=E0_4, imbalance=True)
+    ref = shipped.simulate(POINT_4, revolutions=20, initial_position=E0_4, imbalance=True, rtol=1e-6, engine="numpy")
     y0 = shipped.initial_state(POINT_4, E0_4)
     integ = NativeIntegrator(_native(shipped, POINT_4), y0, rtol=1e-6, atol=1e-8)
     t_eval = np.linspace(0.0, 2 * math.pi * 20, 20 * 50 + 1)
@@ -56,7 +56,7 @@ def test_contact_stops_the_run_where_numpy_raises(shipped):
     y0 = shipped.initial_state(POINT_4, (0.0, 0.0, 0.0, 0.0))
     op = OperatingPoint(krpm(87), 38.0, ExternalLoad(30.0, 0.0))  # 30 N down: far beyond the load capacity
     with pytest.raises(RotorContactError) as caught:
-        shipped.simulate(op, revolutions=3, initial_state=y0)
+        shipped.simulate(op, revolutions=3, initial_state=y0, engine="numpy")
     integ = NativeIntegrator(_native(shipped, op), y0)
     states, contact = integ.solve(np.linspace(0.0, 2 * math.pi * 3, 151))
     assert contact and states.shape[0] < 151
@@ -107,8 +107,8 @@ def test_advance_to_communication_points_takes_the_numpy_steps(shipped):
         atol=atol,
         error_mask=shipped.layout.differential_mask(),
     )
-    integ = NativeIntegrator(_native(shipped, POINT_4), y0)
-    free, _ = NativeIntegrator(_native(shipped, POINT_4), y0).solve(np.linspace(0.0, 2 * math.pi, 51))
+    integ = NativeIntegrator(_native(shipped, POINT_4), y0, rtol=1e-6)
+    free, _ = NativeIntegrator(_native(shipped, POINT_4), y0, rtol=1e-6).solve(np.linspace(0.0, 2 * math.pi, 51))
     for j in range(1, 51):  # T/50 communication steps over one revolution
         tau = 2 * math.pi * j / 50
         y_ref = ref.advance(tau)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
+import math
 import os
 import shlex
 import shutil
@@ -29,6 +30,7 @@ import numpy as np
 from ...errors import ParameterError, SolverError
 from ...numerics.integrate import StepRejected
 from ...physics.rotor import RotorModel
+from ..error_budget import HROM_ATOL, HROM_RTOL
 from ..reduced_model import HyperReducedModel
 from .export import export_bytes
 
@@ -121,6 +123,8 @@ def _build(target: Path) -> None:
 
 _D = ctypes.c_double
 _P = ctypes.c_void_p
+#: int fn(void *context, double tau, double inputs[7]) (gbrom_input_function)
+_INPUT_FUNCTION = ctypes.CFUNCTYPE(ctypes.c_int, _P, _D, ctypes.POINTER(_D))
 
 
 def _declare(lib: ctypes.CDLL) -> ctypes.CDLL:
@@ -136,6 +140,7 @@ def _declare(lib: ctypes.CDLL) -> ctypes.CDLL:
         "gbrom_ambient_pressure": (_D, [_P, _D, _D]),
         "gbrom_set_reference": (ctypes.c_int, [_P, _D, _D]),
         "gbrom_set_inputs": (ctypes.c_int, [_P, _D, _D, _D, _D, _D, _D, _D, ctypes.c_int]),
+        "gbrom_set_input_function": (ctypes.c_int, [_P, _INPUT_FUNCTION, _P]),
         "gbrom_mass_diagonal": (ctypes.c_int, [_P, _P]),
         "gbrom_rhs": (ctypes.c_int, [_P, _P, _P]),
         "gbrom_jacobian": (ctypes.c_int, [_P, _P, _P]),
@@ -214,6 +219,12 @@ def _ptr(a: np.ndarray) -> int:
     return a.ctypes.data
 
 
+def _time_varying(op) -> bool:
+    """True when ω, Λ or a load component of the operating point ``op`` depends on time."""
+    load = op.load
+    return not op.is_constant or any(callable(c) for c in (load.force_x, load.force_y, load.moment_x, load.moment_y))
+
+
 class NativeModel:
     """A :class:`~gbrom.rom.reduced_model.HyperReducedModel` evaluated by the C core.
 
@@ -284,18 +295,51 @@ class NativeModel:
         )  # fmt: skip
         self._check(status)
 
-    def set_rotor(self, rotor: RotorModel, tau: float = 0.0) -> None:
-        """Reference scales of ``rotor`` and its inputs at nondimensional time τ (for comparisons with NumPy)."""
-        g, op = rotor.groups, rotor.operating_point
+    def set_rotor(self, rotor: RotorModel, tau: float = 0.0, *, follow: bool = False) -> None:
+        """Reference scales of ``rotor`` and its inputs at nondimensional time τ.
+
+        Parameters
+        ----------
+        follow : bool
+            Also let the integrator evaluate the rotor's operating point (schedules ω(t), Λ(t), load histories)
+            at the time of every right-hand side and Jacobian, exactly as the NumPy model's
+            ``rotor.conditions(τ)`` does (:meth:`follow_schedule`); a constant operating point is held either way.
+        """
+        g = rotor.groups
         self.set_reference(g.reference_speed, g.reference_pressure)
-        t = tau * g.time_scale
-        self.set_inputs(
-            op.speed_at(t),
-            op.compressibility_number_at(t),
-            speed_derivative=op.speed.derivative(t),
-            load=op.load.at(t),
-            imbalance=rotor.imbalance,
-        )
+        w, lam, dw, *load = self._inputs_at(rotor, tau)
+        self.set_inputs(w, lam, speed_derivative=dw, load=load, imbalance=rotor.imbalance)
+        self.follow_schedule(rotor if follow else None)
+
+    @staticmethod
+    def _inputs_at(rotor: RotorModel, tau: float) -> tuple[float, ...]:
+        """(ω, Λ, dω/dt, F_x, F_y, M_x, M_y) of ``rotor``'s operating point at τ (SI)."""
+        op = rotor.operating_point
+        t = tau * rotor.groups.time_scale
+        w, lam = op.speed_at(t), op.compressibility_number_at(t)
+        fx, fy, mx, my = (float(v) for v in op.load.at(t))
+        return float(w), float(lam), float(op.speed.derivative(t)), fx, fy, mx, my
+
+    def follow_schedule(self, rotor: RotorModel | None) -> None:
+        """Inputs from ``rotor``'s time-varying operating point at every evaluation of the integrator (None, or a
+        constant operating point: the inputs set last are held). The schedule is called back from C (a few µs per
+        evaluation), so only time-varying points install it."""
+        callback = None
+        if rotor is not None and _time_varying(rotor.operating_point):
+            inputs_at = self._inputs_at
+
+            def fill(_context, tau, out):
+                try:
+                    values = inputs_at(rotor, tau)
+                except Exception:  # an out-of-range schedule value: the evaluation fails in C
+                    return 1
+                for i, v in enumerate(values):
+                    out[i] = v
+                return 0
+
+            callback = _INPUT_FUNCTION(fill)
+        self._input_function = callback  # the C side keeps only the pointer: hold the object
+        self._lib.gbrom_set_input_function(self._handle, callback if callback is not None else _INPUT_FUNCTION(), None)
 
     # ---------------------------------------------------------------------------------------------
     def rhs(self, y) -> np.ndarray:
@@ -352,19 +396,35 @@ class NativeIntegrator:
     y0 : ndarray
         Consistent initial state.
     rtol, atol : float
-        Tolerances, turned into per-component ones by the h-ROM's rule (:meth:`NativeModel.tolerances`).
+        Tolerances (default the h-ROM's error budget, :mod:`gbrom.rom.error_budget`), turned into per-component
+        ones by the h-ROM's rule (:meth:`NativeModel.tolerances`).
     t0 : float
         Initial nondimensional time τ.
     max_step : float
         Largest step in τ (inf: unbounded).
+    tolerances : (rtol, atol) of scalars or arrays (n,), optional
+        Per-component tolerances to use as they are (instead of ``rtol``/``atol`` through the rule).
     """
 
-    def __init__(self, model: NativeModel, y0, *, rtol: float = 1e-6, atol: float = 1e-8, t0=0.0, max_step=np.inf):
+    def __init__(
+        self,
+        model: NativeModel,
+        y0,
+        *,
+        rtol: float = HROM_RTOL,
+        atol: float = HROM_ATOL,
+        t0=0.0,
+        max_step=np.inf,
+        tolerances=None,
+    ):
         self.model = model
         lib = model._lib
         self._lib = lib
         y0 = model._vector(y0)
-        rt, at = model.tolerances(rtol, atol)
+        if tolerances is None:
+            rt, at = model.tolerances(rtol, atol)
+        else:  # per-component (rtol, atol) given by the host, e.g. HyperReducedModel.tolerances
+            rt, at = (np.array(np.broadcast_to(np.asarray(v, dtype=float), (model.size,))) for v in tolerances)
         handle = _P()
         st = lib.gbrom_integrator_new(model._handle, float(t0), _ptr(y0), _ptr(rt), _ptr(at), float(max_step),
                                       ctypes.byref(handle))  # fmt: skip
@@ -405,9 +465,9 @@ class NativeIntegrator:
         self._lib.gbrom_integrator_stats(self._handle, _ptr(out))
         return dict(zip(_STATS, (int(v) for v in out), strict=True))
 
-    def step(self) -> bool:
-        """One free step; True when it ends in contact."""
-        return self._status(self._lib.gbrom_integrator_step(self._handle, float("inf")))
+    def step(self, tcrit: float | None = None) -> bool:
+        """One accepted step that does not pass ``tcrit`` (None: a free step); True when it ends in contact."""
+        return self._status(self._lib.gbrom_integrator_step(self._handle, math.inf if tcrit is None else float(tcrit)))
 
     def advance(self, t_end: float) -> bool:
         """Step exactly to ``t_end``; True when a step ended in contact (the integrator stays there)."""

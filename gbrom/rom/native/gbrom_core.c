@@ -51,7 +51,9 @@ struct gbrom_model {
     int has_reference;
     double w_ref, p_ref, lam_ref, sigma, force_scale, moment_scale, mass, weight, It, Ip;
     /* instant conditions (RotorModel.conditions) */
-    int has_inputs;
+    int has_inputs, imbalance;
+    gbrom_input_function input_fn; /* inputs as functions of time (NULL: held) */
+    void *input_context;
     double couette, cs, pe, growth, speed_ratio, ext[4], imb_rad[2], imb_tan[2];
     /* coefficient functions at the sampled nodes, node-major */
     double *H, *fv, *g, *u, *v, *w;
@@ -307,7 +309,22 @@ int gbrom_set_inputs(gbrom_model *m, double w, double lam, double dw, double fx,
         m->imb_tan[i] = U * dw;
     }
     m->has_inputs = 1;
+    m->imbalance = imbalance ? 1 : 0;
     return GBROM_OK;
+}
+
+int gbrom_set_input_function(gbrom_model *m, gbrom_input_function fn, void *context) {
+    m->input_fn = fn;
+    m->input_context = context;
+    return GBROM_OK;
+}
+
+/* The inputs at nondimensional time tau from the host's input function (a no-op when the inputs are held). */
+static int inputs_at(gbrom_model *m, double tau) {
+    if (!m->input_fn) return GBROM_OK;
+    double in[7];
+    if (m->input_fn(m->input_context, tau, in) != 0) return GBROM_BAD_INPUT;
+    return gbrom_set_inputs(m, in[0], in[1], in[2], in[3], in[4], in[5], in[6], m->imbalance);
 }
 
 int gbrom_mass_diagonal(const gbrom_model *m, double *M) {
@@ -895,9 +912,11 @@ static double wnorm(const double *x, const double *inv, int n) {
 }
 
 /* ---- model calls (counted like the Python integrator) */
-static int call_fun(gbrom_integrator *it, const double *y, double *f) {
+static int call_fun(gbrom_integrator *it, double t, const double *y, double *f) {
     it->s.stats[ST_FEV]++;
-    int st = gbrom_rhs(it->model, y, f);
+    int st = inputs_at(it->model, t);
+    if (st != GBROM_OK) return st;
+    st = gbrom_rhs(it->model, y, f);
     if (st == GBROM_OK)
         for (int i = 0; i < it->n; i++)
             if (!isfinite(f[i])) return GBROM_REJECTED;
@@ -906,7 +925,9 @@ static int call_fun(gbrom_integrator *it, const double *y, double *f) {
 
 static int evaluate_jacobian(gbrom_integrator *it) {
     it->s.stats[ST_JEV]++;
-    int st = gbrom_jacobian(it->model, it->y, it->J);
+    int st = inputs_at(it->model, it->s.t);
+    if (st != GBROM_OK) return st;
+    st = gbrom_jacobian(it->model, it->y, it->J);
     if (st != GBROM_OK) return st;
     for (size_t i = 0; i < (size_t)it->n * it->n; i++)
         if (!isfinite(it->J[i])) return GBROM_REJECTED;
@@ -1033,7 +1054,7 @@ static void shift_to(gbrom_integrator *it, double t_new) {
 }
 
 /* ---- start-up */
-static double initial_step(gbrom_integrator *it, const double *y0, const double *ydot, double span) {
+static double initial_step(gbrom_integrator *it, const double *y0, const double *ydot, double span, double tcrit) {
     const int n = it->n;
     double *w = it->tmp, *y1 = it->y_new, *f1 = it->f;
     for (int i = 0; i < n; i++) {
@@ -1046,7 +1067,8 @@ static double initial_step(gbrom_integrator *it, const double *y0, const double 
     if (span < h0) h0 = span;
     if (it->max_step < h0) h0 = it->max_step;
     for (int i = 0; i < n; i++) y1[i] = y0[i] + h0 * ydot[i];
-    if (call_fun(it, y1, f1) != GBROM_OK) return h0;
+    const double t1 = isinf(tcrit) ? it->s.t + h0 : fmin(it->s.t + h0, tcrit);
+    if (call_fun(it, t1, y1, f1) != GBROM_OK) return h0;
     double *diff = it->dy;
     for (int i = 0; i < n; i++) diff[i] = (it->mass[i] != 0.0 ? f1[i] / it->mass[i] : 0.0) - ydot[i];
     double d2 = wnorm(diff, w, n) / h0;
@@ -1057,10 +1079,10 @@ static double initial_step(gbrom_integrator *it, const double *y0, const double 
 static int initialize(gbrom_integrator *it, double tcrit) {
     const int n = it->n;
     double *f0 = it->rhs, *ydot = it->d;
-    if (call_fun(it, it->y, f0) != GBROM_OK) return GBROM_FAILED;
+    if (call_fun(it, it->s.t, it->y, f0) != GBROM_OK) return GBROM_FAILED;
     for (int i = 0; i < n; i++) ydot[i] = it->mass[i] != 0.0 ? f0[i] / it->mass[i] : 0.0;
     double span = isinf(tcrit) ? INFINITY : tcrit - it->s.t;
-    double h = initial_step(it, it->y, ydot, span);
+    double h = initial_step(it, it->y, ydot, span, tcrit);
     h = fmin(h, it->max_step);
     h = fmin(h, span);
     it->s.h = it->s.h_last = h;
@@ -1072,13 +1094,13 @@ static int initialize(gbrom_integrator *it, double tcrit) {
         if (evaluate_jacobian(it) != GBROM_OK) return GBROM_FAILED;
     if (it->has_alg) {
         /* initial slope of the algebraic rows: one linearly implicit Euler solve with the first Newton matrix;
-           ∂f/∂t by a forward difference (zero here: the inputs are held), one counted f call as in Python */
+           ∂f/∂t by a forward difference in t (zero when the inputs are held), one counted f call as in Python */
         double c = h / it->alpha[1];
         double *f1 = it->f;
-        int st = call_fun(it, it->y, f1);
+        double dt = fmin(sqrt(EPS) * fmax(fabs(it->s.t), h), 0.5 * h);
+        int st = call_fun(it, it->s.t + dt, it->y, f1);
         int have_ft = st == GBROM_OK;
         if (!factor(it, c, 1)) return GBROM_OK;
-        double dt = fmin(sqrt(EPS) * fmax(fabs(it->s.t), h), 0.5 * h);
         for (int i = 0; i < n; i++) {
             double ft = have_ft ? (f1[i] - f0[i]) / dt : 0.0;
             it->tmp[i] = c * (f0[i] + c * ft);
@@ -1093,7 +1115,7 @@ static int initialize(gbrom_integrator *it, double tcrit) {
 }
 
 /* ---- Newton iteration for M (d + ψ) = c f(y_pred + d); returns 1 when converged, *n_iter the iterations */
-static int newton(gbrom_integrator *it, double c, int *n_iter) {
+static int newton(gbrom_integrator *it, double t_new, double c, int *n_iter) {
     const int n = it->n;
     double *y = it->y_new, *d = it->d, *f = it->f, *dy = it->dy;
     memcpy(y, it->y_pred, sizeof(double) * n);
@@ -1106,7 +1128,7 @@ static int newton(gbrom_integrator *it, double c, int *n_iter) {
     int iter = 0;
     for (iter = 0; iter < NEWTON_MAXITER; iter++) {
         *n_iter = iter + 1;
-        if (call_fun(it, y, f) == GBROM_REJECTED) return 0;
+        if (call_fun(it, t_new, y, f) != GBROM_OK) return 0;
         for (int i = 0; i < n; i++) dy[i] = c * f[i] - it->psi_m[i] - it->mass[i] * d[i];
         lu_solve(it, dy);
         if (corr != 1.0)
@@ -1202,9 +1224,9 @@ static int step(gbrom_integrator *it, double tcrit) {
         int converged = 0;
         for (;;) {
             if (!(it->s.lu_valid && c == it->s.lu_c)) {
-                converged = factor(it, c, 1) ? newton(it, c, &n_iter) : 0;
+                converged = factor(it, c, 1) ? newton(it, t_new, c, &n_iter) : 0;
             } else {
-                converged = newton(it, c, &n_iter);
+                converged = newton(it, t_new, c, &n_iter);
             }
             if (converged) break;
             it->s.stats[ST_NEWTON_FAILURES]++;

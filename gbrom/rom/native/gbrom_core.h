@@ -61,6 +61,15 @@ int gbrom_set_reference(gbrom_model *model, double reference_speed, double refer
 int gbrom_set_inputs(gbrom_model *model, double speed, double compressibility_number, double speed_derivative,
                      double fx, double fy, double mx, double my, int imbalance);
 
+/*
+ * Inputs as functions of time (speed or Lambda schedules, load histories): when set, the integrator calls
+ * fn(context, tau, inputs) before every right-hand side and Jacobian at nondimensional time tau = omega_ref t, and
+ * fn fills inputs[7] = {speed [rad/s], Lambda, d speed/dt [rad/s^2], fx, fy [N], mx, my [N m]} (a nonzero return
+ * fails the evaluation); the imbalance flag of the last gbrom_set_inputs holds. fn = NULL: the inputs are held.
+ */
+typedef int (*gbrom_input_function)(void *context, double tau, double *inputs);
+int gbrom_set_input_function(gbrom_model *model, gbrom_input_function fn, void *context);
+
 /* Diagonal of the mass matrix M (zeros on the mid-plane rows); length gbrom_state_size. */
 int gbrom_mass_diagonal(const gbrom_model *model, double *mass);
 /* Right-hand side f(y) of M y' = f. */
@@ -87,7 +96,8 @@ int gbrom_tolerances(const gbrom_model *model, double rtol, double atol, double 
  * The integrator: a port of gbrom.numerics.integrate.StiffIntegrator for this model (variable-order 1..5,
  * variable-step NDF with the diagonal mass matrix, dense LU with partial pivoting, default options: newton_tol
  * 0.1, no LU reuse across c, error norm over the differential rows). The inputs of the model are held while it
- * steps; after a discontinuous input change call gbrom_integrator_reset_jacobian.
+ * steps (or follow gbrom_set_input_function); after a discontinuous input change call
+ * gbrom_integrator_reset_jacobian.
  */
 typedef struct gbrom_integrator gbrom_integrator;
 

@@ -1,0 +1,146 @@
+"""The transient run of a :class:`~gbrom.rom.reduced_model.HyperReducedModel` on the compiled core, and the choice of
+engine.
+
+:func:`simulate_native` is :meth:`~gbrom.model.transient.TransientModel.simulate` with the integration loop in C
+(:class:`~gbrom.rom.native.binding.NativeIntegrator`): the same initial state, tolerances (the model's rule), step
+sequence (the C integrator is a port of :class:`~gbrom.numerics.integrate.StiffIntegrator`), dense output at the
+same output times, contact and outputs (computed by the NumPy model from the C states), so its result is the NumPy
+run's to round-off. Time-varying operating points are evaluated at every right-hand side through a callback
+(:meth:`NativeModel.follow_schedule`), exactly as the NumPy model's ``rotor.conditions(τ)``.
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+import weakref
+
+import numpy as np
+
+from ...errors import ParameterError, SolverError
+from ...model.results import SimulationResult
+from ...model.transient import check_duration
+from ...numerics.blas import single_threaded_blas
+from ...parameters import ExternalLoad, OperatingPoint
+from .binding import NativeIntegrator, NativeModel, native_available, native_unavailable_reason
+
+__all__ = ["ENGINES", "native_model_for", "resolve_engine", "simulate_native"]
+
+#: Accepted values of ``engine``: the compiled core when it is built ("auto"), always it ("native"), the NumPy
+#: reference ("numpy").
+ENGINES = ("auto", "native", "numpy")
+
+_NATIVE_MODELS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def resolve_engine(engine: str) -> str:
+    """ "native" or "numpy" for an ``engine`` of :data:`ENGINES`.
+
+    "auto" is "native" when the compiled core is available and "numpy" otherwise (the binding then issues its one
+    :class:`~gbrom.rom.native.binding.NativeCoreWarning` per process). "native" without the core raises.
+
+    Raises
+    ------
+    ParameterError
+        ``engine`` is not one of :data:`ENGINES`.
+    SolverError
+        ``engine="native"`` and the core cannot be built or loaded.
+    """
+    if engine not in ENGINES:
+        raise ParameterError(f"engine must be one of {', '.join(map(repr, ENGINES))}, got {engine!r}")
+    if engine == "numpy":
+        return "numpy"
+    if native_available():
+        return "native"
+    if engine == "native":
+        raise SolverError(f"engine='native': the compiled core is not available ({native_unavailable_reason()})")
+    return "numpy"
+
+
+def native_model_for(model) -> NativeModel:
+    """The loaded C model of ``model`` (exported once per model object and kept while the object lives)."""
+    native = _NATIVE_MODELS.get(model)
+    if native is None:
+        native = NativeModel(model)
+        _NATIVE_MODELS[model] = native
+    return native
+
+
+def simulate_native(
+    model,
+    operating_point: OperatingPoint,
+    *,
+    revolutions: float = 20.0,
+    outputs_per_revolution: int = 50,
+    initial_position=(0.0, 0.0, 0.0, 0.0),
+    imbalance: bool = True,
+    load: ExternalLoad | None = None,
+    store_pressure: bool = False,
+    rtol: float | None = None,
+    atol: float | None = None,
+    max_step: float | None = None,
+    initial_state: np.ndarray | None = None,
+) -> SimulationResult:
+    """:meth:`HyperReducedModel.simulate` on the compiled core (same arguments, same result to round-off)."""
+    if load is not None:
+        operating_point = OperatingPoint(
+            operating_point.speed,
+            operating_point.compressibility_number,
+            load,
+            operating_point.reference_speed,
+            operating_point.reference_pressure,
+        )
+    check_duration(revolutions, outputs_per_revolution)
+    default_rtol, default_atol = model.default_tolerances()
+    rtol = default_rtol if rtol is None else rtol
+    atol = default_atol if atol is None else atol
+    rotor = model.rotor_model(operating_point, imbalance=imbalance)
+    t_start = _time.perf_counter()
+    if initial_state is None:
+        y0 = model.initial_state(operating_point, initial_position)
+    else:
+        y0 = np.array(initial_state, dtype=float)
+        if y0.shape != (model.layout.size,):
+            raise ParameterError(f"initial_state must have length {model.layout.size}")
+    setup_time = _time.perf_counter() - t_start
+    tau_end = 2.0 * math.pi * revolutions
+    t_eval = np.linspace(0.0, tau_end, round(revolutions * outputs_per_revolution) + 1)
+    max_h = np.inf if max_step is None else 2.0 * math.pi * float(max_step)
+    with single_threaded_blas():
+        t0 = _time.perf_counter()
+        native = native_model_for(model)
+        native.set_rotor(rotor, follow=True)
+        try:
+            integ = NativeIntegrator(native, y0, tolerances=model.tolerances(rtol, atol), max_step=max_h)
+            states, contact = integ.solve(t_eval)
+        finally:
+            native.follow_schedule(None)  # drop the callback (it holds the rotor)
+        wall = _time.perf_counter() - t0
+        if contact:
+            raise model.contact_error(integ.t, integ.y, rotor)
+        if not np.all(np.isfinite(states)):
+            raise SolverError("non-finite state in the solution", time=integ.t * rotor.groups.time_scale)
+        t1 = _time.perf_counter()
+        outs = model.outputs_batch(t_eval, states, rotor, store_pressure)
+        output_time = _time.perf_counter() - t1
+    st = integ.stats
+    g = rotor.groups
+    return SimulationResult.from_outputs(
+        kind=model.kind,
+        time=t_eval * g.time_scale,
+        states=states,
+        outputs=outs,
+        params=model.params,
+        groups=g,
+        operating_point=rotor.operating_point,
+        stats={
+            "wall_time": wall,
+            "setup_time": setup_time,
+            "output_time": output_time,
+            **{k: st[k] for k in ("n_steps", "n_rejected", "n_fev", "n_jev", "n_lu")},
+            "revolutions": revolutions,
+            "engine": "native",
+        },
+        describe=model.describe(),
+        store_pressure=store_pressure,
+    )
