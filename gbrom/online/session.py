@@ -28,13 +28,14 @@ from __future__ import annotations
 
 import math
 import warnings
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..errors import ParameterError, SolverError
 from ..numerics.blas import single_threaded_blas
 from ..numerics.integrate import IntegrationError, StiffIntegrator
-from ..parameters import ExternalLoad, OperatingPoint, ambient_pressure
+from ..parameters import ExternalLoad, OperatingPoint, Schedule, ambient_pressure
 from ..rom.native.driver import native_model_for, resolve_engine
 from ..state import StateLayout
 
@@ -47,6 +48,39 @@ COMPRESSIBILITY_JUMP = 0.02
 #: A change of an external force above this fraction of the rotor weight m g (of a moment: of m g times the
 #: larger bearing distance) restarts the integrator.
 LOAD_JUMP = 0.1
+#: How a new constant input value continues until the next one (``OnlineSession(input_hold=...)``).
+INPUT_HOLDS = ("linear", "constant")
+
+
+@dataclass(frozen=True)
+class _Ramp(Schedule):
+    """The line from (t0, v0) to (t1, v1), held beyond t1; its slope holds on the closed interval (a step that
+    lands on t1 sees the same ω̇ as the steps before it)."""
+
+    t0: float
+    t1: float
+    v0: float
+    v1: float
+
+    def value(self, t: float) -> float:
+        return self.v0 + (self.v1 - self.v0) * ((min(max(t, self.t0), self.t1) - self.t0) / (self.t1 - self.t0))
+
+    def derivative(self, t: float) -> float:
+        return (self.v1 - self.v0) / (self.t1 - self.t0) if self.t0 <= t <= self.t1 else 0.0
+
+
+@dataclass(frozen=True)
+class _Shifted(Schedule):
+    """``schedule`` read at t + ``offset`` (the rotor model counts time from the session's start)."""
+
+    schedule: Schedule
+    offset: float
+
+    def value(self, t: float) -> float:
+        return self.schedule.value(t + self.offset)
+
+    def derivative(self, t: float) -> float:
+        return self.schedule.derivative(t + self.offset)
 
 
 class _NumpyStepper:
@@ -182,6 +216,11 @@ class OnlineSession:
     engine : {"auto", "native", "numpy"}
         The compiled core ("auto": when it is built, else NumPy with one warning per process) or the NumPy
         reference; both take the same steps.
+    input_hold : {"linear", "constant"}
+        How a constant ω, Λ given to :meth:`set_inputs` continues until the next call: along the line through the
+        previous sample (first-order hold by extrapolation, for one sample interval; exact for ramps and
+        without kinks, so a run-up fed sample by sample costs about a prescribed-schedule run) or held
+        (zero-order hold: each change is a kink the integrator pays for with rejected steps). Loads are held.
     """
 
     def __init__(
@@ -196,6 +235,7 @@ class OnlineSession:
         max_step: float | None = None,
         imbalance=None,
         engine: str = "auto",
+        input_hold: str = "linear",
     ):
         from ..rom.error_budget import HROM_ATOL, HROM_RTOL
 
@@ -227,6 +267,11 @@ class OnlineSession:
         self._before_step = None  # integrator state before its last free step (to take it back)
         self.integ = None
         self._retired: dict[str, int] = {}  # counts of the integrators replaced by restarts and adaptations
+        if input_hold not in INPUT_HOLDS:
+            raise ParameterError(f"input_hold must be one of {INPUT_HOLDS}, got {input_hold!r}")
+        self.input_hold = input_hold
+        self._last_sample = None  # (t [s], ω, Λ) of the last constant input (the linear hold's previous sample)
+        self._segment = None  # (t0, t1, ω0, ω1, Λ0, Λ1) of the extrapolated input in force, or None
 
     # ------------------------------------------------------------------------------------------------
     def _norm_distance(self, a, b) -> float:
@@ -242,10 +287,44 @@ class OnlineSession:
         return rom
 
     def _with_reference(self, op: OperatingPoint) -> OperatingPoint:
-        """``op`` on the session's fixed reference scales."""
-        return OperatingPoint(
-            op.speed, op.compressibility_number, op.load, self.reference_speed, self.reference_pressure
-        )
+        """``op`` on the session's fixed reference scales, its schedules read in session time (the rotor model's
+        clock starts at the session's start time ``time0``; the session's schedules are in absolute time)."""
+        speed, lam, load = op.speed, op.compressibility_number, op.load
+        if self.time0 != 0.0:
+            t0 = self.time0
+            speed = speed if speed.is_constant else _Shifted(speed, t0)
+            lam = lam if lam.is_constant else _Shifted(lam, t0)
+            comps = [
+                (lambda t, c=c: c(t + t0)) if callable(c) else c
+                for c in (load.force_x, load.force_y, load.moment_x, load.moment_y)
+            ]
+            load = ExternalLoad(*comps)
+        return OperatingPoint(speed, lam, load, self.reference_speed, self.reference_pressure)
+
+    def _continued(self, op: OperatingPoint, t: float, jump: bool = False) -> OperatingPoint:
+        """The input the integrator sees from time ``t`` [s] on for a new ``op`` (``input_hold``).
+
+        ``"linear"``: a constant ω, Λ continues along the line through the previous sample and this one for one
+        sample interval (then holds): a first-order hold by extrapolation, exact for ramps, so a run-up fed sample
+        by sample has no kinks in its right-hand side (held samples of a ramp give one kink per sample, which costs
+        the variable-step integrator about three rejected steps each). Loads are held. ``"constant"``, a schedule,
+        or a ``jump`` beyond the restart thresholds (a step, not a ramp): ``op`` as it is.
+        """
+        self._segment = None
+        if self.input_hold != "linear" or not op.is_constant:
+            self._last_sample = None
+            return op
+        w, lam = op.speed_at(t), op.compressibility_number_at(t)
+        last, self._last_sample = self._last_sample, (t, w, lam)
+        if jump or last is None or not t > last[0] or (w == last[1] and lam == last[2]):
+            return op
+        self._segment = (t, 2.0 * t - last[0], w, 2.0 * w - last[1], lam, 2.0 * lam - last[2])
+        return self._segment_point(self._segment, op.load)
+
+    @staticmethod
+    def _segment_point(segment, load) -> OperatingPoint:
+        t0, t1, w0, w1, l0, l1 = segment
+        return OperatingPoint(_Ramp(t0, t1, w0, w1), _Ramp(t0, t1, l0, l1), load)
 
     def _rotor(self, op: OperatingPoint, imbalance=True):
         return self.rom.rotor_model(self._with_reference(op), imbalance)
@@ -301,6 +380,8 @@ class OnlineSession:
         self.integ, self._retired = None, {}
         self.n_restarts = self.n_retractions = 0
         self._landing = False
+        self._last_sample = (self.time0, speed, lam) if self.input_hold == "linear" else None
+        self._segment = None
         with single_threaded_blas():
             self.rom = self._adapt(speed, lam)
             op = OperatingPoint(speed, lam, load or ExternalLoad())
@@ -373,6 +454,7 @@ class OnlineSession:
         p = (operating_point.speed_at(t), operating_point.compressibility_number_at(t))
         self.model.check_domain(*p, allow_extrapolation=self.allow_extrapolation, strict=self.strict)
         jump = self._is_jump(self.op, operating_point, t)
+        continued = self._continued(operating_point, t, jump)
         with single_threaded_blas():
             if self.integ.t > self.tau_now and not jump and self._before_step is not None:
                 self.integ.set_state(self._before_step)  # take the step past the current time back ...
@@ -380,8 +462,8 @@ class OnlineSession:
                 self.n_retractions += 1
                 while self.integ.t < self.tau_now:  # ... and land on it with the old inputs
                     self._guarded(lambda: self.integ.step(self.tau_now, self._hook))
-            self.op = operating_point
-            self.rotor = self._rotor(operating_point, self.imbalance)
+            self.op = continued
+            self.rotor = self._rotor(continued, self.imbalance)
             self.integ.set_rotor(self.rotor)
             self._landing = True
             if jump or self.integ.t != self.tau_now:
@@ -466,6 +548,8 @@ class OnlineSession:
             "n_restarts": self.n_restarts,
             "n_retractions": self.n_retractions,
             "retired_counts": dict(self._retired),
+            "last_sample": None if self._last_sample is None else list(self._last_sample),
+            "segment": None if self._segment is None else list(self._segment),
         }
 
     def set_state(self, state: dict, operating_point: OperatingPoint | None = None) -> None:
@@ -485,6 +569,11 @@ class OnlineSession:
                 self.rom = self._adapt(*point)
                 self.adapted_point = point
             op = operating_point if operating_point is not None else OperatingPoint(*point)
+            self._segment = None if state.get("segment") is None else tuple(float(x) for x in state["segment"])
+            if self._segment is not None:  # the extrapolated input in force when the state was taken
+                op = self._segment_point(self._segment, op.load)
+            last = state.get("last_sample")
+            self._last_sample = None if last is None else tuple(float(x) for x in last)
             self.op = op
             self.rotor = self._rotor(op, self.imbalance)
             istate = state["integrator"]

@@ -73,7 +73,8 @@ def _library_run(model_file, steps, h, inputs):
     rows = []
     for k in range(steps):
         w, lam, fx = inputs(k * h)
-        b.advance((k + 1) * h, speed=w, compressibility_number=lam, load=(fx, 0.0, 0.0, 0.0))
+        # the FMU's communication times are current_time + h: the same floats (landing steps depend on them)
+        b.advance(k * h + h, speed=w, compressibility_number=lam, load=(fx, 0.0, 0.0, 0.0))
         o = b.outputs()
         rows.append([o[n] for n in [*ORBITS, "bearing1.Fx"]])
     return np.array(rows)
@@ -106,7 +107,7 @@ def test_input_changes_match_the_library(real_fmu, coarse_model_file, tmp_path):
     )
     fmu_rows = np.array(r["rows"])
     lib_rows = _library_run(coarse_model_file, steps, h, inputs)
-    # same code, same steps: equal up to the round-off of t + h vs (k + 1) h in the communication times
+    # same code, same communication times, same steps
     np.testing.assert_allclose(fmu_rows, lib_rows, rtol=1e-9, atol=1e-12)
     # the load step is visible: +x force pushes the orbit towards +x
     assert fmu_rows[-1, 0] != fmu_rows[5, 0]

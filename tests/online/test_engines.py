@@ -1,0 +1,243 @@
+"""The compiled core inside the library: HyperReducedModel.simulate and OnlineSession on the C core against the NumPy
+reference (same steps, orbits to 1e-9), inputs that change without restarts, the restart thresholds, the fallback."""
+
+import itertools
+import math
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gbrom.errors import ParameterError, RotorContactError
+from gbrom.online.session import LOAD_JUMP, SPEED_JUMP, OnlineSession
+from gbrom.parameters import ExternalLoad, OperatingPoint, PiecewiseLinear, krpm
+from gbrom.rom.native.binding import native_available, native_unavailable_reason
+
+REPO = Path(__file__).resolve().parents[2]
+SHIPPED = REPO / "models" / "default-40x40.npz"
+W4, LAM4 = krpm(87), 38.0  # the paper's test point #4
+E0_4 = (0.2, 0.2, math.radians(3.0), -math.radians(3.0))
+PERIOD4 = 2 * math.pi / W4
+COUNTERS = ("n_steps", "n_rejected", "n_fev", "n_jev", "n_lu")
+
+needs_core = pytest.mark.skipif(not native_available(), reason=f"no compiled core: {native_unavailable_reason()}")
+
+
+@pytest.fixture(scope="module")
+def shipped_model():
+    from gbrom.parametric.modelfile import load_model
+
+    return load_model(SHIPPED)
+
+
+@pytest.fixture(scope="module")
+def rom4(shipped_model):
+    return shipped_model.adapt(W4, LAM4)
+
+
+def _orbit_deviation(a: np.ndarray, b: np.ndarray, rows: int | None = None) -> float:
+    """Largest deviation of the rotor positions (over the first ``rows`` samples) relative to the largest position
+    of the reference ``b``."""
+    return float(np.max(np.abs(a[:rows, :4] - b[:rows, :4])) / np.max(np.abs(b[:, :4])))
+
+
+CASES = {
+    "imbalance": OperatingPoint(W4, LAM4),
+    "loads": OperatingPoint(
+        W4, LAM4, ExternalLoad(force_x=0.3, force_y=lambda t: 0.5 * math.tanh(t / (3 * PERIOD4)), moment_y=2e-3)
+    ),
+    "load step": OperatingPoint(W4, LAM4, ExternalLoad(force_y=lambda t: 0.5 if t > 3 * PERIOD4 else 0.0)),
+    "ramps": OperatingPoint(
+        PiecewiseLinear((0.0, 10 * PERIOD4), (krpm(84), krpm(90))),
+        PiecewiseLinear((0.0, 10 * PERIOD4), (38.0, 36.5)),
+        reference_speed=W4,
+    ),
+}
+
+
+@needs_core
+@pytest.mark.parametrize("case", list(CASES))
+def test_simulate_on_the_core_takes_the_numpy_steps(rom4, case):
+    """10 revolutions at #4 (rtol 1e-6): identical counters, orbits within 1e-9 of the largest position (round-off
+    of the long sums grows along the orbit, to 4e-10 here; the NumPy run itself moves by 2e-8 over 20 revolutions
+    under a 1e-15 perturbation). The step crossing a load discontinuity amplifies the round-off a hundredfold
+    (1e-11 before the jump at 3 T, 1e-8 after it): 1e-9 up to the jump, 3e-8 after it."""
+    op = CASES[case]
+    kw = dict(revolutions=10, initial_position=E0_4, imbalance=True, rtol=1e-6)
+    ref = rom4.simulate(op, engine="numpy", **kw)
+    res = rom4.simulate(op, engine="native", **kw)
+    assert res.stats["engine"] == "native" and "engine" not in ref.stats
+    assert {k: res.stats[k] for k in COUNTERS} == {k: ref.stats[k] for k in COUNTERS}
+    if case == "load step":
+        assert _orbit_deviation(res.states, ref.states, rows=3 * 50) <= 1e-9
+        assert _orbit_deviation(res.states, ref.states) <= 3e-8  # NumPy moves by 1.9e-8 under 1e-15 itself
+    else:
+        assert _orbit_deviation(res.states, ref.states) <= 1e-9
+    np.testing.assert_allclose(res.bearing_force, ref.bearing_force, rtol=0, atol=1e-8 * np.max(abs(ref.bearing_force)))
+
+
+@needs_core
+def test_simulate_on_the_core_finds_the_same_contact(rom4):
+    op = OperatingPoint(W4, LAM4, ExternalLoad(30.0, 0.0))  # far beyond the load capacity
+    errors = []
+    for engine in ("numpy", "native"):
+        with pytest.raises(RotorContactError) as caught:
+            rom4.simulate(op, revolutions=3, engine=engine)
+        errors.append(caught.value)
+    assert errors[1].time == pytest.approx(errors[0].time, rel=1e-9) and errors[1].bearing == errors[0].bearing
+
+
+def test_engine_is_checked(rom4, shipped_model):
+    with pytest.raises(ParameterError, match="engine must be one of"):
+        rom4.simulate(CASES["imbalance"], revolutions=1, engine="fortran")
+    with pytest.raises(ParameterError, match="engine must be one of"):
+        OnlineSession(shipped_model, engine="C")
+    with pytest.raises(ParameterError, match="input_hold"):
+        OnlineSession(shipped_model, input_hold="cubic")
+
+
+def _fed_session(model, engine, samples, *, rtol=1e-6, rollback_at=None):
+    """A session at #4 fed constant samples (ω, Λ, load) at T/50; returns (session, states at the points)."""
+    s = OnlineSession(model, engine=engine, rtol=rtol)
+    s.start(speed=W4, compressibility_number=LAM4, initial_position=E0_4)
+    states = [s.state]
+    saved = None
+    for j, (w, lam, load) in enumerate(samples, start=1):
+        s.set_inputs(OperatingPoint(w, lam, ExternalLoad(*load)))
+        s.advance(j * PERIOD4 / 50)
+        states.append(s.state)
+        if j == rollback_at:
+            saved = s.get_state()
+    return s, np.array(states), saved
+
+
+def _samples(n):
+    """A speed and Λ ramp with a side load stepping on at a third of the run (below the restart thresholds)."""
+    out = []
+    for j in range(n):
+        x = j / n
+        out.append((W4 * (1 + 0.03 * x), LAM4 * (1 - 0.02 * x), (0.0, 0.2 if j > n // 3 else 0.0, 0.0, 0.0)))
+    return out
+
+
+@needs_core
+def test_session_on_the_core_takes_the_numpy_steps_and_rolls_back_bit_identically(shipped_model):
+    samples = _samples(250)  # 5 revolutions
+    ref, ref_states, _ = _fed_session(shipped_model, "numpy", samples)
+    nat, nat_states, saved = _fed_session(shipped_model, "native", samples, rollback_at=100)
+    assert nat.engine == "native" and ref.engine == "numpy"
+    assert {k: nat.stats[k] for k in COUNTERS} == {k: ref.stats[k] for k in COUNTERS}
+    assert nat.stats["n_restarts"] == ref.stats["n_restarts"] == 0  # the changes kept the history
+    assert _orbit_deviation(nat_states, ref_states) <= 1e-9
+    final = nat.state.copy()
+    nat.set_state(saved, OperatingPoint(*samples[99][:2], ExternalLoad(*samples[99][2])))  # roll back to j = 100
+    for j, (w, lam, load) in enumerate(samples[100:], start=101):
+        nat.set_inputs(OperatingPoint(w, lam, ExternalLoad(*load)))
+        nat.advance(j * PERIOD4 / 50)
+    np.testing.assert_array_equal(nat.state, final)
+    with pytest.raises(ParameterError, match="engine"):
+        ref.set_state(saved)  # a native state does not go into a NumPy session
+
+
+def test_input_jumps_beyond_the_thresholds_restart(shipped_model):
+    s = OnlineSession(shipped_model, engine="numpy", input_hold="constant")
+    s.start(speed=W4, compressibility_number=LAM4)
+    s.advance(PERIOD4)
+    weight = shipped_model.params.rotor_mass * shipped_model.params.gravity
+    w1 = W4 * (1 + 0.5 * SPEED_JUMP)
+    w2 = w1 * (1 + 2 * SPEED_JUMP)
+    steps = [
+        (OperatingPoint(w1, LAM4), 0),  # below the threshold: history kept
+        (OperatingPoint(w2, LAM4), 1),  # above: restart
+        (OperatingPoint(w2, LAM4 * 1.01), 1),  # Λ by 1 %: kept
+        (OperatingPoint(w2, LAM4 * 1.01, ExternalLoad(0.0, 0.5 * LOAD_JUMP * weight)), 1),  # small load: kept
+        (OperatingPoint(w2, LAM4 * 1.01, ExternalLoad(0.0, 2.5 * LOAD_JUMP * weight)), 2),  # load jump: restart
+    ]
+    for j, (op, restarts) in enumerate(steps, start=2):
+        s.set_inputs(op)
+        s.advance(j * PERIOD4)
+        assert s.stats["n_restarts"] == restarts, (j, s.stats)
+
+
+def test_a_change_behind_a_coasting_integrator_takes_its_step_back(shipped_model):
+    """Inputs held for a while, the integrator steps past the communication point; a change there takes the last
+    step back and lands on the point (no restart), so the new inputs act from that time on."""
+    s = OnlineSession(shipped_model, engine="numpy")
+    s.start(speed=W4, compressibility_number=LAM4, initial_position=E0_4)
+    for j in range(1, 40):
+        s.advance(j * PERIOD4 / 50)
+    assert s.integ.t > s.tau_now  # coasting
+    s.set_inputs(OperatingPoint(W4 * 1.005, LAM4))
+    assert s.integ.t == s.tau_now and s.stats["n_retractions"] == 1 and s.stats["n_restarts"] == 0
+
+
+@pytest.mark.slow
+def test_a_run_up_fed_sample_by_sample_costs_about_the_schedule_run(shipped_model):
+    """60 → 140 krpm over 5 revolutions at 100 krpm (the bench's run-up), fed at T/50 through the session: about
+    the schedule run's steps (measured 652 against 366 with 16 re-adaptations; held samples took 1629) and its
+    error against the tuned FOM within the schedule run's error plus 0.5 %."""
+    from gbrom.analysis.metrics import orbit_error
+    from gbrom.model.fom import FullOrderModel, SolverSettings
+    from gbrom.online.session import simulate_varying
+
+    w_ref, revs = krpm(100), 5
+    t_end = 2 * math.pi * revs / w_ref
+    ramp = PiecewiseLinear((0.0, t_end), (krpm(60), krpm(140)))
+    op = OperatingPoint(ramp, 25.0, reference_speed=w_ref)
+    fom = FullOrderModel(shipped_model.params, shipped_model.plan.grid, solver=SolverSettings.tuned())
+    ref = fom.simulate(op, revolutions=revs)
+    schedule = simulate_varying(shipped_model, op, revolutions=revs)
+    s = OnlineSession(shipped_model)
+    p_ref = op.groups(shipped_model.params).reference_pressure
+    s.start(speed=krpm(60), compressibility_number=25.0, reference=(w_ref, p_ref))
+    ts = np.linspace(0.0, t_end, 50 * revs + 1)
+    ecc = [s.outputs()["eccentricity"]]
+    for a, b in itertools.pairwise(ts):
+        s.set_inputs(OperatingPoint(ramp.value(a), 25.0))
+        s.advance(b)
+        ecc.append(s.outputs()["eccentricity"])
+    fed, sched = s.stats, schedule.stats
+    assert fed["n_restarts"] == 0
+    assert fed["n_steps"] <= 2.0 * sched["n_steps"]
+    err_fed = float(np.max(orbit_error(np.array(ecc), ref.eccentricity)))
+    err_schedule = float(np.max(orbit_error(schedule, ref)))
+    assert err_fed <= err_schedule + 0.005
+
+
+def test_without_a_compiler_the_library_warns_once_and_runs_numpy(tmp_path):
+    """A fresh process with GBROM_NATIVE=0: engine "auto" runs NumPy with one NativeCoreWarning for two runs and
+    a session; engine "native" is refused with the reason."""
+    script = textwrap.dedent(
+        f"""
+        import warnings
+        from gbrom.errors import SolverError
+        from gbrom.parametric.modelfile import load_model
+        from gbrom.online.session import OnlineSession
+        from gbrom.parameters import OperatingPoint, krpm
+        model = load_model({str(SHIPPED)!r})
+        rom = model.adapt(krpm(87), 38.0)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            a = rom.simulate(OperatingPoint(krpm(87), 38.0), revolutions=0.2)
+            b = rom.simulate(OperatingPoint(krpm(87), 38.0), revolutions=0.2)
+            s = OnlineSession(model)
+        texts = [str(w.message) for w in caught if type(w.message).__name__ == "NativeCoreWarning"]
+        assert len(texts) == 1, texts
+        assert "GBROM_NATIVE=0" in texts[0] and "NumPy" in texts[0], texts
+        assert "engine" not in a.stats and s.engine == "numpy"
+        try:
+            rom.simulate(OperatingPoint(krpm(87), 38.0), revolutions=0.2, engine="native")
+        except SolverError as exc:
+            assert "not available" in str(exc)
+        else:
+            raise AssertionError("engine='native' ran without the core")
+        print("OK")
+        """
+    )
+    env = {**os.environ, "GBROM_NATIVE": "0", "PYTHONPATH": str(REPO)}
+    proc = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0 and proc.stdout.strip().endswith("OK"), proc.stderr[-2000:]
