@@ -7,13 +7,16 @@ process, one scenario after the other, best wall time of ``--repeats``:
 
 * ``FOM old``   : the full-order model with the settings before issue 10 (:meth:`SolverSettings.legacy`);
 * ``FOM tuned`` : the tuned baseline (:meth:`SolverSettings.tuned`): the reference of every ratio and error;
-* ``h-ROM``     : the NumPy h-ROM, ``load_model(...).adapt(ω, Λ)`` then ``.simulate`` (the run-up: the
-  model's path adaptation), adaptation included;
-* ``C core``    : the compiled core (``NativeModel``/``NativeIntegrator``) on the same adapted h-ROM, adaptation,
-  export and load included; skipped with a note when the core is unavailable. The core holds its inputs while
-  it steps: the run-up and the load step are driven at T/50 communication intervals with the inputs of each
-  interval's midpoint (as an FMU host would; exact for the load step, which falls on an output time, with a
-  Jacobian refresh at the jump).
+* ``h-ROM``     : the NumPy h-ROM, ``load_model(...).adapt(ω, Λ)`` then ``.simulate(engine="numpy")`` (the
+  run-up: the model's path adaptation), adaptation included;
+* ``C core``    : the same through the library on the compiled core, ``.simulate(engine="native")`` (schedules
+  and load histories evaluated at every right-hand side through the core's input callback), adaptation and
+  export included; skipped with a note when the core is unavailable;
+* ``C fed``     : the run-up and the load step driven sample by sample through ``OnlineSession(engine="native")``
+  at T/50 communication intervals with the inputs at each interval's start (as an FMU host does), adaptation
+  included: the cost of inputs that change between steps.
+
+Both h-ROM engines use the h-ROM's default tolerance (rtol 1e-5, ``gbrom/rom/error_budget.py``).
 
 Per engine and scenario: steps, right-hand-side and Jacobian evaluations, LU factorisations, µs per step (the
 integration loop only), wall time after the model file is loaded (everything: adaptation, initial state,
@@ -29,6 +32,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import math
 import os
@@ -50,7 +54,7 @@ from gbrom.parameters import ExternalLoad, OperatingPoint, PiecewiseLinear, krpm
 from gbrom.parametric.modelfile import load_model
 
 COUNTERS = ("n_steps", "n_fev", "n_jev", "n_lu")
-ENGINES = ("FOM old", "FOM tuned", "h-ROM", "C core")
+ENGINES = ("FOM old", "FOM tuned", "h-ROM", "C core", "C fed")
 REFERENCE_SPEED = krpm(100)
 #: Load step: horizontal force as a fraction of the rotor weight, applied from this fraction of the run on.
 LOAD_STEP_WEIGHTS, LOAD_STEP_AT = 0.5, 0.5
@@ -99,54 +103,36 @@ def adapt_hrom(model, sc: dict):
     return model.adapt(op.speed_at(0.0), op.compressibility_number_at(0.0))
 
 
-def run_hrom(model, sc: dict):
+def run_hrom(model, sc: dict, engine: str = "numpy"):
     t0 = time.perf_counter()
     rom = adapt_hrom(model, sc)
-    res = rom.simulate(sc["op"], revolutions=sc["revolutions"], initial_position=sc["e0"], imbalance=True)
+    res = rom.simulate(
+        sc["op"], revolutions=sc["revolutions"], initial_position=sc["e0"], imbalance=True, engine=engine
+    )
     return res, time.perf_counter() - t0, {k: res.stats[k] for k in COUNTERS}, res.stats["wall_time"]
 
 
-def run_native(model, sc: dict):
-    """The C core on the adapted h-ROM (eccentricities at the output times, wall, counters, loop time)."""
-    from gbrom.rom.native.binding import NativeIntegrator, NativeModel
+def run_fed(model, sc: dict):
+    """The session on the C core fed the inputs at the start of each T/50 interval (eccentricities, wall, counters,
+    loop time)."""
+    from gbrom.online.session import OnlineSession
 
-    t0 = time.perf_counter()
-    rom = adapt_hrom(model, sc)
     op = sc["op"]
-    rotor = rom.rotor_model(op, imbalance=True)
-    y0 = rom.initial_state(op, sc["e0"])
-    native = NativeModel(rom)
-    native.set_rotor(rotor)
-    t_eval = 2.0 * math.pi * np.linspace(0.0, sc["revolutions"], round(50 * sc["revolutions"]) + 1)
-    ts = rotor.groups.time_scale
+    t0 = time.perf_counter()
+    groups = op.groups(model.params)
+    s = OnlineSession(model, engine="native")
+    s.start(speed=op.speed_at(0.0), compressibility_number=op.compressibility_number_at(0.0),
+            initial_position=sc["e0"], reference=(groups.reference_speed, groups.reference_pressure))  # fmt: skip
+    ts = np.linspace(0.0, 2.0 * math.pi * sc["revolutions"], round(50 * sc["revolutions"]) + 1) * groups.time_scale
     t1 = time.perf_counter()
-    integ = NativeIntegrator(native, y0)
-    contact = False
-    if sc["kind"] == "constant":
-        states, contact = integ.solve(t_eval)
-    else:  # inputs held over each output interval at their midpoint values (exact for the load step)
-        states = np.empty((t_eval.size, y0.size))
-        states[0] = y0
-        previous_load = None
-        for j in range(1, t_eval.size):
-            t_mid = 0.5 * (t_eval[j - 1] + t_eval[j]) * ts
-            load = op.load.at(t_mid)
-            native.set_inputs(op.speed_at(t_mid), op.compressibility_number_at(t_mid),
-                              speed_derivative=op.speed.derivative(t_mid), load=load, imbalance=True)  # fmt: skip
-            if previous_load is not None and not np.array_equal(load, previous_load):
-                integ.reset_jacobian()  # a jump of the inputs
-            previous_load = load
-            if integ.advance(t_eval[j]):
-                contact = True
-                break
-            states[j] = integ.y
+    ecc = [s.outputs()["eccentricity"]]
+    for a, b in itertools.pairwise(ts):
+        s.set_inputs(OperatingPoint(op.speed_at(a), op.compressibility_number_at(a), ExternalLoad(*op.load.at(a))))
+        s.advance(b)
+        ecc.append(s.outputs()["eccentricity"])
     loop = time.perf_counter() - t1
-    if contact:
-        raise RotorContactError("the C core's run ended in contact")
-    ecc = rom.outputs_batch(t_eval, states, rotor)["eccentricity"]
-    wall = time.perf_counter() - t0
-    st = integ.stats
-    return ecc, wall, {k: st[k] for k in COUNTERS}, loop
+    st = s.stats
+    return np.array(ecc), time.perf_counter() - t0, {k: st[k] for k in COUNTERS}, loop
 
 
 def measure(engines: dict, sc: dict, repeats: int) -> dict:
@@ -155,7 +141,10 @@ def measure(engines: dict, sc: dict, repeats: int) -> dict:
     for _ in range(repeats):
         for name, fn in engines.items():
             try:
-                result, wall, counts, loop = fn(sc)
+                out = fn(sc)
+                if out is None:  # not run in this scenario
+                    continue
+                result, wall, counts, loop = out
             except (RotorContactError, SolverError) as exc:
                 best[name] = {"failed": f"{type(exc).__name__}: {exc}"}
                 continue
@@ -190,7 +179,8 @@ def main(argv=None) -> None:
 
     c_note = None
     if native_available():
-        engines["C core"] = lambda sc: run_native(model, sc)
+        engines["C core"] = lambda sc: run_hrom(model, sc, engine="native")
+        engines["C fed"] = lambda sc: run_fed(model, sc) if sc["kind"] != "constant" else None
     else:
         c_note = f"C core skipped: {native_unavailable_reason()}"
 

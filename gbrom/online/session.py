@@ -427,6 +427,18 @@ class OnlineSession:
             if self._norm_distance(p, self.adapted_point) > self.adapt_tolerance:
                 raise _Readapt
 
+    def _unchanged(self, op: OperatingPoint) -> bool:
+        """True when ``op`` and the inputs in force are the same constants (speed, Λ and load)."""
+
+        def constants(point):
+            comps = (point.load.force_x, point.load.force_y, point.load.moment_x, point.load.moment_y)
+            if not point.is_constant or any(callable(c) for c in comps):
+                return None
+            return (point.speed_at(0.0), point.compressibility_number_at(0.0), *comps)
+
+        mine = constants(self.op)
+        return mine is not None and mine == constants(op)
+
     def _is_jump(self, old: OperatingPoint, new: OperatingPoint, t: float) -> bool:
         """True when the inputs change at time ``t`` [s] by more than the restart thresholds."""
         w0, w1 = old.speed_at(t), new.speed_at(t)
@@ -450,6 +462,8 @@ class OnlineSession:
         """
         if not self.started:
             raise ParameterError("start() the session first")
+        if self._unchanged(operating_point):
+            return  # the same constant inputs again (a host that sets its inputs every step): nothing changes
         t = self.time
         p = (operating_point.speed_at(t), operating_point.compressibility_number_at(t))
         self.model.check_domain(*p, allow_extrapolation=self.allow_extrapolation, strict=self.strict)
