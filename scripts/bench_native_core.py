@@ -22,9 +22,9 @@ import time
 import numpy as np
 
 from gbrom.numerics.blas import single_threaded_blas
-from gbrom.online.native_core import NativeIntegrator, NativeModel, native_available, native_unavailable_reason
 from gbrom.parameters import OperatingPoint, krpm
 from gbrom.parametric.modelfile import load_model
+from gbrom.rom.native.binding import NativeIntegrator, NativeModel, native_available, native_unavailable_reason
 
 POINT_4 = (87.0, 38.0, (0.2, 0.2, math.radians(3.0), -math.radians(3.0)))
 COUNTERS = ("n_steps", "n_rejected", "n_fev", "n_jev", "n_lu")
@@ -60,7 +60,7 @@ def main() -> None:
     out: dict = {"load_average": os.getloadavg(), "state_size": hrom.layout.size}
 
     # per call: NumPy through the model's methods, C through ctypes with preallocated buffers
-    lib, handle = native._lib, native._handle
+    lib, handle = native.lib, native.handle
     yc, f, J = np.ascontiguousarray(y), np.empty(y.size), np.empty((y.size, y.size))
     py, pf, pJ = yc.ctypes.data, f.ctypes.data, J.ctypes.data
     with single_threaded_blas():

@@ -91,17 +91,17 @@ def variants(model):
     t_cells = time.perf_counter() - t0
     cells = copy.copy(model)
     cells.method = "offline"
-    cells._check_offline()
+    cells.check_offline()
     glob = copy.copy(model)
     t0 = time.perf_counter()
     glob.build_offline("global", GLOBAL_RANKS)
     t_glob = time.perf_counter() - t0
     glob.method = "offline"
-    glob._check_offline()
+    glob.check_offline()
     union = copy.copy(model)
     union.offline = []
     union.method = "union"
-    union._check_offline()
+    union.check_offline()
     print(f"offline assembly: cells {t_cells:.2f} s ({len(cells.offline)} models), global {t_glob:.2f} s")
     return {"cells": cells, "global": glob, "union": union}
 

@@ -1031,15 +1031,20 @@ class StiffIntegrator:
         return True, it + 1, y, d, ""
 
     # ------------------------------------------------------------------ stepping
-    def step(self) -> None:
+    def step(self, tcrit: float | None = None) -> None:
         """Take one accepted step (internally rejected attempts are retried).
+
+        Parameters
+        ----------
+        tcrit : float, optional
+            A time the step must not pass: the step is shortened to land on it exactly (as :meth:`advance` does).
 
         Raises
         ------
         IntegrationError
             If the step cannot be completed; the state stays at the last accepted step.
         """
-        self._step(None)
+        self._step(tcrit)
 
     def _step(self, tcrit: float | None) -> None:
         """One accepted step that does not pass ``tcrit`` (``None``: unbounded)."""

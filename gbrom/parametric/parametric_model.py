@@ -120,7 +120,7 @@ class ParametricModel:
             raise ParameterError("one PointBases per training point is needed")
         if self.method not in ADAPT_METHODS:
             raise ParameterError(f"method must be one of {ADAPT_METHODS}, got {self.method!r}")
-        self._check_offline()
+        self.check_offline()
         self._film_operators = None
         self._cache: dict = {}
 
@@ -374,7 +374,7 @@ class ParametricModel:
 
     # ---------------------------------------------------------------------------------------------
     # Offline operators: fixed bases assembled once, selected online.
-    def _check_offline(self) -> None:
+    def check_offline(self) -> None:
         kinds = {om.kind for om in self.offline}
         if len(kinds) > 1:
             raise ParameterError(f"offline models must all be cells or one global model, got kinds {sorted(kinds)}")
@@ -480,7 +480,7 @@ class ParametricModel:
             if progress is not None:
                 progress(n + 1, len(domains))
         self.offline = models
-        self._check_offline()
+        self.check_offline()
         return models
 
     def _offline_hrom(self, index: int) -> HyperReducedModel:

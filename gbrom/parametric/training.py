@@ -312,5 +312,5 @@ def train_parametric_model(
         model.build_offline(offline, offline_ranks)
         info["offline_assembly_time"] = _time.perf_counter() - t1
     model.method = method
-    model._check_offline()  # a default "offline" method needs the operators
+    model.check_offline()  # a default "offline" method needs the operators
     return model

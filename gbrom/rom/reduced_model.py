@@ -43,6 +43,7 @@ from ..physics.film_coefficients import NGTGeometry, film_coefficients, mean_fil
 from ..physics.rotor import RotorModel
 from ..state import StateLayout
 from .bases import FAMILIES
+from .error_budget import HROM_ATOL, HROM_RTOL
 from .terms import (
     ReducedCouetteTerm,
     ReducedEdgeLifting,
@@ -300,6 +301,19 @@ class HyperReducedModel(TransientModel):
     def integrator_options(self) -> dict:
         return {}
 
+    def default_tolerances(self) -> tuple[float, float]:
+        """(rtol, atol) when none are given: the measured error budget of :mod:`gbrom.rom.error_budget`."""
+        return HROM_RTOL, HROM_ATOL
+
+    def simulate(self, operating_point, *, engine: str = "auto", **options):
+        """:meth:`TransientModel.simulate`, on the compiled core (``engine="native"``; "auto": when it is built)
+        or the NumPy reference (``engine="numpy"``); :mod:`gbrom.rom.native.driver`."""
+        from .native.driver import resolve_engine, simulate_native
+
+        if resolve_engine(engine) == "native":
+            return simulate_native(self, operating_point, **options)
+        return super().simulate(operating_point, **options)
+
     def tolerances(self, rtol: float, atol: float) -> tuple[np.ndarray, np.ndarray]:
         """Per-component integrator tolerances that reproduce the FOM's error norm.
 
@@ -551,9 +565,13 @@ class HyperReducedModel(TransientModel):
         """The same model with its quadratic operators G_r stored in ``dtype`` ("float64" or "float32"; evaluated
         in float64 either way, see :class:`~gbrom.rom.terms.ReducedQuadraticTerm` and docs/nonlinear_term.md)."""
         other = copy.copy(self)
-        other.groups = [replace(g, quadratic=quadratic_storage(g.quadratic, dtype)) for g in self.groups]
-        other._batches = other._make_batches()
+        other.replace_groups([replace(g, quadratic=quadratic_storage(g.quadratic, dtype)) for g in self.groups])
         return other
+
+    def replace_groups(self, groups: list[ReducedGroup]) -> None:
+        """Use other online arrays of the same shapes (e.g. another storage precision) and rebuild the term batches."""
+        self.groups = list(groups)
+        self._batches = self._make_batches()
 
     def transfer_state(self, y: np.ndarray, source: HyperReducedModel) -> np.ndarray:
         """Carry a state of ``source`` (another adaptation of the same parametric model) into this model's

@@ -37,7 +37,7 @@ def cells(shipped_kind):
     pm = copy.copy(shipped_kind)
     pm.build_offline("cells")
     pm.method = "offline"
-    pm._check_offline()
+    pm.check_offline()
     return pm
 
 

@@ -1,4 +1,4 @@
-"""The compiled online core (``native/gbrom_core.c``): built on first use, loaded through :mod:`ctypes`.
+"""The compiled online core (``gbrom_core.c`` beside this module): built on first use, loaded through :mod:`ctypes`.
 
 The C sources ship with the package. On first use they are compiled with the system C compiler into a per-user
 cache, ``~/.cache/gbrom/native/<hash>/libgbrom_core.so`` (``$XDG_CACHE_HOME`` is honoured; ``GBROM_NATIVE_CACHE``
@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
+import math
 import os
 import shlex
 import shutil
@@ -26,10 +27,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ParameterError, SolverError
-from ..numerics.integrate import StepRejected
-from ..physics.rotor import RotorModel
-from ..rom.reduced_model import HyperReducedModel
+from ...errors import ParameterError, SolverError
+from ...numerics.integrate import StepRejected
+from ...physics.rotor import RotorModel
+from ..error_budget import HROM_ATOL, HROM_RTOL
+from ..reduced_model import HyperReducedModel
 from .export import export_bytes
 
 __all__ = [
@@ -60,7 +62,7 @@ class _NativeBuildError(RuntimeError):
 
 
 def _source_dir() -> Path:
-    return Path(__file__).with_name("native")
+    return Path(__file__).parent
 
 
 def _cache_root() -> Path:
@@ -121,6 +123,8 @@ def _build(target: Path) -> None:
 
 _D = ctypes.c_double
 _P = ctypes.c_void_p
+#: int fn(void *context, double tau, double inputs[7]) (gbrom_input_function)
+_INPUT_FUNCTION = ctypes.CFUNCTYPE(ctypes.c_int, _P, _D, ctypes.POINTER(_D))
 
 
 def _declare(lib: ctypes.CDLL) -> ctypes.CDLL:
@@ -136,6 +140,7 @@ def _declare(lib: ctypes.CDLL) -> ctypes.CDLL:
         "gbrom_ambient_pressure": (_D, [_P, _D, _D]),
         "gbrom_set_reference": (ctypes.c_int, [_P, _D, _D]),
         "gbrom_set_inputs": (ctypes.c_int, [_P, _D, _D, _D, _D, _D, _D, _D, ctypes.c_int]),
+        "gbrom_set_input_function": (ctypes.c_int, [_P, _INPUT_FUNCTION, _P]),
         "gbrom_mass_diagonal": (ctypes.c_int, [_P, _P]),
         "gbrom_rhs": (ctypes.c_int, [_P, _P, _P]),
         "gbrom_jacobian": (ctypes.c_int, [_P, _P, _P]),
@@ -214,13 +219,19 @@ def _ptr(a: np.ndarray) -> int:
     return a.ctypes.data
 
 
+def _time_varying(op) -> bool:
+    """True when ω, Λ or a load component of the operating point ``op`` depends on time."""
+    load = op.load
+    return not op.is_constant or any(callable(c) for c in (load.force_x, load.force_y, load.moment_x, load.moment_y))
+
+
 class NativeModel:
     """A :class:`~gbrom.rom.reduced_model.HyperReducedModel` evaluated by the C core.
 
     Parameters
     ----------
     model : HyperReducedModel
-        Exported with :func:`~gbrom.online.export.export_bytes` and loaded into the library.
+        Exported with :func:`~gbrom.rom.native.export.export_bytes` and loaded into the library.
 
     Raises
     ------
@@ -232,13 +243,13 @@ class NativeModel:
         lib = load_library()
         if lib is None:
             raise SolverError(f"the compiled online core is not available: {native_unavailable_reason()}")
-        self._lib = lib
+        self.lib = lib
         data = export_bytes(model)
         handle = _P()
         status = lib.gbrom_model_load(data, len(data), ctypes.byref(handle))
         if status != _OK:
             raise ParameterError(f"the C core rejected the exported model: {lib.gbrom_status_text(status).decode()}")
-        self._handle = handle
+        self.handle = handle
         self.size = int(lib.gbrom_state_size(handle))
         self._f = np.empty(self.size)
         self._J = np.empty((self.size, self.size))
@@ -246,17 +257,17 @@ class NativeModel:
     def __del__(self):
         handle = getattr(self, "_handle", None)
         if handle:
-            self._lib.gbrom_model_free(handle)
-            self._handle = None
+            self.lib.gbrom_model_free(handle)
+            self.handle = None
 
-    def _check(self, status: int) -> None:
+    def check_status(self, status: int) -> None:
         if status == _OK:
             return
         if status == _REJECTED:
             raise StepRejected("non-positive film thickness in a trial state")
-        raise ParameterError(f"C core: {self._lib.gbrom_status_text(status).decode()}")
+        raise ParameterError(f"C core: {self.lib.gbrom_status_text(status).decode()}")
 
-    def _vector(self, y) -> np.ndarray:
+    def as_state_vector(self, y) -> np.ndarray:
         y = np.ascontiguousarray(y, dtype=float)
         if y.shape != (self.size,):
             raise ParameterError(f"the state must have length {self.size}, got shape {y.shape}")
@@ -265,7 +276,7 @@ class NativeModel:
     # ---------------------------------------------------------------------------------------------
     def set_reference(self, reference_speed: float, reference_pressure: float) -> None:
         """Fix ω_ref [rad/s] and p_ref [Pa] for the run."""
-        self._check(self._lib.gbrom_set_reference(self._handle, float(reference_speed), float(reference_pressure)))
+        self.check_status(self.lib.gbrom_set_reference(self.handle, float(reference_speed), float(reference_pressure)))
 
     def set_inputs(
         self,
@@ -278,63 +289,96 @@ class NativeModel:
     ) -> None:
         """Instantaneous inputs: ω [rad/s], Λ [-], dω/dt [rad/s²], (F_x, F_y [N], M_x, M_y [N m]), imbalance."""
         fx, fy, mx, my = (float(v) for v in load)
-        status = self._lib.gbrom_set_inputs(
-            self._handle, float(speed), float(compressibility_number), float(speed_derivative), fx, fy, mx, my,
+        status = self.lib.gbrom_set_inputs(
+            self.handle, float(speed), float(compressibility_number), float(speed_derivative), fx, fy, mx, my,
             int(bool(imbalance)),
         )  # fmt: skip
-        self._check(status)
+        self.check_status(status)
 
-    def set_rotor(self, rotor: RotorModel, tau: float = 0.0) -> None:
-        """Reference scales of ``rotor`` and its inputs at nondimensional time τ (for comparisons with NumPy)."""
-        g, op = rotor.groups, rotor.operating_point
+    def set_rotor(self, rotor: RotorModel, tau: float = 0.0, *, follow: bool = False) -> None:
+        """Reference scales of ``rotor`` and its inputs at nondimensional time τ.
+
+        Parameters
+        ----------
+        follow : bool
+            Also let the integrator evaluate the rotor's operating point (schedules ω(t), Λ(t), load histories)
+            at the time of every right-hand side and Jacobian, exactly as the NumPy model's
+            ``rotor.conditions(τ)`` does (:meth:`follow_schedule`); a constant operating point is held either way.
+        """
+        g = rotor.groups
         self.set_reference(g.reference_speed, g.reference_pressure)
-        t = tau * g.time_scale
-        self.set_inputs(
-            op.speed_at(t),
-            op.compressibility_number_at(t),
-            speed_derivative=op.speed.derivative(t),
-            load=op.load.at(t),
-            imbalance=rotor.imbalance,
-        )
+        w, lam, dw, *load = self._inputs_at(rotor, tau)
+        self.set_inputs(w, lam, speed_derivative=dw, load=load, imbalance=rotor.imbalance)
+        self.follow_schedule(rotor if follow else None)
+
+    @staticmethod
+    def _inputs_at(rotor: RotorModel, tau: float) -> tuple[float, ...]:
+        """(ω, Λ, dω/dt, F_x, F_y, M_x, M_y) of ``rotor``'s operating point at τ (SI)."""
+        op = rotor.operating_point
+        t = tau * rotor.groups.time_scale
+        w, lam = op.speed_at(t), op.compressibility_number_at(t)
+        fx, fy, mx, my = (float(v) for v in op.load.at(t))
+        return float(w), float(lam), float(op.speed.derivative(t)), fx, fy, mx, my
+
+    def follow_schedule(self, rotor: RotorModel | None) -> None:
+        """Inputs from ``rotor``'s time-varying operating point at every evaluation of the integrator (None, or a
+        constant operating point: the inputs set last are held). The schedule is called back from C (a few µs per
+        evaluation), so only time-varying points install it."""
+        callback = None
+        if rotor is not None and _time_varying(rotor.operating_point):
+            inputs_at = self._inputs_at
+
+            def fill(_context, tau, out):
+                try:
+                    values = inputs_at(rotor, tau)
+                except Exception:  # an out-of-range schedule value: the evaluation fails in C
+                    return 1
+                for i, v in enumerate(values):
+                    out[i] = v
+                return 0
+
+            callback = _INPUT_FUNCTION(fill)
+        self._input_function = callback  # the C side keeps only the pointer: hold the object
+        self.lib.gbrom_set_input_function(self.handle, callback if callback is not None else _INPUT_FUNCTION(), None)
 
     # ---------------------------------------------------------------------------------------------
     def rhs(self, y) -> np.ndarray:
         """f(y) of M y' = f (a new array)."""
-        y = self._vector(y)
+        y = self.as_state_vector(y)
         f = np.empty(self.size)
-        self._check(self._lib.gbrom_rhs(self._handle, _ptr(y), _ptr(f)))
+        self.check_status(self.lib.gbrom_rhs(self.handle, _ptr(y), _ptr(f)))
         return f
 
     def jacobian(self, y) -> np.ndarray:
         """Analytic ∂f/∂y (a new (n, n) array)."""
-        y = self._vector(y)
+        y = self.as_state_vector(y)
         J = np.empty((self.size, self.size))
-        self._check(self._lib.gbrom_jacobian(self._handle, _ptr(y), _ptr(J)))
+        self.check_status(self.lib.gbrom_jacobian(self.handle, _ptr(y), _ptr(J)))
         return J
 
     def mass_diagonal(self) -> np.ndarray:
         M = np.empty(self.size)
-        self._check(self._lib.gbrom_mass_diagonal(self._handle, _ptr(M)))
+        self.check_status(self.lib.gbrom_mass_diagonal(self.handle, _ptr(M)))
         return M
 
     def tolerances(self, rtol: float, atol: float) -> tuple[np.ndarray, np.ndarray]:
         rt, at = np.empty(self.size), np.empty(self.size)
-        self._check(self._lib.gbrom_tolerances(self._handle, float(rtol), float(atol), _ptr(rt), _ptr(at)))
+        self.check_status(self.lib.gbrom_tolerances(self.handle, float(rtol), float(atol), _ptr(rt), _ptr(at)))
         return rt, at
 
     def outputs(self, y) -> dict:
         """Bearing forces (2, 2) [N], eccentricity ratios (2, 2) [-] and minimum film per bearing (2,) [m]."""
-        y = self._vector(y)
+        y = self.as_state_vector(y)
         force, ecc, h = np.empty(4), np.empty(4), np.empty(2)
-        self._check(self._lib.gbrom_outputs(self._handle, _ptr(y), _ptr(force), _ptr(ecc), _ptr(h)))
+        self.check_status(self.lib.gbrom_outputs(self.handle, _ptr(y), _ptr(force), _ptr(ecc), _ptr(h)))
         return {"force": force.reshape(2, 2), "eccentricity": ecc.reshape(2, 2), "min_film": h}
 
     def min_film_ratio(self, y) -> tuple[float, int]:
         """(min over bearings of 1 − r̄_g − |ε_b|, bearing 1 or 2): contact when the ratio is <= 0."""
-        y = self._vector(y)
+        y = self.as_state_vector(y)
         ratio, bearing = ctypes.c_double(), ctypes.c_int()
-        self._check(
-            self._lib.gbrom_min_film_ratio(self._handle, _ptr(y), ctypes.addressof(ratio), ctypes.addressof(bearing))
+        self.check_status(
+            self.lib.gbrom_min_film_ratio(self.handle, _ptr(y), ctypes.addressof(ratio), ctypes.addressof(bearing))
         )
         return ratio.value, bearing.value
 
@@ -352,23 +396,39 @@ class NativeIntegrator:
     y0 : ndarray
         Consistent initial state.
     rtol, atol : float
-        Tolerances, turned into per-component ones by the h-ROM's rule (:meth:`NativeModel.tolerances`).
+        Tolerances (default the h-ROM's error budget, :mod:`gbrom.rom.error_budget`), turned into per-component
+        ones by the h-ROM's rule (:meth:`NativeModel.tolerances`).
     t0 : float
         Initial nondimensional time τ.
     max_step : float
         Largest step in τ (inf: unbounded).
+    tolerances : (rtol, atol) of scalars or arrays (n,), optional
+        Per-component tolerances to use as they are (instead of ``rtol``/``atol`` through the rule).
     """
 
-    def __init__(self, model: NativeModel, y0, *, rtol: float = 1e-6, atol: float = 1e-8, t0=0.0, max_step=np.inf):
+    def __init__(
+        self,
+        model: NativeModel,
+        y0,
+        *,
+        rtol: float = HROM_RTOL,
+        atol: float = HROM_ATOL,
+        t0=0.0,
+        max_step=np.inf,
+        tolerances=None,
+    ):
         self.model = model
-        lib = model._lib
+        lib = model.lib
         self._lib = lib
-        y0 = model._vector(y0)
-        rt, at = model.tolerances(rtol, atol)
+        y0 = model.as_state_vector(y0)
+        if tolerances is None:
+            rt, at = model.tolerances(rtol, atol)
+        else:  # per-component (rtol, atol) given by the host, e.g. HyperReducedModel.tolerances
+            rt, at = (np.array(np.broadcast_to(np.asarray(v, dtype=float), (model.size,))) for v in tolerances)
         handle = _P()
-        st = lib.gbrom_integrator_new(model._handle, float(t0), _ptr(y0), _ptr(rt), _ptr(at), float(max_step),
+        st = lib.gbrom_integrator_new(model.handle, float(t0), _ptr(y0), _ptr(rt), _ptr(at), float(max_step),
                                       ctypes.byref(handle))  # fmt: skip
-        model._check(st)
+        model.check_status(st)
         self._handle = handle
         self.n = model.size
 
@@ -386,7 +446,7 @@ class NativeIntegrator:
             if self.model.min_film_ratio(self.y)[0] < 0.05:  # the step failed because the rotor hit the bush
                 return True
             raise SolverError(f"the C integrator failed at tau = {self.t:.6g}")
-        self.model._check(st)
+        self.model.check_status(st)
         return False
 
     @property
@@ -405,9 +465,9 @@ class NativeIntegrator:
         self._lib.gbrom_integrator_stats(self._handle, _ptr(out))
         return dict(zip(_STATS, (int(v) for v in out), strict=True))
 
-    def step(self) -> bool:
-        """One free step; True when it ends in contact."""
-        return self._status(self._lib.gbrom_integrator_step(self._handle, float("inf")))
+    def step(self, tcrit: float | None = None) -> bool:
+        """One accepted step that does not pass ``tcrit`` (None: a free step); True when it ends in contact."""
+        return self._status(self._lib.gbrom_integrator_step(self._handle, math.inf if tcrit is None else float(tcrit)))
 
     def advance(self, t_end: float) -> bool:
         """Step exactly to ``t_end``; True when a step ended in contact (the integrator stays there)."""
@@ -427,7 +487,7 @@ class NativeIntegrator:
 
     def dense(self, t: float) -> np.ndarray:
         y = np.empty(self.n)
-        self.model._check(self._lib.gbrom_integrator_dense(self._handle, float(t), _ptr(y)))
+        self.model.check_status(self._lib.gbrom_integrator_dense(self._handle, float(t), _ptr(y)))
         return y
 
     def reset_jacobian(self) -> None:
@@ -437,9 +497,9 @@ class NativeIntegrator:
         """The whole numerical state as plain bytes (history, step, order, Jacobian, LU, counters)."""
         size = int(self._lib.gbrom_integrator_state_size(self._handle))
         buf = ctypes.create_string_buffer(size)
-        self.model._check(self._lib.gbrom_integrator_get_state(self._handle, ctypes.addressof(buf), size))
+        self.model.check_status(self._lib.gbrom_integrator_get_state(self._handle, ctypes.addressof(buf), size))
         return buf.raw
 
     def set_state(self, state: bytes) -> None:
         """Restore :meth:`get_state` bytes: continuing is bit-identical to continuing the original run."""
-        self.model._check(self._lib.gbrom_integrator_set_state(self._handle, bytes(state), len(state)))
+        self.model.check_status(self._lib.gbrom_integrator_set_state(self._handle, bytes(state), len(state)))
