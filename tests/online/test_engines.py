@@ -241,3 +241,16 @@ def test_without_a_compiler_the_library_warns_once_and_runs_numpy(tmp_path):
     env = {**os.environ, "GBROM_NATIVE": "0", "PYTHONPATH": str(REPO)}
     proc = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0 and proc.stdout.strip().endswith("OK"), proc.stderr[-2000:]
+
+
+def test_the_reduced_model_and_its_core_do_not_import_the_online_stage():
+    """Layering: rom/ (HyperReducedModel and rom/native, which simulate uses) sits below online/, even inside
+    functions; the session reaches the core from above."""
+    import gbrom
+    from gbrom.execution.sources import import_closure
+
+    package = Path(gbrom.__file__).parent
+    closure = import_closure(package, ["rom.reduced_model", "rom.native.driver", "rom.native.binding"])
+    assert "rom.native.binding" in closure and "rom.native.export" in closure
+    assert [m for m in closure if m == "online" or m.startswith("online.")] == []
+    assert "rom.native.driver" in import_closure(package, ["online.session"])
