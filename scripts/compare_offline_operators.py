@@ -33,14 +33,10 @@ from gbrom.numerics.blas import single_threaded_blas
 from gbrom.online.session import simulate_varying
 from gbrom.parameters import ExternalLoad, OperatingPoint, PiecewiseLinear, krpm
 from gbrom.parametric.modelfile import load_model
-from gbrom.parametric.training import GLOBAL_RANK_FACTOR
-from gbrom.rom.bases import ReductionRanks
+from gbrom.parametric.training import GLOBAL_RANKS
 
 D3 = math.radians(3.0)
 E0_PAPER = (0.2, 0.2, D3, -D3)
-#: Global basis: 1.5 × the recommended ranks (film 30 per bearing; the union of nine training points needs more modes
-#: than one cell), as the training's default.
-GLOBAL_RANKS = ReductionRanks.recommended().scaled(GLOBAL_RANK_FACTOR)
 LOAD_STEP_TIME = 4e-3  # [s]
 LOAD_STEP_FORCE = 4.0  # [N], on x (gravity direction): ≈ 1.7 rotor weights
 

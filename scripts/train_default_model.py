@@ -2,8 +2,9 @@
 
 The paper's training protocol (§5.2): FOM runs at {50, 100, 150} krpm × Λ ∈ {10, 25, 50} on a 40 × 40 grid,
 ε₀ = 0, 20 revolutions, 50 snapshots per revolution, imbalance on. gbrom's defaults: per-bearing bases with the
-recommended ranks, and offline operators of one global basis (the union of the nine training points' bases at 1.5 ×
-those ranks; scripts/compare_offline_operators.py compares it with per-cell bases and online adaptation), so that
+recommended ranks, and offline operators of one global basis (the union of the nine training points' bases at the
+ranks of ``gbrom.parametric.training.global_ranks``, chosen by scripts/study_global_ranks.py;
+scripts/compare_offline_operators.py compares it with per-cell bases and online adaptation), so that
 online a model is selected, never assembled.
 
     python scripts/train_default_model.py [--workers 2] [--cache .cache/snapshots] [--output models/default-40x40.npz]

@@ -431,7 +431,8 @@ class ParametricModel:
             as the "union" adaptation) of its four corners' bases with equal weights, at ``ranks``; "global": one
             model from the union of every training point's bases.
         ranks : ReductionRanks, optional
-            Ranks of the offline bases (default ``self.ranks``; a global basis needs more, e.g. film 30).
+            Ranks of the offline bases (default ``self.ranks``; a global basis needs a larger film rank:
+            :func:`gbrom.parametric.training.global_ranks`).
         progress : callable, optional
             Called with (done, total) after each model.
         """

@@ -15,8 +15,9 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import time as _time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -48,8 +49,28 @@ __all__ = [
 #: closure, so that any change of the model, the integrator or the physics invalidates cached snapshots.
 SNAPSHOT_MODULES = ("model.fom", "model.transient", "rom.snapshots")
 
-#: Ranks of a global offline basis relative to the one-point ranks (it serves the whole training box).
-GLOBAL_RANK_FACTOR = 1.5
+#: Ranks of a global offline basis relative to the one-point ranks (it serves the whole training box): film × 1.1,
+#: quadratic DEIM rank s_v × 0.8, the others unchanged (raising the mid-plane rank 10 -> 11 changed nothing).
+#: Measured by scripts/study_global_ranks.py (docs/global_basis.md): the film rank sets the error, s_v hardly matters
+#: (20 -> 16 changes it by < 0.1 percentage point); at 40 × 40 this gives 22/10/3/10/16/10/6, ≤ 0.63 % at the
+#: paper's four points and ≤ 1.56 % at the validation points V1-V5, with a 3.55 MB (float64) quadratic operator
+#: instead of 17.6 MB at the former 1.5 × all ranks.
+GLOBAL_FILM_RANK_FACTOR = 1.1
+GLOBAL_QUADRATIC_DEIM_RANK_FACTOR = 0.8
+
+
+def global_ranks(ranks: ReductionRanks) -> ReductionRanks:
+    """Ranks of the global offline basis of a training with one-point ranks ``ranks`` (see
+    :data:`GLOBAL_FILM_RANK_FACTOR`); every rank at least 1."""
+    return replace(
+        ranks,
+        film=max(1, math.floor(GLOBAL_FILM_RANK_FACTOR * ranks.film)),
+        v=max(1, math.floor(GLOBAL_QUADRATIC_DEIM_RANK_FACTOR * ranks.v)),
+    )
+
+
+#: Ranks of the shipped model's global basis (from the recommended per-bearing ranks).
+GLOBAL_RANKS = global_ranks(ReductionRanks.recommended())
 
 
 def snapshot_sources(package_dir: str | Path | None = None) -> dict[str, Path]:
@@ -278,10 +299,9 @@ def train_parametric_model(
     offline : {"global", "cells"} or None
         Offline operators to assemble (:meth:`ParametricModel.build_offline`); None: none (then ``method`` must be
         an online one). Default "global": one basis for the whole box, the most accurate at the paper's and at
-        validation points (scripts/compare_offline_operators.py: 0.06-0.17 % at the paper's points vs 0.29-1.6 %
-        per cell).
+        validation points (scripts/compare_offline_operators.py; ranks from scripts/study_global_ranks.py).
     offline_ranks : ReductionRanks, optional
-        Ranks of the offline bases (default ``ranks``, × 1.5 for a global basis).
+        Ranks of the offline bases (default ``ranks``; :func:`global_ranks` of them for a global basis).
     """
     params = params or RotorBearingParameters()
     if ranks is None:
@@ -308,7 +328,7 @@ def train_parametric_model(
     if offline is not None:
         t1 = _time.perf_counter()
         if offline_ranks is None:
-            offline_ranks = ranks.scaled(GLOBAL_RANK_FACTOR) if offline == "global" else ranks
+            offline_ranks = global_ranks(ranks) if offline == "global" else ranks
         model.build_offline(offline, offline_ranks)
         info["offline_assembly_time"] = _time.perf_counter() - t1
     model.method = method

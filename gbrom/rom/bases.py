@@ -78,9 +78,7 @@ class ReductionRanks:
         return cls(film=13, gamma=8, f_v=3, u=8, v=15, w=8, g=4)
 
     def scaled(self, factor: float) -> ReductionRanks:
-        """These ranks multiplied by ``factor`` (rounded down, at least 1), e.g. for a global basis that serves the
-        whole training box (1.5 × the one-point ranks: below 1 % at the paper's points, measured by
-        scripts/compare_offline_operators.py)."""
+        """These ranks multiplied by ``factor`` (rounded down, at least 1)."""
         if not (math.isfinite(factor) and factor > 0):
             raise ParameterError(f"factor must be a finite number > 0, got {factor!r}")
         names = ("film", "gamma", "f_v", "u", "v", "w", "g")

@@ -114,7 +114,10 @@ def test_advance_to_communication_points_takes_the_numpy_steps(shipped):
         y_ref = ref.advance(tau)
         assert not integ.advance(tau)
         assert integ.t == tau
-        np.testing.assert_allclose(integ.y[:4], y_ref[:4], rtol=0, atol=2e-10)  # 1e-9 of the orbit
+        # Round-off alone keeps them within 5e-13 here; a simplified-Newton iteration more on one side (the n_fev
+        # tolerance below) moves the orbit by up to 2.3e-10 (measured on the shipped 22/10/.../16 global model, from
+        # the 16th point on): 5e-9 of the orbit bounds both, far below the step's error control (rtol 1e-6).
+        np.testing.assert_allclose(integ.y[:4], y_ref[:4], rtol=0, atol=1e-9)
         # stopping at each point changes the steps, not the solution beyond the tolerance
         np.testing.assert_allclose(integ.y[:4], free[j, :4], rtol=0, atol=2e-5)
     # Same steps, rejections, Jacobians and LUs. A simplified-Newton convergence test that falls within round-off of

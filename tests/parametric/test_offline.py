@@ -20,6 +20,7 @@ from gbrom.errors import ModelFileError, ParameterError
 from gbrom.model.fom import FullOrderModel
 from gbrom.parameters import OperatingPoint, PiecewiseLinear, krpm
 from gbrom.parametric.modelfile import FORMAT_VERSION, load_model, read_metadata, save_model
+from gbrom.parametric.training import global_ranks
 from gbrom.reduction import principal_angles
 from gbrom.rom.bases import ReductionRanks
 
@@ -28,7 +29,7 @@ ARRAYS = ("edge", "linear", "cs", "quadratic", "interface", "interface_source", 
 
 @pytest.fixture(scope="module")
 def shipped_kind(coarse_model_file):
-    """The coarse model as trained by default: one global offline basis at 1.5 × the online ranks."""
+    """The coarse model as trained by default: one global offline basis at the global ranks of its online ranks."""
     return load_model(coarse_model_file)
 
 
@@ -60,14 +61,15 @@ def test_training_ships_a_global_offline_basis(shipped_kind):
     assert [om.kind for om in shipped_kind.offline] == ["global"]
     assert shipped_kind.offline[0].corners == tuple(range(9))
     g = shipped_kind.offline[0].groups[0]
-    assert (g.r, g.r_gamma) == (24, 12)  # 1.5 × the online (16, 8)
+    assert (g.r, g.r_gamma) == (17, 8)  # film ⌊1.1 × 16⌋, mid-plane as online
+    assert g.quadratic.shape[1] == 12  # quadratic DEIM rank ⌊0.8 × 16⌋
 
 
 def test_global_model_is_the_union_of_all_points(shipped_kind):
     """The file's global model against the online union assembly with equal weights on all nine points, from the
     file's (float32-stored) training bases: the same subspaces and the same orbits. Their coordinates may differ (a
     POD of perturbed bases may flip or rotate modes), so the comparison is coordinate-free."""
-    ranks = shipped_kind.ranks.scaled(1.5)
+    ranks = global_ranks(shipped_kind.ranks)
     ref = _union_with_weights(shipped_kind, 0, ranks)
     rom = shipped_kind.adapt(krpm(87), 38.0)
     for name in ("film", "gamma"):
