@@ -78,8 +78,10 @@ def test_global_model_is_the_union_of_all_points(shipped_kind):
             assert np.median(angles) < 1e-5 and np.max(angles) < 1e-2, (name, angles)
     op = OperatingPoint(krpm(87), 38.0)
     e0 = (0.2, 0.1, 0.0, 0.0)
-    a = rom.simulate(op, revolutions=3, initial_position=e0)
-    err = orbit_error(a, ref.simulate(op, revolutions=3, initial_position=e0))
+    # tight tolerances: the comparison is of the two models (float32-stored vs float64 operators: ~5e-6), not of
+    # two step sequences at the default rtol
+    kw = dict(revolutions=3, initial_position=e0, rtol=1e-9, atol=1e-11)
+    err = orbit_error(rom.simulate(op, **kw), ref.simulate(op, **kw))
     assert np.all(err < 1e-5), err
 
 
