@@ -148,8 +148,9 @@ def main(argv=None) -> None:
         "## Table 2 — parametric h-ROM at the test points (40 × 40, imbalance on, adaptation time included)",
         "",
         f"Model `{args.model}`: trained on the paper's grid {{50, 100, 150}} krpm × {{10, 25, 50}} (ε₀ = 0, 20 "
-        "revolutions, 50 snapshots per revolution, imbalance on), per-bearing bases, ranks "
-        f"{model.ranks.to_dict()}.",
+        "revolutions, 50 snapshots per revolution, imbalance on), per-bearing bases; per-point ranks "
+        f"{model.ranks.to_dict()} (union, ITSGM); the offline global basis per bearing: "
+        f"{model.adapt(krpm(100), 25.0, method='offline').describe()['ranks'][0]}.",
         "",
         "| point | adaptation | error bearing 1 / 2 (ours) | paper | speed-up incl. adaptation (ours) | paper | "
         "adaptation [s] | FOM / h-ROM total [s] |",

@@ -44,8 +44,15 @@ def run(grids, revolutions=20.0, outputs_per_revolution=50, repeat=1) -> list[di
             best = None
             for _ in range(repeat):
                 t0 = time.perf_counter()
+                # the FOM's tolerance: Table 1 measures the reduction error at the training point (0.005-0.03 %),
+                # which the h-ROM's default rtol 1e-5 (time-stepping error ≈ 0.03 %, sized for off-grid points) hides
                 res = rom.simulate(
-                    op, revolutions=revolutions, outputs_per_revolution=outputs_per_revolution, imbalance=False
+                    op,
+                    revolutions=revolutions,
+                    outputs_per_revolution=outputs_per_revolution,
+                    imbalance=False,
+                    rtol=1e-6,
+                    atol=1e-8,
                 )
                 total = time.perf_counter() - t0
                 if best is None or res.stats["wall_time"] < best[0].stats["wall_time"]:
