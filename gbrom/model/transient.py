@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import time as _time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -79,39 +80,77 @@ class TransientModel(RotorBearingSystem):
         SolverError
             The integrator failed.
         """
-        if load is not None:
-            operating_point = OperatingPoint(
-                operating_point.speed,
-                operating_point.compressibility_number,
-                load,
-                operating_point.reference_speed,
-                operating_point.reference_pressure,
-            )
-        check_duration(revolutions, outputs_per_revolution)
-        default_rtol, default_atol = self.default_tolerances()
-        rtol = default_rtol if rtol is None else rtol
-        atol = default_atol if atol is None else atol
-        rotor = self.rotor_model(operating_point, imbalance=imbalance)
-        t_start = _time.perf_counter()
-        if initial_state is None:
-            y0 = self.initial_state(operating_point, initial_position)
-        else:
-            y0 = np.array(initial_state, dtype=float)
-            if y0.shape != (self.layout.size,):
-                raise ParameterError(f"initial_state must have length {self.layout.size}")
-        t_setup = _time.perf_counter() - t_start
+        run = prepare_run(
+            self, operating_point, revolutions, outputs_per_revolution, initial_position, imbalance, load,
+            rtol, atol, initial_state,
+        )  # fmt: skip
         return run_transient(
             self,
-            rotor,
-            y0,
+            run.rotor,
+            run.y0,
             revolutions,
             outputs_per_revolution,
             store_pressure,
-            rtol,
-            atol,
+            run.rtol,
+            run.atol,
             max_step,
-            setup_time=t_setup,
+            setup_time=run.setup_time,
         )
+
+
+@dataclass(frozen=True)
+class PreparedRun:
+    """What a transient run starts from: the rotor model, the initial state and the tolerances in force."""
+
+    rotor: RotorModel
+    y0: np.ndarray
+    rtol: float
+    atol: float
+    setup_time: float  # [s] wall time of the initial condition (the steady-state Newton)
+
+
+def prepare_run(
+    model: TransientModel,
+    operating_point: OperatingPoint,
+    revolutions: float,
+    outputs_per_revolution: int,
+    initial_position,
+    imbalance: bool,
+    load: ExternalLoad | None,
+    rtol: float | None,
+    atol: float | None,
+    initial_state: np.ndarray | None,
+) -> PreparedRun:
+    """Check a run's arguments and build its start (shared by every engine that runs :meth:`TransientModel.simulate`).
+
+    ``load`` replaces the operating point's external load; ``rtol``/``atol`` of None take the model's defaults;
+    ``initial_state`` (full state) replaces the paper's initial condition from ``initial_position``.
+    """
+    if load is not None:
+        operating_point = OperatingPoint(
+            operating_point.speed,
+            operating_point.compressibility_number,
+            load,
+            operating_point.reference_speed,
+            operating_point.reference_pressure,
+        )
+    check_duration(revolutions, outputs_per_revolution)
+    default_rtol, default_atol = model.default_tolerances()
+    rotor = model.rotor_model(operating_point, imbalance=imbalance)
+    t_start = _time.perf_counter()
+    if initial_state is None:
+        y0 = model.initial_state(operating_point, initial_position)
+    else:
+        y0 = np.array(initial_state, dtype=float)
+        if y0.shape != (model.layout.size,):
+            raise ParameterError(f"initial_state must have length {model.layout.size}")
+    return PreparedRun(
+        rotor,
+        y0,
+        default_rtol if rtol is None else rtol,
+        default_atol if atol is None else atol,
+        _time.perf_counter() - t_start,
+    )
 
 
 def check_duration(revolutions, outputs_per_revolution) -> None:

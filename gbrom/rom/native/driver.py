@@ -19,7 +19,7 @@ import numpy as np
 
 from ...errors import ParameterError, SolverError
 from ...model.results import SimulationResult
-from ...model.transient import check_duration
+from ...model.transient import prepare_run
 from ...numerics.blas import single_threaded_blas
 from ...parameters import ExternalLoad, OperatingPoint
 from .binding import NativeIntegrator, NativeModel, native_available, native_unavailable_reason
@@ -82,27 +82,11 @@ def simulate_native(
     initial_state: np.ndarray | None = None,
 ) -> SimulationResult:
     """:meth:`HyperReducedModel.simulate` on the compiled core (same arguments, same result to round-off)."""
-    if load is not None:
-        operating_point = OperatingPoint(
-            operating_point.speed,
-            operating_point.compressibility_number,
-            load,
-            operating_point.reference_speed,
-            operating_point.reference_pressure,
-        )
-    check_duration(revolutions, outputs_per_revolution)
-    default_rtol, default_atol = model.default_tolerances()
-    rtol = default_rtol if rtol is None else rtol
-    atol = default_atol if atol is None else atol
-    rotor = model.rotor_model(operating_point, imbalance=imbalance)
-    t_start = _time.perf_counter()
-    if initial_state is None:
-        y0 = model.initial_state(operating_point, initial_position)
-    else:
-        y0 = np.array(initial_state, dtype=float)
-        if y0.shape != (model.layout.size,):
-            raise ParameterError(f"initial_state must have length {model.layout.size}")
-    setup_time = _time.perf_counter() - t_start
+    run = prepare_run(
+        model, operating_point, revolutions, outputs_per_revolution, initial_position, imbalance, load, rtol, atol,
+        initial_state,
+    )  # fmt: skip
+    rotor, y0, rtol, atol, setup_time = run.rotor, run.y0, run.rtol, run.atol, run.setup_time
     tau_end = 2.0 * math.pi * revolutions
     t_eval = np.linspace(0.0, tau_end, round(revolutions * outputs_per_revolution) + 1)
     max_h = np.inf if max_step is None else 2.0 * math.pi * float(max_step)
