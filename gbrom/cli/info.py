@@ -32,7 +32,12 @@ def _info_model(path: Path) -> None:
         ("gbrom version", f"{meta.get('gbrom_version')} (code {meta.get('code_version')})"),
         ("created", meta.get("created")),
         ("grid", f"{g.get('n_theta')}x{g.get('n_z')} (n_theta × n_z per half bearing)"),
-        ("ranks", ", ".join(f"{k}={v}" for k, v in ranks.items()) + f"; stored rank {plan.get('stored_rank')}"),
+        (
+            "per-point ranks",
+            ", ".join(f"{k}={v}" for k, v in ranks.items())
+            + f"; stored rank {plan.get('stored_rank')} (online adaptation: union, grassmann, nearest)",
+        ),
+        *_offline_rows(path, meta),
         ("coupling", meta.get("coupling")),
         (
             "adaptation",
@@ -63,6 +68,28 @@ def _info_model(path: Path) -> None:
     click.echo(f"gbrom parametric model {path}")
     for k, v in rows:
         click.echo(f"  {k:<16} {v}")
+
+
+def _offline_rows(path: Path, meta: dict) -> list[tuple[str, str]]:
+    """The offline operators (format 2): their kind, storage and ranks (read from the arrays: one model load)."""
+    offline = meta.get("offline") or {}
+    models = offline.get("models") or []
+    if not models:
+        return []
+    from ..parametric.modelfile import load_model
+
+    model = load_model(path)
+    kinds = sorted({m["kind"] for m in models})
+    first = models[0]
+    rom = model.adapt(first["speed_range"][0], first["compressibility_range"][0], method="offline")
+    group_ranks = rom.describe()["ranks"][0]
+    return [
+        (
+            "offline models",
+            f"{len(models)} × {'/'.join(kinds)}, operators stored in {offline.get('operator_dtype')}, ranks per "
+            "bearing " + ", ".join(f"{k}={v}" for k, v in group_ranks.items()),
+        )
+    ]
 
 
 def _info_fmu(path: Path) -> None:

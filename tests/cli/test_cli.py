@@ -554,6 +554,7 @@ def test_info_model(model_file):
         "created",
         "21x11",
         "film=16",
+        "offline models   1 × global, operators stored in float32, ranks per bearing film=",
         "per-bearing",
         "3 speeds × 3 Λ = 9",
         "[50, 100, 150] krpm × [10, 25, 50]",
