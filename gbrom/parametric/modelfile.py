@@ -13,7 +13,8 @@ Layout of a model file (format version :data:`FORMAT_VERSION`):
   group k, the online arrays of :meth:`~gbrom.rom.reduced_model.ReducedGroup.arrays`, its bases ``o{c}.g{k}.basis.film``
   and ``….basis.gamma`` and ``o{c}.concentric_state``. The large operators (quadratic, c_s) are stored in
   ``operator_dtype`` (float32 by default: the shipped 40 × 40 model stays < 20 MB; relative change 6e-8) and
-  computed with in float64.
+  computed with in float64. On load the quadratic operator G_r keeps that dtype (the compiled core streams it as
+  stored); the other operators are widened to float64.
 
 Version 1 files (no offline operators) still load; their default method stays the online one they were saved with.
 
@@ -36,6 +37,7 @@ from ..errors import ModelFileError, ParameterError
 from ..parameters import RotorBearingParameters
 from ..rom.bases import FAMILIES, ReductionRanks
 from ..rom.reduced_model import ReducedGroup
+from ..rom.terms import quadratic_storage
 from .pointdata import OfflineModel, PointBases, TrainingPlan
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "load_model", "read_metadata", "save_model"]
@@ -285,6 +287,9 @@ def _read_offline(arrays, meta) -> list[OfflineModel]:
             pre = f"o{c}.g{k}."
             names = ("edge", "linear", "cs", "quadratic", "interface", "interface_source", "force", "psi_scale")
             group = {name: np.asarray(arrays[pre + name], dtype=np.float64) for name in names}
+            # G_r keeps its storage dtype (float32 or float64): the reduced term evaluates it widened to float64
+            # either way, and the compiled core then streams half the bytes (docs/native_core.md)
+            group["quadratic"] = quadratic_storage(arrays[pre + "quadratic"], arrays[pre + "quadratic"].dtype)
             group.update({f"samples_{f}": arrays[pre + f"samples_{f}"] for f in FAMILIES})
             groups.append(ReducedGroup.from_arrays(bearings, group))
             film.append(_orthonormalize(arrays[pre + "basis.film"]))

@@ -16,7 +16,7 @@ from gbrom.model.fom import FullOrderModel
 from gbrom.numerics.integrate import StepRejected
 from gbrom.parameters import ExternalLoad, Grid, OperatingPoint, PiecewiseLinear, krpm
 from gbrom.rom.native.binding import _P, NativeModel, load_library, native_available, native_unavailable_reason
-from gbrom.rom.native.export import FORMAT_VERSION, MAGIC, PARAMETER_NAMES, export_bytes
+from gbrom.rom.native.export import FORMAT_VERSION, GROUP_HEADER, MAGIC, PARAMETER_NAMES, export_bytes
 from gbrom.rom.reductor import build_hrom
 from gbrom.rom.snapshots import FilmSnapshots
 from gbrom.state import StateLayout
@@ -187,6 +187,71 @@ def test_export_layout_header_and_corrupt_buffers_are_rejected(shipped):
     lib.gbrom_model_free(handle)
     for bad in (data[:-8], data + b"\0" * 8, b"XBROMCR\0" + data[8:], data[:8] + struct.pack("<q", 99) + data[16:]):
         assert lib.gbrom_model_load(bad, len(bad), handle) == 3  # GBROM_BAD_FORMAT
+
+
+def _quadratic_widths(data, model):
+    """The ``quadratic_width`` field of each group header, read at the offsets the layout defines."""
+    n_nodes = struct.unpack_from("<q", data, 32)[0]
+    offset = 8 + 6 * 8 + len(PARAMETER_NAMES) * 8 + 3 * n_nodes * 8
+    widths = []
+    for g in model.groups:
+        header = struct.unpack_from(f"<{len(GROUP_HEADER)}q", data, offset)
+        widths.append(header[GROUP_HEADER.index("quadratic_width")])
+        offset += 8 * len(GROUP_HEADER) + sum(2 * 8 * s[0].size for s in g.samples.values())
+        floats = sum(
+            np.asarray(getattr(g, name)).size
+            for name in ("edge", "linear", "cs", "interface", "interface_source", "force")
+        )
+        quadratic = np.asarray(g.quadratic).size * widths[-1]
+        offset += 8 * (floats + 1) + quadratic + (-quadratic % 8)
+    assert offset == len(data)  # the walk covers the whole buffer: the sizes above are the layout's
+    return widths
+
+
+def test_float32_operator_exports_in_half_the_bytes(shipped):
+    """G_r keeps its float32 storage in the export: smaller by 4 bytes per entry than the float64 export. The
+    shipped model holds G_r in float32 as loaded, so it exports that way."""
+    assert _quadratic_widths(export_bytes(shipped), shipped) == [4, 4]
+    as32 = shipped.with_quadratic_storage("float32")
+    as64 = shipped.with_quadratic_storage("float64")
+    data32, data64 = export_bytes(as32), export_bytes(as64)
+    entries = sum(np.asarray(g.quadratic).size for g in shipped.groups)
+    assert entries == 2 * 22 * 16 * (22 + 10 + 3) * (22 + 10 + 3 + 1) // 2  # the shipped ranks (r 22, s_v 16, nb 35)
+    assert len(data64) - len(data32) == 4 * entries
+    assert _quadratic_widths(data32, as32) == [4, 4] and _quadratic_widths(data64, as64) == [8, 8]
+    assert len(data32) % 8 == 0
+
+
+@needs_native
+@pytest.mark.parametrize("coupling", ["joint", "per-bearing"])
+def test_float64_and_float32_operators_both_match_numpy(small_models, coupling):
+    """A float64 G_r still exports, loads and agrees; a float32 one agrees with the NumPy model holding the same
+    float32 values (both evaluate them widened to float64)."""
+    model = small_models[coupling]
+    assert np.asarray(model.groups[0].quadratic).dtype == np.float64
+    op = _ramp_point()
+    for storage in ("float64", "float32"):
+        variant = model.with_quadratic_storage(storage)
+        assert _quadratic_widths(export_bytes(variant), variant) == [np.dtype(storage).itemsize] * len(model.groups)
+        _compare(variant, op, True, (0.0, 3.0), seed=8)
+    # the float32 C model differs from the float64 one (it really uses the rounded operator)
+    y = _random_states(model, 1, seed=9)[0]
+    f = {}
+    for storage in ("float64", "float32"):
+        native = NativeModel(model.with_quadratic_storage(storage))
+        native.set_rotor(model.rotor_model(OperatingPoint(krpm(87), 38.0)))
+        f[storage] = native.rhs(y)
+    assert not np.array_equal(f["float64"][model.layout.films], f["float32"][model.layout.films])
+
+
+def test_export_refuses_another_operator_dtype(small_models):
+    import copy
+    from dataclasses import replace
+
+    model = copy.copy(small_models["joint"])  # the model itself refuses float16 terms; the export checks on its own
+    model.groups = [replace(g, quadratic=g.quadratic.astype(np.float16)) for g in model.groups]
+    with pytest.raises(ParameterError, match="quadratic must be float32 or float64"):
+        export_bytes(model)
 
 
 @needs_native

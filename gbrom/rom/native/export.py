@@ -1,12 +1,14 @@
 """Export a :class:`~gbrom.rom.reduced_model.HyperReducedModel` into the flat binary layout read by the C core.
 
 The layout is documented in ``docs/native_core.md`` (little-endian, every field 8 bytes wide so that the C side can
-read it with aligned loads):
+read it with aligned loads, except the quadratic operator G_r, which keeps the model's float32 or float64 storage
+and is padded to a multiple of 8 bytes):
 
     header    : magic "GBROMCR\\0", then int64 version, n_groups, n_state, n_nodes, n_params, n_fom_differential
     params    : float64[n_params] (physical parameters, order :data:`PARAMETER_NAMES`)
     nodes     : int64 bearing[n_nodes] (0-based), float64 cos θ[n_nodes], float64 sin θ[n_nodes]
-    per group : int64 group header (:data:`GROUP_HEADER`), int64 sample tables, float64 operators
+    per group : int64 group header (:data:`GROUP_HEADER`), int64 sample tables, float64 operators (G_r: float32
+                or float64, the width in the header's ``quadratic_width``)
 
 Only public data are used: the reduced operators of each :class:`~gbrom.rom.reduced_model.ReducedGroup`, its sample sets
 ``samples`` and the physical parameters. The sampled nodes are recomputed here from ``samples`` in the same
@@ -27,10 +29,19 @@ from ...state import ROTOR_SIZE
 from ..bases import FAMILIES
 from ..reduced_model import HyperReducedModel
 
-__all__ = ["FORMAT_VERSION", "GROUP_HEADER", "MAGIC", "PARAMETER_NAMES", "export_bytes", "export_model"]
+__all__ = [
+    "FORMAT_VERSION",
+    "GROUP_HEADER",
+    "MAGIC",
+    "PARAMETER_NAMES",
+    "QUADRATIC_STORAGE",
+    "export_bytes",
+    "export_model",
+]
 
 MAGIC = b"GBROMCR\0"
-FORMAT_VERSION = 1
+#: 2: G_r stored in the model's dtype (float32 or float64), its width in the group header; 1: all float64.
+FORMAT_VERSION = 2
 
 #: Physical parameters in the order of the ``params`` block (SI units, derived ratios nondimensional).
 PARAMETER_NAMES = (
@@ -72,7 +83,11 @@ GROUP_HEADER = (
     "s_g",
     "film_offset",  # first film coordinate of the group in the state vector
     "gamma_offset",  # first mid-plane coordinate of the group in the state vector
+    "quadratic_width",  # bytes per stored G_r entry: 4 (float32) or 8 (float64)
 )
+
+#: Little-endian storage of G_r for each dtype a model may hold it in (``gbrom.rom.terms.quadratic_storage``).
+QUADRATIC_STORAGE = {np.dtype(np.float32): "<f4", np.dtype(np.float64): "<f8"}
 
 
 def _parameter_values(model: HyperReducedModel) -> list[float]:
@@ -127,6 +142,10 @@ def export_bytes(model: HyperReducedModel) -> bytes:
         if len(g.bearings) not in (1, 2):
             raise ParameterError(f"a group must hold one or two bearings, got {g.bearings}")
         sizes = {name: int(g.samples[name][0].size) for name in FAMILIES}
+        quadratic_dtype = np.asarray(g.quadratic).dtype
+        if quadratic_dtype not in QUADRATIC_STORAGE:
+            raise ParameterError(f"group operator quadratic must be float32 or float64, got {quadratic_dtype}")
+        quadratic_format = QUADRATIC_STORAGE[quadratic_dtype]
         header = [
             len(g.bearings),
             g.bearings[0],
@@ -141,6 +160,7 @@ def export_bytes(model: HyperReducedModel) -> bytes:
             sizes["g"],
             film0,
             gamma0,
+            np.dtype(quadratic_format).itemsize,
         ]
         out.append(np.asarray(header, dtype="<i8").tobytes())
         for name in FAMILIES:  # function index, then position in the node list, per sample
@@ -158,10 +178,14 @@ def export_bytes(model: HyperReducedModel) -> bytes:
             "force": (2 * len(g.bearings), sizes["g"], nb),
         }
         for name, shape in expected.items():
-            arr = np.asarray(getattr(g, name), dtype=float)
+            arr = np.asarray(getattr(g, name))
             if arr.shape != shape:
                 raise ParameterError(f"group operator {name} has shape {arr.shape}, expected {shape}")
-            out.append(np.ascontiguousarray(arr, dtype="<f8").tobytes())
+            if name == "quadratic":  # in its stored width (exact), zero-padded so the next block stays 8-byte aligned
+                block = np.ascontiguousarray(arr, dtype=quadratic_format).tobytes()
+                out.append(block + bytes(-len(block) % 8))
+            else:
+                out.append(np.ascontiguousarray(arr, dtype="<f8").tobytes())
         out.append(np.array([g.psi_scale], dtype="<f8").tobytes())
         film0 += g.r
         gamma0 += g.r_gamma

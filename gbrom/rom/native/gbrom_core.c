@@ -31,7 +31,10 @@ typedef struct {
     int s[N_FAMILIES];                                 /* samples per family */
     int film_off, gamma_off;                           /* positions of the group's coordinates in y */
     const int64_t *fam_f[N_FAMILIES], *fam_pos[N_FAMILIES]; /* function index, node index per sample */
-    const double *edge, *linear, *cs, *quad, *iface, *isrc, *force;
+    const double *edge, *linear, *cs, *iface, *isrc, *force;
+    /* G_r in its stored width (one of the two is set): float32 is widened to double as it is loaded */
+    const double *quad64;
+    const float *quad32;
     double psi_scale;
     int force_rows[4];
     /* workspace */
@@ -80,9 +83,14 @@ typedef struct {
     int ok;
 } reader_t;
 
-static const void *take(reader_t *rd, size_t count) {
-    size_t bytes = 8 * count; /* every field of the layout is 8 bytes wide */
-    if (!rd->ok || (size_t)(rd->end - rd->p) < bytes || count > ((size_t)1 << 40)) {
+/* count items of width bytes (4 or 8); the block is padded to a multiple of 8 bytes, so the next one stays aligned */
+static const void *take_items(reader_t *rd, size_t count, size_t width) {
+    if (!rd->ok || count > ((size_t)1 << 40)) {
+        rd->ok = 0;
+        return NULL;
+    }
+    size_t bytes = (width * count + 7) / 8 * 8;
+    if ((size_t)(rd->end - rd->p) < bytes) {
         rd->ok = 0;
         return NULL;
     }
@@ -90,6 +98,9 @@ static const void *take(reader_t *rd, size_t count) {
     rd->p += bytes;
     return out;
 }
+
+/* count 8-byte fields (int64 or float64) */
+static const void *take(reader_t *rd, size_t count) { return take_items(rd, count, 8); }
 
 static int64_t take_int(reader_t *rd) {
     const int64_t *v = take(rd, 1);
@@ -119,8 +130,8 @@ void gbrom_model_free(gbrom_model *m) {
 }
 
 static int read_group(reader_t *rd, gbrom_model *m, group_t *g) {
-    int64_t h[13];
-    for (int k = 0; k < 13; k++) h[k] = take_int(rd);
+    int64_t h[14];
+    for (int k = 0; k < 14; k++) h[k] = take_int(rd);
     if (!rd->ok) return 0;
     g->n_bearings = (int)h[0];
     g->bearing[0] = (int)h[1];
@@ -128,6 +139,8 @@ static int read_group(reader_t *rd, gbrom_model *m, group_t *g) {
     g->r = (int)h[3]; g->rg = (int)h[4]; g->m_fv = (int)h[5];
     for (int k = 0; k < N_FAMILIES; k++) g->s[k] = (int)h[6 + k];
     g->film_off = (int)h[11]; g->gamma_off = (int)h[12];
+    const int64_t quad_width = h[13]; /* bytes per stored G_r entry: 4 (float32) or 8 (float64) */
+    if (quad_width != 4 && quad_width != 8) return 0;
     if (g->n_bearings < 1 || g->n_bearings > 2 || g->r < 1 || g->rg < 1 || g->m_fv < 1) return 0;
     for (int b = 0; b < g->n_bearings; b++)
         if (g->bearing[b] != 1 && g->bearing[b] != 2) return 0;
@@ -152,7 +165,9 @@ static int read_group(reader_t *rd, gbrom_model *m, group_t *g) {
     g->edge = take(rd, (size_t)g->m_fv * g->s[FAM_FV]);
     g->linear = take(rd, (size_t)g->r * nb);
     g->cs = take(rd, (size_t)g->r * g->s[FAM_U] * nb);
-    g->quad = take(rd, (size_t)g->r * g->s[FAM_V] * g->npairs);
+    const void *quad = take_items(rd, (size_t)g->r * g->s[FAM_V] * g->npairs, (size_t)quad_width);
+    g->quad64 = quad_width == 8 ? quad : NULL;
+    g->quad32 = quad_width == 4 ? quad : NULL;
     g->iface = take(rd, (size_t)g->rg * g->s[FAM_W] * nb);
     g->isrc = take(rd, (size_t)g->rg * g->s[FAM_W]);
     g->force = take(rd, (size_t)nf * g->s[FAM_G] * nb);
@@ -530,6 +545,40 @@ static double dot(const double *a, const double *b, int n) {
     return (s0 + s1) + (s2 + s3);
 }
 
+/* dot() with a float32 first operand, each entry widened to double: the same four sums in the same order, so a
+ * float32 G_r gives exactly the products and sums of the float64 path over the widened values. */
+static double dot_f32(const float *a, const double *b, int n) {
+    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+    int i = 0;
+    for (; i + 4 <= n; i += 4) {
+        s0 += (double)a[i] * b[i];
+        s1 += (double)a[i + 1] * b[i + 1];
+        s2 += (double)a[i + 2] * b[i + 2];
+        s3 += (double)a[i + 3] * b[i + 3];
+    }
+    for (; i < n; i++) s0 += (double)a[i] * b[i];
+    return (s0 + s1) + (s2 + s3);
+}
+
+/* Row (a, s) of G_r (length npairs) dotted with the pairs, in the stored width. */
+static double quad_row_dot(const group_t *g, size_t row, const double *pairs) {
+    const size_t off = row * (size_t)g->npairs;
+    return g->quad32 ? dot_f32(g->quad32 + off, pairs, g->npairs) : dot(g->quad64 + off, pairs, g->npairs);
+}
+
+/* Gv += scale * row (a, s) of G_r, in the stored width. */
+static void quad_row_axpy(const group_t *g, size_t row, double scale, double *Gv) {
+    const size_t off = row * (size_t)g->npairs;
+    const int np_ = g->npairs;
+    if (g->quad32) {
+        const float *Qs = g->quad32 + off;
+        for (int p = 0; p < np_; p++) Gv[p] += (double)Qs[p] * scale;
+    } else {
+        const double *Qs = g->quad64 + off;
+        for (int p = 0; p < np_; p++) Gv[p] += Qs[p] * scale;
+    }
+}
+
 /* ψ̄_r = [P_edge (PᵀU_fv)⁺ f_v,s ; a ; b] and, for the quadratic term, its symmetric pairs ψ̄_i ψ̄_j (i <= j). */
 static void group_psi_bar(const gbrom_model *m, group_t *g, const double *y) {
     for (int i = 0; i < g->m_fv; i++)
@@ -546,9 +595,8 @@ static void group_rhs(const gbrom_model *m, group_t *g, double *f, double forces
     const int nb = g->nb, sv = g->s[FAM_V], su = g->s[FAM_U], sw = g->s[FAM_W], sg = g->s[FAM_G];
     for (int a = 0; a < g->r; a++) {
         /* σ a' = −Λ_c A_r ψ̄ + c_s F_r (u_s ⊗ ψ̄) + G_r (v_s ⊗ ψ̄ ⊗ ψ̄) */
-        const double *Q = g->quad + (size_t)a * sv * g->npairs;
         double film = 0.0;
-        for (int s = 0; s < sv; s++) film += dot(Q + (size_t)s * g->npairs, g->pairs, g->npairs) * g->val[FAM_V][s];
+        for (int s = 0; s < sv; s++) film += quad_row_dot(g, (size_t)a * sv + s, g->pairs) * g->val[FAM_V][s];
         const double *CS = g->cs + (size_t)a * su * nb;
         double lin_cs = 0.0;
         for (int s = 0; s < su; s++) lin_cs += (m->cs * dot(CS + (size_t)s * nb, g->pb, nb)) * g->val[FAM_U][s];
@@ -635,13 +683,11 @@ static void group_jacobian(gbrom_model *m, group_t *g, double *J) {
     for (int a = 0; a < r; a++) {
         double *row = J + (size_t)(g->film_off + a) * n;
         /* one pass over G_r[a]: Gv = Σ_s v_s G[a,s,:] (pair weights) and qp[s] = G[a,s,:]·pairs */
-        const double *Qa = g->quad + (size_t)a * sv * np_;
         memset(g->Gv, 0, sizeof(double) * np_);
         for (int s = 0; s < sv; s++) {
-            const double *Qs = Qa + (size_t)s * np_;
-            const double vs = g->val[FAM_V][s];
-            g->qp[s] = dot(Qs, g->pairs, np_);
-            for (int p = 0; p < np_; p++) g->Gv[p] += Qs[p] * vs;
+            const size_t row_as = (size_t)a * sv + s;
+            g->qp[s] = quad_row_dot(g, row_as, g->pairs);
+            quad_row_axpy(g, row_as, g->val[FAM_V][s], g->Gv);
         }
         /* ∂/∂ψ̄_i of Σ_p Gv_p ψ̄_i ψ̄_j: the diagonal pairs count twice */
         memset(g->Msp, 0, sizeof(double) * nb);

@@ -20,7 +20,7 @@
 extern "C" {
 #endif
 
-#define GBROM_FORMAT_VERSION 1
+#define GBROM_FORMAT_VERSION 2
 
 enum gbrom_status {
     GBROM_OK = 0,
