@@ -76,7 +76,8 @@ def main() -> None:
     physics_time = t_eval[-1] * rotor.groups.time_scale
     best_py, best_c, best_c_total = math.inf, math.inf, math.inf
     for _ in range(max(1, args.repeats // 2)):
-        res = hrom.simulate(op, revolutions=revolutions, initial_position=e0, imbalance=True)
+        with single_threaded_blas():  # the NumPy engine explicitly: the default ("auto") would run the C core
+            res = hrom.simulate(op, revolutions=revolutions, initial_position=e0, imbalance=True, engine="numpy")
         best_py = min(best_py, res.stats["wall_time"])
         t0 = time.perf_counter()
         nat = NativeModel(hrom)  # export + load, as a fresh run would

@@ -566,18 +566,35 @@ static double quad_row_dot(const group_t *g, size_t row, const double *pairs) {
     return g->quad32 ? dot_f32(g->quad32 + off, pairs, g->npairs) : dot(g->quad64 + off, pairs, g->npairs);
 }
 
-/* Gv += scale * row (a, s) of G_r, in the stored width. */
-static void quad_row_axpy(const group_t *g, size_t row, double scale, double *Gv) {
+/*
+ * One pass over row (a, s) of G_r for the Jacobian: returns the row dotted with the pairs (the four sums of dot(),
+ * in its order) and adds scale * row to Gv. Each entry is loaded (and widened) once for both.
+ */
+#define QUAD_DOT_AXPY(Q)                                                                                            \
+    do {                                                                                                            \
+        int p = 0;                                                                                                  \
+        for (; p + 4 <= np_; p += 4) {                                                                              \
+            const double q0 = (double)(Q)[p], q1 = (double)(Q)[p + 1], q2 = (double)(Q)[p + 2],                   \
+                         q3 = (double)(Q)[p + 3];                                                                   \
+            s0 += q0 * pairs[p]; s1 += q1 * pairs[p + 1]; s2 += q2 * pairs[p + 2]; s3 += q3 * pairs[p + 3];     \
+            Gv[p] += q0 * scale; Gv[p + 1] += q1 * scale; Gv[p + 2] += q2 * scale; Gv[p + 3] += q3 * scale;     \
+        }                                                                                                           \
+        for (; p < np_; p++) {                                                                                      \
+            const double q = (double)(Q)[p];                                                                        \
+            s0 += q * pairs[p];                                                                                     \
+            Gv[p] += q * scale;                                                                                     \
+        }                                                                                                           \
+    } while (0)
+
+static double quad_row_dot_axpy(const group_t *g, size_t row, const double *pairs, double scale, double *Gv) {
     const size_t off = row * (size_t)g->npairs;
     const int np_ = g->npairs;
-    if (g->quad32) {
-        const float *Qs = g->quad32 + off;
-        for (int p = 0; p < np_; p++) Gv[p] += (double)Qs[p] * scale;
-    } else {
-        const double *Qs = g->quad64 + off;
-        for (int p = 0; p < np_; p++) Gv[p] += Qs[p] * scale;
-    }
+    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+    if (g->quad32) QUAD_DOT_AXPY(g->quad32 + off);
+    else QUAD_DOT_AXPY(g->quad64 + off);
+    return (s0 + s1) + (s2 + s3);
 }
+#undef QUAD_DOT_AXPY
 
 /* ψ̄_r = [P_edge (PᵀU_fv)⁺ f_v,s ; a ; b] and, for the quadratic term, its symmetric pairs ψ̄_i ψ̄_j (i <= j). */
 static void group_psi_bar(const gbrom_model *m, group_t *g, const double *y) {
@@ -686,8 +703,7 @@ static void group_jacobian(gbrom_model *m, group_t *g, double *J) {
         memset(g->Gv, 0, sizeof(double) * np_);
         for (int s = 0; s < sv; s++) {
             const size_t row_as = (size_t)a * sv + s;
-            g->qp[s] = quad_row_dot(g, row_as, g->pairs);
-            quad_row_axpy(g, row_as, g->val[FAM_V][s], g->Gv);
+            g->qp[s] = quad_row_dot_axpy(g, row_as, g->pairs, g->val[FAM_V][s], g->Gv);
         }
         /* ∂/∂ψ̄_i of Σ_p Gv_p ψ̄_i ψ̄_j: the diagonal pairs count twice */
         memset(g->Msp, 0, sizeof(double) * nb);
