@@ -225,12 +225,38 @@ def _run_transient(model, rotor, y0, t_eval, revolutions, store_pressure, rtol, 
             str(exc.reason) if hasattr(exc, "reason") else str(exc), time=integ.t * rotor.groups.time_scale
         ) from exc
     wall = _time.perf_counter() - t0
+    st = integ.stats
+    counts = {k: getattr(st, k) for k in RUN_COUNTERS}
+    return finish_run(model, rotor, t_eval, states, integ.t, counts, wall, setup_time, revolutions, store_pressure)
+
+
+#: Integrator counters every engine reports in ``SimulationResult.stats``.
+RUN_COUNTERS = ("n_steps", "n_rejected", "n_fev", "n_jev", "n_lu")
+
+
+def finish_run(
+    model: TransientModel,
+    rotor: RotorModel,
+    t_eval: np.ndarray,
+    states: np.ndarray,
+    tau_reached: float,
+    counts: dict,
+    wall: float,
+    setup_time: float,
+    revolutions: float,
+    store_pressure: bool,
+    extra_stats: dict | None = None,
+) -> SimulationResult:
+    """Check the sampled states, evaluate the outputs and package a run (shared by every engine).
+
+    ``t_eval`` are the nondimensional sample times, ``tau_reached`` the integrator's last time (for the error
+    message), ``counts`` the integrator counters of :data:`RUN_COUNTERS`, ``wall`` and ``setup_time`` [s].
+    """
     if not np.all(np.isfinite(states)):
-        raise SolverError("non-finite state in the solution", time=integ.t * rotor.groups.time_scale)
+        raise SolverError("non-finite state in the solution", time=tau_reached * rotor.groups.time_scale)
     t1 = _time.perf_counter()
     outs = model.outputs_batch(t_eval, states, rotor, store_pressure)
     output_time = _time.perf_counter() - t1
-    st = integ.stats
     g = rotor.groups
     return SimulationResult.from_outputs(
         kind=model.kind,
@@ -244,12 +270,9 @@ def _run_transient(model, rotor, y0, t_eval, revolutions, store_pressure, rtol, 
             "wall_time": wall,
             "setup_time": setup_time,
             "output_time": output_time,
-            "n_steps": st.n_steps,
-            "n_rejected": st.n_rejected,
-            "n_fev": st.n_fev,
-            "n_jev": st.n_jev,
-            "n_lu": st.n_lu,
+            **counts,
             "revolutions": revolutions,
+            **(extra_stats or {}),
         },
         describe=model.describe(),
         store_pressure=store_pressure,

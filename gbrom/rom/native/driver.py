@@ -19,7 +19,7 @@ import numpy as np
 
 from ...errors import ParameterError, SolverError
 from ...model.results import SimulationResult
-from ...model.transient import prepare_run
+from ...model.transient import RUN_COUNTERS, finish_run, prepare_run
 from ...numerics.blas import single_threaded_blas
 from ...parameters import ExternalLoad, OperatingPoint
 from .binding import NativeIntegrator, NativeModel, native_available, native_unavailable_reason
@@ -102,29 +102,8 @@ def simulate_native(
         wall = _time.perf_counter() - t0
         if contact:
             raise model.contact_error(integ.t, integ.y, rotor)
-        if not np.all(np.isfinite(states)):
-            raise SolverError("non-finite state in the solution", time=integ.t * rotor.groups.time_scale)
-        t1 = _time.perf_counter()
-        outs = model.outputs_batch(t_eval, states, rotor, store_pressure)
-        output_time = _time.perf_counter() - t1
-    st = integ.stats
-    g = rotor.groups
-    return SimulationResult.from_outputs(
-        kind=model.kind,
-        time=t_eval * g.time_scale,
-        states=states,
-        outputs=outs,
-        params=model.params,
-        groups=g,
-        operating_point=rotor.operating_point,
-        stats={
-            "wall_time": wall,
-            "setup_time": setup_time,
-            "output_time": output_time,
-            **{k: st[k] for k in ("n_steps", "n_rejected", "n_fev", "n_jev", "n_lu")},
-            "revolutions": revolutions,
-            "engine": "native",
-        },
-        describe=model.describe(),
-        store_pressure=store_pressure,
-    )
+        counts = {k: integ.stats[k] for k in RUN_COUNTERS}
+        return finish_run(
+            model, rotor, t_eval, states, integ.t, counts, wall, setup_time, revolutions, store_pressure,
+            extra_stats={"engine": "native"},
+        )  # fmt: skip
