@@ -1,0 +1,150 @@
+"""``documentation/index.html`` of the gas-bearing rotor FMU, written from the one variable table.
+
+Both FMUs (native and pythonfmu) use :func:`documentation_html`; only the paragraph on what the host needs differs
+(``runtime``). Standard library only.
+"""
+
+from __future__ import annotations
+
+import html
+from collections.abc import Mapping
+from typing import Any
+
+from ..units import unit
+from .model_description import value_reference
+from .variables import DEFAULT_EXPERIMENT, FRAME, VARIABLES, describe_variable
+
+__all__ = ["HOST_REQUIREMENTS", "documentation_html"]
+
+#: What the host needs, per runtime.
+HOST_REQUIREMENTS: dict[str, str] = {
+    "native": (
+        "Nothing but the binary for its platform (binaries/linux64/GasBearingRotor.so is included; C runtime and "
+        "libm only, no Python). For other platforms compile sources/ with the one-line command of "
+        "sources/README.md."
+    ),
+    "python": (
+        "Python 3.11 or newer with NumPy and SciPy on the host (the FMU bundles its own copy of the gbrom "
+        "runtime and the pythonfmu wrapper)."
+    ),
+}
+
+
+def _cell(x: Any) -> str:
+    return html.escape("" if x is None else str(x))
+
+
+def _range(var) -> str:
+    lo = "" if var.min is None else f"{var.min:g}"
+    hi = "" if var.max is None else f"{var.max:g}"
+    if var.bound:
+        return f"{var.bound}" + (f" (declared {lo} .. {hi})" if lo or hi else "")
+    return f"{lo} .. {hi}" if lo or hi else ""
+
+
+def _start(var, starts: Mapping[str, Any]) -> str:
+    if var.causality == "output":
+        return ""
+    value = starts.get(var.name, var.start)
+    if var.type == "Real":
+        text = f"{float(value):.10g}"
+        if var.display_unit:
+            d = unit(var.unit).display(var.display_unit)
+            text += f" ({float(value) * d.factor:.6g} {d.text})"
+        return text
+    return str(value).lower() if var.type == "Boolean" else repr(str(value))
+
+
+def documentation_html(
+    runtime: str,
+    *,
+    box: Mapping[str, Any] | None,
+    start_values: Mapping[str, Any] | None = None,
+    version: str = "",
+    guid: str = "",
+    default_experiment: tuple[float, float, float] = DEFAULT_EXPERIMENT,
+) -> str:
+    """The FMU's ``documentation/index.html``.
+
+    Parameters
+    ----------
+    runtime
+        ``"native"`` or ``"python"`` (what the host needs).
+    box
+        Training box ``{"speed": (lo, hi) [rad/s], "compressibility_number": (lo, hi)}``.
+    start_values
+        Start values by variable name (default: the table's).
+    version, guid
+        Shown in the header.
+    default_experiment
+        (start, stop, step) [s] of the FMU's default experiment.
+    """
+    if runtime not in HOST_REQUIREMENTS:
+        raise ValueError(f"runtime must be one of {', '.join(HOST_REQUIREMENTS)}, got {runtime!r}")
+    starts = dict(start_values or {})
+    rows = []
+    for var in VARIABLES:
+        vr = value_reference(var.name)
+        unit_text = var.unit or ""
+        if var.display_unit:
+            unit_text += f" (display {var.display_unit})"
+        rows.append(
+            "<tr>"
+            + "".join(
+                f"<td>{_cell(x)}</td>"
+                for x in (
+                    var.name,
+                    vr,
+                    var.causality,
+                    var.variability,
+                    var.type,
+                    unit_text,
+                    _range(var),
+                    _start(var, starts),
+                    describe_variable(var, dict(box) if box else None),
+                )
+            )
+            + "</tr>"
+        )
+    box_text = "unknown"
+    if box and box.get("speed") and box.get("compressibility_number"):
+        (w0, w1), (l0, l1) = box["speed"], box["compressibility_number"]
+        rpm = unit("rad/s").display("rpm")
+        box_text = (
+            f"rotor.speed {w0:.6g} to {w1:.6g} rad/s ({w0 * rpm.factor:.6g} to {w1 * rpm.factor:.6g} rpm), "
+            f"bearing.Lambda {l0:.6g} to {l1:.6g}"
+        )
+    start, stop, step = default_experiment
+    return f"""<!DOCTYPE html>
+<html lang="en">
+<head><meta charset="utf-8"><title>GasBearingRotor FMU</title>
+<style>body{{font-family:sans-serif;max-width:72em;margin:auto}}table{{border-collapse:collapse}}
+td,th{{border:1px solid #ccc;padding:0.2em 0.4em;vertical-align:top;font-size:90%}}</style></head>
+<body>
+<h1>GasBearingRotor (FMI 2.0 co-simulation, {_cell(runtime)} runtime)</h1>
+<p>Rigid rotor on two herringbone-grooved gas journal bearings: a parametric hyper-reduced order model (h-ROM) of
+gbrom {_cell(version)}. GUID {_cell(guid)}.</p>
+<h2>What the host needs</h2>
+<p>{_cell(HOST_REQUIREMENTS[runtime])}</p>
+<h2>Training box</h2>
+<p>{_cell(box_text)}. Outside it the model extrapolates: rom.in_domain turns false, rom.distance gives the
+normalised distance and a warning is logged; with rom.strict = true such a step is discarded.</p>
+<h2>Frame and units</h2>
+<p>{_cell(FRAME)} All values are SI; display units are declared in the model description.</p>
+<h2>Behaviour</h2>
+<ul>
+<li>Outputs are the values at the current communication point.</li>
+<li>A step that fails (rotor contact, non-physical or non-finite inputs, solver failure) returns fmi2Discard with
+the reason in the log; the instance stays at the last good time and can continue with other inputs.</li>
+<li>Parameters are fixed after initialization; FMU states can be got, set and serialized.</li>
+<li>Default experiment: {start:g} s to {stop:g} s with steps of {step:g} s.</li>
+</ul>
+<h2>Variables</h2>
+<table>
+<tr><th>name</th><th>value reference</th><th>causality</th><th>variability</th><th>type</th><th>unit</th>
+<th>range</th><th>start</th><th>description</th></tr>
+{chr(10).join(rows)}
+</table>
+</body>
+</html>
+"""
