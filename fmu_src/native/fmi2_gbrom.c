@@ -1,0 +1,1013 @@
+/*
+ * fmi2_gbrom.c: the FMI 2.0 co-simulation interface of the gas-bearing rotor h-ROM over the C session
+ * (gbrom_session.h). Plain C99 + libm, no Python.
+ *
+ * Only FMI lives here: the life cycle, value references, value checks, error mapping, logging and the FMU state.
+ * The physics and the numerics are the session's; the variables (names, types, starts, bounds, where an output
+ * comes from) are the generated header gbrom_fmu_variables.h, written by gbrom.fmu.native_build from
+ * gbrom/fmu/variables.py.
+ *
+ * Behaviour a host can rely on:
+ *  - a step that fails (contact, non-finite or non-physical inputs, solver failure, strict mode outside the
+ *    training box) returns fmi2Discard with the reason logged; the instance stays at the last good time (the
+ *    session state is taken before each step and restored on failure) and can go on with other inputs;
+ *  - a failed initialization (missing or corrupt model file, bad start values, strict start outside the box)
+ *    returns fmi2Error from fmi2ExitInitializationMode; setting a parameter after initialization is an Error;
+ *  - Errors, Warnings and Discards always reach the logger; loggingOn and the categories gate debug messages;
+ *  - FMU states hold the values, phase, times and the session bytes (no paths other than model.file as set);
+ *  - first-order input derivatives (fmi2SetRealInputDerivatives, order 1) of every input act over the next step.
+ */
+#include <math.h>
+#include <stdarg.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi2Functions.h"
+#include "gbrom_fmu_variables.h"
+#include "gbrom_session.h"
+
+#define MESSAGE_SIZE 1024
+#define STATE_MAGIC "GBFMUST1"
+
+enum phase { PHASE_INSTANTIATED, PHASE_INITIALIZATION, PHASE_STEPPING, PHASE_TERMINATED };
+enum category { CAT_ERROR, CAT_WARNING, CAT_DISCARD, CAT_DEBUG, N_CATEGORIES };
+static const char *const CATEGORY_NAMES[N_CATEGORIES] = {"logStatusError", "logStatusWarning", "logStatusDiscard",
+                                                         "logDebug"};
+
+typedef struct component {
+    fmi2CallbackFunctions cb;
+    char *instance_name;
+    char *resources; /* folder of the resources (no trailing slash); never stored in a state */
+    int logging_on;
+    int categories[N_CATEGORIES];
+    int phase;
+    int failed;                  /* 1: unusable (initialization or a state restore failed) */
+    double start_time, time;     /* [s] */
+    double real[GBF_N_VARIABLES]; /* Real values by value reference (inputs, parameters, outputs) */
+    int boolean[GBF_N_VARIABLES];
+    char *string[GBF_N_VARIABLES];
+    double rates[GBF_N_INPUTS]; /* input derivatives for the next step (session order) */
+    int have_rates;
+    int was_in_domain;
+    gbrom_session *session;
+    char *session_model; /* model.file the session was opened from */
+    int session_started;
+    unsigned char *snapshot; /* rollback state of the step in progress */
+    size_t snapshot_size;
+} component;
+
+typedef struct fmu_state {
+    size_t size;
+    unsigned char *data;
+} fmu_state;
+
+/* ---------------------------------------------------------------------------------------------------------- */
+/* memory and logging                                                                                          */
+/* ---------------------------------------------------------------------------------------------------------- */
+static void *mem_alloc(const component *c, size_t n) {
+    return c->cb.allocateMemory(n ? n : 1, 1); /* allocateMemory zeroes (calloc semantics) */
+}
+
+static void mem_free(const component *c, void *p) {
+    if (p) c->cb.freeMemory(p);
+}
+
+static char *mem_strdup(const component *c, const char *s) {
+    size_t n = strlen(s ? s : "");
+    char *out = mem_alloc(c, n + 1);
+    if (out && n) memcpy(out, s, n);
+    return out;
+}
+
+/* The logger treats the message as a format with '#' references (FMI 2.0): escape '%' and '#'. */
+static void log_message(const component *c, fmi2Status status, const char *fmt, ...) {
+    char text[MESSAGE_SIZE], escaped[2 * MESSAGE_SIZE];
+    int cat = status == fmi2OK ? CAT_DEBUG
+                               : (status == fmi2Warning ? CAT_WARNING : (status == fmi2Discard ? CAT_DISCARD : CAT_ERROR));
+    size_t i, k = 0;
+    va_list args;
+    if (!c || !c->cb.logger) return;
+    if (cat == CAT_DEBUG && !(c->logging_on && c->categories[CAT_DEBUG])) return;
+    va_start(args, fmt);
+    vsnprintf(text, sizeof text, fmt, args);
+    va_end(args);
+    for (i = 0; text[i] && k + 2 < sizeof escaped; i++) {
+        if (text[i] == '%' || text[i] == '#') escaped[k++] = text[i];
+        escaped[k++] = text[i];
+    }
+    escaped[k] = '\0';
+    c->cb.logger(c->cb.componentEnvironment, c->instance_name, status, CATEGORY_NAMES[cat], escaped);
+}
+
+/* ---------------------------------------------------------------------------------------------------------- */
+/* values                                                                                                      */
+/* ---------------------------------------------------------------------------------------------------------- */
+static int set_string(component *c, int vr, const char *value) {
+    char *copy = mem_strdup(c, value);
+    if (!copy) return 0;
+    mem_free(c, c->string[vr]);
+    c->string[vr] = copy;
+    return 1;
+}
+
+static int set_starts(component *c) {
+    int vr;
+    for (vr = 0; vr < GBF_N_VARIABLES; vr++) {
+        const gbf_variable *v = &GBF_VARIABLES[vr];
+        c->real[vr] = v->causality == GBF_OUTPUT ? NAN : v->start_real;
+        c->boolean[vr] = v->start_boolean;
+        if (v->type == GBF_STRING && !set_string(c, vr, v->start_string)) return 0;
+    }
+    memset(c->rates, 0, sizeof c->rates);
+    c->have_rates = 0;
+    c->was_in_domain = 1;
+    return 1;
+}
+
+/* The first problem of the Real inputs (causality GBF_INPUT) or parameters, written to msg; 0 if none. */
+static int check_values(const component *c, int causality, char *msg, size_t size) {
+    int vr;
+    const char *kind = causality == GBF_INPUT ? "input" : "parameter";
+    for (vr = 0; vr < GBF_N_VARIABLES; vr++) {
+        const gbf_variable *v = &GBF_VARIABLES[vr];
+        double x = c->real[vr];
+        if (v->causality != causality || v->type != GBF_REAL) continue;
+        if (!isfinite(x)) {
+            snprintf(msg, size, "%s %s = %.17g is not finite", kind, v->name, x);
+            return 1;
+        }
+    }
+    for (vr = 0; vr < GBF_N_VARIABLES; vr++) {
+        const gbf_variable *v = &GBF_VARIABLES[vr];
+        double x = c->real[vr];
+        const char *sep = v->unit_text[0] ? " " : "";
+        if (v->causality != causality || v->type != GBF_REAL) continue;
+        if ((v->bound == GBF_BOUND_POSITIVE && !(x > 0.0)) || (v->bound == GBF_BOUND_NONNEGATIVE && !(x >= 0.0))) {
+            snprintf(msg, size, "%s %s = %.17g%s%s must be %s", kind, v->name, x, sep, v->unit_text,
+                     v->bound == GBF_BOUND_POSITIVE ? "> 0" : ">= 0");
+            return 1;
+        }
+        if ((v->has_min && x < v->min) || (v->has_max && x > v->max)) {
+            snprintf(msg, size, "%s %s = %.17g%s%s is outside its declared range [%.17g, %.17g]", kind, v->name, x,
+                     sep, v->unit_text, v->has_min ? v->min : -HUGE_VAL, v->has_max ? v->max : HUGE_VAL);
+            return 1;
+        }
+    }
+    return 0;
+}
+
+/* The session's inputs (speed, Lambda, Fx, Fy, Mx, My) from the input values. */
+static void gather_inputs(const component *c, double u[GBF_N_INPUTS]) {
+    int vr;
+    for (vr = 0; vr < GBF_N_VARIABLES; vr++)
+        if (GBF_VARIABLES[vr].input_slot >= 0) u[GBF_VARIABLES[vr].input_slot] = c->real[vr];
+}
+
+/* Outputs from the session into the value arrays; 0 (and msg) if one is not finite. */
+static int read_outputs(component *c, char *msg, size_t size) {
+    gbrom_session_outputs o;
+    double clearance = 0.0, radius = 0.0, value[GBF_N_VARIABLES];
+    int vr, status = gbrom_session_get_outputs(c->session, &o);
+    if (status == GBROM_OK) status = gbrom_session_scales(c->session, &clearance, &radius);
+    if (status != GBROM_OK) {
+        snprintf(msg, size, "the session outputs cannot be read: %s", gbrom_session_message(c->session));
+        return 0;
+    }
+    for (vr = 0; vr < GBF_N_VARIABLES; vr++) {
+        const gbf_variable *v = &GBF_VARIABLES[vr];
+        double x;
+        if (v->causality != GBF_OUTPUT) continue;
+        switch (v->source) {
+        case GBF_SRC_FORCE: x = o.force[v->index]; break;
+        case GBF_SRC_ECCENTRICITY: x = o.eccentricity[v->index]; break;
+        case GBF_SRC_MIN_FILM: x = o.min_film[v->index]; break;
+        case GBF_SRC_POSITION: x = o.position[v->index]; break;
+        case GBF_SRC_ANGLE: x = o.angle; break;
+        case GBF_SRC_AMBIENT_PRESSURE: x = o.ambient_pressure; break;
+        case GBF_SRC_DISTANCE: x = o.distance; break;
+        case GBF_SRC_IN_DOMAIN: x = o.in_domain ? 1.0 : 0.0; break;
+        default: x = NAN;
+        }
+        if (v->scale == GBF_SCALE_CLEARANCE) x *= clearance;
+        if (v->scale == GBF_SCALE_CLEARANCE_OVER_RADIUS) x *= clearance / radius;
+        if (!isfinite(x)) {
+            snprintf(msg, size, "the model returned a non-finite output %s = %.17g", v->name, x);
+            return 0;
+        }
+        value[vr] = x;
+    }
+    for (vr = 0; vr < GBF_N_VARIABLES; vr++) {
+        if (GBF_VARIABLES[vr].causality != GBF_OUTPUT) continue;
+        if (GBF_VARIABLES[vr].type == GBF_BOOLEAN)
+            c->boolean[vr] = value[vr] != 0.0;
+        else
+            c->real[vr] = value[vr];
+    }
+    return 1;
+}
+
+/* ---------------------------------------------------------------------------------------------------------- */
+/* the session                                                                                                 */
+/* ---------------------------------------------------------------------------------------------------------- */
+static void close_session(component *c) {
+    if (c->session) gbrom_session_free(c->session);
+    c->session = NULL;
+    c->session_started = 0;
+    mem_free(c, c->session_model);
+    c->session_model = NULL;
+}
+
+/* Open the session of model.file (relative to the resources, or absolute) unless it is open already. */
+static int open_session(component *c, const char *model, char *msg, size_t size) {
+    size_t n = strlen(model), stem;
+    char *core = NULL, *session_file = NULL;
+    int absolute = model[0] == '/' || model[0] == '\\' || (n > 1 && model[1] == ':');
+    int status;
+    if (c->session && c->session_model && strcmp(c->session_model, model) == 0) return 1;
+    close_session(c);
+    if (n == 0) {
+        snprintf(msg, size, "parameter model.file is empty");
+        return 0;
+    }
+    if (!absolute && !c->resources) {
+        snprintf(msg, size, "model.file = '%s' is relative but the FMU resource location is unknown", model);
+        return 0;
+    }
+    core = mem_alloc(c, (absolute ? 0 : strlen(c->resources) + 1) + n + 1);
+    session_file = mem_alloc(c, (absolute ? 0 : strlen(c->resources) + 1) + n + 16);
+    if (!core || !session_file) {
+        mem_free(c, core);
+        mem_free(c, session_file);
+        snprintf(msg, size, "out of memory");
+        return 0;
+    }
+    if (absolute)
+        strcpy(core, model);
+    else
+        sprintf(core, "%s/%s", c->resources, model);
+    strcpy(session_file, core);
+    stem = strlen(session_file);
+    while (stem > 0 && session_file[stem - 1] != '.' && session_file[stem - 1] != '/' && session_file[stem - 1] != '\\')
+        stem--;
+    if (stem > 0 && session_file[stem - 1] == '.')
+        strcpy(session_file + stem - 1, ".gbsession");
+    else
+        strcat(session_file, ".gbsession");
+    status = gbrom_session_open(core, session_file, &c->session, msg, size);
+    if (status != GBROM_OK) {
+        c->session = NULL;
+        if (!msg[0]) snprintf(msg, size, "cannot open the model %s: %s", core, gbrom_status_text(status));
+    } else {
+        c->session_model = mem_strdup(c, model);
+        log_message(c, fmi2OK, "opened the model %s with %s", core, session_file);
+    }
+    mem_free(c, core);
+    mem_free(c, session_file);
+    return status == GBROM_OK;
+}
+
+static void domain_message(component *c, const char *verb) {
+    log_message(c, fmi2Warning,
+                "(speed, Lambda) = (%.6g rad/s, %.6g) %s outside the training box at t = %.9g s (normalised "
+                "distance %.3g); the model extrapolates (rom.in_domain = false)",
+                c->real[GBF_VR_ROTOR_SPEED], c->real[GBF_VR_BEARING_LAMBDA], verb, c->time,
+                c->real[GBF_VR_ROM_DISTANCE]);
+}
+
+/* ---------------------------------------------------------------------------------------------------------- */
+/* resource location: file URI -> path                                                                         */
+/* ---------------------------------------------------------------------------------------------------------- */
+static int hexval(char ch) {
+    if (ch >= '0' && ch <= '9') return ch - '0';
+    if (ch >= 'a' && ch <= 'f') return ch - 'a' + 10;
+    if (ch >= 'A' && ch <= 'F') return ch - 'A' + 10;
+    return -1;
+}
+
+static char *resource_path(const component *c, const char *uri) {
+    const char *p = uri;
+    char *out;
+    size_t k = 0, n;
+    if (!uri || !uri[0]) return NULL;
+    if (strncmp(p, "file://localhost/", 17) == 0)
+        p += 16;
+    else if (strncmp(p, "file:///", 8) == 0)
+        p += 7;
+    else if (strncmp(p, "file:/", 6) == 0)
+        p += 5;
+    if (p[0] == '/' && p[1] && p[2] == ':') p++; /* file:///C:/... */
+    out = mem_alloc(c, strlen(p) + 1);
+    if (!out) return NULL;
+    for (; *p; p++) {
+        if (p[0] == '%' && hexval(p[1]) >= 0 && hexval(p[2]) >= 0) {
+            out[k++] = (char)(hexval(p[1]) * 16 + hexval(p[2]));
+            p += 2;
+        } else {
+            out[k++] = *p;
+        }
+    }
+    out[k] = '\0';
+    n = strlen(out);
+    while (n > 1 && (out[n - 1] == '/' || out[n - 1] == '\\')) out[--n] = '\0';
+    return out;
+}
+
+/* ---------------------------------------------------------------------------------------------------------- */
+/* inquiry, logging, life cycle                                                                                */
+/* ---------------------------------------------------------------------------------------------------------- */
+const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+
+const char *fmi2GetVersion(void) { return fmi2Version; }
+
+fmi2Status fmi2SetDebugLogging(fmi2Component instance, fmi2Boolean loggingOn, size_t nCategories,
+                               const fmi2String categories[]) {
+    component *c = instance;
+    size_t i;
+    int k;
+    if (!c) return fmi2Error;
+    c->logging_on = loggingOn ? 1 : 0;
+    if (nCategories == 0) {
+        for (k = 0; k < N_CATEGORIES; k++) c->categories[k] = c->logging_on;
+        return fmi2OK;
+    }
+    for (i = 0; i < nCategories; i++) {
+        int found = 0;
+        for (k = 0; k < N_CATEGORIES; k++) {
+            if (categories[i] && strcmp(categories[i], CATEGORY_NAMES[k]) == 0) {
+                c->categories[k] = c->logging_on;
+                found = 1;
+            }
+        }
+        if (!found) {
+            log_message(c, fmi2Error, "fmi2SetDebugLogging: unknown log category '%s'",
+                        categories[i] ? categories[i] : "(null)");
+            return fmi2Error;
+        }
+    }
+    return fmi2OK;
+}
+
+static void free_component(component *c) {
+    int vr;
+    close_session(c);
+    for (vr = 0; vr < GBF_N_VARIABLES; vr++) mem_free(c, c->string[vr]);
+    mem_free(c, c->snapshot);
+    mem_free(c, c->instance_name);
+    mem_free(c, c->resources);
+    c->cb.freeMemory(c);
+}
+
+fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
+                              fmi2String fmuResourceLocation, const fmi2CallbackFunctions *functions,
+                              fmi2Boolean visible, fmi2Boolean loggingOn) {
+    component *c;
+    (void)visible;
+    if (!functions || !functions->allocateMemory || !functions->freeMemory) return NULL;
+    c = functions->allocateMemory(1, sizeof *c);
+    if (!c) return NULL;
+    c->cb = *functions;
+    c->instance_name = mem_strdup(c, instanceName ? instanceName : "GasBearingRotor");
+    if (!c->instance_name) {
+        functions->freeMemory(c);
+        return NULL;
+    }
+    if (fmuType != fmi2CoSimulation) {
+        log_message(c, fmi2Error, "fmi2Instantiate: this FMU supports co-simulation only");
+        free_component(c);
+        return NULL;
+    }
+    if (!fmuGUID || strcmp(fmuGUID, GBF_GUID) != 0) {
+        log_message(c, fmi2Error, "fmi2Instantiate: GUID %s does not match this binary's %s",
+                    fmuGUID ? fmuGUID : "(null)", GBF_GUID);
+        free_component(c);
+        return NULL;
+    }
+    c->resources = resource_path(c, fmuResourceLocation);
+    c->logging_on = loggingOn ? 1 : 0;
+    c->categories[CAT_ERROR] = c->categories[CAT_WARNING] = c->categories[CAT_DISCARD] = 1;
+    c->categories[CAT_DEBUG] = c->logging_on;
+    c->phase = PHASE_INSTANTIATED;
+    if (!set_starts(c)) {
+        log_message(c, fmi2Error, "fmi2Instantiate: out of memory");
+        free_component(c);
+        return NULL;
+    }
+    log_message(c, fmi2OK, "instantiated (resources %s)", c->resources ? c->resources : "unknown");
+    return c;
+}
+
+void fmi2FreeInstance(fmi2Component instance) {
+    if (instance) free_component(instance);
+}
+
+fmi2Status fmi2SetupExperiment(fmi2Component instance, fmi2Boolean toleranceDefined, fmi2Real tolerance,
+                               fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime) {
+    component *c = instance;
+    (void)toleranceDefined, (void)tolerance, (void)stopTimeDefined, (void)stopTime;
+    if (!c) return fmi2Error;
+    if (c->phase != PHASE_INSTANTIATED) {
+        log_message(c, fmi2Error, "fmi2SetupExperiment is allowed only after fmi2Instantiate or fmi2Reset");
+        return fmi2Error;
+    }
+    if (!isfinite(startTime)) {
+        log_message(c, fmi2Error, "fmi2SetupExperiment: startTime = %g is not finite", startTime);
+        return fmi2Error;
+    }
+    c->start_time = c->time = startTime;
+    return fmi2OK;
+}
+
+fmi2Status fmi2EnterInitializationMode(fmi2Component instance) {
+    component *c = instance;
+    if (!c) return fmi2Error;
+    if (c->phase != PHASE_INSTANTIATED) {
+        log_message(c, fmi2Error, "fmi2EnterInitializationMode is allowed only after fmi2Instantiate or fmi2Reset");
+        return fmi2Error;
+    }
+    c->phase = PHASE_INITIALIZATION;
+    return fmi2OK;
+}
+
+static fmi2Status fail_initialization(component *c, const char *reason) {
+    c->failed = 1;
+    log_message(c, fmi2Error, "initialization failed: %s", reason);
+    return fmi2Error;
+}
+
+fmi2Status fmi2ExitInitializationMode(fmi2Component instance) {
+    component *c = instance;
+    char msg[MESSAGE_SIZE] = "";
+    gbrom_session_settings settings;
+    double u[GBF_N_INPUTS], q0[4];
+    int status;
+    if (!c) return fmi2Error;
+    if (c->phase != PHASE_INITIALIZATION) {
+        log_message(c, fmi2Error, "fmi2ExitInitializationMode called outside initialization mode");
+        return fmi2Error;
+    }
+    if (check_values(c, GBF_PARAMETER, msg, sizeof msg) || check_values(c, GBF_INPUT, msg, sizeof msg))
+        return fail_initialization(c, msg);
+    if (!open_session(c, c->string[GBF_VR_MODEL_FILE], msg, sizeof msg)) return fail_initialization(c, msg);
+    status = gbrom_session_default_settings(c->session, &settings);
+    if (status != GBROM_OK) return fail_initialization(c, gbrom_session_message(c->session));
+    settings.imbalance[0] = c->real[GBF_VR_IMBALANCE_U1];
+    settings.imbalance[1] = c->real[GBF_VR_IMBALANCE_U2];
+    settings.imbalance_phase[0] = c->real[GBF_VR_IMBALANCE_PHASE1];
+    settings.imbalance_phase[1] = c->real[GBF_VR_IMBALANCE_PHASE2];
+    settings.max_step = c->real[GBF_VR_SOLVER_MAX_STEP];
+    settings.strict = c->boolean[GBF_VR_ROM_STRICT] ? 1 : 0;
+    settings.imbalance_on = 1;
+    gather_inputs(c, u);
+    q0[0] = c->real[GBF_VR_INIT_EPS_X];
+    q0[1] = c->real[GBF_VR_INIT_EPS_Y];
+    q0[2] = c->real[GBF_VR_INIT_ZETA];
+    q0[3] = c->real[GBF_VR_INIT_PHI];
+    c->session_started = 0;
+    status = gbrom_session_start(c->session, &settings, c->start_time, u[0], u[1], q0, u + 2);
+    if (status != GBROM_OK) {
+        snprintf(msg, sizeof msg, "%s (%s)", gbrom_session_message(c->session), gbrom_status_text(status));
+        return fail_initialization(c, msg);
+    }
+    c->session_started = 1;
+    if (!read_outputs(c, msg, sizeof msg)) return fail_initialization(c, msg);
+    c->time = c->start_time;
+    c->failed = 0;
+    c->phase = PHASE_STEPPING;
+    c->was_in_domain = c->boolean[GBF_VR_ROM_IN_DOMAIN];
+    if (!c->was_in_domain) domain_message(c, "starts");
+    log_message(c, fmi2OK, "initialized at t = %.9g s", c->time);
+    return fmi2OK;
+}
+
+fmi2Status fmi2Terminate(fmi2Component instance) {
+    component *c = instance;
+    if (!c) return fmi2Error;
+    c->phase = PHASE_TERMINATED;
+    return fmi2OK;
+}
+
+fmi2Status fmi2Reset(fmi2Component instance) {
+    component *c = instance;
+    if (!c) return fmi2Error;
+    if (!set_starts(c)) {
+        log_message(c, fmi2Error, "fmi2Reset: out of memory");
+        return fmi2Error;
+    }
+    c->phase = PHASE_INSTANTIATED;
+    c->failed = 0;
+    c->start_time = c->time = 0.0;
+    c->session_started = 0; /* the session stays open; exitInitializationMode starts it again */
+    return fmi2OK;
+}
+
+/* ---------------------------------------------------------------------------------------------------------- */
+/* get and set                                                                                                 */
+/* ---------------------------------------------------------------------------------------------------------- */
+static int check_vr(component *c, fmi2ValueReference vr, int type, const char *function) {
+    if (vr >= GBF_N_VARIABLES || GBF_VARIABLES[vr].type != type) {
+        log_message(c, fmi2Error, "%s: no variable of this type with value reference %u", function, (unsigned)vr);
+        return 0;
+    }
+    return 1;
+}
+
+/* May the value of vr be set now? (inputs always; parameters before the end of initialization; outputs never) */
+static int settable(component *c, fmi2ValueReference vr, const char *function) {
+    const gbf_variable *v = &GBF_VARIABLES[vr];
+    if (v->causality == GBF_OUTPUT) {
+        log_message(c, fmi2Error, "%s: %s is an output and cannot be set", function, v->name);
+        return 0;
+    }
+    if (v->causality == GBF_PARAMETER && c->phase != PHASE_INSTANTIATED && c->phase != PHASE_INITIALIZATION) {
+        log_message(c, fmi2Error, "%s: parameter %s is fixed after initialization and cannot be set", function,
+                    v->name);
+        return 0;
+    }
+    return 1;
+}
+
+fmi2Status fmi2GetReal(fmi2Component instance, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
+    component *c = instance;
+    size_t i;
+    if (!c) return fmi2Error;
+    for (i = 0; i < nvr; i++) {
+        if (!check_vr(c, vr[i], GBF_REAL, "fmi2GetReal")) return fmi2Error;
+        value[i] = c->real[vr[i]];
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetInteger(fmi2Component instance, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[]) {
+    component *c = instance;
+    (void)value;
+    if (!c) return fmi2Error;
+    if (nvr == 0) return fmi2OK;
+    log_message(c, fmi2Error, "fmi2GetInteger: this FMU has no Integer variables (value reference %u)",
+                (unsigned)vr[0]);
+    return fmi2Error;
+}
+
+fmi2Status fmi2GetBoolean(fmi2Component instance, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[]) {
+    component *c = instance;
+    size_t i;
+    if (!c) return fmi2Error;
+    for (i = 0; i < nvr; i++) {
+        if (!check_vr(c, vr[i], GBF_BOOLEAN, "fmi2GetBoolean")) return fmi2Error;
+        value[i] = c->boolean[vr[i]] ? fmi2True : fmi2False;
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetString(fmi2Component instance, const fmi2ValueReference vr[], size_t nvr, fmi2String value[]) {
+    component *c = instance;
+    size_t i;
+    if (!c) return fmi2Error;
+    for (i = 0; i < nvr; i++) {
+        if (!check_vr(c, vr[i], GBF_STRING, "fmi2GetString")) return fmi2Error;
+        value[i] = c->string[vr[i]];
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetReal(fmi2Component instance, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[]) {
+    component *c = instance;
+    size_t i;
+    if (!c) return fmi2Error;
+    for (i = 0; i < nvr; i++)
+        if (!check_vr(c, vr[i], GBF_REAL, "fmi2SetReal") || !settable(c, vr[i], "fmi2SetReal")) return fmi2Error;
+    for (i = 0; i < nvr; i++) c->real[vr[i]] = value[i];
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetInteger(fmi2Component instance, const fmi2ValueReference vr[], size_t nvr,
+                          const fmi2Integer value[]) {
+    component *c = instance;
+    (void)value;
+    if (!c) return fmi2Error;
+    if (nvr == 0) return fmi2OK;
+    log_message(c, fmi2Error, "fmi2SetInteger: this FMU has no Integer variables (value reference %u)",
+                (unsigned)vr[0]);
+    return fmi2Error;
+}
+
+fmi2Status fmi2SetBoolean(fmi2Component instance, const fmi2ValueReference vr[], size_t nvr,
+                          const fmi2Boolean value[]) {
+    component *c = instance;
+    size_t i;
+    if (!c) return fmi2Error;
+    for (i = 0; i < nvr; i++)
+        if (!check_vr(c, vr[i], GBF_BOOLEAN, "fmi2SetBoolean") || !settable(c, vr[i], "fmi2SetBoolean"))
+            return fmi2Error;
+    for (i = 0; i < nvr; i++) c->boolean[vr[i]] = value[i] ? 1 : 0;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetString(fmi2Component instance, const fmi2ValueReference vr[], size_t nvr,
+                         const fmi2String value[]) {
+    component *c = instance;
+    size_t i;
+    if (!c) return fmi2Error;
+    for (i = 0; i < nvr; i++)
+        if (!check_vr(c, vr[i], GBF_STRING, "fmi2SetString") || !settable(c, vr[i], "fmi2SetString"))
+            return fmi2Error;
+    for (i = 0; i < nvr; i++) {
+        if (!set_string(c, (int)vr[i], value[i])) {
+            log_message(c, fmi2Error, "fmi2SetString: out of memory");
+            return fmi2Error;
+        }
+    }
+    return fmi2OK;
+}
+
+/* ---------------------------------------------------------------------------------------------------------- */
+/* FMU state: magic, GUID, phase, flags, times, input derivatives, values, model.file, session bytes            */
+/* ---------------------------------------------------------------------------------------------------------- */
+typedef struct cursor {
+    unsigned char *data;
+    size_t size, pos;
+    int ok;
+} cursor;
+
+static void put(cursor *w, const void *src, size_t n) {
+    if (w->data && w->pos + n <= w->size) memcpy(w->data + w->pos, src, n);
+    w->pos += n;
+}
+
+static void take(cursor *r, void *dst, size_t n) {
+    if (!r->ok || r->pos + n > r->size) {
+        r->ok = 0;
+        return;
+    }
+    memcpy(dst, r->data + r->pos, n);
+    r->pos += n;
+}
+
+static size_t session_bytes(const component *c) {
+    return c->session && c->session_started ? gbrom_session_state_size(c->session) : 0;
+}
+
+/* Write the state to w (with w->data NULL: only count its size). */
+static int write_state(component *c, cursor *w) {
+    char guid[40] = {0};
+    int32_t flags[4];
+    int32_t booleans[GBF_N_VARIABLES];
+    uint64_t n_model, n_session = session_bytes(c);
+    const char *model = c->string[GBF_VR_MODEL_FILE];
+    int vr;
+    strncpy(guid, GBF_GUID, sizeof guid - 1);
+    flags[0] = c->phase, flags[1] = c->failed, flags[2] = c->was_in_domain, flags[3] = c->have_rates;
+    for (vr = 0; vr < GBF_N_VARIABLES; vr++) booleans[vr] = c->boolean[vr];
+    n_model = strlen(model);
+    put(w, STATE_MAGIC, 8);
+    put(w, guid, sizeof guid);
+    put(w, flags, sizeof flags);
+    put(w, &c->start_time, sizeof(double));
+    put(w, &c->time, sizeof(double));
+    put(w, c->rates, sizeof c->rates);
+    put(w, c->real, sizeof c->real);
+    put(w, booleans, sizeof booleans);
+    put(w, &n_model, sizeof n_model);
+    put(w, model, (size_t)n_model);
+    put(w, &n_session, sizeof n_session);
+    if (w->data && n_session) {
+        if (w->pos + n_session > w->size) return 0;
+        if (gbrom_session_get_state(c->session, w->data + w->pos, (size_t)n_session) != GBROM_OK) return 0;
+    }
+    w->pos += (size_t)n_session;
+    return 1;
+}
+
+static fmu_state *new_state(component *c, size_t size) {
+    fmu_state *s = mem_alloc(c, sizeof *s);
+    if (!s) return NULL;
+    s->data = mem_alloc(c, size);
+    if (!s->data) {
+        mem_free(c, s);
+        return NULL;
+    }
+    s->size = size;
+    return s;
+}
+
+static int capture_state(component *c, fmu_state *s) {
+    cursor w = {NULL, 0, 0, 1};
+    write_state(c, &w);
+    if (w.pos != s->size) {
+        unsigned char *data = mem_alloc(c, w.pos);
+        if (!data) return 0;
+        mem_free(c, s->data);
+        s->data = data;
+        s->size = w.pos;
+    }
+    w.data = s->data;
+    w.size = s->size;
+    w.pos = 0;
+    return write_state(c, &w) && w.pos == s->size;
+}
+
+fmi2Status fmi2GetFMUstate(fmi2Component instance, fmi2FMUstate *state) {
+    component *c = instance;
+    fmu_state *s;
+    if (!c || !state) return fmi2Error;
+    s = *state ? (fmu_state *)*state : new_state(c, 1);
+    if (!s || !capture_state(c, s)) {
+        log_message(c, fmi2Error, "fmi2GetFMUstate: the state cannot be taken (out of memory or session error)");
+        if (s && !*state) {
+            mem_free(c, s->data);
+            mem_free(c, s);
+        }
+        return fmi2Error;
+    }
+    *state = s;
+    return fmi2OK;
+}
+
+static fmi2Status restore_state(component *c, const unsigned char *data, size_t size) {
+    cursor r = {(unsigned char *)data, size, 0, 1};
+    char magic[8], guid[40], expected[40] = {0}, msg[MESSAGE_SIZE] = "";
+    int32_t flags[4], booleans[GBF_N_VARIABLES];
+    double times[2], rates[GBF_N_INPUTS], real[GBF_N_VARIABLES];
+    uint64_t n_model = 0, n_session = 0;
+    char *model;
+    int vr;
+    strncpy(expected, GBF_GUID, sizeof expected - 1);
+    take(&r, magic, 8);
+    take(&r, guid, sizeof guid);
+    if (!r.ok || memcmp(magic, STATE_MAGIC, 8) != 0) {
+        log_message(c, fmi2Error, "fmi2SetFMUstate: not a state of this FMU");
+        return fmi2Error;
+    }
+    if (memcmp(guid, expected, sizeof guid) != 0) {
+        log_message(c, fmi2Error, "fmi2SetFMUstate: the state comes from another FMU build (GUID %.38s)", guid);
+        return fmi2Error;
+    }
+    take(&r, flags, sizeof flags);
+    take(&r, times, sizeof times);
+    take(&r, rates, sizeof rates);
+    take(&r, real, sizeof real);
+    take(&r, booleans, sizeof booleans);
+    take(&r, &n_model, sizeof n_model);
+    if (!r.ok || n_model > size) {
+        log_message(c, fmi2Error, "fmi2SetFMUstate: truncated state");
+        return fmi2Error;
+    }
+    model = mem_alloc(c, (size_t)n_model + 1);
+    if (!model) return fmi2Error;
+    take(&r, model, (size_t)n_model);
+    take(&r, &n_session, sizeof n_session);
+    if (!r.ok || r.pos + n_session != size || flags[0] < PHASE_INSTANTIATED || flags[0] > PHASE_TERMINATED) {
+        mem_free(c, model);
+        log_message(c, fmi2Error, "fmi2SetFMUstate: truncated or corrupt state");
+        return fmi2Error;
+    }
+    if (n_session) {
+        int status;
+        if (!open_session(c, model, msg, sizeof msg)) {
+            mem_free(c, model);
+            log_message(c, fmi2Error, "fmi2SetFMUstate: %s", msg);
+            return fmi2Error;
+        }
+        status = gbrom_session_set_state(c->session, data + r.pos, (size_t)n_session);
+        if (status != GBROM_OK) {
+            log_message(c, fmi2Error, "fmi2SetFMUstate: the session refuses the state: %s (%s)",
+                        gbrom_session_message(c->session), gbrom_status_text(status));
+            mem_free(c, model);
+            return fmi2Error;
+        }
+    }
+    mem_free(c, c->string[GBF_VR_MODEL_FILE]);
+    c->string[GBF_VR_MODEL_FILE] = model;
+    c->session_started = n_session ? 1 : 0;
+    c->phase = flags[0], c->failed = flags[1], c->was_in_domain = flags[2], c->have_rates = flags[3];
+    c->start_time = times[0], c->time = times[1];
+    memcpy(c->rates, rates, sizeof rates);
+    memcpy(c->real, real, sizeof real);
+    for (vr = 0; vr < GBF_N_VARIABLES; vr++) c->boolean[vr] = booleans[vr];
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetFMUstate(fmi2Component instance, fmi2FMUstate state) {
+    component *c = instance;
+    const fmu_state *s = state;
+    if (!c) return fmi2Error;
+    if (!s) {
+        log_message(c, fmi2Error, "fmi2SetFMUstate: no state");
+        return fmi2Error;
+    }
+    return restore_state(c, s->data, s->size);
+}
+
+fmi2Status fmi2FreeFMUstate(fmi2Component instance, fmi2FMUstate *state) {
+    component *c = instance;
+    fmu_state *s;
+    if (!c || !state) return fmi2Error;
+    s = *state;
+    if (s) {
+        mem_free(c, s->data);
+        mem_free(c, s);
+    }
+    *state = NULL;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component instance, fmi2FMUstate state, size_t *size) {
+    const fmu_state *s = state;
+    if (!instance || !s || !size) return fmi2Error;
+    *size = s->size;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SerializeFMUstate(fmi2Component instance, fmi2FMUstate state, fmi2Byte serializedState[],
+                                 size_t size) {
+    component *c = instance;
+    const fmu_state *s = state;
+    if (!c || !s) return fmi2Error;
+    if (size < s->size) {
+        log_message(c, fmi2Error, "fmi2SerializeFMUstate: buffer of %zu bytes, the state needs %zu", size, s->size);
+        return fmi2Error;
+    }
+    memcpy(serializedState, s->data, s->size);
+    return fmi2OK;
+}
+
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component instance, const fmi2Byte serializedState[], size_t size,
+                                   fmi2FMUstate *state) {
+    component *c = instance;
+    fmu_state *s;
+    if (!c || !state || !serializedState) return fmi2Error;
+    if (size < 48 || memcmp(serializedState, STATE_MAGIC, 8) != 0) {
+        log_message(c, fmi2Error, "fmi2DeSerializeFMUstate: not a serialized state of this FMU");
+        return fmi2Error;
+    }
+    s = new_state(c, size);
+    if (!s) return fmi2Error;
+    memcpy(s->data, serializedState, size);
+    if (*state) fmi2FreeFMUstate(c, state);
+    *state = s;
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component instance, const fmi2ValueReference vUnknown_ref[],
+                                        size_t nUnknown, const fmi2ValueReference vKnown_ref[], size_t nKnown,
+                                        const fmi2Real dvKnown[], fmi2Real dvUnknown[]) {
+    (void)vUnknown_ref, (void)nUnknown, (void)vKnown_ref, (void)nKnown, (void)dvKnown, (void)dvUnknown;
+    log_message(instance, fmi2Error, "fmi2GetDirectionalDerivative is not provided by this FMU");
+    return fmi2Error;
+}
+
+/* ---------------------------------------------------------------------------------------------------------- */
+/* co-simulation                                                                                               */
+/* ---------------------------------------------------------------------------------------------------------- */
+fmi2Status fmi2SetRealInputDerivatives(fmi2Component instance, const fmi2ValueReference vr[], size_t nvr,
+                                       const fmi2Integer order[], const fmi2Real value[]) {
+    component *c = instance;
+    size_t i;
+    if (!c) return fmi2Error;
+    for (i = 0; i < nvr; i++) {
+        if (vr[i] >= GBF_N_VARIABLES || GBF_VARIABLES[vr[i]].input_slot < 0) {
+            log_message(c, fmi2Error, "fmi2SetRealInputDerivatives: value reference %u is not an input",
+                        (unsigned)vr[i]);
+            return fmi2Error;
+        }
+        if (order[i] != 1) {
+            log_message(c, fmi2Error,
+                        "fmi2SetRealInputDerivatives: derivative order %d of %s refused (only order 1 is supported)",
+                        (int)order[i], GBF_VARIABLES[vr[i]].name);
+            return fmi2Error;
+        }
+        if (!isfinite(value[i])) {
+            log_message(c, fmi2Error, "fmi2SetRealInputDerivatives: derivative of %s = %g is not finite",
+                        GBF_VARIABLES[vr[i]].name, value[i]);
+            return fmi2Error;
+        }
+    }
+    for (i = 0; i < nvr; i++) c->rates[GBF_VARIABLES[vr[i]].input_slot] = value[i];
+    c->have_rates = 1;
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetRealOutputDerivatives(fmi2Component instance, const fmi2ValueReference vr[], size_t nvr,
+                                        const fmi2Integer order[], fmi2Real value[]) {
+    (void)vr, (void)nvr, (void)order, (void)value;
+    log_message(instance, fmi2Error, "fmi2GetRealOutputDerivatives: this FMU provides no output derivatives");
+    return fmi2Error;
+}
+
+static fmi2Status discard(component *c, double t0, double t1, const char *reason) {
+    log_message(c, fmi2Discard, "step from t = %.9g s to %.9g s discarded (state kept at t = %.9g s): %s", t0, t1,
+                c->time, reason);
+    return fmi2Discard;
+}
+
+fmi2Status fmi2DoStep(fmi2Component instance, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
+                      fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
+    component *c = instance;
+    char msg[MESSAGE_SIZE] = "";
+    double u[GBF_N_INPUTS], t0 = currentCommunicationPoint, t1 = currentCommunicationPoint + communicationStepSize;
+    size_t size;
+    int status, in_domain;
+    (void)noSetFMUStatePriorToCurrentPoint;
+    if (!c) return fmi2Error;
+    if (c->phase != PHASE_STEPPING || c->failed) {
+        log_message(c, fmi2Error, "fmi2DoStep: %s",
+                    c->failed ? "the instance is unusable after a failed initialization or state restore"
+                              : (c->phase == PHASE_TERMINATED ? "called after fmi2Terminate"
+                                                              : "called before fmi2ExitInitializationMode"));
+        return fmi2Error;
+    }
+    if (!isfinite(t0) || !isfinite(communicationStepSize) || communicationStepSize < 0.0) {
+        snprintf(msg, sizeof msg, "invalid communication step size %g", communicationStepSize);
+        return discard(c, t0, t1, msg);
+    }
+    if (fabs(t0 - c->time) > 1e-9 * (fabs(c->time) > 1.0 ? fabs(c->time) : 1.0)) {
+        snprintf(msg, sizeof msg,
+                 "currentCommunicationPoint %.17g s differs from the FMU time %.17g s (use fmi2SetFMUstate to go back)",
+                 t0, c->time);
+        return discard(c, t0, t1, msg);
+    }
+    if (communicationStepSize == 0.0) return fmi2OK;
+    if (check_values(c, GBF_INPUT, msg, sizeof msg)) return discard(c, t0, t1, msg);
+
+    size = gbrom_session_state_size(c->session);
+    if (size > c->snapshot_size) {
+        mem_free(c, c->snapshot);
+        c->snapshot = mem_alloc(c, size);
+        c->snapshot_size = c->snapshot ? size : 0;
+    }
+    if (!c->snapshot || gbrom_session_get_state(c->session, c->snapshot, size) != GBROM_OK)
+        return discard(c, t0, t1, "the session state cannot be saved before the step (out of memory)");
+
+    gather_inputs(c, u);
+    status = gbrom_session_set_inputs(c->session, u[0], u[1], u + 2);
+    if (status == GBROM_OK && c->have_rates) {
+        status = gbrom_session_set_input_derivatives(c->session, c->rates);
+        log_message(c, fmi2OK, "input derivatives over [%.9g, %.9g] s: %g %g %g %g %g %g", t0, t1, c->rates[0],
+                    c->rates[1], c->rates[2], c->rates[3], c->rates[4], c->rates[5]);
+    }
+    c->have_rates = 0; /* derivatives act over one step */
+    memset(c->rates, 0, sizeof c->rates);
+    if (status == GBROM_OK) status = gbrom_session_advance(c->session, t1);
+    if (status != GBROM_OK)
+        snprintf(msg, sizeof msg, "%s (%s)", gbrom_session_message(c->session), gbrom_status_text(status));
+    else if (!read_outputs(c, msg, sizeof msg))
+        status = GBROM_FAILED;
+    if (status != GBROM_OK) {
+        if (gbrom_session_set_state(c->session, c->snapshot, size) != GBROM_OK || !read_outputs(c, msg, 0)) {
+            c->failed = 1;
+            log_message(c, fmi2Error, "restoring the state after a failed step failed: the instance is unusable");
+        }
+        return discard(c, t0, t1, msg);
+    }
+    c->time = t1;
+    in_domain = c->boolean[GBF_VR_ROM_IN_DOMAIN];
+    if (in_domain != c->was_in_domain) {
+        if (in_domain)
+            log_message(c, fmi2OK, "(speed, Lambda) back inside the training box at t = %.9g s", t1);
+        else
+            domain_message(c, "moved");
+        c->was_in_domain = in_domain;
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2CancelStep(fmi2Component instance) {
+    log_message(instance, fmi2Error, "fmi2CancelStep: steps are never asynchronous in this FMU");
+    return fmi2Error;
+}
+
+fmi2Status fmi2GetStatus(fmi2Component instance, const fmi2StatusKind s, fmi2Status *value) {
+    (void)s, (void)value;
+    log_message(instance, fmi2OK, "fmi2GetStatus: steps are never asynchronous in this FMU");
+    return fmi2Discard;
+}
+
+fmi2Status fmi2GetRealStatus(fmi2Component instance, const fmi2StatusKind s, fmi2Real *value) {
+    component *c = instance;
+    if (!c) return fmi2Error;
+    if (s == fmi2LastSuccessfulTime) {
+        *value = c->time;
+        return fmi2OK;
+    }
+    return fmi2Discard;
+}
+
+fmi2Status fmi2GetIntegerStatus(fmi2Component instance, const fmi2StatusKind s, fmi2Integer *value) {
+    (void)instance, (void)s, (void)value;
+    return fmi2Discard;
+}
+
+fmi2Status fmi2GetBooleanStatus(fmi2Component instance, const fmi2StatusKind s, fmi2Boolean *value) {
+    if (!instance) return fmi2Error;
+    if (s == fmi2Terminated) {
+        *value = fmi2False;
+        return fmi2OK;
+    }
+    return fmi2Discard;
+}
+
+fmi2Status fmi2GetStringStatus(fmi2Component instance, const fmi2StatusKind s, fmi2String *value) {
+    (void)instance, (void)s, (void)value;
+    return fmi2Discard;
+}

@@ -1,0 +1,456 @@
+"""Build the native FMI 2.0 co-simulation FMU (``GasBearingRotor.fmu`` that needs no Python on the host).
+
+The FMU holds
+
+* ``binaries/<platform>/GasBearingRotor.<ext>``: ``fmu_src/native/fmi2_gbrom.c`` (the FMI functions) over the C
+  session (``gbrom/online/native/gbrom_session.c``) over the C core (``gbrom/rom/native/gbrom_core.c``), compiled at
+  build time with the system C compiler (:data:`CFLAGS`; only the ``fmi2*`` functions are exported);
+* ``sources/``: every C and H file, the generated ``gbrom_fmu_variables.h`` and a ``README.md`` with one-line build
+  commands for other platforms;
+* ``resources/model.gbcore`` and ``resources/model.gbsession``: the trained model exported for the C session
+  (:func:`gbrom.online.native.export.export_session`); the parameter ``model.file`` defaults to the core file;
+* ``modelDescription.xml`` (:mod:`gbrom.fmu.model_description`, checked against the FMI 2.0 schema) and
+  ``documentation/index.html`` (:mod:`gbrom.fmu.documentation`).
+
+The value references, types, starts, bounds and output mapping reach C only through the generated header
+(:func:`variables_header`, from :data:`gbrom.fmu.variables.VARIABLES`). The GUID is
+:func:`gbrom.fmu.identity.content_guid` over the model data, the C sources, the variable table, the start values
+and the default experiment: equal content, equal GUID. The result is checked with ``fmpy.validation.validate_fmu``.
+
+Build time needs NumPy/SciPy (to export the model), lxml and fmpy (schema, validation) and a C compiler.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import shlex
+import shutil
+import subprocess
+import sys
+import tempfile
+import zipfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from .. import __version__
+from .build import FmuBuildError
+from .documentation import documentation_html
+from .identity import content_guid, generation_tool
+from .model_description import (
+    MODEL_NAME,
+    ModelDescriptionError,
+    model_description,
+    resolve_start_values,
+    value_reference,
+)
+from .variables import DEFAULT_EXPERIMENT, INPUT_NAMES, VARIABLES
+
+__all__ = [
+    "CFLAGS",
+    "DEFAULT_OUTPUT",
+    "HEADER_NAME",
+    "build_native_fmu",
+    "c_sources",
+    "compile_binary",
+    "find_compiler",
+    "platform_binary",
+    "variables_header",
+]
+
+logger = logging.getLogger(__name__)
+
+DEFAULT_OUTPUT = Path("dist/GasBearingRotor.fmu")
+#: Flags of the binary (the core's numerics are compiled exactly as the Python package's core).
+CFLAGS = ("-O2", "-std=c99", "-ffp-contract=off", "-fPIC", "-shared", "-fvisibility=hidden")
+HEADER_NAME = "gbrom_fmu_variables.h"
+#: Stem of the model files in ``resources/`` (the default of ``model.file`` is ``model.gbcore``).
+MODEL_STEM = "model"
+#: Start values this build sets besides the table's: the FMU's internal step bound, as the pythonfmu build does.
+BUILD_START_VALUES: dict[str, Any] = {"solver.max_step": 1e-3}
+
+_REPO = Path(__file__).resolve().parents[2]
+_PACKAGE = Path(__file__).resolve().parents[1]
+_NATIVE_SRC = _REPO / "fmu_src" / "native"
+
+# where each output of the table comes from in gbrom_session_outputs (by the table's quantity field)
+_SOURCES = {
+    "bearing_force": "FORCE",
+    "eccentricity": "ECCENTRICITY",
+    "min_film": "MIN_FILM",
+    "rotor_position": "POSITION",
+    "rotor_angle": "ANGLE",
+    "ambient_pressure": "AMBIENT_PRESSURE",
+}
+_ROM_SOURCES = {"rom.in_domain": "IN_DOMAIN", "rom.distance": "DISTANCE"}  # the outputs read_outputs adds
+_SCALES = {"1": "ONE", "c": "CLEARANCE", "c/R": "CLEARANCE_OVER_RADIUS"}
+
+
+def c_sources() -> dict[str, Path]:
+    """The C and H files of the binary by their name in ``sources/`` (without the generated header).
+
+    Raises
+    ------
+    FmuBuildError
+        A source is missing (the C session not present in this tree).
+    """
+    files = {
+        "fmi2_gbrom.c": _NATIVE_SRC / "fmi2_gbrom.c",
+        "gbrom_session.c": _PACKAGE / "online" / "native" / "gbrom_session.c",
+        "gbrom_session.h": _PACKAGE / "online" / "native" / "gbrom_session.h",
+        "gbrom_core.c": _PACKAGE / "rom" / "native" / "gbrom_core.c",
+        "gbrom_core.h": _PACKAGE / "rom" / "native" / "gbrom_core.h",
+    }
+    for header in ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"):
+        files[header] = _NATIVE_SRC / "fmi2" / header
+    missing = [str(p) for p in files.values() if not p.is_file()]
+    if missing:
+        raise FmuBuildError(f"C sources of the native FMU missing: {', '.join(missing)}")
+    return files
+
+
+# ------------------------------------------------------------------------------------------------------------------
+# the generated header
+# ------------------------------------------------------------------------------------------------------------------
+def _c_string(text: str) -> str:
+    out = []
+    for ch in str(text).encode("utf-8"):
+        c = chr(ch)
+        if c in '"\\':
+            out.append("\\" + c)
+        elif 32 <= ch < 127 and c != "?":  # no trigraphs
+            out.append(c)
+        else:
+            out.append(f"\\{ch:03o}")
+    return '"' + "".join(out) + '"'
+
+
+def _c_double(x: float) -> str:
+    x = float(x)
+    if not math.isfinite(x):
+        raise FmuBuildError(f"non-finite value {x!r} cannot be written to {HEADER_NAME}")
+    text = repr(x)
+    return text if any(ch in text for ch in ".e") else text + ".0"
+
+
+def _macro(name: str) -> str:
+    return "GBF_VR_" + "".join(ch.upper() if ch.isalnum() else "_" for ch in name)
+
+
+def variables_header(guid: str, start_values: Mapping[str, Any]) -> str:
+    """``gbrom_fmu_variables.h``: the variable table for C (value reference = index), with the build's starts.
+
+    Parameters
+    ----------
+    guid
+        The FMU's GUID (fmi2Instantiate refuses another one).
+    start_values
+        Start value of every input and parameter.
+    """
+    from ..units import unit
+
+    if len(INPUT_NAMES) != 6:
+        raise FmuBuildError(
+            "the C session takes six inputs (speed, Lambda, Fx, Fy, Mx, My); the variable table has "
+            f"{len(INPUT_NAMES)}: {', '.join(INPUT_NAMES)}"
+        )
+    rows, macros = [], []
+    for vr, var in enumerate(VARIABLES):
+        assert value_reference(var.name) == vr
+        source, index, scale = "NONE", 0, "ONE"
+        if var.quantity is not None:
+            key, idx, how = var.quantity
+            source, scale = _SOURCES[key], _SCALES[how]
+            index = idx[0] * 2 + idx[1] if len(idx) == 2 else (idx[0] if idx else 0)
+        elif var.causality == "output":
+            source = _ROM_SOURCES[var.name]
+        start = start_values.get(var.name) if var.causality != "output" else None
+        start_real = _c_double(start) if var.type == "Real" and start is not None else "0.0"
+        start_boolean = "1" if var.type == "Boolean" and start else "0"
+        start_string = _c_string(start if var.type == "String" and start is not None else "")
+        bound = {"> 0": "POSITIVE", ">= 0": "NONNEGATIVE", None: "NONE"}[var.bound]
+        fields = [
+            _c_string(var.name),
+            f"GBF_{var.type.upper()}",
+            f"GBF_{var.causality.upper()}",
+            f"GBF_BOUND_{bound}",
+            "1" if var.min is not None and var.causality != "output" else "0",
+            _c_double(var.min) if var.min is not None else "0.0",
+            "1" if var.max is not None and var.causality != "output" else "0",
+            _c_double(var.max) if var.max is not None else "0.0",
+            start_real,
+            start_boolean,
+            start_string,
+            _c_string(unit(var.unit).text if var.unit else ""),
+            str(INPUT_NAMES.index(var.name)) if var.causality == "input" else "-1",
+            f"GBF_SRC_{source}",
+            str(index),
+            f"GBF_SCALE_{scale}",
+        ]
+        rows.append("    {" + ", ".join(fields) + "}, /* " + str(vr) + " */")
+        macros.append(f"#define {_macro(var.name)} {vr}")
+    enums = "\n".join(
+        f"#define GBF_{name} {i}"
+        for group in (
+            ("REAL", "BOOLEAN", "STRING"),
+            ("INPUT", "PARAMETER", "OUTPUT"),
+            ("BOUND_NONE", "BOUND_POSITIVE", "BOUND_NONNEGATIVE"),
+            ("SRC_NONE", *(f"SRC_{s}" for s in (*_SOURCES.values(), *_ROM_SOURCES.values()))),
+            tuple(f"SCALE_{s}" for s in _SCALES.values()),
+        )
+        for i, name in enumerate(group)
+    )
+    return f"""/* {HEADER_NAME}: generated by gbrom.fmu.native_build from gbrom/fmu/variables.py. Do not edit. */
+#ifndef GBROM_FMU_VARIABLES_H
+#define GBROM_FMU_VARIABLES_H
+
+#define GBF_GUID {_c_string(guid)}
+#define GBF_N_VARIABLES {len(VARIABLES)}
+#define GBF_N_INPUTS {len(INPUT_NAMES)} /* in the C session's order: speed, Lambda, Fx, Fy, Mx, My */
+
+{enums}
+
+typedef struct gbf_variable {{
+    const char *name;
+    int type, causality, bound;    /* GBF_REAL..., GBF_INPUT..., GBF_BOUND_... (the refusal rule of a set value) */
+    int has_min; double min;       /* declared range, checked for inputs and parameters */
+    int has_max; double max;
+    double start_real;             /* start values (the model description's) */
+    int start_boolean;
+    const char *start_string;
+    const char *unit_text;         /* unit as printed in messages */
+    int input_slot;                /* index in the session's inputs (speed, Lambda, Fx, Fy, Mx, My), or -1 */
+    int source, index, scale;      /* outputs: field and index of gbrom_session_outputs, scale (1, c, c/R) */
+}} gbf_variable;
+
+/* value reference = index */
+static const gbf_variable GBF_VARIABLES[GBF_N_VARIABLES] = {{
+{chr(10).join(rows)}
+}};
+
+{chr(10).join(macros)}
+
+#endif /* GBROM_FMU_VARIABLES_H */
+"""
+
+
+# ------------------------------------------------------------------------------------------------------------------
+# compiling
+# ------------------------------------------------------------------------------------------------------------------
+def platform_binary() -> tuple[str, str, tuple[str, ...]]:
+    """(FMI platform folder, binary suffix, extra link flags) of the host."""
+    if sys.platform.startswith("linux"):
+        return "linux64", ".so", ()
+    if sys.platform == "darwin":
+        return "darwin64", ".dylib", ("-dynamiclib",)
+    if sys.platform.startswith("win"):
+        return "win64", ".dll", ()
+    raise FmuBuildError(f"no FMI platform known for {sys.platform!r}")
+
+
+def find_compiler(compiler: str | None = None) -> list[str]:
+    """The C compiler command: ``compiler``, else ``$CC``, else the first of cc, gcc, clang on the PATH.
+
+    Raises
+    ------
+    FmuBuildError
+        None found (the message names what was tried).
+    """
+    given = (compiler or os.environ.get("CC", "")).strip()
+    if given:
+        cmd = shlex.split(given)
+        if shutil.which(cmd[0]) is None:
+            raise FmuBuildError(f"the C compiler {given!r} was not found: the native FMU needs one (or set CC)")
+        return cmd
+    for name in ("cc", "gcc", "clang"):
+        if shutil.which(name):
+            return [name]
+    raise FmuBuildError(
+        "no C compiler found (tried $CC, cc, gcc, clang on the PATH): the native FMU compiles its binary at build "
+        "time; install one or pass --runtime python"
+    )
+
+
+def compile_binary(source_dir: Path, target: Path, compiler: str | None = None) -> None:
+    """Compile the ``.c`` files of ``source_dir`` into the shared library ``target`` (:data:`CFLAGS`, ``-lm``).
+
+    Raises
+    ------
+    FmuBuildError
+        No compiler, or the compilation failed (with the compiler's messages).
+    """
+    cmd = find_compiler(compiler)
+    extra = platform_binary()[2]
+    sources = sorted(str(p) for p in source_dir.glob("*.c"))
+    argv = [*cmd, *CFLAGS, *extra, "-I", str(source_dir), "-o", str(target), *sources, "-lm"]
+    try:
+        proc = subprocess.run(argv, capture_output=True, text=True, timeout=300, check=False)
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        raise FmuBuildError(f"the C compiler {cmd[0]!r} could not be run: {exc}") from None
+    if proc.returncode != 0 or not target.is_file():
+        raise FmuBuildError(
+            f"compiling the native FMU with {cmd[0]!r} failed (exit status {proc.returncode}):\n"
+            + (proc.stderr.strip() or proc.stdout.strip())
+        )
+
+
+def _sources_readme(sources: list[str]) -> str:
+    c_files = " ".join(s for s in sources if s.endswith(".c"))
+    flags = " ".join(CFLAGS)
+    return f"""# Sources of the native GasBearingRotor FMU
+
+Plain C99 and libm, no Python. `{HEADER_NAME}` is generated from the FMU's variable table: keep it with the
+other files (its GUID must match modelDescription.xml). Build the binary for another platform from this folder
+and put it at `binaries/<platform>/{MODEL_NAME}.<ext>` of the FMU:
+
+| platform | one-line build command (in `sources/`) |
+| --- | --- |
+| linux64 | `cc {flags} -I. -o {MODEL_NAME}.so {c_files} -lm` |
+| darwin64 | `cc {flags} -dynamiclib -I. -o {MODEL_NAME}.dylib {c_files}` |
+| win64 (MSVC) | `cl /O2 /fp:precise /LD /I. /Fe{MODEL_NAME}.dll {c_files}` |
+| win64 (MinGW) | `gcc {flags.replace(" -fPIC", "")} -I. -o {MODEL_NAME}.dll {c_files} -lm` |
+
+`-ffp-contract=off` keeps the results bit-identical to the Python package's C core. Only the `fmi2*` functions are
+exported (`-fvisibility=hidden`; the FMI header marks them), so two gbrom FMUs load side by side in one process.
+"""
+
+
+# ------------------------------------------------------------------------------------------------------------------
+def build_native_fmu(
+    model_path: str | Path,
+    output: str | Path = DEFAULT_OUTPUT,
+    *,
+    default_experiment: tuple[float, float, float] = DEFAULT_EXPERIMENT,
+    start_values: Mapping[str, Any] | None = None,
+    compiler: str | None = None,
+    validate: bool = True,
+) -> Path:
+    """Build the native ``GasBearingRotor.fmu`` around a trained model.
+
+    Parameters
+    ----------
+    model_path
+        Trained model file (a parametric model with one global basis).
+    output
+        Path of the ``.fmu`` to write (its folder is created).
+    default_experiment
+        (start, stop, communication step) [s] of ``<DefaultExperiment>``.
+    start_values
+        Start values of inputs and parameters by FMU variable name (e.g. ``{"solver.max_step": 1e-5}``).
+    compiler
+        C compiler command (default ``$CC`` or cc, gcc, clang).
+    validate
+        Check the result with ``fmpy.validation.validate_fmu`` and raise on any problem.
+
+    Returns
+    -------
+    Path
+        The written FMU.
+
+    Raises
+    ------
+    FmuBuildError
+        No compiler, a compilation error, a model description that does not validate, or fmpy's problems.
+    """
+    from ..online.native.export import export_session
+    from ..parametric.modelfile import load_model
+
+    model_path = Path(model_path).resolve()
+    output = Path(output).resolve()
+    if not model_path.exists():
+        raise FileNotFoundError(f"model file {model_path} does not exist")
+    if output.suffix != ".fmu":
+        raise ValueError(f"the output {output} must end in .fmu")
+    start, stop, step = (float(x) for x in default_experiment)
+    if not (math.isfinite(start) and math.isfinite(stop) and step > 0.0 and stop > start):
+        raise ValueError(f"invalid default experiment {default_experiment!r}")
+    sources = c_sources()
+    find_compiler(compiler)  # fail early, naming the compiler
+    platform, suffix, _ = platform_binary()
+
+    model = load_model(model_path)
+    box = {k: tuple(float(x) for x in v) for k, v in model.training_box.items()}
+    try:
+        starts = resolve_start_values(
+            {**BUILD_START_VALUES, "model.file": f"{MODEL_STEM}.gbcore", **(start_values or {})}, box
+        )
+    except (KeyError, TypeError) as exc:
+        raise FmuBuildError(str(exc)) from None
+
+    with tempfile.TemporaryDirectory(prefix="gbrom_native_fmu_") as tmp:
+        stage = Path(tmp)
+        res = stage / "resources"
+        src = stage / "sources"
+        res.mkdir()
+        src.mkdir()
+        export_session(model, res / MODEL_STEM)
+        model_files = [res / f"{MODEL_STEM}.gbcore", res / f"{MODEL_STEM}.gbsession"]
+        for f in model_files:
+            if not f.is_file():
+                raise FmuBuildError(f"export_session did not write {f.name}")
+        for name, path in sources.items():
+            shutil.copyfile(path, src / name)
+        table = json.dumps(
+            {
+                "variables": repr(VARIABLES),
+                "starts": {k: starts[k] for k in sorted(starts)},
+                "default_experiment": [start, stop, step],
+                "cflags": list(CFLAGS),
+            },
+            sort_keys=True,
+        )
+        parts: list[bytes] = [f.read_bytes() for f in model_files]
+        for name in sorted(sources):
+            parts += [name.encode(), (src / name).read_bytes()]
+        parts.append(table.encode())
+        guid = content_guid(parts)
+        (src / HEADER_NAME).write_text(variables_header(guid, starts), encoding="utf-8")
+        (src / "README.md").write_text(_sources_readme(sorted(sources)), encoding="utf-8")
+        binary = stage / f"{MODEL_NAME}{suffix}"
+        compile_binary(src, binary, compiler)
+        try:
+            xml = model_description(
+                guid=guid,
+                generation_tool=generation_tool(__version__, "native"),
+                version=__version__,
+                start_values=starts,
+                box=box,
+                source_files=sorted(n for n in sources if n.endswith(".c")),
+                default_experiment=(start, stop, step),
+            )
+        except ModelDescriptionError as exc:
+            raise FmuBuildError(str(exc)) from None
+        html = documentation_html(
+            "native",
+            box=box,
+            start_values=starts,
+            version=__version__,
+            guid=guid,
+            default_experiment=(start, stop, step),
+        )
+        output.parent.mkdir(parents=True, exist_ok=True)
+        tmp_out = output.with_suffix(".fmu.tmp")
+        with zipfile.ZipFile(tmp_out, "w", zipfile.ZIP_DEFLATED) as z:
+            z.writestr("modelDescription.xml", xml)
+            z.write(binary, f"binaries/{platform}/{MODEL_NAME}{suffix}")
+            for f in sorted(src.iterdir()):
+                z.write(f, f"sources/{f.name}")
+            for f in model_files:
+                z.write(f, f"resources/{f.name}")
+            z.writestr("documentation/index.html", html)
+        os.replace(tmp_out, output)
+    if validate:
+        _validate(output)
+    logger.info("built the native FMU %s (GUID %s, model %s)", output, guid, model_path.name)
+    return output
+
+
+def _validate(fmu: Path) -> None:
+    from fmpy.validation import validate_fmu
+
+    problems = validate_fmu(str(fmu))
+    if problems:
+        raise FmuBuildError(f"{fmu} does not validate:\n  " + "\n  ".join(map(str, problems)))
