@@ -35,9 +35,12 @@ from ..reduced_model import HyperReducedModel
 from .export import export_bytes
 
 __all__ = [
+    "NativeBuildError",
     "NativeCoreWarning",
     "NativeIntegrator",
     "NativeModel",
+    "build_library",
+    "core_sources",
     "library_path",
     "load_library",
     "native_available",
@@ -57,8 +60,8 @@ class NativeCoreWarning(RuntimeWarning):
     """The compiled core is not available; the NumPy implementation is used instead."""
 
 
-class _NativeBuildError(RuntimeError):
-    pass
+class NativeBuildError(RuntimeError):
+    """A C library cannot be built (no compiler, or the compiler failed); the message says why."""
 
 
 def _source_dir() -> Path:
@@ -73,18 +76,31 @@ def _cache_root() -> Path:
     return Path(base) / "gbrom" / "native"
 
 
-def _source_hash() -> str:
+def core_sources() -> tuple[Path, ...]:
+    """The C core's source files (``gbrom_core.c``, ``gbrom_core.h``), to build it into a larger library."""
+    return tuple(_source_dir() / name for name in SOURCES)
+
+
+def _source_hash(sources=None) -> str:
     h = hashlib.sha256()
-    for name in SOURCES:
-        h.update(name.encode())
-        h.update((_source_dir() / name).read_bytes())
+    for path in sources or core_sources():
+        h.update(Path(path).name.encode())
+        h.update(Path(path).read_bytes())
     h.update(" ".join(CFLAGS).encode())
     return h.hexdigest()[:16]
 
 
-def library_path() -> Path:
-    """Where the compiled library of the current sources lives (it may not exist yet)."""
-    return _cache_root() / _source_hash() / LIBRARY_NAME
+def library_path(sources=None, name: str = LIBRARY_NAME) -> Path:
+    """Where the compiled library of the current sources lives (it may not exist yet).
+
+    Parameters
+    ----------
+    sources : sequence of Path, optional
+        C sources and headers (default the core's, :func:`core_sources`); the cache key hashes all of them.
+    name : str
+        File name of the library.
+    """
+    return _cache_root() / _source_hash(sources) / name
 
 
 def _compiler() -> list[str]:
@@ -92,33 +108,63 @@ def _compiler() -> list[str]:
     if cc:
         cmd = shlex.split(cc)
         if shutil.which(cmd[0]) is None:
-            raise _NativeBuildError(f"the C compiler CC={cc!r} was not found")
+            raise NativeBuildError(f"the C compiler CC={cc!r} was not found")
         return cmd
     for name in ("cc", "gcc", "clang"):
         if shutil.which(name):
             return [name]
-    raise _NativeBuildError("no C compiler found (cc, gcc or clang on the PATH, or CC)")
+    raise NativeBuildError("no C compiler found (cc, gcc or clang on the PATH, or CC)")
 
 
-def _build(target: Path) -> None:
+def _build(target: Path, sources=None) -> None:
     """Compile the sources into ``target`` (written atomically: concurrent first uses do not collide)."""
+    sources = [Path(p) for p in (sources or core_sources())]
+    units = [str(p) for p in sources if p.suffix == ".c"]
+    includes = [f"-I{d}" for d in dict.fromkeys(str(p.parent) for p in sources if p.suffix == ".h")]
     cmd = _compiler()
     target.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(suffix=".so", dir=target.parent)
     os.close(fd)
     try:
-        argv = [*cmd, *CFLAGS, "-o", tmp, str(_source_dir() / "gbrom_core.c"), "-lm"]
+        argv = [*cmd, *CFLAGS, *includes, "-o", tmp, *units, "-lm"]
         try:
             proc = subprocess.run(argv, capture_output=True, text=True, timeout=120)
         except (OSError, subprocess.TimeoutExpired) as exc:
-            raise _NativeBuildError(f"the C compiler could not be run ({exc})") from exc
+            raise NativeBuildError(f"the C compiler could not be run ({exc})") from exc
         if proc.returncode != 0:
             detail = (proc.stderr or proc.stdout).strip().splitlines()[-3:]
-            raise _NativeBuildError(f"compiling the C core failed ({' '.join(argv)}): {' | '.join(detail)}")
+            raise NativeBuildError(f"compiling the C library failed ({' '.join(argv)}): {' | '.join(detail)}")
         os.replace(tmp, target)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+
+
+def build_library(sources, name: str) -> Path:
+    """Build C99 sources into a cached shared library (once per source hash) and return its path.
+
+    The cache, hashing, compiler choice and flags are the core's (module docstring): ``.c`` files are compiled,
+    the folders of the ``.h`` files are on the include path, and every file enters the cache key.
+
+    Parameters
+    ----------
+    sources : sequence of Path
+        C sources and headers.
+    name : str
+        File name of the library (e.g. ``"libgbrom_session.so"``).
+
+    Raises
+    ------
+    NativeBuildError
+        No C compiler, or the build failed (the message has the compiler's last lines).
+    """
+    sources = tuple(Path(p) for p in sources)
+    if not any(p.suffix == ".c" for p in sources):
+        raise ParameterError("sources must contain at least one .c file")
+    path = library_path(sources, name)
+    if not path.exists():
+        _build(path, sources)
+    return path
 
 
 _D = ctypes.c_double
@@ -184,7 +230,7 @@ def _load() -> None:
         if not path.exists():
             _build(path)
         lib = _declare(ctypes.CDLL(str(path)))
-    except (_NativeBuildError, OSError, AttributeError) as exc:
+    except (NativeBuildError, OSError, AttributeError) as exc:
         _STATE["reason"] = str(exc)
         return
     _STATE["lib"] = lib

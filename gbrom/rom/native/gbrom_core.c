@@ -277,6 +277,26 @@ double gbrom_ambient_pressure(const gbrom_model *m, double speed, double lam) {
     return 6.0 * p[P_VISCOSITY] * speed * (p[P_RADIUS] * p[P_RADIUS]) / (lam * (p[P_CLEARANCE] * p[P_CLEARANCE]));
 }
 
+int gbrom_set_imbalance(gbrom_model *m, double u1, double u2, double phase1, double phase2) {
+    if (!(isfinite(u1) && u1 >= 0 && isfinite(u2) && u2 >= 0 && isfinite(phase1) && isfinite(phase2)))
+        return GBROM_BAD_INPUT;
+    double *p = (double *)m->par; /* points into the model's own copy of the exported buffer */
+    p[P_U1] = u1;
+    p[P_U2] = u2;
+    p[P_PHASE1] = phase1;
+    p[P_PHASE2] = phase2;
+    m->has_inputs = 0; /* the imbalance forces are set with the inputs */
+    return GBROM_OK;
+}
+
+int gbrom_get_imbalance(const gbrom_model *m, double magnitude[2], double phase[2]) {
+    for (int i = 0; i < 2; i++) {
+        if (magnitude) magnitude[i] = m->par[P_U1 + i];
+        if (phase) phase[i] = m->par[P_PHASE1 + i];
+    }
+    return GBROM_OK;
+}
+
 int gbrom_set_reference(gbrom_model *m, double w, double pr) {
     if (!(isfinite(w) && w > 0 && isfinite(pr) && pr > 0)) return GBROM_BAD_INPUT;
     const double *p = m->par;

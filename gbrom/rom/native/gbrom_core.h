@@ -51,6 +51,13 @@ int gbrom_algebraic_size(const gbrom_model *model);
 
 /* Ambient pressure p_a = 6 mu omega R^2 / (Lambda c^2) [Pa] (the default p_ref for the initial inputs). */
 double gbrom_ambient_pressure(const gbrom_model *model, double speed, double compressibility_number);
+/*
+ * Imbalances U1, U2 [kg m] (>= 0, finite) in the planes of bearings 1 and 2 and their angular positions [rad]
+ * (default: the exported parameters). Setting them clears the inputs: call gbrom_set_inputs again.
+ */
+int gbrom_set_imbalance(gbrom_model *model, double u1, double u2, double phase1, double phase2);
+/* The imbalances in force: magnitude[2] [kg m], phase[2] [rad] (either may be NULL). */
+int gbrom_get_imbalance(const gbrom_model *model, double magnitude[2], double phase[2]);
 /* Fix the reference scales omega_ref [rad/s] and p_ref [Pa]; they stay fixed for the whole run. */
 int gbrom_set_reference(gbrom_model *model, double reference_speed, double reference_pressure);
 /*

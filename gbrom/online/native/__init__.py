@@ -1,0 +1,1 @@
+"""The online session in plain C (``gbrom_session.c`` over the C core): its export and its ctypes binding."""
