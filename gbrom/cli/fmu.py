@@ -24,13 +24,23 @@ from .runs import _build_fmu
     show_default=True,
     help="FMU to write (.fmu).",
 )
-def build_fmu_cmd(model, output):
+@click.option(
+    "--runtime",
+    type=click.Choice(["native", "python"]),
+    default="native",
+    show_default=True,
+    help="native: compiled C, the host needs nothing but the binary (recommended); python: pythonfmu, the host "
+    "needs Python >= 3.11 with NumPy and SciPy.",
+)
+def build_fmu_cmd(model, output, runtime):
     """Build the FMI 2.0 co-simulation FMU GasBearingRotor.fmu around a trained model (default: the shipped one)
-    and validate it with fmpy (any validation problem is an error).
+    and validate it with fmpy (any validation problem is an error). The native runtime (default) compiles the
+    FMU's binary with the system C compiler and ships its C sources for other platforms.
 
     \b
     Example:
       gbrom build-fmu models/default-40x40.npz --output dist/GasBearingRotor.fmu
+      gbrom build-fmu --runtime python
     """
     if model is not None and not model.is_file():
         hint = f"create it with `gbrom train --output {model}` (or `python scripts/train_default_model.py`)"
@@ -41,5 +51,7 @@ def build_fmu_cmd(model, output):
     from ..parametric.modelfile import read_metadata
 
     read_metadata(path)  # a clear ModelFileError for a file that is not a gbrom model
-    fmu, seconds = _build_fmu(path, output)
-    click.echo(f"wrote {fmu} ({_size(fmu)}) in {_fmt_s(seconds)} from {path}; fmpy validation: no problems")
+    fmu, seconds = _build_fmu(path, output, runtime)
+    click.echo(
+        f"wrote {fmu} ({runtime} runtime, {_size(fmu)}) in {_fmt_s(seconds)} from {path}; fmpy validation: no problems"
+    )

@@ -64,12 +64,19 @@ def run_fmu(fmu_path: str | Path, **kwargs) -> Run:
     return Run("FMU (fmpy)", run.result, run.wall_time, parts, f"child process {_fmt_s(run.process_time)}")
 
 
-def _build_fmu(model_path: Path, output: Path) -> tuple[Path, float]:
+def _build_fmu(model_path: Path, output: Path, runtime: str = "python") -> tuple[Path, float]:
+    """Build the FMU with the ``native`` (C, no Python on the host) or the ``python`` (pythonfmu) runtime."""
+    if runtime not in ("native", "python"):
+        raise FmuRunError(f"runtime must be 'native' or 'python', got {runtime!r}")
+    t0 = time.perf_counter()
+    if runtime == "native":
+        from ..fmu.native_build import build_native_fmu
+
+        return Path(build_native_fmu(model_path, output)), time.perf_counter() - t0
     try:
         from ..fmu.build import build_fmu
     except ImportError as exc:  # pragma: no cover - fmu_build imports nothing heavy
         raise FmuRunError(f"cannot import the FMU builder: {exc}") from None
-    t0 = time.perf_counter()
     try:
         path = build_fmu(model_path, output)
     except ImportError as exc:
