@@ -258,7 +258,7 @@ static int open_session(component *c, const char *model, char *msg, size_t size)
     status = gbrom_session_open(core, session_file, &c->session, msg, size);
     if (status != GBROM_OK) {
         c->session = NULL;
-        if (!msg[0]) snprintf(msg, size, "cannot open the model %s: %s", core, gbrom_status_text(status));
+        if (!msg[0]) snprintf(msg, size, "cannot open the model %s (status %d)", core, status);
     } else {
         c->session_model = mem_strdup(c, model);
         log_message(c, fmi2OK, "opened the model %s with %s", core, session_file);
@@ -266,6 +266,23 @@ static int open_session(component *c, const char *model, char *msg, size_t size)
     mem_free(c, core);
     mem_free(c, session_file);
     return status == GBROM_OK;
+}
+
+/* The session's one-line reason of the last failure, or the name of the status code. */
+static const char *explain(const component *c, int status) {
+    const char *msg = c->session ? gbrom_session_message(c->session) : "";
+    if (msg && msg[0]) return msg;
+    switch (status) {
+    case GBROM_BAD_INPUT: return "input out of range";
+    case GBROM_BAD_FORMAT: return "not a state or model of this format";
+    case GBROM_NO_MEMORY: return "out of memory";
+    case GBROM_CONTACT: return "rotor contact";
+    case GBROM_FAILED: return "solver failure";
+    case GBROM_OUT_OF_DOMAIN: return "outside the training box (strict)";
+    case GBROM_NOT_STARTED: return "the session is not started";
+    case GBROM_IO_ERROR: return "a file cannot be read";
+    default: return "unknown status";
+    }
 }
 
 static void domain_message(component *c, const char *verb) {
@@ -451,7 +468,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component instance) {
         return fail_initialization(c, msg);
     if (!open_session(c, c->string[GBF_VR_MODEL_FILE], msg, sizeof msg)) return fail_initialization(c, msg);
     status = gbrom_session_default_settings(c->session, &settings);
-    if (status != GBROM_OK) return fail_initialization(c, gbrom_session_message(c->session));
+    if (status != GBROM_OK) return fail_initialization(c, explain(c, status));
     settings.imbalance[0] = c->real[GBF_VR_IMBALANCE_U1];
     settings.imbalance[1] = c->real[GBF_VR_IMBALANCE_U2];
     settings.imbalance_phase[0] = c->real[GBF_VR_IMBALANCE_PHASE1];
@@ -467,8 +484,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component instance) {
     c->session_started = 0;
     status = gbrom_session_start(c->session, &settings, c->start_time, u[0], u[1], q0, u + 2);
     if (status != GBROM_OK) {
-        snprintf(msg, sizeof msg, "%s (%s)", gbrom_session_message(c->session), gbrom_status_text(status));
-        return fail_initialization(c, msg);
+        return fail_initialization(c, explain(c, status));
     }
     c->session_started = 1;
     if (!read_outputs(c, msg, sizeof msg)) return fail_initialization(c, msg);
@@ -771,8 +787,7 @@ static fmi2Status restore_state(component *c, const unsigned char *data, size_t 
         }
         status = gbrom_session_set_state(c->session, data + r.pos, (size_t)n_session);
         if (status != GBROM_OK) {
-            log_message(c, fmi2Error, "fmi2SetFMUstate: the session refuses the state: %s (%s)",
-                        gbrom_session_message(c->session), gbrom_status_text(status));
+            log_message(c, fmi2Error, "fmi2SetFMUstate: the session refuses the state: %s", explain(c, status));
             mem_free(c, model);
             return fmi2Error;
         }
@@ -950,7 +965,7 @@ fmi2Status fmi2DoStep(fmi2Component instance, fmi2Real currentCommunicationPoint
     memset(c->rates, 0, sizeof c->rates);
     if (status == GBROM_OK) status = gbrom_session_advance(c->session, t1);
     if (status != GBROM_OK)
-        snprintf(msg, sizeof msg, "%s (%s)", gbrom_session_message(c->session), gbrom_status_text(status));
+        snprintf(msg, sizeof msg, "%s", explain(c, status));
     else if (!read_outputs(c, msg, sizeof msg))
         status = GBROM_FAILED;
     if (status != GBROM_OK) {
