@@ -92,6 +92,17 @@ def _offline_rows(path: Path, meta: dict) -> list[tuple[str, str]]:
     ]
 
 
+def _info_native(names: list[str]) -> None:
+    """The parts of a native FMU (compiled C, no manifest)."""
+    binaries = sorted(n.removeprefix("binaries/") for n in names if n.startswith("binaries/") and not n.endswith("/"))
+    sources = [n for n in names if n.startswith("sources/") and not n.endswith("/")]
+    model = sorted(n for n in names if n.startswith("resources/") and n.endswith((".gbcore", ".gbsession")))
+    click.echo("\nnative runtime (compiled C: the host needs no Python):")
+    click.echo(f"  {'binaries':<19} {', '.join(binaries) or 'none'}")
+    click.echo(f"  {'sources':<19} {len(sources)} files (sources/README.md: build commands for other platforms)")
+    click.echo(f"  {'model':<19} {' + '.join(model)}")
+
+
 def _info_fmu(path: Path) -> None:
     try:
         from fmpy import read_model_description
@@ -141,6 +152,10 @@ def _info_fmu(path: Path) -> None:
         click.echo(f"  {v.name:<{w}}  {v.causality:<10} {v.type:<8} {unit:<7} {start:<14} {desc}")
     try:
         with zipfile.ZipFile(path) as zf:
+            names = zf.namelist()
+            if "resources/gbrom_fmu.json" not in names and any(n.endswith(".gbsession") for n in names):
+                _info_native(names)
+                return
             manifest = json.loads(zf.read("resources/gbrom_fmu.json").decode("utf-8"))
     except KeyError:
         click.echo("\nno gbrom manifest (resources/gbrom_fmu.json) in this FMU")

@@ -327,7 +327,8 @@ def test_corrupt_model_file_is_error_exit_1(tmp_path):
 
 
 def test_fmu_discard_is_reported(model_file, fmu_file, tmp_path):
-    """An FMU whose initialisation fails discards every step: the run stops at t = 0, which must be an error."""
+    """An FMU whose initialisation fails (rotor in contact at the start) is an error naming the reason: the native
+    FMU (the default of build-fmu) fails fmi2ExitInitializationMode with it."""
     result = run(
         [
             "simulate",
@@ -350,7 +351,7 @@ def test_fmu_discard_is_reported(model_file, fmu_file, tmp_path):
     )
     assert result.exit_code == 1, result.output
     (line,) = error_lines(result)
-    assert "stopped at t = 0 s before stop_time" in line
+    assert "fmi2ExitInitializationMode" in line and "initialization failed" in line and "contact" in line
     assert not list(tmp_path.iterdir())
 
 
@@ -538,7 +539,7 @@ def test_build_fmu_output_message(model_file, tmp_path):
     out = tmp_path / "sub" / "G.fmu"
     result = run(["build-fmu", model_file, "-o", out], env={gcli.MODEL_ENV: "/nonexistent.npz"})
     assert result.exit_code == 0, result.output
-    assert str(out) in result.output and "MB" in result.output and "no problems" in result.output
+    assert str(out) in result.output and "native runtime" in result.output and "no problems" in result.output
     result = run(["build-fmu", "-o", tmp_path / "H.fmu"], env={gcli.MODEL_ENV: str(model_file)})
     assert result.exit_code == 0, result.output
     assert (tmp_path / "H.fmu").is_file()
@@ -564,8 +565,32 @@ def test_info_model(model_file):
         assert needle in out, needle
 
 
-def test_info_fmu(fmu_file):
+@pytest.fixture(scope="module")
+def python_fmu_file(model_file, tmp_path_factory) -> Path:
+    """An FMU built by ``gbrom build-fmu --runtime python`` from the coarse model."""
+    out = tmp_path_factory.mktemp("cli-python-fmu") / "GasBearingRotor.fmu"
+    result = run(["build-fmu", str(model_file), "--runtime", "python", "--output", str(out)])
+    assert result.exit_code == 0, result.output
+    assert "python runtime" in result.output and "MB" in result.output
+    return out
+
+
+def test_info_native_fmu(fmu_file):
     result = run(["info", fmu_file])
+    assert result.exit_code == 0, result.output
+    for needle in (
+        "FMI version         2.0",
+        "(native runtime)",
+        "rotor.speed",
+        "native runtime (compiled C",
+        "linux64/GasBearingRotor.so",
+        "resources/model.gbcore + resources/model.gbsession",
+    ):
+        assert needle in result.output, needle
+
+
+def test_info_fmu(python_fmu_file):
+    result = run(["info", python_fmu_file])
     assert result.exit_code == 0, result.output
     out = result.output
     for needle in (
