@@ -591,7 +591,7 @@ static int do_step(gbrom_session *s, double tcrit) {
         double angle = fmod(atan2(ey, ex), 2.0 * PI);
         if (angle < 0) angle += 2.0 * PI;
         return fail(s, GBROM_CONTACT,
-                    "rotor contact in bearing %d at t = %.6g s: eccentricity ratio %.4f, minimum film %.4g m at "
+                    "rotor contact in bearing %d at t = %.12g s: eccentricity ratio %.6f, minimum film %.6g m at "
                     "theta = %.1f deg", bearing, t, hypot(ex, ey), ratio * s->clearance, angle * 180.0 / PI);
     }
     if (st == GBROM_FAILED) return fail(s, GBROM_FAILED, "solver failed at t = %.6g s: the C integrator failed", t);

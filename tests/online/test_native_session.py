@@ -1,0 +1,351 @@
+"""The C session (gbrom_session.c through NativeSession) held to OnlineSession(engine="native") and (engine="numpy") on
+the shipped model: start state, held inputs at T/50, a run-up fed sample by sample, load steps around LOAD_JUMP,
+input derivatives, contact, bit-identical rollback, foreign states, bad inputs, strict mode; and the export."""
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gbrom.errors import OutOfDomainError, ParameterError, RotorContactError, SolverError
+from gbrom.online.native.binding import NativeSession, session_available, session_unavailable_reason
+from gbrom.online.native.export import SESSION_FORMAT, export_session, session_text
+from gbrom.online.session import COMPRESSIBILITY_JUMP, LOAD_JUMP, SPEED_JUMP, OnlineSession
+from gbrom.parameters import ExternalLoad, OperatingPoint, Schedule, krpm
+from gbrom.rom.error_budget import HROM_ATOL, HROM_RTOL
+
+REPO = Path(__file__).resolve().parents[2]
+SHIPPED = REPO / "models" / "default-40x40.npz"
+W, LAM = krpm(87), 38.0  # the paper's test point #4
+Q0 = (0.2, 0.2, math.radians(3.0), -math.radians(3.0))
+PERIOD = 2 * math.pi / W
+COUNTERS = ("n_steps", "n_rejected", "n_fev", "n_jev", "n_lu", "n_restarts", "n_retractions")
+
+pytestmark = pytest.mark.skipif(not session_available(), reason=f"no C session: {session_unavailable_reason()}")
+
+
+@pytest.fixture(scope="module")
+def model():
+    from gbrom.parametric.modelfile import load_model
+
+    return load_model(SHIPPED)
+
+
+@pytest.fixture(scope="module")
+def files(model, tmp_path_factory):
+    return export_session(model, tmp_path_factory.mktemp("native-session") / "shipped")
+
+
+@pytest.fixture
+def native(files):
+    return NativeSession(*files)
+
+
+def _python(model, engine="native", **kw):
+    return OnlineSession(model, engine=engine, allow_extrapolation=True, **kw)
+
+
+def _orbit(outs) -> np.ndarray:
+    return np.array([np.r_[o["rotor_position"], o["force"].ravel()] for o in outs])
+
+
+def _rel(a: np.ndarray, b: np.ndarray) -> float:
+    """Largest deviation of the rotor positions and forces, each relative to its largest reference magnitude."""
+    pos = np.max(np.abs(a[:, :4] - b[:, :4])) / np.max(np.abs(b[:, :4]))
+    force = np.max(np.abs(a[:, 4:] - b[:, 4:])) / np.max(np.abs(b[:, 4:]))
+    return float(max(pos, force))
+
+
+def _counts(stats) -> dict:
+    return {k: stats[k] for k in COUNTERS}
+
+
+# ---------------------------------------------------------------------------------------------------- export
+def test_session_file_round_trips_the_model_data(model, files):
+    core, session = files
+    text = session.read_text()
+    lines = dict(line.split(" ", 1) for line in text.splitlines())
+    assert text.splitlines()[0] == f"format {SESSION_FORMAT}"
+    box = model.training_box
+    assert tuple(float(v) for v in lines["box_speed"].split()) == box["speed"]
+    assert tuple(float(v) for v in lines["box_compressibility_number"].split()) == box["compressibility_number"]
+    guess = np.array([float(v) for v in lines["steady_guess"].split()])
+    np.testing.assert_array_equal(guess, model.adapt(W, LAM).info["concentric_state"])  # repr: exact
+    assert float(lines["rtol"]) == HROM_RTOL and float(lines["atol"]) == HROM_ATOL
+    assert float(lines["speed_jump"]) == SPEED_JUMP and float(lines["compressibility_jump"]) == COMPRESSIBILITY_JUMP
+    assert float(lines["load_jump"]) == LOAD_JUMP
+    assert float(lines["max_extrapolation"]) == model.max_extrapolation
+    assert core.stat().st_size > 1000
+
+
+def test_export_refuses_models_that_adapt(model, tmp_path):
+    with pytest.raises(ParameterError, match="adapts its bases online"):
+        export_session(dataclasses.replace(model, method="union"), tmp_path / "x")
+    rom = model.adapt(W, LAM)
+    with pytest.raises(ParameterError, match="box"):
+        session_text(rom)
+    assert "box_speed 1000.0 2000.0" in session_text(rom, box=((1000.0, 2000.0), (10.0, 20.0)))
+
+
+def test_the_box_and_its_distance_are_the_models(model, native):
+    box = native.training_box
+    assert box["speed"] == model.training_box["speed"]
+    assert box["max_extrapolation"] == model.max_extrapolation
+    for point in [(W, LAM), (krpm(20), LAM), (krpm(200), 70.0), (W, 5.0), (model.axes[0][-1] * (1 + 1e-12), LAM)]:
+        assert native.distance(*point) == pytest.approx(model.distance(*point), rel=1e-14, abs=0.0)
+    c, r = native.scales
+    assert (c, r) == (model.params.ridge_clearance, model.params.rotor_radius)
+
+
+# ---------------------------------------------------------------------------------------------------- start, held
+@pytest.mark.parametrize("engine", ["native", "numpy"])
+def test_start_state_matches_the_python_session(model, native, engine):
+    imb = ((1e-7, 0.3), (2e-7, 1.0))
+    native.start(speed=W, compressibility_number=LAM, initial_position=Q0, imbalance=imb, load=(0.2, -0.1, 1e-3, 0))
+    ref = _python(model, engine, imbalance=imb)
+    ref.start(speed=W, compressibility_number=LAM, initial_position=Q0, load=ExternalLoad(0.2, -0.1, 1e-3, 0.0))
+    a, b = native.outputs(), ref.outputs()
+    np.testing.assert_array_equal(a["rotor_position"], Q0)
+    np.testing.assert_allclose(a["force"], b["force"], rtol=1e-10, atol=1e-10 * np.abs(b["force"]).max())
+    np.testing.assert_allclose(a["min_film"], b["min_film"], rtol=1e-12)
+    assert a["ambient_pressure"] == pytest.approx(b["ambient_pressure"], rel=1e-15)
+    assert (a["speed"], a["compressibility_number"], a["time"]) == (W, LAM, 0.0)
+
+
+@pytest.mark.parametrize("engine", ["native", "numpy"])
+def test_held_inputs_at_t_over_50(model, native, engine):
+    """Two revolutions at T/50 communication steps with held inputs: the same steps, orbits within 1e-9."""
+    native.start(speed=W, compressibility_number=LAM, initial_position=Q0, load=(0.3, 0.0, 0.0, 2e-3))
+    ref = _python(model, engine)
+    ref.start(speed=W, compressibility_number=LAM, initial_position=Q0, load=ExternalLoad(0.3, 0.0, 0.0, 2e-3))
+    a, b = [], []
+    for k in range(1, 101):
+        native.advance(k * PERIOD / 50)
+        ref.advance(k * PERIOD / 50)
+        a.append(native.outputs())
+        b.append(ref.outputs())
+    assert _rel(_orbit(a), _orbit(b)) < 1e-9
+    assert _counts(native.stats) == _counts(ref.stats)
+    assert a[-1]["rotor_angle"] == pytest.approx(b[-1]["rotor_angle"], rel=1e-12)
+
+
+# ---------------------------------------------------------------------------------------------------- changing inputs
+def _feed(sessions, samples, times, python_flags):
+    """Set each sample at the start of its interval, advance to the next time; returns the outputs per session."""
+    outs = [[] for _ in sessions]
+    for (w, lam, load), t_next in zip(samples, times[1:], strict=True):
+        for s, out, is_python in zip(sessions, outs, python_flags, strict=True):
+            if is_python:
+                s.set_inputs(OperatingPoint(w, lam, ExternalLoad(*load)))
+            else:
+                s.set_inputs(w, lam, load)
+            s.advance(t_next)
+            out.append(s.outputs())
+    return outs
+
+
+@pytest.mark.parametrize(("hold", "engine"), [("linear", "native"), ("constant", "native"), ("linear", "numpy")])
+def test_run_up_fed_sample_by_sample(model, native, hold, engine):
+    """A 4 % run-up over two revolutions fed at T/50 (starting at t0 = 0.3 s): the same restarts (none), steps and
+    orbits as the Python session with the same input hold."""
+    t0, n = 0.3, 100
+    times = t0 + PERIOD / 50 * np.arange(n + 1)
+    samples = [(W * (1 + 0.04 * k / n), LAM * (1 - 0.01 * k / n), (0.0, 0.0, 0.0, 0.0)) for k in range(n)]
+    native.start(time=t0, speed=W, compressibility_number=LAM, initial_position=Q0, input_hold=hold)
+    ref = _python(model, engine, input_hold=hold)
+    ref.start(time=t0, speed=W, compressibility_number=LAM, initial_position=Q0)
+    a, b = _feed([native, ref], samples, times, [False, True])
+    assert _rel(_orbit(a), _orbit(b)) < 1e-9
+    assert _counts(native.stats) == _counts(ref.stats)
+    assert native.stats["n_restarts"] == 0
+    assert a[-1]["speed"] == pytest.approx(b[-1]["speed"], rel=1e-15)
+    assert a[-1]["time"] == pytest.approx(times[-1], rel=1e-15)
+
+
+@pytest.mark.parametrize(("step", "restarts"), [(2.0, 1), (0.5, 0)])
+def test_load_steps_around_load_jump(model, native, step, restarts):
+    """A force step of ``step`` × LOAD_JUMP × m g restarts the integrator once, a small one keeps its history; in
+    the middle of coasting (held inputs before) the free step past the change is taken back."""
+    weight = model.params.rotor_mass * model.params.gravity
+    force = step * LOAD_JUMP * weight
+    n = 60
+    times = PERIOD / 50 * np.arange(n + 1)
+    samples = [(W, LAM, (0.0, force if k >= 30 else 0.0, 0.0, 0.0)) for k in range(n)]
+    native.start(speed=W, compressibility_number=LAM, initial_position=Q0)
+    ref = _python(model)
+    ref.start(speed=W, compressibility_number=LAM, initial_position=Q0)
+    a, b = _feed([native, ref], samples, times, [False, True])
+    assert native.stats["n_restarts"] == ref.stats["n_restarts"] == restarts
+    assert native.stats["n_retractions"] == ref.stats["n_retractions"]
+    assert _counts(native.stats) == _counts(ref.stats)
+    assert _rel(_orbit(a), _orbit(b)) < 1e-9
+
+
+@dataclasses.dataclass(frozen=True)
+class _Line(Schedule):
+    """u0 + rate (t - t0) on [t0, t1], held beyond (what set_input_derivatives prescribes over one advance)."""
+
+    t0: float
+    t1: float
+    u0: float
+    rate: float
+
+    def value(self, t: float) -> float:
+        return self.u0 + self.rate * (min(max(t, self.t0), self.t1) - self.t0)
+
+    def derivative(self, t: float) -> float:
+        return self.rate if self.t0 <= t <= self.t1 else 0.0
+
+
+def test_input_derivatives_follow_the_prescribed_ramps(model, native):
+    """Rates set before each advance give the same run as the Python session driven by the same linear schedules
+    per interval (speed, Λ and loads; dω/dt in the imbalance force)."""
+    rates = np.array([0.02 * W / (2 * PERIOD), -0.01 * LAM / (2 * PERIOD), 0.0, 0.5 / (2 * PERIOD), 0.0, 1e-3])
+    native.start(speed=W, compressibility_number=LAM, initial_position=Q0, imbalance=((5e-8, 0.0), (5e-8, 2.0)))
+    ref = _python(model, imbalance=((5e-8, 0.0), (5e-8, 2.0)))
+    ref.start(speed=W, compressibility_number=LAM, initial_position=Q0)
+    u = np.array([W, LAM, 0.0, 0.0, 0.0, 0.0])
+    a, b = [], []
+    dt = PERIOD / 50
+    for k in range(100):
+        t0, t1 = k * dt, (k + 1) * dt
+        native.set_input_derivatives(rates)
+        native.advance(t1)
+        lines = [_Line(t0, t1, float(u[i]), float(rates[i])) for i in range(6)]
+        ref.set_inputs(OperatingPoint(lines[0], lines[1], ExternalLoad(*(ln.value for ln in lines[2:]))))
+        ref.advance(t1)
+        u = u + rates * (t1 - t0)
+        a.append(native.outputs())
+        b.append(ref.outputs())
+    assert native.stats["n_restarts"] == 0
+    assert _counts(native.stats) == _counts(ref.stats)
+    assert _rel(_orbit(a), _orbit(b)) < 1e-9
+    assert a[-1]["speed"] == pytest.approx(W * 1.02, rel=1e-12)
+    # after the last interval the inputs hold their end values: the same values again change nothing
+    native.set_inputs(a[-1]["speed"], a[-1]["compressibility_number"], u[2:])
+    assert native.stats["n_restarts"] == 0
+
+
+# ---------------------------------------------------------------------------------------------------- contact, state
+def test_contact_reports_bearing_and_time_and_the_last_good_state_restores(model, native):
+    push = 400.0  # N along +x (gravity direction): far beyond what the films carry
+    native.start(speed=W, compressibility_number=LAM, initial_position=Q0)
+    ref = _python(model)
+    ref.start(speed=W, compressibility_number=LAM, initial_position=Q0)
+    native.advance(PERIOD / 10)
+    ref.advance(PERIOD / 10)
+    good = native.get_state()
+    before = native.outputs()
+    native.set_inputs(W, LAM, (push, 0.0, 0.0, 0.0))
+    ref.set_inputs(OperatingPoint(W, LAM, ExternalLoad(push, 0.0, 0.0, 0.0)))
+    with pytest.raises(RotorContactError) as c_err:
+        for k in range(2, 200):
+            native.advance(k * PERIOD / 20)
+    with pytest.raises(RotorContactError) as p_err:
+        for k in range(2, 200):
+            ref.advance(k * PERIOD / 20)
+    assert "bearing" in str(c_err.value) and " s:" in str(c_err.value)
+    assert c_err.value.bearing == p_err.value.bearing
+    assert c_err.value.time == pytest.approx(p_err.value.time, rel=1e-9)
+    assert c_err.value.min_film <= 0.0
+    with pytest.raises(SolverError, match="failed earlier"):
+        native.advance(1.0)
+    native.set_state(good)
+    after = native.outputs()
+    np.testing.assert_array_equal(after["rotor_position"], before["rotor_position"])
+    native.advance(PERIOD / 5)  # the restored run goes on
+    assert native.time == pytest.approx(PERIOD / 5, rel=1e-15)
+
+
+def test_rollback_redoes_steps_bit_for_bit(native):
+    native.start(speed=W, compressibility_number=LAM, initial_position=Q0)
+    for k in range(1, 26):  # coasting: the state holds a saved free step
+        native.advance(k * PERIOD / 50)
+    saved = native.get_state()
+    assert len(saved) == len(native.get_state())
+
+    def run():
+        outs = []
+        native.set_inputs(W * 1.003, LAM, (0.1, 0.0, 0.0, 0.0))  # a change behind the integrator: retraction
+        for k in range(26, 60):
+            native.advance(k * PERIOD / 50)
+            outs.append(native.outputs())
+        return _orbit(outs), native.stats, native.get_state()
+
+    first, stats1, end1 = run()
+    native.set_state(saved)
+    second, stats2, end2 = run()
+    assert stats1 == stats2 and stats1["n_retractions"] == 1
+    np.testing.assert_array_equal(first, second)
+    assert end1 == end2
+
+
+def test_state_of_another_model_or_format_is_refused(model, native, tmp_path):
+    native.start(speed=W, compressibility_number=LAM, initial_position=Q0)
+    state = native.get_state()
+    other = NativeSession(*export_session(model, tmp_path / "other", max_extrapolation=0.5))
+    other.start(speed=W, compressibility_number=LAM, initial_position=Q0)
+    with pytest.raises(ParameterError, match="another model"):
+        other.set_state(state)
+    with pytest.raises(ParameterError, match="format tag"):
+        native.set_state(b"x" * len(state))
+    with pytest.raises(ParameterError, match="bytes"):
+        native.set_state(state[:-8])
+    native.set_state(state)  # unchanged and still good
+    native.advance(PERIOD / 50)
+
+
+# ---------------------------------------------------------------------------------------------------- bad input
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"speed": math.nan}, "speed must be a finite number > 0"),
+        ({"compressibility_number": 0.0}, "compressibility_number must be a finite number > 0"),
+        ({"compressibility_number": -3.0}, "compressibility_number"),
+        ({"initial_position": (0.99, 0.0, 0.0, 0.0)}, "contact in bearing"),
+        ({"initial_position": (math.inf, 0.0, 0.0, 0.0)}, "initial_position"),
+        ({"load": (math.nan, 0.0, 0.0, 0.0)}, "force_x"),
+        ({"imbalance": ((-1e-7, 0.0), (0.0, 0.0))}, "imbalance U1"),
+        ({"input_hold": "cubic"}, "input_hold"),
+    ],
+)
+def test_bad_start_inputs_are_refused(native, kwargs, match):
+    args = {"speed": W, "compressibility_number": LAM, "initial_position": Q0, **kwargs}
+    with pytest.raises(ParameterError, match=match):
+        native.start(**args)
+
+
+def test_bad_inputs_while_running_and_before_start(native):
+    with pytest.raises(ParameterError, match="start the session"):
+        native.advance(1.0)
+    native.start(speed=W, compressibility_number=LAM, initial_position=Q0)
+    native.advance(PERIOD / 50)
+    with pytest.raises(ParameterError, match="speed"):
+        native.set_inputs(math.nan, LAM)
+    with pytest.raises(ParameterError, match="compressibility_number"):
+        native.set_inputs(W, 0.0)
+    with pytest.raises(ParameterError, match="t_end"):
+        native.advance(0.0)
+    with pytest.raises(ParameterError, match="derivative"):
+        native.set_input_derivatives([math.inf, 0, 0, 0, 0, 0])
+    native.set_input_derivatives([-2 * W / PERIOD, 0, 0, 0, 0, 0])  # would reach ω <= 0 within a period
+    with pytest.raises(ParameterError, match="speed"):
+        native.advance(PERIOD)
+    native.advance(2 * PERIOD / 50)  # the failed call changed nothing: a short interval is fine
+
+
+def test_strict_mode_outside_the_box(model, native, files):
+    outside = model.axes[0][-1] * 1.05
+    with pytest.raises(OutOfDomainError, match="outside the training box") as err:
+        native.start(speed=outside, compressibility_number=LAM, initial_position=Q0, strict=True)
+    assert err.value.distance == pytest.approx(model.distance(outside, LAM), rel=1e-3)
+    native.start(speed=model.axes[0][-1], compressibility_number=LAM, initial_position=Q0, strict=True)
+    with pytest.raises(OutOfDomainError):
+        native.set_inputs(outside, LAM)
+    native.advance(PERIOD / 50)  # still running at the edge
+    loose = NativeSession(*files)
+    loose.start(speed=outside, compressibility_number=LAM, initial_position=Q0)
+    out = loose.outputs()
+    assert out["distance"] == pytest.approx(model.distance(outside, LAM), rel=1e-14) and not out["in_domain"]
