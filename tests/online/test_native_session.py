@@ -114,11 +114,13 @@ def test_start_state_matches_the_python_session(model, native, engine):
     assert (a["speed"], a["compressibility_number"], a["time"]) == (W, LAM, 0.0)
 
 
-@pytest.mark.parametrize("engine", ["native", "numpy"])
-def test_held_inputs_at_t_over_50(model, native, engine):
+@pytest.mark.parametrize(("engine", "max_step"), [("native", None), ("numpy", None), ("native", PERIOD / 7)])
+def test_held_inputs_at_t_over_50(model, native, engine, max_step):
     """Two revolutions at T/50 communication steps with held inputs: the same steps, orbits within 1e-9."""
-    native.start(speed=W, compressibility_number=LAM, initial_position=Q0, load=(0.3, 0.0, 0.0, 2e-3))
-    ref = _python(model, engine)
+    native.start(
+        speed=W, compressibility_number=LAM, initial_position=Q0, load=(0.3, 0.0, 0.0, 2e-3), max_step=max_step
+    )
+    ref = _python(model, engine, max_step=max_step)
     ref.start(speed=W, compressibility_number=LAM, initial_position=Q0, load=ExternalLoad(0.3, 0.0, 0.0, 2e-3))
     a, b = [], []
     for k in range(1, 101):
@@ -164,15 +166,19 @@ def test_run_up_fed_sample_by_sample(model, native, hold, engine):
     assert a[-1]["time"] == pytest.approx(times[-1], rel=1e-15)
 
 
-@pytest.mark.parametrize(("step", "restarts"), [(2.0, 1), (0.5, 0)])
-def test_load_steps_around_load_jump(model, native, step, restarts):
-    """A force step of ``step`` × LOAD_JUMP × m g restarts the integrator once, a small one keeps its history; in
-    the middle of coasting (held inputs before) the free step past the change is taken back."""
+@pytest.mark.parametrize(
+    ("kind", "step", "restarts"), [("load", 2.0, 1), ("load", 0.5, 0), ("speed", 1.5, 1), ("speed", 0.5, 0)]
+)
+def test_steps_around_the_jump_thresholds(model, native, kind, step, restarts):
+    """A force step of ``step`` × LOAD_JUMP × m g (a speed step of ``step`` × SPEED_JUMP) restarts the integrator
+    once beyond the threshold and keeps its history below it; in the middle of coasting (held inputs before) the
+    free step past the change is taken back."""
     weight = model.params.rotor_mass * model.params.gravity
-    force = step * LOAD_JUMP * weight
+    force = step * LOAD_JUMP * weight if kind == "load" else 0.0
+    w1 = W * (1 + step * SPEED_JUMP) if kind == "speed" else W
     n = 60
     times = PERIOD / 50 * np.arange(n + 1)
-    samples = [(W, LAM, (0.0, force if k >= 30 else 0.0, 0.0, 0.0)) for k in range(n)]
+    samples = [(w1 if k >= 30 else W, LAM, (0.0, force if k >= 30 else 0.0, 0.0, 0.0)) for k in range(n)]
     native.start(speed=W, compressibility_number=LAM, initial_position=Q0)
     ref = _python(model)
     ref.start(speed=W, compressibility_number=LAM, initial_position=Q0)
@@ -260,11 +266,12 @@ def test_contact_reports_bearing_and_time_and_the_last_good_state_restores(model
 
 
 def test_rollback_redoes_steps_bit_for_bit(native):
+    size_before_start = len(native.get_state())
     native.start(speed=W, compressibility_number=LAM, initial_position=Q0)
     for k in range(1, 26):  # coasting: the state holds a saved free step
         native.advance(k * PERIOD / 50)
     saved = native.get_state()
-    assert len(saved) == len(native.get_state())
+    assert len(saved) == size_before_start  # a fixed size per model
 
     def run():
         outs = []

@@ -164,9 +164,9 @@ static int check_values(gbrom_session *s, double speed, double lam, const double
     return GBROM_OK;
 }
 
-static int check_domain(gbrom_session *s, double speed, double lam) {
+static int check_domain(gbrom_session *s, double speed, double lam, int strict) {
     double d = gbrom_session_distance(s, speed, lam);
-    if (s->c.strict && d > 0)
+    if (strict && d > 0)
         return fail(s, GBROM_OUT_OF_DOMAIN,
                     "operating point (%.6g rad/s, Lambda = %.4g) is outside the training box [%.6g, %.6g] rad/s x "
                     "[%.4g, %.4g]: normalised distance %.3f (strict session: allowed 0)",
@@ -522,8 +522,7 @@ int gbrom_session_start(gbrom_session *s, const gbrom_session_settings *settings
     c.max_step = (set.max_step > 0 && isfinite(set.max_step)) ? set.max_step : INFINITY;
     c.rtol = set.rtol > 0 ? set.rtol : s->rtol_default;
     c.atol = set.atol > 0 ? set.atol : s->atol_default;
-    s->c.strict = c.strict;
-    st = check_domain(s, speed, lam);
+    st = check_domain(s, speed, lam, (int)c.strict);
     if (st != GBROM_OK) return st;
     /* from here on the old run is gone */
     gbrom_integrator_free(s->integ);
@@ -652,7 +651,7 @@ int gbrom_session_set_inputs(gbrom_session *s, double speed, double lam, const d
         if (same) return GBROM_OK; /* the same constant inputs again: nothing changes (_unchanged) */
     }
     const double t = now(s);
-    st = check_domain(s, speed, lam);
+    st = check_domain(s, speed, lam, (int)c->strict);
     if (st != GBROM_OK) return st;
     /* _is_jump against the inputs in force at t */
     double old[7];
@@ -734,7 +733,7 @@ int gbrom_session_advance(gbrom_session *s, double t_end) {
             c->seg_v0[i] = u0;
         }
         st = check_values(s, end[0], end[1], end + 2);
-        if (st == GBROM_OK) st = check_domain(s, end[0], end[1]);
+        if (st == GBROM_OK) st = check_domain(s, end[0], end[1], (int)c->strict);
         if (st != GBROM_OK) return st;
         c->has_segment = 1;
         c->segment_kind = 1;
