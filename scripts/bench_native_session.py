@@ -10,7 +10,9 @@ Two scenarios at the paper's test point #4 (87 krpm, Λ = 38, imbalance, tilted 
 Per session kind: steps, f and Jacobian evaluations, LU factorisations, restarts, wall time (best of
 ``--repeats``; start included, export/opening excluded), µs per communication step, and the ratio of each Python
 session's wall time to the C session's; the last column is the largest orbit deviation (rotor positions, relative
-to the largest position) of each session against the C session.
+to the largest position) of each session against the C session. With held inputs the orbits part after about nine
+revolutions: the start states differ in round-off (the steady Newton's LU), which the dynamics at #4 amplify about
+tenfold per revolution until one step-size decision differs (``docs/native_core.md``, "The C session").
 
 Usage::
 
