@@ -356,3 +356,33 @@ def test_strict_mode_outside_the_box(model, native, files):
     loose.start(speed=outside, compressibility_number=LAM, initial_position=Q0)
     out = loose.outputs()
     assert out["distance"] == pytest.approx(model.distance(outside, LAM), rel=1e-14) and not out["in_domain"]
+
+
+def test_without_the_library_the_session_says_why(tmp_path):
+    import subprocess
+    import sys
+
+    code = (
+        "from gbrom.online.native.binding import NativeSession, session_available, session_unavailable_reason\n"
+        "assert not session_available()\n"
+        "print(session_unavailable_reason())\n"
+        "try:\n    NativeSession('a', 'b')\nexcept Exception as exc:\n    print(type(exc).__name__, exc)\n"
+    )
+    env = {**__import__("os").environ, "GBROM_NATIVE": "0", "PYTHONPATH": str(REPO)}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout
+    assert "disabled by GBROM_NATIVE=0" in out
+    assert "SolverError solver failed: the C session is not available: disabled by GBROM_NATIVE=0" in out
+
+
+def test_unreadable_files_are_refused_with_their_path(files, tmp_path):
+    core, session = files
+    with pytest.raises(ParameterError, match="cannot read the core model"):
+        NativeSession(tmp_path / "missing.gbcore", session)
+    bad = tmp_path / "bad.gbsession"
+    bad.write_text("format something-else/1\n")
+    with pytest.raises(ParameterError, match="not a gbrom-session/1 file"):
+        NativeSession(core, bad)
+    lines = session.read_text().splitlines()
+    bad.write_text("\n".join(ln for ln in lines if not ln.startswith("steady_guess")) + "\n")
+    with pytest.raises(ParameterError, match="no 'steady_guess' line"):
+        NativeSession(core, bad)
