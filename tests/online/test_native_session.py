@@ -386,3 +386,23 @@ def test_unreadable_files_are_refused_with_their_path(files, tmp_path):
     bad.write_text("\n".join(ln for ln in lines if not ln.startswith("steady_guess")) + "\n")
     with pytest.raises(ParameterError, match="no 'steady_guess' line"):
         NativeSession(core, bad)
+
+
+def test_a_state_restores_in_a_fresh_session_from_copied_files(files, tmp_path):
+    import shutil
+
+    a = NativeSession(*files)
+    a.start(speed=W, compressibility_number=LAM, initial_position=Q0, input_hold="constant", max_step=PERIOD / 9)
+    for k in range(1, 12):
+        a.set_inputs(W * (1 + 1e-3 * k), LAM)
+        a.advance(k * PERIOD / 50)
+    state = a.get_state()
+    copies = [Path(shutil.copy(f, tmp_path / f.name)) for f in files]
+    b = NativeSession(*copies)  # never started, another folder
+    b.set_state(state)
+    for s in (a, b):
+        s.set_inputs(W * 1.015, LAM)
+        s.advance(20 * PERIOD / 50)
+    np.testing.assert_array_equal(_orbit([a.outputs()]), _orbit([b.outputs()]))
+    assert a.stats == b.stats
+    assert b.default_settings()["input_hold"] == "linear"  # the settings of the run travel in the state, not the file
