@@ -264,7 +264,7 @@ def test_simulate_fmu_follows_the_numpy_h_rom(fmpy_run, model):
         rows.append(session_outputs(session.outputs(), p.ridge_clearance, p.rotor_radius))
     for name in ORBIT:
         reference = np.array([r[name] for r in rows])
-        assert relative_error(fmpy_run[name], reference) < 3e-6, name
+        assert relative_error(fmpy_run[name], reference) < 1e-6, name
     # the orbit moves: the comparison is not between two constants
     assert np.ptp(fmpy_run["bearing1.eps_x"]) > 1e-3
 
