@@ -37,6 +37,7 @@ from pathlib import Path
 from typing import Any
 
 from .. import __version__
+from ..errors import ParameterError
 from .build import FmuBuildError
 from .documentation import documentation_html
 from .identity import content_guid, generation_tool
@@ -386,7 +387,11 @@ def build_native_fmu(
         src = stage / "sources"
         res.mkdir()
         src.mkdir()
-        export_session(model, res / MODEL_STEM)
+        try:
+            export_session(model, res / MODEL_STEM)
+        except ParameterError as exc:  # a model the C session cannot run (bases adapted online)
+            reason = f"the native FMU cannot carry {model_path.name}: {exc} (or use --runtime python)"
+            raise FmuBuildError(reason) from None
         model_files = [res / f"{MODEL_STEM}.gbcore", res / f"{MODEL_STEM}.gbsession"]
         for f in model_files:
             if not f.is_file():

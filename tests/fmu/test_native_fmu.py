@@ -541,3 +541,23 @@ def test_a_c_master_runs_the_binary_with_an_empty_environment(native_fmu, unzipp
         capture_output=True, text=True, check=False, timeout=60,
     )  # fmt: skip
     assert proc.returncode == 1 and "GUID" in proc.stderr
+
+
+def test_the_documented_linux_command_builds_the_same_binary_from_sources(native_fmu, unzipped, tmp_path):
+    copy = tmp_path / "unzipped"
+    shutil.copytree(unzipped, copy)
+    sources = copy / "sources"
+    readme = (sources / "README.md").read_text(encoding="utf-8")
+    (line,) = [row for row in readme.splitlines() if row.startswith("| linux64 |")]
+    command = line.split("`")[1]
+    assert command.startswith("cc ") and "-ffp-contract=off" in command
+    if shutil.which("cc") is None:
+        pytest.fail("the documented command needs cc")
+    subprocess.run(command, shell=True, cwd=sources, check=True, capture_output=True, text=True)
+    shutil.copyfile(sources / "GasBearingRotor.so", copy / "binaries" / "linux64" / "GasBearingRotor.so")
+    rebuilt, shipped = Instance(native_fmu, copy, name="rebuilt"), Instance(native_fmu, unzipped, name="shipped")
+    rebuilt.init()
+    shipped.init()
+    assert np.array_equal(rebuilt.run(10), shipped.run(10))
+    rebuilt.close()
+    shipped.close()
