@@ -545,6 +545,15 @@ def test_build_fmu_output_message(model_file, tmp_path):
     assert (tmp_path / "H.fmu").is_file()
 
 
+def test_build_fmu_without_a_compiler_names_it(model_file, tmp_path):
+    result = run(["build-fmu", model_file, "-o", tmp_path / "N.fmu"], env={"CC": "no-such-cc-xyz"})
+    assert result.exit_code == 1, result.output
+    (line,) = error_lines(result)
+    assert "no-such-cc-xyz" in line and "C compiler" in line
+    assert not (tmp_path / "N.fmu").exists()
+    assert_usage_error(run(["build-fmu", model_file, "--runtime", "java", "-o", tmp_path / "J.fmu"]), "'--runtime'")
+
+
 def test_info_model(model_file):
     result = run(["info", model_file])
     assert result.exit_code == 0, result.output
