@@ -406,3 +406,14 @@ def test_a_state_restores_in_a_fresh_session_from_copied_files(files, tmp_path):
     np.testing.assert_array_equal(_orbit([a.outputs()]), _orbit([b.outputs()]))
     assert a.stats == b.stats
     assert b.default_settings()["input_hold"] == "linear"  # the settings of the run travel in the state, not the file
+
+
+def test_a_zero_length_advance_keeps_the_pending_derivatives(native):
+    rates = [0.01 * W / PERIOD, 0, 0, 0, 0, 0]
+    native.start(speed=W, compressibility_number=LAM, initial_position=Q0)
+    native.advance(PERIOD / 50)
+    native.set_inputs(W * 1.001, LAM)  # a linear-hold segment
+    native.set_input_derivatives(rates)
+    native.advance(PERIOD / 50)  # zero length: nothing moves, the rates stay pending
+    native.advance(2 * PERIOD / 50)
+    assert native.outputs()["speed"] == pytest.approx(W * 1.001 + rates[0] * PERIOD / 50, rel=1e-12)

@@ -752,7 +752,7 @@ int gbrom_session_advance(gbrom_session *s, double t_end) {
         if (st != GBROM_OK) return st;
     }
     c->tau_now = tau_end;
-    if (c->has_rates) { /* after the interval the inputs hold their end values */
+    if (ramp) { /* after the interval the inputs hold their end values (a zero-length advance keeps the rates) */
         double u[7];
         inputs_at(s, t_end, u);
         for (int i = 0; i < 6; i++) c->in[i] = u[i < 2 ? i : i + 1];
