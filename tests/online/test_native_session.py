@@ -83,6 +83,9 @@ def test_session_file_round_trips_the_model_data(model, files):
 def test_export_refuses_models_that_adapt(model, tmp_path):
     with pytest.raises(ParameterError, match="adapts its bases online"):
         export_session(dataclasses.replace(model, method="union"), tmp_path / "x")
+    cells = [dataclasses.replace(model.offline[0], kind="cell")] * 4  # one reduced model per training cell
+    with pytest.raises(ParameterError, match="one per training cell"):
+        export_session(dataclasses.replace(model, offline=cells), tmp_path / "x")
     rom = model.adapt(W, LAM)
     with pytest.raises(ParameterError, match="box"):
         session_text(rom)
