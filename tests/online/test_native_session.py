@@ -425,3 +425,17 @@ def test_a_zero_length_advance_keeps_the_pending_derivatives(native):
     native.advance(PERIOD / 50)  # zero length: nothing moves, the rates stay pending
     native.advance(2 * PERIOD / 50)
     assert native.outputs()["speed"] == pytest.approx(W * 1.001 + rates[0] * PERIOD / 50, rel=1e-12)
+
+
+def test_imbalance_switched_off(model, native):
+    native.start(speed=W, compressibility_number=LAM, initial_position=Q0, imbalance_on=False)
+    ref = _python(model)
+    ref.start(speed=W, compressibility_number=LAM, initial_position=Q0, imbalance=False)
+    a, b = [], []
+    for k in range(1, 51):
+        native.advance(k * PERIOD / 50)
+        ref.advance(k * PERIOD / 50)
+        a.append(native.outputs())
+        b.append(ref.outputs())
+    assert _rel(_orbit(a), _orbit(b)) < 1e-9
+    assert _counts(native.stats) == _counts(ref.stats)
