@@ -83,6 +83,9 @@ def test_session_file_round_trips_the_model_data(model, files):
 def test_export_refuses_models_that_adapt(model, tmp_path):
     with pytest.raises(ParameterError, match="adapts its bases online"):
         export_session(dataclasses.replace(model, method="union"), tmp_path / "x")
+    cells = [dataclasses.replace(model.offline[0], kind="cell")] * 4  # one reduced model per training cell
+    with pytest.raises(ParameterError, match="one per training cell"):
+        export_session(dataclasses.replace(model, offline=cells), tmp_path / "x")
     rom = model.adapt(W, LAM)
     with pytest.raises(ParameterError, match="box"):
         session_text(rom)
@@ -296,6 +299,11 @@ def test_state_of_another_model_or_format_is_refused(model, native, tmp_path):
     other.start(speed=W, compressibility_number=LAM, initial_position=Q0)
     with pytest.raises(ParameterError, match="another model"):
         other.set_state(state)
+    rom64 = model.adapt(W, LAM).with_quadratic_storage(np.float64)  # another core file (G_r in float64)
+    box = (model.training_box["speed"], model.training_box["compressibility_number"])
+    wide = NativeSession(*export_session(rom64, tmp_path / "float64", box=box))
+    with pytest.raises(ParameterError, match="another model"):
+        wide.set_state(state)
     with pytest.raises(ParameterError, match="format tag"):
         native.set_state(b"x" * len(state))
     with pytest.raises(ParameterError, match="bytes"):
@@ -406,3 +414,28 @@ def test_a_state_restores_in_a_fresh_session_from_copied_files(files, tmp_path):
     np.testing.assert_array_equal(_orbit([a.outputs()]), _orbit([b.outputs()]))
     assert a.stats == b.stats
     assert b.default_settings()["input_hold"] == "linear"  # the settings of the run travel in the state, not the file
+
+
+def test_a_zero_length_advance_keeps_the_pending_derivatives(native):
+    rates = [0.01 * W / PERIOD, 0, 0, 0, 0, 0]
+    native.start(speed=W, compressibility_number=LAM, initial_position=Q0)
+    native.advance(PERIOD / 50)
+    native.set_inputs(W * 1.001, LAM)  # a linear-hold segment
+    native.set_input_derivatives(rates)
+    native.advance(PERIOD / 50)  # zero length: nothing moves, the rates stay pending
+    native.advance(2 * PERIOD / 50)
+    assert native.outputs()["speed"] == pytest.approx(W * 1.001 + rates[0] * PERIOD / 50, rel=1e-12)
+
+
+def test_imbalance_switched_off(model, native):
+    native.start(speed=W, compressibility_number=LAM, initial_position=Q0, imbalance_on=False)
+    ref = _python(model)
+    ref.start(speed=W, compressibility_number=LAM, initial_position=Q0, imbalance=False)
+    a, b = [], []
+    for k in range(1, 51):
+        native.advance(k * PERIOD / 50)
+        ref.advance(k * PERIOD / 50)
+        a.append(native.outputs())
+        b.append(ref.outputs())
+    assert _rel(_orbit(a), _orbit(b)) < 1e-9
+    assert _counts(native.stats) == _counts(ref.stats)
