@@ -79,10 +79,8 @@ def _fmu_worker(request_path: str) -> None:
         os.replace(tmp, req["result"])
         code = 0
     except BaseException as exc:  # report anything to the parent; never a traceback at interpreter exit
-        text = f"{type(exc).__name__}: {_one_line(exc)}"
-        detail = next((m for m in reversed(messages) if m.startswith(("Error", "Fatal", "Discard"))), None)
-        if detail:  # the FMU's reason (the native FMU fails fmi2ExitInitializationMode with an Error)
-            text += f"; last FMU message: {detail}"
+        said = next((m for m in reversed(messages) if m.startswith(("Error", "Fatal"))), None)
+        text = f"{type(exc).__name__}: {_one_line(exc)}" + (f"; the FMU logged {said}" if said else "")
         Path(req["error"]).write_text(text, encoding="utf-8")
     finally:
         sys.stdout.flush()

@@ -326,9 +326,9 @@ def test_corrupt_model_file_is_error_exit_1(tmp_path):
         assert line.startswith("error: ") and str(bad) in line
 
 
-def test_fmu_discard_is_reported(model_file, fmu_file, tmp_path):
-    """An FMU whose initialisation fails (rotor in contact at the start) is an error naming the reason: the native
-    FMU (the default of build-fmu) fails fmi2ExitInitializationMode with it."""
+def test_fmu_failed_initialization_is_reported(model_file, fmu_file, tmp_path):
+    """An FMU whose initialisation fails returns Error from exitInitializationMode: the run fails with the FMU's
+    logged reason."""
     result = run(
         [
             "simulate",
@@ -351,7 +351,8 @@ def test_fmu_discard_is_reported(model_file, fmu_file, tmp_path):
     )
     assert result.exit_code == 1, result.output
     (line,) = error_lines(result)
-    assert "fmi2ExitInitializationMode" in line and "initialization failed" in line and "contact" in line
+    assert "fmi2ExitInitializationMode failed with status 3 (error)" in line
+    assert "the FMU logged Error:" in line and "initialization failed" in line
     assert not list(tmp_path.iterdir())
 
 
