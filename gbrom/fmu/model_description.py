@@ -21,6 +21,7 @@ from ..units import UNITS
 from .variables import OUTPUT_NAMES, PARAMETER_NAMES, START_VALUES, VARIABLES, describe_variable
 
 __all__ = [
+    "BUILD_START_VALUES",
     "LOG_CATEGORIES",
     "MODEL_DESCRIPTION",
     "MODEL_NAME",
@@ -47,6 +48,10 @@ LOG_CATEGORIES: tuple[tuple[str, str], ...] = (
     ("logStatusDiscard", "Discarded steps (always logged): contact, non-physical inputs, solver failure."),
     ("logDebug", "Debug messages: model loading, state changes, input derivatives (only with loggingOn)."),
 )
+
+
+#: Start values a real-model build sets besides the table's (both FMUs): the internal step bound of the integrator.
+BUILD_START_VALUES: dict[str, Any] = {"solver.max_step": 1e-3}
 
 
 class ModelDescriptionError(ValueError):

@@ -42,6 +42,7 @@ from .build import FmuBuildError
 from .documentation import documentation_html
 from .identity import content_guid, generation_tool
 from .model_description import (
+    BUILD_START_VALUES,
     MODEL_NAME,
     ModelDescriptionError,
     model_description,
@@ -70,8 +71,6 @@ CFLAGS = ("-O2", "-std=c99", "-ffp-contract=off", "-fPIC", "-shared", "-fvisibil
 HEADER_NAME = "gbrom_fmu_variables.h"
 #: Stem of the model files in ``resources/`` (the default of ``model.file`` is ``model.gbcore``).
 MODEL_STEM = "model"
-#: Start values this build sets besides the table's: the FMU's internal step bound, as the pythonfmu build does.
-BUILD_START_VALUES: dict[str, Any] = {"solver.max_step": 1e-3}
 
 _REPO = Path(__file__).resolve().parents[2]
 _PACKAGE = Path(__file__).resolve().parents[1]

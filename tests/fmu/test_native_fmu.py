@@ -221,23 +221,22 @@ def fmpy_run(native_fmu):
     return simulate_fmu(str(native_fmu), stop_time=2 * PERIOD, output_interval=STEP, output=REAL_OUTPUTS)
 
 
-def _settings():
-    from gbrom.fmu.native_build import BUILD_START_VALUES
-
-    starts = {**START_VALUES, **BUILD_START_VALUES}
+def _settings(fmu: Path):
+    """(imbalances, max_step) the FMU declares as start values (what a reference session must be given)."""
+    starts = {v.name: v.start for v in read_model_description(str(fmu)).modelVariables}
     imbalance = (
-        (starts["imbalance.U1"], starts["imbalance.phase1"]),
-        (starts["imbalance.U2"], starts["imbalance.phase2"]),
+        (float(starts["imbalance.U1"]), float(starts["imbalance.phase1"])),
+        (float(starts["imbalance.U2"]), float(starts["imbalance.phase2"])),
     )
-    return imbalance, starts["solver.max_step"]
+    return imbalance, float(starts["solver.max_step"])
 
 
-def test_simulate_fmu_equals_the_bare_c_session(fmpy_run, unzipped):
+def test_simulate_fmu_equals_the_bare_c_session(fmpy_run, native_fmu, unzipped):
     from gbrom.online.native.binding import NativeSession
 
     res = unzipped / "resources"
     session = NativeSession(res / "model.gbcore", res / "model.gbsession")
-    imbalance, max_step = _settings()
+    imbalance, max_step = _settings(native_fmu)
     session.start(speed=SPEED, compressibility_number=LAMBDA, imbalance=imbalance, max_step=max_step)
     clearance, radius = session.scales
     rows = [session_outputs(session.outputs(), clearance, radius)]
@@ -251,10 +250,10 @@ def test_simulate_fmu_equals_the_bare_c_session(fmpy_run, unzipped):
     assert np.all(fmpy_run["rom.distance"] == 0.0)
 
 
-def test_simulate_fmu_follows_the_numpy_h_rom(fmpy_run, model):
+def test_simulate_fmu_follows_the_numpy_h_rom(fmpy_run, native_fmu, model):
     from gbrom.online.session import OnlineSession
 
-    imbalance, max_step = _settings()
+    imbalance, max_step = _settings(native_fmu)
     session = OnlineSession(model, engine="numpy", max_step=max_step, imbalance=imbalance, allow_extrapolation=True)
     session.start(speed=SPEED, compressibility_number=LAMBDA)
     p = session.params
@@ -272,7 +271,7 @@ def test_simulate_fmu_follows_the_numpy_h_rom(fmpy_run, model):
 def test_run_fmu_runs_the_native_fmu(native_fmu, fmpy_run, model):
     from gbrom.fmu.run import run_fmu
 
-    imbalance, _ = _settings()
+    imbalance, _ = _settings(native_fmu)
     params = model.params.replace(
         imbalance1=imbalance[0][0], imbalance1_phase=imbalance[0][1], imbalance2=imbalance[1][0],
         imbalance2_phase=imbalance[1][1],
@@ -479,7 +478,7 @@ def test_a_ramp_fed_with_derivatives_follows_the_prescribed_ramp_closer(native_f
     rate = (w1 - w0) / (n * h)
     times = [k * h for k in range(n + 1)]
 
-    imbalance, max_step = _settings()
+    imbalance, max_step = _settings(native_fmu)
     ref = OnlineSession(model, engine="numpy", max_step=max_step, imbalance=imbalance, allow_extrapolation=True)
     ref.start(speed=w0, compressibility_number=LAMBDA)
     ref.set_inputs(OperatingPoint(PiecewiseLinear((0.0, times[-1]), (w0, w1)), LAMBDA))
