@@ -103,3 +103,17 @@ def test_the_documentation_lists_every_variable_and_what_the_host_needs(runtime)
     assert "5000 to 9000 rad/s" in page
     with pytest.raises(ValueError, match="runtime"):
         documentation_html("java", box=BOX)
+
+
+def test_validate_accepts_the_pythonfmu_fmus_description(fake_fmu):
+    import zipfile
+
+    with zipfile.ZipFile(fake_fmu) as z:
+        xml = z.read("modelDescription.xml")
+    validate(xml)
+    with pytest.raises(ModelDescriptionError, match="ModelStructure"):
+        validate(
+            xml.replace(b"<ModelStructure>", b"<ModelStructur>", 1).replace(
+                b"</ModelStructure>", b"</ModelStructur>", 1
+            )
+        )
