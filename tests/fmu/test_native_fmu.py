@@ -201,6 +201,24 @@ def test_equal_content_gives_equal_guid_and_other_content_another(native_fmu, tm
     guid = read_model_description(str(native_fmu)).guid
     assert read_model_description(str(again)).guid == guid
     assert read_model_description(str(other)).guid != guid
+    # a state of the other build is refused (Error, logged), the instance is unchanged
+    foreign = Instance(other, Path(extract(str(other), str(tmp_path / "b-unzipped"))), name="foreign")
+    foreign.init()
+    foreign.run(2)
+    state = foreign.fmu.getFMUstate()
+    blob = foreign.fmu.serializeFMUstate(state)
+    foreign.fmu.freeFMUstate(state)
+    foreign.close()
+    inst = Instance(native_fmu, Path(extract(str(native_fmu), str(tmp_path / "unzipped"))))
+    inst.init()
+    restored = inst.fmu.deSerializeFMUstate(blob)
+    with pytest.raises(FMICallException) as err:
+        inst.fmu.setFMUstate(restored)
+    assert err.value.status == ERROR
+    assert any("another FMU build" in m for m in inst.messages(ERROR))
+    inst.fmu.freeFMUstate(restored)
+    assert inst.step() == 0
+    inst.close()
 
 
 def test_no_compiler_is_a_clear_build_error(tmp_path, monkeypatch):
