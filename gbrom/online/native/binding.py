@@ -165,7 +165,10 @@ class NativeSession:
             raise ParameterError(f"the C session cannot be opened: {msg.value.decode(errors='replace')}")
         self._handle = handle
 
-    open = classmethod(lambda cls, core_path, session_path: cls(core_path, session_path))
+    @classmethod
+    def open(cls, core_path, session_path) -> NativeSession:
+        """Open from ``<stem>.gbcore`` and ``<stem>.gbsession`` (the same as the constructor)."""
+        return cls(core_path, session_path)
 
     @classmethod
     def from_model(cls, model, *, box=None) -> NativeSession:
