@@ -6,9 +6,6 @@ from __future__ import annotations
 import math
 
 import pytest
-
-pytest.importorskip("lxml")
-pytest.importorskip("fmpy")
 from lxml import etree
 
 from gbrom.fmu.documentation import HOST_REQUIREMENTS, documentation_html

@@ -14,20 +14,18 @@ from xml.etree import ElementTree
 
 import numpy as np
 import pytest
-
-fmpy = pytest.importorskip("fmpy")
-from fmpy import calloc, extract, free, read_model_description, simulate_fmu  # noqa: E402
-from fmpy.fmi1 import FMICallException  # noqa: E402
-from fmpy.fmi2 import (  # noqa: E402
+from fmpy import calloc, extract, free, read_model_description, simulate_fmu
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import (
     FMU2Slave,
     fmi2CallbackAllocateMemoryTYPE,
     fmi2CallbackFreeMemoryTYPE,
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
 )
-from fmpy.logging import addLoggerProxy  # noqa: E402
+from fmpy.logging import addLoggerProxy
 
-from gbrom.fmu.variables import OUTPUT_NAMES, START_VALUES, outputs_from_quantities  # noqa: E402
+from gbrom.fmu.variables import OUTPUT_NAMES, START_VALUES, outputs_from_quantities
 
 REPO = Path(__file__).resolve().parents[2]
 MODEL = REPO / "models" / "default-40x40.npz"
