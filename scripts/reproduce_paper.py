@@ -51,6 +51,16 @@ def _fmt_err(e) -> str:
     return f"{e[0]:.3g} % / {e[1]:.3g} %"
 
 
+def _kept_sections(path: Path) -> str:
+    """The sections other scripts write into the report (the validation set: scripts/validate_model.py), kept."""
+    from validate_model import SECTION_BEGIN, SECTION_END
+
+    text = path.read_text(encoding="utf-8") if path.exists() else ""
+    if SECTION_BEGIN not in text or SECTION_END not in text:
+        return ""
+    return "\n" + SECTION_BEGIN + text.split(SECTION_BEGIN, 1)[1].split(SECTION_END, 1)[0] + SECTION_END + "\n"
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", default="models/default-40x40.npz")
@@ -191,7 +201,7 @@ def main(argv=None) -> None:
         "![Stability map](figures/stability_map.png)",
         "",
     ]
-    (out / "results.md").write_text("\n".join(lines))
+    (out / "results.md").write_text("\n".join(lines) + _kept_sections(out / "results.md"))
     print(f"wrote {out / 'results.md'}")
 
 

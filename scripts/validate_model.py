@@ -17,6 +17,7 @@ import argparse
 import datetime as _dt
 import json
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -24,8 +25,13 @@ from pathlib import Path
 import numpy as np
 
 from gbrom import __version__
-from gbrom.parametric.validation import evaluate, load_validation_set, summarize
+from gbrom.parametric.modelfile import load_model
+from gbrom.parametric.validation import case_errors, evaluate, load_validation_set, reference_result, summarize
 
+#: Markers of the section this script writes into docs/results.md (scripts/reproduce_paper.py keeps it).
+SECTION_BEGIN, SECTION_END = "<!-- validation-set: begin -->", "<!-- validation-set: end -->"
+#: The tight FOM of --check-reference (the tuned references' own time-stepping error is measured against it).
+TIGHT_RTOL, TIGHT_ATOL = 1e-8, 1e-10
 #: The issue's goals: every case ≤ 2 % per bearing, the 95th percentile ≤ 1 %.
 GOAL_MAX, GOAL_P95 = 0.02, 0.01
 _KIND_COLOURS = {"start": "C0", "step": "C1", "shock": "C3", "ramp": "C2", "outside": "C7"}
@@ -77,12 +83,14 @@ def plot(rows: list[dict], path: Path, title: str) -> Path:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     from matplotlib.patches import Patch
+    from matplotlib.ticker import FixedLocator, FuncFormatter, NullFormatter
 
     fig = Figure(figsize=(13.0, 5.0), layout="constrained")
     FigureCanvasAgg(fig)
     ax, cdf = fig.subplots(1, 2, width_ratios=[3.2, 1.0])
     x = np.arange(len(rows))
-    floor = 1e-4
+    finite = [v for r in rows for v in (r["e1"], r["e2"]) if math.isfinite(v) and v > 0]
+    floor = min([1e-3, *(0.5 * v for v in finite)])  # [fraction]
     for b, (key, shift, alpha) in enumerate((("e1", -0.2, 1.0), ("e2", 0.2, 0.55))):
         vals = np.array([r[key] for r in rows], dtype=float)
         colours = [_KIND_COLOURS[r["kind"]] for r in rows]
@@ -107,6 +115,11 @@ def plot(rows: list[dict], path: Path, title: str) -> Path:
         if vals.size:
             cdf.step(vals, np.arange(1, vals.size + 1) / len(rows), where="post", label=label)
     cdf.set_xscale("log")
+    ticks = [t for t in (0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1, 2, 5, 10, 20, 50) if t >= 100 * floor]
+    for axis in (ax.yaxis, cdf.xaxis):
+        axis.set_major_locator(FixedLocator(ticks))
+        axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        axis.set_minor_formatter(NullFormatter())
     cdf.set_xlabel("orbit error [%]")
     cdf.set_ylabel("fraction of cases ≤ error")
     cdf.set_ylim(0, 1.02)
@@ -116,6 +129,120 @@ def plot(rows: list[dict], path: Path, title: str) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
     return path
+
+
+def check_references(cases, rows, k: int, params, grid, cache) -> list[dict]:
+    """The tuned FOM references' own error (paper metric) against a tight FOM, at the ``k`` worst finished cases."""
+    from gbrom.model.fom import FullOrderModel, SolverSettings
+
+    by_name = {c.name: c for c in cases}
+    done = [r for r in rows if math.isfinite(r["e1"]) and math.isfinite(r["e2"])]
+    worst = sorted(done, key=lambda r: -max(r["e1"], r["e2"]))[:k]
+    tight = FullOrderModel(params, grid, SolverSettings.default().replace(rtol=TIGHT_RTOL, atol=TIGHT_ATOL))
+    out = []
+    for r in worst:
+        c = by_name[r["name"]]
+        ref = reference_result(c, params, grid, cache)
+        res = tight.simulate(
+            c.operating_point(),
+            revolutions=c.revolutions,
+            outputs_per_revolution=c.outputs_per_revolution,
+            initial_position=c.initial_position,
+            imbalance=c.imbalance,
+        )
+        e1, e2 = case_errors(ref, res)
+        out.append({"name": c.name, "e1": e1, "e2": e2})
+        print(f"reference check {c.name}: tuned FOM vs rtol {TIGHT_RTOL:g}: {_pct(e1)} / {_pct(e2)}", flush=True)
+    return out
+
+
+def describe_training(plan) -> str:
+    """What the model was trained on, in words (from its training plan)."""
+    starts = plan.initial_positions
+    kind = "centred starts" if all(not any(q) for q in starts) else f"{len(starts)} starts per point"
+    return (
+        f"trained at {len(plan.points)} grid points, {kind}, imbalance {'on' if plan.imbalance else 'off'}, "
+        f"{plan.revolutions:g} revolutions"
+    )
+
+
+def results_section(payload: dict, figure: Path, results_md: Path) -> str:
+    """The "Validation set" section of docs/results.md (between the markers)."""
+    s, rows = payload["summary"], payload["rows"]
+    inside = s["inside"]["max"]
+    met = inside["max"] <= GOAL_MAX and inside["p95"] <= GOAL_P95
+    rel = Path(os.path.relpath(figure.resolve(), results_md.resolve().parent)).as_posix()
+    kinds = {}
+    for r in rows:
+        kinds.setdefault(r["kind"], []).append(max(r["e1"], r["e2"]))
+
+    def med(sel) -> str:
+        v = [max(r["e1"], r["e2"]) for r in rows if sel(r) and r["inside"]]
+        return _pct(float(np.nanmedian(v))) if v else "—"
+
+    by_start = (
+        f"inside the box, median (worse bearing) with imbalance on {med(lambda r: r['imbalance'])}, off "
+        f"{med(lambda r: not r['imbalance'])}; starting at eccentricity > 0.3 "
+        f"{med(lambda r: r['max_start_eccentricity'] > 0.3)}, ≤ 0.3 {med(lambda r: r['max_start_eccentricity'] <= 0.3)}"
+    )
+    per_kind = ", ".join(f"{k} {_pct(float(np.nanmedian(v)))} / {_pct(float(np.nanmax(v)))}" for k, v in kinds.items())
+    lines = [
+        SECTION_BEGIN,
+        "## Validation set",
+        "",
+        f"Generated by `{payload['command']}` on {payload['date']} (gbrom {payload['gbrom']}; the FOM references "
+        f"{sum(r['fom_wall_s'] for r in rows):.0f} s and the h-ROM runs {sum(r['rom_wall_s'] for r in rows):.0f} s in "
+        f"total, one core per run; the references are cached). Model `{payload['model']}` ({payload['training']}) "
+        "against the FOM (its training grid, tuned solver settings) "
+        f"on `{payload['set']}`: {len(rows)} cases drawn by `scripts/make_validation_set.py` (seed "
+        f"{payload['set_generator']['seed']}), {s['inside']['cases']} in the training box and {s['outside']['cases']} "
+        "just outside (normalised distance ≤ 0.1), none near a training point or the paper's four points: random "
+        "starts (eccentricity up to 0.6 in a bearing, tilts), imbalance on or off, force steps (0.5–3 m g/2) and short "
+        "rectangular shocks (1–4 m g/2, 0.5–2 revolutions) in random directions, slow ω and Λ ramps, 10–20 "
+        "revolutions each. Error: the paper's orbit error per bearing over the whole run.",
+        "",
+        summary_table(s),
+        "",
+        f"Goals of issue 12 inside the box (every case ≤ 2 % per bearing, 95th percentile ≤ 1 %): "
+        f"**{'met' if met else 'not met'}** (maximum {_pct(inside['max'])} at {inside['worst']}, 95th percentile "
+        f"{_pct(inside['p95'])}). Median / maximum (worse bearing) by kind: {per_kind}; {by_start}.",
+    ]
+    if payload.get("reference_check"):
+        chk = payload["reference_check"]
+        worst = max(max(c["e1"], c["e2"]) for c in chk)
+        lines += [
+            "",
+            f"The references' own error: at the {len(chk)} worst cases ({', '.join(c['name'] for c in chk)}) the tuned "
+            f"FOM differs from an rtol {TIGHT_RTOL:g} FOM by at most {_pct(worst)}, small against the errors above.",
+        ]
+    not_finished = s["all"]["not_finished"]
+    lines += [
+        "",
+        "Runs that did not finish (contact or a solver failure, an outcome of the case): "
+        f"{', '.join(not_finished) or 'none'}.",
+        "",
+        f"![Validation errors]({rel})",
+        "",
+        "<details><summary>Per case</summary>",
+        "",
+        case_table(rows),
+        "",
+        "</details>",
+        SECTION_END,
+    ]
+    return "\n".join(lines)
+
+
+def write_section(results_md: Path, section: str) -> None:
+    """Replace the marked section of ``results_md`` (or append it)."""
+    text = results_md.read_text(encoding="utf-8") if results_md.exists() else ""
+    if SECTION_BEGIN in text and SECTION_END in text:
+        head, rest = text.split(SECTION_BEGIN, 1)
+        tail = rest.split(SECTION_END, 1)[1]
+        text = head + section + tail
+    else:
+        text = text.rstrip("\n") + "\n\n" + section + "\n"
+    results_md.write_text(text, encoding="utf-8")
 
 
 def main(argv=None) -> int:
@@ -129,6 +256,19 @@ def main(argv=None) -> int:
     ap.add_argument("--json", type=Path, default=None, help="also write rows and summary here")
     ap.add_argument("--markdown", type=Path, default=None, help="write the summary and case tables here")
     ap.add_argument("--cases", nargs="*", default=None, help="only these case names")
+    ap.add_argument(
+        "--check-reference",
+        type=int,
+        default=0,
+        metavar="K",
+        help=f"rerun the K worst cases with an rtol {TIGHT_RTOL:g} FOM (the references' own error)",
+    )
+    ap.add_argument(
+        "--results-md",
+        type=Path,
+        default=None,
+        help="write the 'Validation set' section of this report (e.g. docs/results.md)",
+    )
     args = ap.parse_args(argv)
     cases = load_validation_set(args.set)
     if args.cases:
@@ -149,9 +289,13 @@ def main(argv=None) -> int:
     command = "python scripts/validate_model.py " + " ".join(argv if argv is not None else sys.argv[1:])
     title = f"{Path(args.model).name} on {Path(args.set).name} ({len(rows)} cases), {date}"
     plot(rows, args.figure, title)
+    model = load_model(args.model)
+    set_data = json.loads(Path(args.set).read_text(encoding="utf-8"))
     payload = {
         "model": str(args.model),
         "set": str(args.set),
+        "set_generator": set_data.get("generator", {}),
+        "training": describe_training(model.plan),
         "date": date,
         "command": command,
         "gbrom": __version__,
@@ -160,10 +304,16 @@ def main(argv=None) -> int:
         "summary": summary,
         "rows": rows,
     }
+    if args.check_reference:
+        payload["reference_check"] = check_references(
+            cases, rows, args.check_reference, model.params, model.plan.grid, args.cache or None
+        )
     text = json.dumps(payload, indent=1, default=float, allow_nan=True)
     args.figure.with_suffix(".json").write_text(text + "\n", encoding="utf-8")
     if args.json:
         args.json.write_text(text + "\n", encoding="utf-8")
+    if args.results_md:
+        write_section(args.results_md, results_section(payload, args.figure, args.results_md))
     md = f"{summary_table(summary)}\n\n{case_table(rows)}\n"
     if args.markdown:
         args.markdown.write_text(md, encoding="utf-8")
