@@ -289,6 +289,9 @@ class CaseRun:
         Contact time [s], bearing and message, or the solver's message; integrator statistics.
     cached : bool
         Read from the reference cache.
+    result : SimulationResult or None
+        The whole result of a run made in this call (None when read from the cache or not ok): other outputs for
+        callers such as an error indicator (:func:`evaluate`'s ``extra``).
     """
 
     kind: str
@@ -298,6 +301,7 @@ class CaseRun:
     wall_time: float
     detail: dict = field(default_factory=dict)
     cached: bool = False
+    result: object = field(default=None, repr=False)
 
     @property
     def ok(self) -> bool:
@@ -395,7 +399,8 @@ def reference_result(
             initial_position=case.initial_position,
             imbalance=case.imbalance,
         )
-        run = CaseRun("FOM", "ok", res.time, res.eccentricity, _time.perf_counter() - t0, {"stats": _stats(res)})
+        wall = _time.perf_counter() - t0
+        run = CaseRun("FOM", "ok", res.time, res.eccentricity, wall, {"stats": _stats(res)}, result=res)
     except (RotorContactError, SolverError) as exc:
         run = _failed("FOM", exc, _time.perf_counter() - t0)
     if path is not None:
@@ -456,7 +461,8 @@ def rom_result(model, case: ValidationCase, engine: str = "auto") -> CaseRun:
                 )
     except (RotorContactError, SolverError) as exc:
         return _failed("h-ROM", exc, _time.perf_counter() - t0)
-    return CaseRun("h-ROM", "ok", res.time, res.eccentricity, _time.perf_counter() - t0, {"stats": _stats(res)})
+    wall = _time.perf_counter() - t0
+    return CaseRun("h-ROM", "ok", res.time, res.eccentricity, wall, {"stats": _stats(res)}, result=res)
 
 
 def case_errors(rom, ref) -> tuple[float, float]:
@@ -496,7 +502,7 @@ def _model_from(ref):
 
 
 def _evaluate_case(item) -> dict:
-    model_ref, case, params_dict, grid_nm, cache_dir, engine = item
+    model_ref, case, params_dict, grid_nm, cache_dir, engine, extra = item
     model = _model_from(model_ref)
     params = RotorBearingParameters.from_dict(params_dict)
     ref = reference_result(case, params, Grid(*grid_nm), cache_dir)
@@ -504,7 +510,7 @@ def _evaluate_case(item) -> dict:
     e1, e2 = case_errors(rom, ref)
     dist = max(model.distance(w, lam) for w, lam in case.path_points())
     rom_stats = rom.detail.get("stats", {})
-    return {
+    row = {
         "name": case.name,
         "kind": case.kind,
         "inside": case.inside,
@@ -526,6 +532,13 @@ def _evaluate_case(item) -> dict:
         "engine": rom_stats.get("engine"),
         "n_adaptations": rom_stats.get("n_adaptations"),
     }
+    if extra is not None:
+        more = extra(case, rom, ref)
+        clash = set(more) & set(row)
+        if clash:
+            raise ParameterError(f"extra(case, rom, ref) must not replace the row's columns {sorted(clash)}")
+        row.update(more)
+    return row
 
 
 def _max_start_eccentricity(params: RotorBearingParameters, case: ValidationCase) -> float:
@@ -546,6 +559,7 @@ def evaluate(
     progress: bool = True,
     cache_dir: str | Path | None = None,
     engine: str = "auto",
+    extra=None,
 ) -> list[dict]:
     """Evaluate a parametric model on validation cases against the FOM, through the executor seam.
 
@@ -563,6 +577,9 @@ def evaluate(
         Cache of the FOM references (:func:`reference_result`).
     engine : str
         The reduced model's engine (:func:`rom_result`).
+    extra : callable, optional
+        ``extra(case, rom_run, ref_run) -> dict`` of more columns per case (e.g. an error indicator read from
+        ``rom_run.result``); a top-level function for ``"process"``/Dask.
 
     Returns
     -------
@@ -580,7 +597,7 @@ def evaluate(
     grid = loaded.plan.grid
     ref = model if isinstance(model, (str, Path)) else loaded
     items = [
-        (ref, case, params, (grid.n_theta, grid.n_z), None if cache_dir is None else str(cache_dir), engine)
+        (ref, case, params, (grid.n_theta, grid.n_z), None if cache_dir is None else str(cache_dir), engine, extra)
         for case in cases
     ]
     return map_tasks(

@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from gbrom.errors import ParameterError
+from gbrom.execution.executors import TaskError
 from gbrom.model.fom import FullOrderModel, SolverSettings
 from gbrom.online.session import simulate_varying
 from gbrom.parameters import Grid, krpm
@@ -239,6 +240,17 @@ def test_contact_is_an_outcome_not_a_crash(tiny_model, tmp_path):
     (row,) = evaluate(tiny_model, [case], cache_dir=tmp_path, progress=False, engine="numpy")
     assert row["fom_outcome"] == "contact" and "contact" in row["fom_detail"] and math.isnan(row["e1"])
     assert summarize([row])["all"]["not_finished"] == ["X"]
+
+
+def _samples_and_kinds(case, rom, ref) -> dict:
+    return {"samples": len(rom.result.time), "kinds": f"{rom.kind}/{ref.kind}", "ref_cached": ref.cached}
+
+
+def test_evaluate_extra_columns(tiny_model, tmp_path):
+    (row,) = evaluate(tiny_model, small_cases()[:1], cache_dir=tmp_path, progress=False, extra=_samples_and_kinds)
+    assert row["samples"] == 1 + round(1.5 * 50) and row["kinds"] == "h-ROM/FOM" and row["ref_cached"] is False
+    with pytest.raises(TaskError, match=r"must not replace the row's columns \['e1'\]"):
+        evaluate(tiny_model, small_cases()[:1], cache_dir=tmp_path, progress=False, extra=lambda c, r, f: {"e1": 0})
 
 
 def test_evaluate_through_processes_equals_serial(tiny_model_file, tmp_path):
