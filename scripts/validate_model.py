@@ -26,7 +26,14 @@ import numpy as np
 
 from gbrom import __version__
 from gbrom.parametric.modelfile import load_model
-from gbrom.parametric.validation import case_errors, evaluate, load_validation_set, reference_result, summarize
+from gbrom.parametric.validation import (
+    TAIL_REVOLUTIONS,
+    case_errors,
+    evaluate,
+    load_validation_set,
+    reference_result,
+    summarize,
+)
 
 #: Markers of the section this script writes into docs/results.md (scripts/reproduce_paper.py keeps it).
 SECTION_BEGIN, SECTION_END = "<!-- validation-set: begin -->", "<!-- validation-set: end -->"
@@ -49,7 +56,10 @@ def summary_table(summary: dict) -> str:
     ]
     for group in ("all", "inside", "outside"):
         g = summary[group]
-        for key, label in (("e1", "1"), ("e2", "2"), ("max", "max of both")):
+        labels = (("e1", "1"), ("e2", "2"), ("max", "max of both"), ("tail", f"max, last {TAIL_REVOLUTIONS} rev."))
+        for key, label in labels:
+            if key not in g:
+                continue
             s = g[key]
             lines.append(
                 f"| {group} ({g['cases']}) | {g['finished']} | {label} | {_pct(s['median'])} | {_pct(s['p95'])} | "
@@ -61,8 +71,9 @@ def summary_table(summary: dict) -> str:
 def case_table(rows: list[dict]) -> str:
     """Markdown: one line per case."""
     lines = [
-        "| case | kind | distance | ε₀ max | imbalance | load [N] | rev | e₁ | e₂ | FOM [s] | h-ROM [s] | outcome |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| case | kind | distance | ε₀ max | imbalance | load [N] | rev | e₁ | e₂ | "
+        f"last {TAIL_REVOLUTIONS} rev. (worse) | FOM [s] | h-ROM [s] | outcome |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         outcome = (
@@ -73,7 +84,8 @@ def case_table(rows: list[dict]) -> str:
         lines.append(
             f"| {r['name']} | {r['kind']} | {r['distance']:.3f} | {r['max_start_eccentricity']:.2f} | "
             f"{'on' if r['imbalance'] else 'off'} | {r['load_N']:.2f} | {r['revolutions']:g} | {_pct(r['e1'])} | "
-            f"{_pct(r['e2'])} | {r['fom_wall_s']:.2f} | {r['rom_wall_s']:.2f} | {outcome} |"
+            f"{_pct(r['e2'])} | {_pct(max(r['e1_tail'], r['e2_tail']))} | {r['fom_wall_s']:.2f} | "
+            f"{r['rom_wall_s']:.2f} | {outcome} |"
         )
     return "\n".join(lines)
 

@@ -68,6 +68,8 @@ CASE_KINDS = ("start", "step", "shock", "ramp", "outside")
 OUTCOMES = ("ok", "contact", "solver-error")
 #: Bumped when the meaning of a case's data changes (part of the reference cache key).
 REFERENCE_VERSION = 1
+#: The rows' ``e1_tail``/``e2_tail``: the orbit error over the last this many revolutions (after the start transient).
+TAIL_REVOLUTIONS = 5
 #: Modules whose sources compute a reference (their import closure is hashed into the cache key).
 REFERENCE_MODULES = ("model.fom", "model.transient")
 
@@ -168,6 +170,9 @@ class ValidationCase:
         if len(f) != 2 or not all(math.isfinite(x) for x in f):
             raise ParameterError(f"case {self.name!r}: force must be 2 finite numbers (F_x, F_y) [N]")
         object.__setattr__(self, "force", f)
+        for name in ("imbalance", "inside"):
+            if not isinstance(getattr(self, name), bool):
+                raise ParameterError(f"case {self.name!r}: {name} must be true or false, got {getattr(self, name)!r}")
         if not (math.isfinite(self.load_start) and self.load_start >= 0 and self.load_end > self.load_start):
             raise ParameterError(f"case {self.name!r}: need 0 <= load_start < load_end [s]")
         if not (math.isfinite(self.revolutions) and 0 < self.revolutions <= 1000):
@@ -465,13 +470,15 @@ def rom_result(model, case: ValidationCase, engine: str = "auto") -> CaseRun:
     return CaseRun("h-ROM", "ok", res.time, res.eccentricity, wall, {"stats": _stats(res)}, result=res)
 
 
-def case_errors(rom, ref) -> tuple[float, float]:
+def case_errors(rom, ref, *, last_samples: int | None = None) -> tuple[float, float]:
     """The paper's orbit error per bearing (fractions), :func:`~gbrom.analysis.metrics.orbit_error`.
 
     Parameters
     ----------
     rom, ref : CaseRun or SimulationResult
         The approximation and the reference, sampled at the same times.
+    last_samples : int, optional
+        Only the last this many samples (the orbit after the start transient); default the whole run.
 
     Returns
     -------
@@ -480,7 +487,14 @@ def case_errors(rom, ref) -> tuple[float, float]:
     """
     if not (getattr(rom, "ok", True) and getattr(ref, "ok", True)):
         return math.nan, math.nan
-    e = orbit_error(rom, ref)
+    if last_samples is None:
+        e = orbit_error(rom, ref)
+    else:
+        if not (isinstance(last_samples, (int, np.integer)) and last_samples >= 1):
+            raise ParameterError(f"last_samples must be an integer >= 1, got {last_samples!r}")
+        if not np.allclose(rom.time, ref.time, rtol=1e-9, atol=1e-12):
+            raise ValueError("the two results are not sampled at the same times")
+        e = orbit_error(rom.eccentricity[-last_samples:], ref.eccentricity[-last_samples:])
     return float(e[0]), float(e[1])
 
 
@@ -508,6 +522,7 @@ def _evaluate_case(item) -> dict:
     ref = reference_result(case, params, Grid(*grid_nm), cache_dir)
     rom = rom_result(model, case, engine=engine)
     e1, e2 = case_errors(rom, ref)
+    t1, t2 = case_errors(rom, ref, last_samples=TAIL_REVOLUTIONS * case.outputs_per_revolution + 1)
     dist = max(model.distance(w, lam) for w, lam in case.path_points())
     rom_stats = rom.detail.get("stats", {})
     row = {
@@ -521,6 +536,8 @@ def _evaluate_case(item) -> dict:
         "revolutions": case.revolutions,
         "e1": e1,
         "e2": e2,
+        "e1_tail": t1,
+        "e2_tail": t2,
         "fom_outcome": ref.outcome,
         "rom_outcome": rom.outcome,
         "fom_detail": ref.detail.get("message", ""),
@@ -586,9 +603,9 @@ def evaluate(
     list of dict
         One row per case, in order: ``name``, ``kind``, ``inside``, ``distance`` (normalised, to the evaluated
         model's box, largest along the path), ``e1``/``e2`` (orbit errors per bearing, fractions; NaN when a run did
-        not finish), ``fom_outcome``/``rom_outcome`` (:data:`OUTCOMES`) with their messages, ``fom_wall_s``,
-        ``fom_cached``, ``rom_wall_s``, ``rom_steps``, ``engine``, ``n_adaptations`` and the case's start, load and
-        duration.
+        not finish), ``e1_tail``/``e2_tail`` (the same over the last :data:`TAIL_REVOLUTIONS` revolutions),
+        ``fom_outcome``/``rom_outcome`` (:data:`OUTCOMES`) with their messages, ``fom_wall_s``, ``fom_cached``,
+        ``rom_wall_s``, ``rom_steps``, ``engine``, ``n_adaptations`` and the case's start, load and duration.
     """
     from ..execution.executors import map_tasks
 
@@ -620,15 +637,25 @@ def summarize(rows: list[dict]) -> dict:
     dict
         ``{"all"|"inside"|"outside": {"cases": n, "finished": n_ok, "not_finished": [names], "e1"|"e2"|"max":
         {"median", "p95", "max", "worst"}}}`` in fractions (``p95``: linear-interpolated 95th percentile; ``max`` of
-        the bearing's errors over the finished cases, ``worst`` the case it belongs to).
+        the bearing's errors over the finished cases, ``worst`` the case it belongs to; "max": the worse bearing).
+        With ``e1_tail``/``e2_tail`` in every row also "tail": the worse bearing over the last revolutions.
     """
+    keys = ["e1", "e2", "max"] + (["tail"] if rows and all("e1_tail" in r for r in rows) else [])
+
+    def value(r, key):
+        if key == "max":
+            return max(r["e1"], r["e2"])
+        if key == "tail":
+            return max(r["e1_tail"], r["e2_tail"])
+        return r[key]
+
     out = {}
     for group, pick in (("all", None), ("inside", True), ("outside", False)):
         sel = [r for r in rows if pick is None or r["inside"] == pick]
         ok = [r for r in sel if math.isfinite(r["e1"]) and math.isfinite(r["e2"])]
         g: dict = {"cases": len(sel), "finished": len(ok), "not_finished": [r["name"] for r in sel if r not in ok]}
-        for key in ("e1", "e2", "max"):
-            vals = np.array([max(r["e1"], r["e2"]) if key == "max" else r[key] for r in ok])
+        for key in keys:
+            vals = np.array([value(r, key) for r in ok])
             if vals.size:
                 k = int(np.argmax(vals))
                 g[key] = {

@@ -12,6 +12,7 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -148,6 +149,9 @@ def test_format_errors(tmp_path):
     bad = dict(good["cases"][0], kind="earthquake")
     with pytest.raises(ParameterError, match="kind must be one of"):
         load_validation_set(write({**good, "cases": [bad]}))
+    bad = dict(good["cases"][0], imbalance="yes")
+    with pytest.raises(ParameterError, match="imbalance must be true or false"):
+        load_validation_set(write({**good, "cases": [bad]}))
     bad = dict(good["cases"][0], speed=[[0.0, -5.0]])
     with pytest.raises(ParameterError, match="speed values must be finite and > 0"):
         load_validation_set(write({**good, "cases": [bad]}))
@@ -263,6 +267,22 @@ def test_evaluate_through_processes_equals_serial(tiny_model_file, tmp_path):
     assert all(r["fom_cached"] for r in parallel)
 
 
+def test_case_errors_of_the_last_samples():
+    t = np.arange(6.0)
+    ref_ecc = np.zeros((6, 2, 2))
+    ref_ecc[:, 0, 0], ref_ecc[:, 1, 1] = 1.0, 2.0
+    rom_ecc = ref_ecc.copy()
+    rom_ecc[0] += 5.0  # a large error in the first sample only
+    rom_ecc[-1, 0, 0] += 0.3
+    ref, rom = SimpleNamespace(time=t, eccentricity=ref_ecc), SimpleNamespace(time=t, eccentricity=rom_ecc)
+    e1, e2 = case_errors(rom, ref, last_samples=2)
+    assert e1 == pytest.approx(0.3 / math.sqrt(2)) and e2 == 0.0
+    e1, e2 = case_errors(rom, ref)
+    assert e1 == pytest.approx(math.sqrt(25 + 25 + 0.09) / math.sqrt(6))
+    with pytest.raises(ParameterError, match="last_samples"):
+        case_errors(rom, ref, last_samples=0)
+
+
 def test_summarize_distribution():
     def row(name, e1, e2, inside=True):
         return {"name": name, "e1": e1, "e2": e2, "inside": inside}
@@ -278,6 +298,10 @@ def test_summarize_distribution():
     assert s["outside"]["finished"] == 1 and s["outside"]["not_finished"] == ["O2"]
     assert s["outside"]["max"]["max"] == pytest.approx(0.3)
     assert s["all"]["max"]["max"] == pytest.approx(0.3) and s["all"]["max"]["worst"] == "O1"
+    assert "tail" not in s["all"]
+    for k, r in enumerate(rows):
+        r["e1_tail"], r["e2_tail"] = 0.001 * k, 0.0
+    assert summarize(rows)["all"]["tail"]["max"] == pytest.approx(0.005)  # O1 (k = 5); O2 did not finish
 
 
 def test_the_module_is_runtime_safe():
