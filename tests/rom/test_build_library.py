@@ -1,11 +1,16 @@
 """build_library: the core's cache, hash and error reporting for any list of C sources."""
 
 import ctypes
+import os
+import subprocess
+import sys
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 from gbrom.errors import ParameterError
-from gbrom.rom.native.binding import NativeBuildError, build_library, native_available
+from gbrom.rom.native.binding import SIMD_FLAGS, NativeBuildError, build_library, native_available
 
 pytestmark = pytest.mark.skipif(not native_available(), reason="no C compiler here")
 
@@ -35,3 +40,48 @@ def test_a_failing_build_says_why(tmp_path, monkeypatch):
         build_library([src], "libbroken.so")
     with pytest.raises(ParameterError, match=r"\.c file"):
         build_library([], "libnothing.so")
+
+
+_RHS_AND_JACOBIAN = """
+import sys
+import numpy as np
+from gbrom.parameters import OperatingPoint, krpm
+from gbrom.parametric.modelfile import load_model
+from gbrom.rom.native.binding import NativeModel, compile_flags, library_path
+
+hrom = load_model(sys.argv[1]).adapt(krpm(87), 38.0)
+op = OperatingPoint(krpm(87), 38.0)
+native = NativeModel(hrom)
+native.set_rotor(hrom.rotor_model(op, imbalance=True))
+rng = np.random.default_rng(7)
+base = hrom.initial_state(op, (0.2, 0.2, 0.01, -0.01))
+rows = []
+for _ in range(3):
+    y = base * (1.0 + 0.01 * rng.standard_normal(base.size))
+    rows += [native.rhs(y), native.jacobian(y).ravel()]
+np.save(sys.argv[2], np.concatenate(rows))
+print(" ".join(compile_flags()), library_path())
+"""
+
+
+def _cpu_has_avx2() -> bool:
+    with open("/proc/cpuinfo") as fh:
+        return any(line.startswith("flags") and " avx2" in line for line in fh)
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/cpuinfo") or not _cpu_has_avx2(), reason="needs an AVX2 CPU (Linux)")
+def test_the_avx2_build_gives_the_portable_builds_bits(tmp_path):
+    """SIMD_FLAGS speed the kernels up without changing a bit of the right-hand side or the Jacobian."""
+    script = tmp_path / "eval.py"
+    script.write_text(_RHS_AND_JACOBIAN)
+    model = Path(__file__).resolve().parents[2] / "models" / "default-40x40.npz"
+    out = {}
+    for simd in ("0", "1"):
+        env = {**os.environ, "GBROM_NATIVE_SIMD": simd, "GBROM_NATIVE_CACHE": str(tmp_path / "cache")}
+        proc = subprocess.run([sys.executable, str(script), str(model), str(tmp_path / f"{simd}.npy")], env=env,
+                              capture_output=True, text=True, timeout=300, check=True)  # fmt: skip
+        flags, path = proc.stdout.split()[:-1], proc.stdout.split()[-1]
+        assert (" ".join(SIMD_FLAGS) in " ".join(flags)) == (simd == "1")
+        out[simd] = (np.load(tmp_path / f"{simd}.npy"), path)
+    assert out["0"][1] != out["1"][1]  # two libraries, one cache key each
+    np.testing.assert_array_equal(out["1"][0], out["0"][0])

@@ -115,14 +115,17 @@ def test_advance_to_communication_points_takes_the_numpy_steps(shipped):
         assert not integ.advance(tau)
         assert integ.t == tau
         # Round-off alone keeps them within 5e-13 here; a simplified-Newton iteration more on one side (the n_fev
-        # tolerance below) moves the orbit by up to 2.3e-10 (measured on the shipped 22/10/.../16 global model, from
-        # the 16th point on): 5e-9 of the orbit bounds both, far below the step's error control (rtol 1e-6).
-        np.testing.assert_allclose(integ.y[:4], y_ref[:4], rtol=0, atol=1e-9)
+        # tolerance below) moves the orbit by a fraction of the Newton tolerance (0.1 of the local error tolerance,
+        # rtol 1e-6 of the orbit's 0.2), and the next decisions near the threshold follow the moved orbit. Measured
+        # on the shipped 22/10/.../16 global model: 2.3e-10 with the four-sum quadratic kernel, 7.2e-9 with the
+        # eight-sum one (the first extra iteration at the 15th point instead of the 16th): 2e-8, a tenth of the
+        # step's error tolerance on the rotor positions, bounds both.
+        np.testing.assert_allclose(integ.y[:4], y_ref[:4], rtol=0, atol=2e-8)
         # stopping at each point changes the steps, not the solution beyond the tolerance
         np.testing.assert_allclose(integ.y[:4], free[j, :4], rtol=0, atol=2e-5)
     # Same steps, rejections, Jacobians and LUs. A simplified-Newton convergence test that falls within round-off of
-    # its threshold can take one iteration more on one side (on the shipped global model: 713 vs 719 rhs in 50 steps
-    # of stop times), so the rhs count agrees to 1 %.
+    # its threshold can take one iteration more on one side (on the shipped global model: 703 vs 709 rhs in 371 steps
+    # with stop times with the four-sum kernel, 700 vs 709 with the eight-sum one), so the rhs count agrees to 2 %.
     exact = [k for k in COUNTERS if k != "n_fev"]
     assert {k: integ.stats[k] for k in exact} == {k: getattr(ref.stats, k) for k in exact}
-    assert abs(integ.stats["n_fev"] - ref.stats.n_fev) <= 0.01 * ref.stats.n_fev
+    assert abs(integ.stats["n_fev"] - ref.stats.n_fev) <= 0.02 * ref.stats.n_fev

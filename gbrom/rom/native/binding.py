@@ -8,7 +8,8 @@ unchanged one is never rebuilt. No set-up step is needed.
 When no compiler is available (or the build fails, or ``GBROM_NATIVE=0``), :func:`native_available` returns
 False, :func:`native_unavailable_reason` says why, and one :class:`NativeCoreWarning` is issued per process: the
 callers then use the NumPy implementation, which stays the reference. ``CC`` selects the compiler (default: the
-first of ``cc``, ``gcc``, ``clang`` on the ``PATH``).
+first of ``cc``, ``gcc``, ``clang`` on the ``PATH``). On an x86-64 CPU with AVX2 the build adds ``-mavx2``
+(:func:`compile_flags`; ``GBROM_NATIVE_SIMD=0`` keeps the portable flags): same results, faster kernel.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import ctypes
 import hashlib
 import math
 import os
+import platform
 import shlex
 import shutil
 import subprocess
@@ -40,6 +42,7 @@ __all__ = [
     "NativeIntegrator",
     "NativeModel",
     "build_library",
+    "compile_flags",
     "core_sources",
     "library_path",
     "load_library",
@@ -50,6 +53,11 @@ __all__ = [
 SOURCES = ("gbrom_core.c", "gbrom_core.h")
 #: -ffp-contract=off: no fused multiply-adds, so the C expressions round exactly like the NumPy ones.
 CFLAGS = ("-O2", "-std=c99", "-ffp-contract=off", "-fPIC", "-shared")
+#: Added on an x86-64 CPU with AVX2 (:func:`compile_flags`): four-lane vectors for the quadratic kernel, which is
+#: bound by arithmetic (about 0.85 times the right-hand side's time with SSE2; ``docs/native_core.md``, "Where the
+#: time goes"). No FMA (``-ffp-contract=off`` holds) and no reordering of sums: the results are bit-identical to
+#: the portable build's (``tests/rom/test_build_library.py``).
+SIMD_FLAGS = ("-mavx2",)
 LIBRARY_NAME = "libgbrom_core.so"
 
 _OK, _REJECTED, _BAD_INPUT, _BAD_FORMAT, _NO_MEMORY, _CONTACT, _FAILED = range(7)
@@ -81,12 +89,35 @@ def core_sources() -> tuple[Path, ...]:
     return tuple(_source_dir() / name for name in SOURCES)
 
 
+def _cpu_has_avx2() -> bool:
+    """True on Linux x86-64 when /proc/cpuinfo lists the avx2 flag (elsewhere False: the portable build)."""
+    if not sys.platform.startswith("linux") or platform.machine().lower() not in ("x86_64", "amd64"):
+        return False
+    try:
+        with open("/proc/cpuinfo", encoding="ascii", errors="replace") as fh:
+            for line in fh:
+                if line.startswith("flags"):
+                    return "avx2" in line.split(":", 1)[1].split()
+    except OSError:
+        pass
+    return False
+
+
+def compile_flags() -> tuple[str, ...]:
+    """The compiler flags of the libraries built here: :data:`CFLAGS`, plus :data:`SIMD_FLAGS` when this CPU has
+    AVX2 and ``GBROM_NATIVE_SIMD`` is not ``0``. The flags enter the cache key, so a cache shared with a machine
+    without AVX2 holds a portable build for it beside this one."""
+    if os.environ.get("GBROM_NATIVE_SIMD", "1").strip() != "0" and _cpu_has_avx2():
+        return (*CFLAGS, *SIMD_FLAGS)
+    return CFLAGS
+
+
 def _source_hash(sources=None) -> str:
     h = hashlib.sha256()
     for path in sources or core_sources():
         h.update(Path(path).name.encode())
         h.update(Path(path).read_bytes())
-    h.update(" ".join(CFLAGS).encode())
+    h.update(" ".join(compile_flags()).encode())
     return h.hexdigest()[:16]
 
 
@@ -126,7 +157,7 @@ def _build(target: Path, sources=None) -> None:
     fd, tmp = tempfile.mkstemp(suffix=".so", dir=target.parent)
     os.close(fd)
     try:
-        argv = [*cmd, *CFLAGS, *includes, "-o", tmp, *units, "-lm"]
+        argv = [*cmd, *compile_flags(), *includes, "-o", tmp, *units, "-lm"]
         try:
             proc = subprocess.run(argv, capture_output=True, text=True, timeout=120)
         except (OSError, subprocess.TimeoutExpired) as exc:

@@ -565,39 +565,62 @@ static double dot(const double *a, const double *b, int n) {
     return (s0 + s1) + (s2 + s3);
 }
 
-/* dot() with a float32 first operand, each entry widened to double: the same four sums in the same order, so a
- * float32 G_r gives exactly the products and sums of the float64 path over the widened values. */
-static double dot_f32(const float *a, const double *b, int n) {
-    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
-    int i = 0;
-    for (; i + 4 <= n; i += 4) {
-        s0 += (double)a[i] * b[i];
-        s1 += (double)a[i + 1] * b[i + 1];
-        s2 += (double)a[i + 2] * b[i + 2];
-        s3 += (double)a[i + 3] * b[i + 3];
-    }
-    for (; i < n; i++) s0 += (double)a[i] * b[i];
-    return (s0 + s1) + (s2 + s3);
+/*
+ * The quadratic operator G_r against the pairs: the kernel that dominates the right-hand side (one row of npairs
+ * entries per (a, s)). It is bound by the arithmetic, not by memory: each entry is widened to double, multiplied
+ * and added (docs/native_core.md, "Where the time goes"). Eight partial sums over p mod 8, the tail into the first,
+ * combined ((s0 + s4) + (s1 + s5)) + ((s2 + s6) + (s3 + s7)): as two vectors of four lanes (AVX) or four of two
+ * (SSE2) the compiler keeps them in registers as independent chains of adds, which a single vector of four sums
+ * (the former dot()) left idle half of the time on AVX. The same sums in the same order for float32 entries (each
+ * widened to double as it is loaded) and float64 ones, so a float32 G_r gives exactly the products and sums of the
+ * float64 path over the widened values.
+ */
+#define QUAD_DOT8(Q)                                                                                                \
+    do {                                                                                                            \
+        int i = 0;                                                                                                  \
+        for (; i + 8 <= n; i += 8) {                                                                                \
+            s0 += (double)(Q)[i] * b[i]; s1 += (double)(Q)[i + 1] * b[i + 1];                                       \
+            s2 += (double)(Q)[i + 2] * b[i + 2]; s3 += (double)(Q)[i + 3] * b[i + 3];                               \
+            s4 += (double)(Q)[i + 4] * b[i + 4]; s5 += (double)(Q)[i + 5] * b[i + 5];                               \
+            s6 += (double)(Q)[i + 6] * b[i + 6]; s7 += (double)(Q)[i + 7] * b[i + 7];                               \
+        }                                                                                                           \
+        for (; i < n; i++) s0 += (double)(Q)[i] * b[i];                                                             \
+    } while (0)
+
+static double dot8_f32(const float *a, const double *b, int n) {
+    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0, s4 = 0.0, s5 = 0.0, s6 = 0.0, s7 = 0.0;
+    QUAD_DOT8(a);
+    return ((s0 + s4) + (s1 + s5)) + ((s2 + s6) + (s3 + s7));
 }
+
+static double dot8_f64(const double *a, const double *b, int n) {
+    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0, s4 = 0.0, s5 = 0.0, s6 = 0.0, s7 = 0.0;
+    QUAD_DOT8(a);
+    return ((s0 + s4) + (s1 + s5)) + ((s2 + s6) + (s3 + s7));
+}
+#undef QUAD_DOT8
 
 /* Row (a, s) of G_r (length npairs) dotted with the pairs, in the stored width. */
 static double quad_row_dot(const group_t *g, size_t row, const double *pairs) {
     const size_t off = row * (size_t)g->npairs;
-    return g->quad32 ? dot_f32(g->quad32 + off, pairs, g->npairs) : dot(g->quad64 + off, pairs, g->npairs);
+    return g->quad32 ? dot8_f32(g->quad32 + off, pairs, g->npairs) : dot8_f64(g->quad64 + off, pairs, g->npairs);
 }
 
 /*
- * One pass over row (a, s) of G_r for the Jacobian: returns the row dotted with the pairs (the four sums of dot(),
- * in its order) and adds scale * row to Gv. Each entry is loaded (and widened) once for both.
+ * One pass over row (a, s) of G_r for the Jacobian: returns the row dotted with the pairs (the eight sums of
+ * quad_row_dot, in its order) and adds scale * row to Gv. Each entry is loaded (and widened) once for both.
  */
 #define QUAD_DOT_AXPY(Q)                                                                                            \
     do {                                                                                                            \
         int p = 0;                                                                                                  \
-        for (; p + 4 <= np_; p += 4) {                                                                              \
+        for (; p + 8 <= np_; p += 8) {                                                                              \
             const double q0 = (double)(Q)[p], q1 = (double)(Q)[p + 1], q2 = (double)(Q)[p + 2],                   \
-                         q3 = (double)(Q)[p + 3];                                                                   \
+                         q3 = (double)(Q)[p + 3], q4 = (double)(Q)[p + 4], q5 = (double)(Q)[p + 5],               \
+                         q6 = (double)(Q)[p + 6], q7 = (double)(Q)[p + 7];                                          \
             s0 += q0 * pairs[p]; s1 += q1 * pairs[p + 1]; s2 += q2 * pairs[p + 2]; s3 += q3 * pairs[p + 3];     \
+            s4 += q4 * pairs[p + 4]; s5 += q5 * pairs[p + 5]; s6 += q6 * pairs[p + 6]; s7 += q7 * pairs[p + 7]; \
             Gv[p] += q0 * scale; Gv[p + 1] += q1 * scale; Gv[p + 2] += q2 * scale; Gv[p + 3] += q3 * scale;     \
+            Gv[p + 4] += q4 * scale; Gv[p + 5] += q5 * scale; Gv[p + 6] += q6 * scale; Gv[p + 7] += q7 * scale; \
         }                                                                                                           \
         for (; p < np_; p++) {                                                                                      \
             const double q = (double)(Q)[p];                                                                        \
@@ -609,10 +632,10 @@ static double quad_row_dot(const group_t *g, size_t row, const double *pairs) {
 static double quad_row_dot_axpy(const group_t *g, size_t row, const double *pairs, double scale, double *Gv) {
     const size_t off = row * (size_t)g->npairs;
     const int np_ = g->npairs;
-    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0, s4 = 0.0, s5 = 0.0, s6 = 0.0, s7 = 0.0;
     if (g->quad32) QUAD_DOT_AXPY(g->quad32 + off);
     else QUAD_DOT_AXPY(g->quad64 + off);
-    return (s0 + s1) + (s2 + s3);
+    return ((s0 + s4) + (s1 + s5)) + ((s2 + s6) + (s3 + s7));
 }
 #undef QUAD_DOT_AXPY
 
