@@ -48,6 +48,7 @@ struct gbrom_model {
     const double *par;
     const int64_t *node_bearing;
     const double *node_cos, *node_sin;
+    double sin_beta, cos_beta; /* of the signed groove angle β_s, computed once at load */
     group_t group[2];
     double E[4][4]; /* [eps_x1, eps_y1, eps_x2, eps_y2] = E q */
     /* reference scales and nondimensional groups (NondimensionalGroups) */
@@ -235,6 +236,8 @@ int gbrom_model_load(const void *buffer, size_t size, gbrom_model **out) {
     const double a1 = m->par[P_ARM1], a2 = m->par[P_ARM2];
     const double E[4][4] = {{1, 0, 0, -a1}, {0, 1, a1, 0}, {1, 0, 0, a2}, {0, 1, -a2, 0}};
     memcpy(m->E, E, sizeof E);
+    m->sin_beta = sin(m->par[P_BETA]);
+    m->cos_beta = cos(m->par[P_BETA]);
     int ok = 1;
     size_t n = m->n_nodes;
     m->H = alloc(n, &ok); m->fv = alloc(n, &ok); m->g = alloc(n, &ok);
@@ -404,7 +407,7 @@ static void coefficients_at(gbrom_model *m, int i, double ex, double ey, int der
     const double dH = ex * s - ey * c;
     const double d2H = ex * c + ey * s;
     const double a = p[P_ALPHA], b = 1.0 - a, depth = p[P_DEPTH];
-    const double sb = sin(p[P_BETA]), cb = cos(p[P_BETA]);
+    const double sb = m->sin_beta, cb = m->cos_beta; /* sin, cos of the signed groove angle (fixed at load) */
     const double s2 = sb * sb, c2 = cb * cb, sc = sb * cb;
     const double Hg = H + depth;
     const double x = 1.0 / H, y = 1.0 / Hg;
