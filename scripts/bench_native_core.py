@@ -24,7 +24,13 @@ import numpy as np
 from gbrom.numerics.blas import single_threaded_blas
 from gbrom.parameters import OperatingPoint, krpm
 from gbrom.parametric.modelfile import load_model
-from gbrom.rom.native.binding import NativeIntegrator, NativeModel, native_available, native_unavailable_reason
+from gbrom.rom.native.binding import (
+    NativeIntegrator,
+    NativeModel,
+    compile_flags,
+    native_available,
+    native_unavailable_reason,
+)
 
 POINT_4 = (87.0, 38.0, (0.2, 0.2, math.radians(3.0), -math.radians(3.0)))
 COUNTERS = ("n_steps", "n_rejected", "n_fev", "n_jev", "n_lu")
@@ -57,7 +63,7 @@ def main() -> None:
     y = hrom.initial_state(op, e0)
     native = NativeModel(hrom)
     native.set_rotor(rotor)
-    out: dict = {"load_average": os.getloadavg(), "state_size": hrom.layout.size}
+    out: dict = {"load_average": os.getloadavg(), "state_size": hrom.layout.size, "compile_flags": compile_flags()}
 
     # per call: NumPy through the model's methods, C through ctypes with preallocated buffers
     lib, handle = native.lib, native.handle
@@ -96,7 +102,8 @@ def main() -> None:
         "contact": bool(contact),
     }
     print(f"load average {out['load_average'][0]:.2f} (2 cores shared: figures are best of {args.repeats})")
-    print(f"state size {y.size}; ctypes call overhead {out['ctypes_call_us']:.2f} µs")
+    flags = " ".join(out["compile_flags"])
+    print(f"state size {y.size}; ctypes call overhead {out['ctypes_call_us']:.2f} µs; C flags {flags}")
     print(
         f"rhs      : NumPy {out['numpy_rhs_us']:8.1f} µs   C {out['c_rhs_us']:8.1f} µs   "
         f"×{out['numpy_rhs_us'] / out['c_rhs_us']:.1f}"

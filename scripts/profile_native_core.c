@@ -22,6 +22,12 @@ static int read_doubles(FILE *fp, double *x, int n) {
     return 1;
 }
 
+static double quad_entries(const gbrom_model *m) {
+    double n = 0.0;
+    for (int gi = 0; gi < m->n_groups; gi++) n += (double)m->group[gi].r * m->group[gi].s[FAM_V] * m->group[gi].npairs;
+    return n;
+}
+
 int main(int argc, char **argv) {
     if (argc < 3) { fprintf(stderr, "usage: %s RUN_FILE REPEATS\n", argv[0]); return 2; }
     FILE *fp = fopen(argv[1], "r");
@@ -57,7 +63,7 @@ int main(int argc, char **argv) {
     /* kernels at the final state, best of repeats of a batch */
     double *y = malloc(sizeof(double) * n), *f = malloc(sizeof(double) * n), *b = malloc(sizeof(double) * n);
     gbrom_integrator_solution(it, y);
-    double t_rhs = INFINITY, t_jac = INFINITY, t_lu = INFINITY, t_sol = INFINITY;
+    double t_rhs = INFINITY, t_jac = INFINITY, t_lu = INFINITY, t_sol = INFINITY, t_quad = INFINITY, sink = 0.0;
     const double c = it->s.h_last / it->alpha[it->s.order_last];
     for (int r = 0; r < 5; r++) {
         double t0 = now();
@@ -69,6 +75,11 @@ int main(int argc, char **argv) {
         double t3 = now();
         for (int k = 0; k < 2000; k++) { memcpy(b, f, sizeof(double) * n); lu_solve(it, b); }
         double t4 = now();
+        for (int k = 0; k < 100; k++) /* the quadratic kernel alone: every row of G_r against the pairs */
+            for (int gi = 0; gi < m->n_groups; gi++)
+                for (int row = 0; row < m->group[gi].r * m->group[gi].s[FAM_V]; row++)
+                    sink += quad_row_dot(&m->group[gi], (size_t)row, m->group[gi].pairs);
+        t_quad = fmin(t_quad, (now() - t4) / 100);
         t_rhs = fmin(t_rhs, (t1 - t0) / 400); t_jac = fmin(t_jac, (t2 - t1) / 50);
         t_lu = fmin(t_lu, (t3 - t2) / 200); t_sol = fmin(t_sol, (t4 - t3) / 2000);
     }
@@ -76,13 +87,16 @@ int main(int argc, char **argv) {
     const double model_time = stats[2] * t_rhs + stats[3] * t_jac + stats[4] * t_lu + stats[2] * t_sol;
     printf("{\"cpu_s\": %.6f, \"n_state\": %d, \"n_steps\": %lld, \"n_rejected\": %lld, \"n_fev\": %lld, "
            "\"n_jev\": %lld, \"n_lu\": %lld, \"n_newton_failures\": %lld, \"rhs_us\": %.2f, \"jacobian_us\": %.2f, "
-           "\"lu_us\": %.2f, \"solve_us\": %.2f, \"rest_us_per_step\": %.2f, \"f_final\": [",
+           "\"lu_us\": %.2f, \"solve_us\": %.2f, \"quad_us\": %.2f, \"quad_ns_per_entry\": %.4f, "
+           "\"rest_us_per_step\": %.2f, \"f_final\": [",
            best, n, stats[0], stats[1], stats[2], stats[3], stats[4], stats[5], 1e6 * t_rhs, 1e6 * t_jac,
-           1e6 * t_lu, 1e6 * t_sol, 1e6 * (best - model_time) / stats[0]);
+           1e6 * t_lu, 1e6 * t_sol, 1e6 * t_quad, 1e9 * t_quad / quad_entries(m),
+           1e6 * (best - model_time) / stats[0]);
     for (int i = 0; i < n; i++) printf("%s%.17g", i ? ", " : "", f[i]);
     printf("], \"y_final\": [");
     for (int i = 0; i < n; i++) printf("%s%.17g", i ? ", " : "", y[i]);
     printf("]}\n");
+    if (sink == 1.2345) printf("\n"); /* keeps the kernel loop from being optimised away */
     gbrom_integrator_free(it);
     gbrom_model_free(m);
     return 0;

@@ -2,14 +2,15 @@
 
 Writes the shipped model (adapted to the point) as a ``.gbcore`` file and the run (reference scales, inputs, initial
 state, the h-ROM's per-component tolerances, output times) as text, compiles ``scripts/profile_native_core.c``
-(which includes ``gbrom_core.c``) with the core's flags (plus ``--cflags``), and runs it: best CPU time of the
-integration over ``--repeats``, the counts (steps, rejections, f, J, LU, Newton failures) and µs per right-hand
-side, Jacobian, LU factorisation and LU solve at the final state; ``rest_us_per_step`` is the CPU time per step
-not spent in those (the integrator's own work). Also prints the quadratic kernel's size (entries, bytes, flops).
+(which includes ``gbrom_core.c``) with the library's flags (``compile_flags()``, plus ``--cflags``) and runs it:
+best CPU time of the integration over ``--repeats`` (CPU time: the machine is shared), the counts (steps,
+rejections, f, J, LU, Newton failures) and µs per right-hand side, Jacobian, LU factorisation and LU solve at the
+final state; ``rest_us_per_step`` is the CPU time per step not spent in those (the integrator's own work). Also
+prints the quadratic kernel's size (entries, bytes, flops).
 
 Usage::
 
-    PYTHONPATH=$PWD python scripts/profile_native_core.py [--points #1 #4] [--repeats 5] [--cflags "-march=native"]
+    PYTHONPATH=$PWD python scripts/profile_native_core.py [--points #1 #4] [--repeats 5] [--cflags "-O3"]
         [--keep DIR] [--perf]   # --perf: wrap the run in `perf stat`
 """
 
@@ -32,7 +33,7 @@ from reproduce_table2 import TEST_POINTS
 
 from gbrom.parameters import OperatingPoint, krpm
 from gbrom.parametric.modelfile import load_model
-from gbrom.rom.native.binding import CFLAGS, core_sources
+from gbrom.rom.native.binding import compile_flags, core_sources
 from gbrom.rom.native.export import export_model
 
 HERE = Path(__file__).resolve().parent
@@ -89,7 +90,7 @@ def main() -> None:
         folder.mkdir(parents=True, exist_ok=True)
         exe = folder / "profile_native_core"
         src = core_sources()[0]
-        flags = [f for f in CFLAGS if f not in ("-fPIC", "-shared")] + shlex.split(args.cflags)
+        flags = [f for f in compile_flags() if f not in ("-fPIC", "-shared")] + shlex.split(args.cflags)
         subprocess.run(["cc", *flags, f"-I{src.parent}", "-o", str(exe), str(HERE / "profile_native_core.c"), "-lm"],
                        check=True)  # fmt: skip
         for key in args.points:
@@ -100,7 +101,7 @@ def main() -> None:
             proc = subprocess.run(cmd, capture_output=True, text=True, check=True)
             res = json.loads(proc.stdout)
             res.pop("f_final"), res.pop("y_final")
-            print(key, json.dumps(res))
+            print(key, " ".join(flags), json.dumps(res))
             if args.perf:
                 print(proc.stderr)
 
