@@ -1071,12 +1071,21 @@ static int factor(gbrom_integrator *it, double c, int count) {
             }
         const double inv_piv = 1.0 / A[(size_t)k * n + k];
         for (int i = k + 1; i < n; i++) {
-            double *ri = A + (size_t)i * n;
-            const double *rk = A + (size_t)k * n;
+            /* rows i and k are distinct (restrict), and the update is unrolled by four so that the compiler's -O2
+               vectoriser, which does not vectorise loops of unknown length, packs it into vectors */
+            double *restrict ri = A + (size_t)i * n;
+            const double *restrict rk = A + (size_t)k * n;
             const double l = ri[k] * inv_piv;
             ri[k] = l;
-            if (l != 0.0)
-                for (int j = k + 1; j < n; j++) ri[j] -= l * rk[j];
+            if (l == 0.0) continue;
+            int j = k + 1;
+            for (; j + 4 <= n; j += 4) {
+                ri[j] -= l * rk[j];
+                ri[j + 1] -= l * rk[j + 1];
+                ri[j + 2] -= l * rk[j + 2];
+                ri[j + 3] -= l * rk[j + 3];
+            }
+            for (; j < n; j++) ri[j] -= l * rk[j];
         }
     }
     it->s.lu_valid = 1;
