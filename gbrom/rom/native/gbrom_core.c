@@ -729,6 +729,26 @@ int gbrom_rhs(gbrom_model *m, const double *y, double *f) {
     return GBROM_OK;
 }
 
+/*
+ * out[j] = Σ_s A[s, j] x[s] for the rows s < rows of A (row length cols), each sum over s in order from 0.0: row by
+ * row, so the sums of neighbouring j are independent chains and the update is unrolled for the -O2 vectoriser.
+ */
+static void weighted_rows(const double *A, int rows, int cols, const double *x, double *restrict out) {
+    for (int j = 0; j < cols; j++) out[j] = 0.0;
+    for (int s = 0; s < rows; s++) {
+        const double *restrict as = A + (size_t)s * cols;
+        const double xs = x[s];
+        int j = 0;
+        for (; j + 4 <= cols; j += 4) {
+            out[j] += as[j] * xs;
+            out[j + 1] += as[j + 1] * xs;
+            out[j + 2] += as[j + 2] * xs;
+            out[j + 3] += as[j + 3] * xs;
+        }
+        for (; j < cols; j++) out[j] += as[j] * xs;
+    }
+}
+
 /* Column of state index for position j of ψ̄ beyond the edge block (film, then mid-plane coordinates). */
 static int group_column(const group_t *g, int j) { return j < g->r ? g->film_off + j : g->gamma_off + j - g->r; }
 
@@ -755,20 +775,22 @@ static void group_jacobian(gbrom_model *m, group_t *g, double *J) {
         memset(g->Msp, 0, sizeof(double) * nb);
         int p = 0;
         for (int i = 0; i < nb; i++) {
-            g->Msp[i] += 2.0 * g->Gv[p] * g->pb[i];
+            /* Msp[i] in a register (the stores to Msp[j], j > i, never touch it): the same sums in the same order */
+            double *restrict msp = g->Msp;
+            const double pbi = g->pb[i];
+            double acc = msp[i] + 2.0 * g->Gv[p] * pbi;
             p++;
             for (int j = i + 1; j < nb; j++, p++) {
-                g->Msp[i] += g->Gv[p] * g->pb[j];
-                g->Msp[j] += g->Gv[p] * g->pb[i];
+                acc += g->Gv[p] * g->pb[j];
+                msp[j] += g->Gv[p] * pbi;
             }
+            msp[i] = acc;
         }
         const double *CSa = g->cs + (size_t)a * su * nb;
         for (int s = 0; s < su; s++) g->cu[s] = dot(CSa + (size_t)s * nb, g->pb, nb);
-        for (int j = 0; j < nb; j++) {
-            double Fu = 0.0;
-            for (int s = 0; s < su; s++) Fu += CSa[(size_t)s * nb + j] * g->val[FAM_U][s];
-            g->Jpsi[j] = -m->couette * g->linear[(size_t)a * nb + j] + m->cs * Fu + g->Msp[j];
-        }
+        weighted_rows(CSa, su, nb, g->val[FAM_U], g->Jpsi); /* F_u[j] = Σ_s F_r[a, s, j] u_s, in Jpsi */
+        for (int j = 0; j < nb; j++)
+            g->Jpsi[j] = -m->couette * g->linear[(size_t)a * nb + j] + m->cs * g->Jpsi[j] + g->Msp[j];
         for (int q = 0; q < 4; q++) {
             double ju = 0.0, jv = 0.0, je = 0.0;
             for (int s = 0; s < su; s++) ju += g->cu[s] * g->dval[FAM_U][4 * s + q];
@@ -782,11 +804,7 @@ static void group_jacobian(gbrom_model *m, group_t *g, double *J) {
         double *row = J + (size_t)(g->gamma_off + a) * n;
         const double *Ka = g->iface + (size_t)a * sw * nb;
         for (int s = 0; s < sw; s++) g->ck[s] = dot(Ka + (size_t)s * nb, g->pb, nb) - m->cs * g->isrc[a * sw + s];
-        for (int j = 0; j < nb; j++) {
-            double acc = 0.0;
-            for (int s = 0; s < sw; s++) acc += Ka[(size_t)s * nb + j] * g->val[FAM_W][s];
-            g->Kw[j] = acc;
-        }
+        weighted_rows(Ka, sw, nb, g->val[FAM_W], g->Kw);
         for (int q = 0; q < 4; q++) {
             double kq = 0.0, ke = 0.0;
             for (int s = 0; s < sw; s++) kq += g->ck[s] * g->dval[FAM_W][4 * s + q];
@@ -798,11 +816,7 @@ static void group_jacobian(gbrom_model *m, group_t *g, double *J) {
     for (int fr = 0; fr < 2 * g->n_bearings; fr++) {
         double *drow = m->dF + (size_t)g->force_rows[fr] * n;
         const double *Fo = g->force + (size_t)fr * sg * nb;
-        for (int j = 0; j < nb; j++) {
-            double acc = 0.0;
-            for (int s = 0; s < sg; s++) acc += Fo[(size_t)s * nb + j] * g->val[FAM_G][s];
-            g->Qg[j] = acc;
-        }
+        weighted_rows(Fo, sg, nb, g->val[FAM_G], g->Qg);
         for (int s = 0; s < sg; s++) g->cf[s] = dot(Fo + (size_t)s * nb, g->pb, nb);
         for (int q = 0; q < 4; q++) {
             double qq = 0.0, qe = 0.0;
