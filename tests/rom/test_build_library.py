@@ -85,3 +85,22 @@ def test_the_avx2_build_gives_the_portable_builds_bits(tmp_path):
         out[simd] = (np.load(tmp_path / f"{simd}.npy"), path)
     assert out["0"][1] != out["1"][1]  # two libraries, one cache key each
     np.testing.assert_array_equal(out["1"][0], out["0"][0])
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/cpuinfo") or not _cpu_has_avx2(), reason="needs an AVX2 CPU (Linux)")
+def test_a_compiler_without_the_simd_flags_builds_the_portable_library(tmp_path, monkeypatch):
+    log = tmp_path / "calls.log"
+    wrapper = tmp_path / "cc-no-avx2"
+    wrapper.write_text(
+        f'#!/bin/sh\necho "$*" >> {log}\ncase " $* " in *" -mavx2 "*) echo "unknown option -mavx2" >&2; exit 1;; esac\n'
+        'exec cc "$@"\n'
+    )
+    wrapper.chmod(0o755)
+    monkeypatch.setenv("CC", str(wrapper))
+    monkeypatch.setenv("GBROM_NATIVE_CACHE", str(tmp_path / "cache"))
+    src = tmp_path / "answer.c"
+    src.write_text("int answer(void) { return 42; }\n")
+    path = build_library([src], "libanswer.so")
+    assert ctypes.CDLL(str(path)).answer() == 42
+    calls = log.read_text().splitlines()
+    assert len(calls) == 2 and "-mavx2" in calls[0] and "-mavx2" not in calls[1]

@@ -157,11 +157,16 @@ def _build(target: Path, sources=None) -> None:
     fd, tmp = tempfile.mkstemp(suffix=".so", dir=target.parent)
     os.close(fd)
     try:
-        argv = [*cmd, *compile_flags(), *includes, "-o", tmp, *units, "-lm"]
-        try:
-            proc = subprocess.run(argv, capture_output=True, text=True, timeout=120)
-        except (OSError, subprocess.TimeoutExpired) as exc:
-            raise NativeBuildError(f"the C compiler could not be run ({exc})") from exc
+        flags = compile_flags()
+        # a compiler that refuses SIMD_FLAGS builds the portable library instead (same results, slower)
+        for attempt in (flags, CFLAGS) if flags != CFLAGS else (flags,):
+            argv = [*cmd, *attempt, *includes, "-o", tmp, *units, "-lm"]
+            try:
+                proc = subprocess.run(argv, capture_output=True, text=True, timeout=120)
+            except (OSError, subprocess.TimeoutExpired) as exc:
+                raise NativeBuildError(f"the C compiler could not be run ({exc})") from exc
+            if proc.returncode == 0:
+                break
         if proc.returncode != 0:
             detail = (proc.stderr or proc.stdout).strip().splitlines()[-3:]
             raise NativeBuildError(f"compiling the C library failed ({' '.join(argv)}): {' | '.join(detail)}")
