@@ -573,10 +573,10 @@ static double dot(const double *a, const double *b, int n) {
  * entries per (a, s)). It is bound by the arithmetic, not by memory: each entry is widened to double, multiplied
  * and added (docs/native_core.md, "Where the time goes"). Eight partial sums over p mod 8, the tail into the first,
  * combined ((s0 + s4) + (s1 + s5)) + ((s2 + s6) + (s3 + s7)): as two vectors of four lanes (AVX) or four of two
- * (SSE2) the compiler keeps them in registers as independent chains of adds, which a single vector of four sums
- * (the former dot()) left idle half of the time on AVX. The same sums in the same order for float32 entries (each
- * widened to double as it is loaded) and float64 ones, so a float32 G_r gives exactly the products and sums of the
- * float64 path over the widened values.
+ * (SSE2) the compiler keeps them in registers as independent chains of adds (the former four sums, one vector of
+ * four lanes with AVX, were a single chain and gained nothing from AVX). The same sums in the same order for
+ * float32 entries (each widened to double as it is loaded) and float64 ones, so a float32 G_r gives exactly the
+ * products and sums of the float64 path over the widened values.
  */
 #define QUAD_DOT8(Q)                                                                                                \
     do {                                                                                                            \
