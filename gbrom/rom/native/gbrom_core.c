@@ -48,6 +48,7 @@ struct gbrom_model {
     const double *par;
     const int64_t *node_bearing;
     const double *node_cos, *node_sin;
+    double sin_beta, cos_beta; /* of the signed groove angle β_s, computed once at load */
     group_t group[2];
     double E[4][4]; /* [eps_x1, eps_y1, eps_x2, eps_y2] = E q */
     /* reference scales and nondimensional groups (NondimensionalGroups) */
@@ -235,6 +236,8 @@ int gbrom_model_load(const void *buffer, size_t size, gbrom_model **out) {
     const double a1 = m->par[P_ARM1], a2 = m->par[P_ARM2];
     const double E[4][4] = {{1, 0, 0, -a1}, {0, 1, a1, 0}, {1, 0, 0, a2}, {0, 1, -a2, 0}};
     memcpy(m->E, E, sizeof E);
+    m->sin_beta = sin(m->par[P_BETA]);
+    m->cos_beta = cos(m->par[P_BETA]);
     int ok = 1;
     size_t n = m->n_nodes;
     m->H = alloc(n, &ok); m->fv = alloc(n, &ok); m->g = alloc(n, &ok);
@@ -404,7 +407,7 @@ static void coefficients_at(gbrom_model *m, int i, double ex, double ey, int der
     const double dH = ex * s - ey * c;
     const double d2H = ex * c + ey * s;
     const double a = p[P_ALPHA], b = 1.0 - a, depth = p[P_DEPTH];
-    const double sb = sin(p[P_BETA]), cb = cos(p[P_BETA]);
+    const double sb = m->sin_beta, cb = m->cos_beta; /* sin, cos of the signed groove angle (fixed at load) */
     const double s2 = sb * sb, c2 = cb * cb, sc = sb * cb;
     const double Hg = H + depth;
     const double x = 1.0 / H, y = 1.0 / Hg;
@@ -565,39 +568,62 @@ static double dot(const double *a, const double *b, int n) {
     return (s0 + s1) + (s2 + s3);
 }
 
-/* dot() with a float32 first operand, each entry widened to double: the same four sums in the same order, so a
- * float32 G_r gives exactly the products and sums of the float64 path over the widened values. */
-static double dot_f32(const float *a, const double *b, int n) {
-    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
-    int i = 0;
-    for (; i + 4 <= n; i += 4) {
-        s0 += (double)a[i] * b[i];
-        s1 += (double)a[i + 1] * b[i + 1];
-        s2 += (double)a[i + 2] * b[i + 2];
-        s3 += (double)a[i + 3] * b[i + 3];
-    }
-    for (; i < n; i++) s0 += (double)a[i] * b[i];
-    return (s0 + s1) + (s2 + s3);
+/*
+ * The quadratic operator G_r against the pairs: the kernel that dominates the right-hand side (one row of npairs
+ * entries per (a, s)). It is bound by the arithmetic, not by memory: each entry is widened to double, multiplied
+ * and added (docs/native_core.md, "Where the time goes"). Eight partial sums over p mod 8, the tail into the first,
+ * combined ((s0 + s4) + (s1 + s5)) + ((s2 + s6) + (s3 + s7)): as two vectors of four lanes (AVX) or four of two
+ * (SSE2) the compiler keeps them in registers as independent chains of adds (the former four sums, one vector of
+ * four lanes with AVX, were a single chain and gained nothing from AVX). The same sums in the same order for
+ * float32 entries (each widened to double as it is loaded) and float64 ones, so a float32 G_r gives exactly the
+ * products and sums of the float64 path over the widened values.
+ */
+#define QUAD_DOT8(Q)                                                                                                \
+    do {                                                                                                            \
+        int i = 0;                                                                                                  \
+        for (; i + 8 <= n; i += 8) {                                                                                \
+            s0 += (double)(Q)[i] * b[i]; s1 += (double)(Q)[i + 1] * b[i + 1];                                       \
+            s2 += (double)(Q)[i + 2] * b[i + 2]; s3 += (double)(Q)[i + 3] * b[i + 3];                               \
+            s4 += (double)(Q)[i + 4] * b[i + 4]; s5 += (double)(Q)[i + 5] * b[i + 5];                               \
+            s6 += (double)(Q)[i + 6] * b[i + 6]; s7 += (double)(Q)[i + 7] * b[i + 7];                               \
+        }                                                                                                           \
+        for (; i < n; i++) s0 += (double)(Q)[i] * b[i];                                                             \
+    } while (0)
+
+static double dot8_f32(const float *a, const double *b, int n) {
+    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0, s4 = 0.0, s5 = 0.0, s6 = 0.0, s7 = 0.0;
+    QUAD_DOT8(a);
+    return ((s0 + s4) + (s1 + s5)) + ((s2 + s6) + (s3 + s7));
 }
+
+static double dot8_f64(const double *a, const double *b, int n) {
+    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0, s4 = 0.0, s5 = 0.0, s6 = 0.0, s7 = 0.0;
+    QUAD_DOT8(a);
+    return ((s0 + s4) + (s1 + s5)) + ((s2 + s6) + (s3 + s7));
+}
+#undef QUAD_DOT8
 
 /* Row (a, s) of G_r (length npairs) dotted with the pairs, in the stored width. */
 static double quad_row_dot(const group_t *g, size_t row, const double *pairs) {
     const size_t off = row * (size_t)g->npairs;
-    return g->quad32 ? dot_f32(g->quad32 + off, pairs, g->npairs) : dot(g->quad64 + off, pairs, g->npairs);
+    return g->quad32 ? dot8_f32(g->quad32 + off, pairs, g->npairs) : dot8_f64(g->quad64 + off, pairs, g->npairs);
 }
 
 /*
- * One pass over row (a, s) of G_r for the Jacobian: returns the row dotted with the pairs (the four sums of dot(),
- * in its order) and adds scale * row to Gv. Each entry is loaded (and widened) once for both.
+ * One pass over row (a, s) of G_r for the Jacobian: returns the row dotted with the pairs (the eight sums of
+ * quad_row_dot, in its order) and adds scale * row to Gv. Each entry is loaded (and widened) once for both.
  */
 #define QUAD_DOT_AXPY(Q)                                                                                            \
     do {                                                                                                            \
         int p = 0;                                                                                                  \
-        for (; p + 4 <= np_; p += 4) {                                                                              \
+        for (; p + 8 <= np_; p += 8) {                                                                              \
             const double q0 = (double)(Q)[p], q1 = (double)(Q)[p + 1], q2 = (double)(Q)[p + 2],                   \
-                         q3 = (double)(Q)[p + 3];                                                                   \
+                         q3 = (double)(Q)[p + 3], q4 = (double)(Q)[p + 4], q5 = (double)(Q)[p + 5],               \
+                         q6 = (double)(Q)[p + 6], q7 = (double)(Q)[p + 7];                                          \
             s0 += q0 * pairs[p]; s1 += q1 * pairs[p + 1]; s2 += q2 * pairs[p + 2]; s3 += q3 * pairs[p + 3];     \
+            s4 += q4 * pairs[p + 4]; s5 += q5 * pairs[p + 5]; s6 += q6 * pairs[p + 6]; s7 += q7 * pairs[p + 7]; \
             Gv[p] += q0 * scale; Gv[p + 1] += q1 * scale; Gv[p + 2] += q2 * scale; Gv[p + 3] += q3 * scale;     \
+            Gv[p + 4] += q4 * scale; Gv[p + 5] += q5 * scale; Gv[p + 6] += q6 * scale; Gv[p + 7] += q7 * scale; \
         }                                                                                                           \
         for (; p < np_; p++) {                                                                                      \
             const double q = (double)(Q)[p];                                                                        \
@@ -609,10 +635,10 @@ static double quad_row_dot(const group_t *g, size_t row, const double *pairs) {
 static double quad_row_dot_axpy(const group_t *g, size_t row, const double *pairs, double scale, double *Gv) {
     const size_t off = row * (size_t)g->npairs;
     const int np_ = g->npairs;
-    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0, s4 = 0.0, s5 = 0.0, s6 = 0.0, s7 = 0.0;
     if (g->quad32) QUAD_DOT_AXPY(g->quad32 + off);
     else QUAD_DOT_AXPY(g->quad64 + off);
-    return (s0 + s1) + (s2 + s3);
+    return ((s0 + s4) + (s1 + s5)) + ((s2 + s6) + (s3 + s7));
 }
 #undef QUAD_DOT_AXPY
 
@@ -703,6 +729,26 @@ int gbrom_rhs(gbrom_model *m, const double *y, double *f) {
     return GBROM_OK;
 }
 
+/*
+ * out[j] = Σ_s A[s, j] x[s] for the rows s < rows of A (row length cols), each sum over s in order from 0.0: row by
+ * row, so the sums of neighbouring j are independent chains and the update is unrolled for the -O2 vectoriser.
+ */
+static void weighted_rows(const double *A, int rows, int cols, const double *x, double *restrict out) {
+    for (int j = 0; j < cols; j++) out[j] = 0.0;
+    for (int s = 0; s < rows; s++) {
+        const double *restrict as = A + (size_t)s * cols;
+        const double xs = x[s];
+        int j = 0;
+        for (; j + 4 <= cols; j += 4) {
+            out[j] += as[j] * xs;
+            out[j + 1] += as[j + 1] * xs;
+            out[j + 2] += as[j + 2] * xs;
+            out[j + 3] += as[j + 3] * xs;
+        }
+        for (; j < cols; j++) out[j] += as[j] * xs;
+    }
+}
+
 /* Column of state index for position j of ψ̄ beyond the edge block (film, then mid-plane coordinates). */
 static int group_column(const group_t *g, int j) { return j < g->r ? g->film_off + j : g->gamma_off + j - g->r; }
 
@@ -729,20 +775,22 @@ static void group_jacobian(gbrom_model *m, group_t *g, double *J) {
         memset(g->Msp, 0, sizeof(double) * nb);
         int p = 0;
         for (int i = 0; i < nb; i++) {
-            g->Msp[i] += 2.0 * g->Gv[p] * g->pb[i];
+            /* Msp[i] in a register (the stores to Msp[j], j > i, never touch it): the same sums in the same order */
+            double *restrict msp = g->Msp;
+            const double pbi = g->pb[i];
+            double acc = msp[i] + 2.0 * g->Gv[p] * pbi;
             p++;
             for (int j = i + 1; j < nb; j++, p++) {
-                g->Msp[i] += g->Gv[p] * g->pb[j];
-                g->Msp[j] += g->Gv[p] * g->pb[i];
+                acc += g->Gv[p] * g->pb[j];
+                msp[j] += g->Gv[p] * pbi;
             }
+            msp[i] = acc;
         }
         const double *CSa = g->cs + (size_t)a * su * nb;
         for (int s = 0; s < su; s++) g->cu[s] = dot(CSa + (size_t)s * nb, g->pb, nb);
-        for (int j = 0; j < nb; j++) {
-            double Fu = 0.0;
-            for (int s = 0; s < su; s++) Fu += CSa[(size_t)s * nb + j] * g->val[FAM_U][s];
-            g->Jpsi[j] = -m->couette * g->linear[(size_t)a * nb + j] + m->cs * Fu + g->Msp[j];
-        }
+        weighted_rows(CSa, su, nb, g->val[FAM_U], g->Jpsi); /* F_u[j] = Σ_s F_r[a, s, j] u_s, in Jpsi */
+        for (int j = 0; j < nb; j++)
+            g->Jpsi[j] = -m->couette * g->linear[(size_t)a * nb + j] + m->cs * g->Jpsi[j] + g->Msp[j];
         for (int q = 0; q < 4; q++) {
             double ju = 0.0, jv = 0.0, je = 0.0;
             for (int s = 0; s < su; s++) ju += g->cu[s] * g->dval[FAM_U][4 * s + q];
@@ -756,11 +804,7 @@ static void group_jacobian(gbrom_model *m, group_t *g, double *J) {
         double *row = J + (size_t)(g->gamma_off + a) * n;
         const double *Ka = g->iface + (size_t)a * sw * nb;
         for (int s = 0; s < sw; s++) g->ck[s] = dot(Ka + (size_t)s * nb, g->pb, nb) - m->cs * g->isrc[a * sw + s];
-        for (int j = 0; j < nb; j++) {
-            double acc = 0.0;
-            for (int s = 0; s < sw; s++) acc += Ka[(size_t)s * nb + j] * g->val[FAM_W][s];
-            g->Kw[j] = acc;
-        }
+        weighted_rows(Ka, sw, nb, g->val[FAM_W], g->Kw);
         for (int q = 0; q < 4; q++) {
             double kq = 0.0, ke = 0.0;
             for (int s = 0; s < sw; s++) kq += g->ck[s] * g->dval[FAM_W][4 * s + q];
@@ -772,11 +816,7 @@ static void group_jacobian(gbrom_model *m, group_t *g, double *J) {
     for (int fr = 0; fr < 2 * g->n_bearings; fr++) {
         double *drow = m->dF + (size_t)g->force_rows[fr] * n;
         const double *Fo = g->force + (size_t)fr * sg * nb;
-        for (int j = 0; j < nb; j++) {
-            double acc = 0.0;
-            for (int s = 0; s < sg; s++) acc += Fo[(size_t)s * nb + j] * g->val[FAM_G][s];
-            g->Qg[j] = acc;
-        }
+        weighted_rows(Fo, sg, nb, g->val[FAM_G], g->Qg);
         for (int s = 0; s < sg; s++) g->cf[s] = dot(Fo + (size_t)s * nb, g->pb, nb);
         for (int q = 0; q < 4; q++) {
             double qq = 0.0, qe = 0.0;
@@ -1045,12 +1085,21 @@ static int factor(gbrom_integrator *it, double c, int count) {
             }
         const double inv_piv = 1.0 / A[(size_t)k * n + k];
         for (int i = k + 1; i < n; i++) {
-            double *ri = A + (size_t)i * n;
-            const double *rk = A + (size_t)k * n;
+            /* rows i and k are distinct (restrict), and the update is unrolled by four so that the compiler's -O2
+               vectoriser, which does not vectorise loops of unknown length, packs it into vectors */
+            double *restrict ri = A + (size_t)i * n;
+            const double *restrict rk = A + (size_t)k * n;
             const double l = ri[k] * inv_piv;
             ri[k] = l;
-            if (l != 0.0)
-                for (int j = k + 1; j < n; j++) ri[j] -= l * rk[j];
+            if (l == 0.0) continue;
+            int j = k + 1;
+            for (; j + 4 <= n; j += 4) {
+                ri[j] -= l * rk[j];
+                ri[j + 1] -= l * rk[j + 1];
+                ri[j + 2] -= l * rk[j + 2];
+                ri[j + 3] -= l * rk[j + 3];
+            }
+            for (; j < n; j++) ri[j] -= l * rk[j];
         }
     }
     it->s.lu_valid = 1;
