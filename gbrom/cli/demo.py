@@ -33,6 +33,16 @@ DEMO_LAMBDA = 38.0
 DEMO_EPS0 = (0.2, 0.2, 3.0 * DEG, -3.0 * DEG)
 
 
+def _fmu_runtime(fmu: Path) -> str:
+    """ "native" or "python": whether the FMU's binary embeds Python (pythonfmu's resources hold a manifest)."""
+    import zipfile
+
+    from ..fmu.build import MANIFEST_NAME
+
+    with zipfile.ZipFile(fmu) as z:
+        return "python" if any(n.endswith(MANIFEST_NAME) for n in z.namelist()) else "native"
+
+
 # =====================================================================================================================
 # demo
 # =====================================================================================================================
@@ -85,7 +95,8 @@ def demo(model_file, grid, revolutions, opr, fmu_output, output_dir):
 
     click.echo(f"[1/4] building the FMU -> {fmu_output}")
     fmu, t_build = _build_fmu(path, fmu_output)
-    click.echo(f"      {fmu} ({_size(fmu)}, {_fmt_s(t_build)}; fmpy validation: no problems)")
+    runtime = _fmu_runtime(fmu)
+    click.echo(f"      {fmu} ({runtime} runtime, {_size(fmu)}, {_fmt_s(t_build)}; fmpy validation: no problems)")
     click.echo("[2/4] FMU through fmpy (child process)")
     try:
         fmu_run = run_fmu(

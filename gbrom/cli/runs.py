@@ -12,7 +12,7 @@ import click
 import numpy as np
 
 from ..fmu.run import FmuRunError
-from .options import _fmt_s, _pct
+from .options import _fmt_s, _one_line, _pct
 
 
 # =====================================================================================================================
@@ -64,15 +64,25 @@ def run_fmu(fmu_path: str | Path, **kwargs) -> Run:
     return Run("FMU (fmpy)", run.result, run.wall_time, parts, f"child process {_fmt_s(run.process_time)}")
 
 
-def _build_fmu(model_path: Path, output: Path, runtime: str = "python") -> tuple[Path, float]:
-    """Build the FMU with the ``native`` (C, no Python on the host) or the ``python`` (pythonfmu) runtime."""
-    if runtime not in ("native", "python"):
-        raise FmuRunError(f"runtime must be 'native' or 'python', got {runtime!r}")
+def _build_fmu(model_path: Path, output: Path, runtime: str = "auto") -> tuple[Path, float]:
+    """Build the FMU with the ``native`` (C, no Python on the host) or the ``python`` (pythonfmu) runtime.
+
+    ``"auto"`` builds the native FMU and falls back to the python one, with one message, when the native build is
+    impossible here (no C compiler, or a model the C session cannot run).
+    """
+    if runtime not in ("auto", "native", "python"):
+        raise FmuRunError(f"runtime must be 'auto', 'native' or 'python', got {runtime!r}")
     t0 = time.perf_counter()
-    if runtime == "native":
+    if runtime in ("auto", "native"):
+        from ..fmu.build import FmuBuildError
         from ..fmu.native_build import build_native_fmu
 
-        return Path(build_native_fmu(model_path, output)), time.perf_counter() - t0
+        try:
+            return Path(build_native_fmu(model_path, output)), time.perf_counter() - t0
+        except FmuBuildError as exc:
+            if runtime == "native":
+                raise
+            click.echo(f"note: building the python FMU instead of the native one: {_one_line(exc)}", err=True)
     try:
         from ..fmu.build import build_fmu
     except ImportError as exc:  # pragma: no cover - fmu_build imports nothing heavy
