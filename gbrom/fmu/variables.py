@@ -25,6 +25,7 @@ __all__ = [
     "INPUT_NAMES",
     "OUTPUT_NAMES",
     "PARAMETER_NAMES",
+    "POSITIVE_MIN",
     "START_VALUES",
     "VARIABLES",
     "FmuVariable",
@@ -45,6 +46,11 @@ FRAME = (
     "bearing 1 at z = -l1, bearing 2 at z = +l2 from the centre of mass."
 )
 
+#: The ``min`` declared for a variable whose bound is "> 0": the smallest positive double (4.9e-324). FMI's ``min``
+#: is inclusive, and for IEEE doubles ``x > 0`` holds exactly when ``x >= POSITIVE_MIN``, so the declared range and
+#: the refusal are the same set (declaring ``min="0"`` would announce a value that is refused).
+POSITIVE_MIN = math.ulp(0.0)
+
 #: <DefaultExperiment>: start, stop, communication step [s].
 DEFAULT_EXPERIMENT = (0.0, 0.02, 2.0e-5)
 
@@ -53,8 +59,9 @@ DEFAULT_EXPERIMENT = (0.0, 0.02, 2.0e-5)
 class FmuVariable:
     """One FMU variable.
 
-    ``bound`` is the refusal rule the slave enforces on a set value ("> 0" or ">= 0"; ``min``/``max`` are only
-    declared in the model description). ``quantity`` = (result field, index, scale) says where an output comes
+    ``bound`` is the refusal rule the slave enforces on a set value ("> 0" or ">= 0"); ``min`` declares the same
+    set in the model description (inclusive: :data:`POSITIVE_MIN` for "> 0", 0 for ">= 0"), and ``max`` is only
+    declared. ``quantity`` = (result field, index, scale) says where an output comes
     from: the value is ``field[index]`` of the model's outputs times the scale ("1", "c" = clearance or "c/R" =
     clearance / rotor radius); the runner inverts it.
     """
@@ -113,13 +120,13 @@ VARIABLES: tuple[FmuVariable, ...] = (
         "rotor.speed", "rad/s",
         "Rotor spin speed omega about +z (the rotor surface moves from +x towards +y), > 0; held over each "
         "communication step (run-up and coast-down allowed).",
-        start=100_000.0 * unit("rad/s").display("rpm").size, display="rpm", min=0.0, bound="> 0",
+        start=100_000.0 * unit("rad/s").display("rpm").size, display="rpm", min=POSITIVE_MIN, bound="> 0",
     ),
     _input(
         "bearing.Lambda", "1",
         "Compressibility (bearing) number Lambda = 6 mu omega R^2 / (p_a c^2) of both bearings, > 0; together "
         "with rotor.speed it sets the ambient pressure (ambient.pressure).",
-        start=25.0, min=0.0, bound="> 0",
+        start=25.0, min=POSITIVE_MIN, bound="> 0",
     ),
     _input(
         "load.Fx", "N",
@@ -203,7 +210,7 @@ VARIABLES: tuple[FmuVariable, ...] = (
         "solver.max_step", "Real", "s",
         "Largest internal sub-step of the stiff integrator, > 0; each communication step is integrated with "
         "sub-steps no longer than this.",
-        start=1.0e-5, min=0.0, bound="> 0",
+        start=1.0e-5, min=POSITIVE_MIN, bound="> 0",
     ),
     # outputs (values at the current communication point)
     _output("bearing1.Fx", "N", "Aerodynamic force of bearing 1 (z = -l1) on the rotor, x component (x downward).",

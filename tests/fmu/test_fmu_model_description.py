@@ -108,12 +108,29 @@ def test_units_display_units_and_limits(md):
     for name, (unit, display) in UNITS.items():
         assert (by[name].unit, by[name].displayUnit) == (unit, display), name
     assert all(v.unit for v in md.modelVariables if v.type == "Real")
-    assert float(by["rotor.speed"].min) == 0.0
+    assert float(by["rotor.speed"].min) == 5e-324  # > 0 (0 is refused): the smallest positive double
     assert (float(by["init.eps_x"].min), float(by["init.eps_x"].max)) == (-1.0, 1.0)
     assert (float(by["bearing2.eps_y"].min), float(by["bearing2.eps_y"].max)) == (-1.0, 1.0)
     assert float(by["bearing1.h_min"].min) == 0.0
     assert float(by["ambient.pressure"].min) == 0.0
-    assert float(by["solver.max_step"].min) == 0.0
+    assert float(by["solver.max_step"].min) == 5e-324
+
+
+BOUNDED = ["rotor.speed", "bearing.Lambda", "imbalance.U1", "imbalance.U2", "solver.max_step"]
+
+
+@pytest.mark.parametrize("name", BOUNDED)
+def test_declared_min_is_exactly_what_the_checks_accept(md, name):
+    """FMI's min is inclusive: the declared min must be accepted and the next double below it refused."""
+    by = {v.name: v for v in md.modelVariables}
+    declared = float(by[name].min)
+    check = variables.check_inputs if name in INPUTS else variables.check_parameters
+    values = dict(variables.START_VALUES)
+    assert check({**values, name: declared}) is None, (name, declared)
+    below = math.nextafter(declared, -math.inf)
+    problem = check({**values, name: below})
+    assert problem is not None and name in problem, (name, below, problem)
+    assert check({**values, name: 0.0 if declared > 0 else -1e-300}) is not None
 
 
 def test_model_structure_is_complete(md):
