@@ -33,7 +33,7 @@ from pythonfmu.enums import Fmi2Initial, Fmi2Status
 # the manifest is read before the bundled package is known, so its name and format are stated here and in build.py
 MANIFEST_NAME = "gbrom_fmu.json"
 MANIFEST_FORMAT = "gbrom-fmu-manifest/1"
-STATE_FORMAT = "gbrom-fmu-state/1"
+STATE_FORMAT = "gbrom-fmu-state/2"  # 2: model.file as given instead of an absolute path
 
 _BACKEND_METHODS = ("describe", "start", "advance", "outputs", "in_domain", "distance", "get_state", "set_state")
 _TYPES = {"Real": Real, "Boolean": Boolean, "String": String}
@@ -133,7 +133,8 @@ class GasBearingRotor(Fmi2Slave):
         self._start_time = float(start)
         self._time = float(start)
         self._backend = None
-        self._model_path: str | None = None
+        self._model_file: str | None = None  # model.file as given (relative to the resources, or absolute)
+        self._model_path: str | None = None  # where this instance loaded it from
         self._was_in_domain = True
         self._logged_warnings: set[str] = set()
         for var in specs:
@@ -225,14 +226,22 @@ class GasBearingRotor(Fmi2Slave):
         self._failure = reason
         self._log(reason, Fmi2Status.error)
 
-    def _load_backend(self, model_path: str) -> None:
+    def _resolve_model(self, model_file: str) -> str:
+        """The path of ``model.file`` (as given) for this instance: relative paths against its resources."""
+        path = Path(model_file)
+        return str(path if path.is_absolute() else Path(self.resources) / path)
+
+    def _load_backend(self, model_file: str) -> None:
+        """Load ``model.file`` (as given: the FMU state stores this, never the path of one unpacking)."""
         _import_runtime_package(Path(self.resources), self._manifest["package"])  # its folder may be new
         module = importlib.import_module(self._manifest["backend_module"])
+        model_path = self._resolve_model(model_file)
         backend = module.Backend.load(model_path)
         missing = [m for m in _BACKEND_METHODS if not callable(getattr(backend, m, None))]
         if missing:
             raise TypeError(f"the backend {module.Backend.__name__} lacks {', '.join(missing)}")
         self._backend = backend
+        self._model_file = model_file
         self._model_path = model_path
         self._log(f"loaded model {model_path} with {module.__name__}.Backend", Fmi2Status.ok)
 
@@ -261,8 +270,7 @@ class GasBearingRotor(Fmi2Slave):
             return
         if not v["model.file"]:
             raise ValueError("parameter model.file is empty")
-        path = Path(v["model.file"])
-        self._load_backend(str(path if path.is_absolute() else Path(self.resources) / path))
+        self._load_backend(v["model.file"])
         with self._forward_warnings():
             self._backend.start(
                 time=self._start_time,
@@ -396,7 +404,7 @@ class GasBearingRotor(Fmi2Slave):
                 "failure": self._failure,
                 "was_in_domain": self._was_in_domain,
                 "logged_warnings": sorted(self._logged_warnings),
-                "model_path": self._model_path,
+                "model_file": self._model_file,
                 "backend": backend_state,
             }
         except BaseException as exc:
@@ -414,9 +422,9 @@ class GasBearingRotor(Fmi2Slave):
             if set(state["values"]) != set(self._values):
                 raise ValueError("the state has other variables than this FMU")
             if state["backend"] is not None:
-                model_path = state["model_path"]
-                if self._backend is None or model_path != self._model_path:
-                    self._load_backend(model_path)
+                model_file = state["model_file"]  # resolved against this instance's resources
+                if self._backend is None or self._resolve_model(model_file) != self._model_path:
+                    self._load_backend(model_file)
                 with self._forward_warnings():  # decoding makes new arrays: the stored state stays intact
                     self._backend.set_state(self._codec.decode_state(state["backend"]))
             self._values.clear()

@@ -56,7 +56,7 @@ def test_serialized_state_round_trip_across_processes(fmu_run):
     """)
     data = base64.b64decode(r1["data"])
     assert r1["deterministic"]
-    assert data.startswith(b'{"format":"gbrom-fmu-state/1"') and b'"backend":{' in data and b'"film":' in data
+    assert data.startswith(b'{"format":"gbrom-fmu-state/2"') and b'"backend":{' in data and b'"film":' in data
     assert r1["same_process"] == r1["continued"]
     r2 = fmu_run(f"""
         import base64
@@ -71,6 +71,34 @@ def test_serialized_state_round_trip_across_processes(fmu_run):
     assert r2["statuses"] == [0] * 40
     assert r2["rows"] == r1["continued"]
     assert not [m for _, s, _, m in r2["log"] if s >= 2]
+
+
+def test_serialized_state_restores_into_another_unpacking(fmu_run):
+    """A state holds model.file as given, not the absolute path of the unpacking it came from: restored into an
+    instance of a second extraction (the first one deleted), it continues bit-identically."""
+    r = fmu_run(f"""
+        import shutil
+        first_dir, second_dir = extract(FMU), extract(FMU)
+        h = 2e-5
+        a = Instance(first_dir, "first")
+        a.init({START!r})
+        a.run(0.0, h, 25)
+        data = a.fmu.serializeFMUstate(a.fmu.getFMUstate())
+        continued, _, _ = a.run(25 * h, h, 40)
+        a.fmu.terminate()
+        a.fmu.freeInstance()
+        shutil.rmtree(first_dir)
+        del LOG[:]
+        b = Instance(second_dir, "second")  # instantiated only
+        b.fmu.setFMUstate(b.fmu.deSerializeFMUstate(data))
+        rows, statuses, _ = b.run(25 * h, h, 40)
+        done({{"rows": rows, "statuses": statuses, "continued": continued,
+               "path_in_state": str(first_dir).encode() in data}})
+    """)
+    assert r["statuses"] == [0] * 40
+    assert r["rows"] == r["continued"]
+    assert not [m for _, s, _, m in r["log"] if s >= 2], r["log"]
+    assert not r["path_in_state"]  # no absolute path of the unpacking in the state
 
 
 def test_bad_serialized_state_makes_the_instance_discard(fmu_run):
