@@ -159,10 +159,11 @@ class GasBearingRotor(Fmi2Slave):
         def setter(value: Any) -> None:
             try:
                 if var.causality == "parameter" and self._phase not in ("instantiated", "initialization"):
-                    if self._vars.coerce(var, value) != self._values[var.name]:
+                    if self._vars.coerce(var, value) != self._values[var.name]:  # the same value is harmless
                         self._log(
-                            f"parameter {var.name} is fixed after initialization; the new value {value!r} is ignored",
-                            Fmi2Status.warning,
+                            f"parameter {var.name} is fixed after initialization; the new value {value!r} is "
+                            "refused (the call returns Error)",
+                            Fmi2Status.error,
                         )
                     return
                 self._values[var.name] = self._vars.coerce(var, value)
@@ -173,7 +174,7 @@ class GasBearingRotor(Fmi2Slave):
 
     def _output_setter(self, name: str):
         def setter(value: Any) -> None:
-            self._log(f"{name} is an output and cannot be set; ignored", Fmi2Status.warning)
+            self._log(f"{name} is an output and cannot be set; refused (the call returns Error)", Fmi2Status.error)
 
         return setter
 
@@ -190,6 +191,10 @@ class GasBearingRotor(Fmi2Slave):
         if self._init_problem:
             raise RuntimeError(self._init_problem)
         root = super().to_xml(model_options or {})
+        # the build derives the GUID from the FMU's content (pythonfmu draws a random one)
+        for attribute, key in (("guid", "guid"), ("generationTool", "generation_tool")):
+            if self._manifest.get(key):
+                root.set(attribute, str(self._manifest[key]))
         self._vars.extend_model_description(root, self._values, self._manifest.get("describe"))
         return root
 

@@ -38,7 +38,10 @@ from pathlib import Path
 from typing import Any
 
 from .. import __version__
-from .variables import DEFAULT_EXPERIMENT, START_VALUES
+from .documentation import documentation_html
+from .identity import content_guid, generation_tool
+from .pythonfmu_shim import SHIM_SOURCE, rewrite_fmu
+from .variables import DEFAULT_EXPERIMENT, START_VALUES, VARIABLES
 
 __all__ = ["DEFAULT_OUTPUT", "FmuBuildError", "build_fmu", "check_runtime_imports"]
 
@@ -46,6 +49,8 @@ logger = logging.getLogger(__name__)
 
 DEFAULT_OUTPUT = Path("dist/GasBearingRotor.fmu")
 SLAVE_STEM = "gbrom_gas_bearing_rotor_slave"
+#: The slave's class name, which pythonfmu makes the modelIdentifier (binaries/<platform>/<id>.so).
+MODEL_IDENTIFIER = "GasBearingRotor"
 MANIFEST_NAME = "gbrom_fmu.json"
 MANIFEST_FORMAT = "gbrom-fmu-manifest/1"
 BACKEND_MODULE = "fmu.backend"
@@ -174,6 +179,9 @@ def build_fmu(
                 description,
             ),
         }
+        # the GUID and generationTool (the slave's to_xml writes them): equal content, equal GUID
+        manifest["guid"] = content_guid(_content_parts(slave_source, runtime, bundle / model_name, manifest))
+        manifest["generation_tool"] = generation_tool(__version__, "python")
         (bundle / MANIFEST_NAME).write_text(json.dumps(manifest, indent=2, allow_nan=False), encoding="utf-8")
         # 5. the slave under a unique module name, then pythonfmu
         script = stage / f"{SLAVE_STEM}_{tag}.py"
@@ -193,6 +201,15 @@ def build_fmu(
                 del sys.modules[name]
 
     fmu = Path(fmu)
+    documentation = documentation_html(
+        "python",
+        box=description,
+        start_values={**START_VALUES, **manifest["start_values"], "model.file": model_name},
+        version=__version__,
+        guid=manifest["guid"],
+        default_experiment=(start, stop, step),
+    )
+    rewrite_fmu(fmu, MODEL_IDENTIFIER, {"documentation/index.html": documentation.encode("utf-8")})
     if validate:
         _validate(fmu)
     logger.info("built %s (runtime %s, model %s)", fmu, package, model_name)
@@ -220,6 +237,26 @@ def _tag(slave: Path, package: Path, model: Path) -> str:
         add(model, "model")
     version = "".join(c if c.isalnum() else "_" for c in __version__)
     return f"{version}_{digest.hexdigest()[:10]}"
+
+
+def _files(path: Path, label: str):
+    """(label/relative path, bytes) of a file or of every file under a folder, in a fixed order."""
+    if path.is_file():
+        yield label, path.read_bytes()
+        return
+    for f in sorted(p for p in path.rglob("*") if p.is_file() and "__pycache__" not in p.parts):
+        yield f"{label}/{f.relative_to(path).as_posix()}", f.read_bytes()
+
+
+def _content_parts(slave: Path, runtime: Path, model: Path, manifest: Mapping[str, Any]):
+    """What defines the python FMU's behaviour, for its content GUID: the slave, the runtime package (the
+    variable table included), the model, the C shim and the manifest (start values, default experiment)."""
+    yield repr(VARIABLES).encode("utf-8")
+    yield json.dumps(manifest, sort_keys=True, allow_nan=False).encode("utf-8")
+    for label, path in (("slave", slave), ("runtime", Path(runtime)), ("model", model), ("shim", SHIM_SOURCE)):
+        for name, data in _files(path, label):
+            yield name.encode("utf-8")
+            yield data
 
 
 def _jsonable(obj: Any) -> Any:

@@ -61,6 +61,15 @@ VARS = {v.name: v for v in MD.modelVariables}
 REAL_OUTPUTS = [v.name for v in MD.modelVariables if v.causality == "output" and v.type == "Real"]
 
 
+def status_of(function, *args, **kwargs):
+    """Call an fmpy FMU method; its FMI status (fmpy raises on Discard and worse)."""
+    try:
+        function(*args, **kwargs)
+        return 0
+    except FMICallException as exc:
+        return int(exc.status)
+
+
 def make_callbacks():
     cb = fmi2CallbackFunctions()
     cb.logger = fmi2CallbackLoggerTYPE(logger)
@@ -79,20 +88,25 @@ class Instance:
         self.fmu.instantiate(callbacks=make_callbacks(), loggingOn=True)
 
     def set(self, values):
+        """Set the values; the worst status of the calls (fmpy raises on Error, this returns 3)."""
+        worst = 0
         for name, value in values.items():
             v = VARS[name]
             if v.type == "Real":
-                self.fmu.setReal([v.valueReference], [float(value)])
+                s = status_of(self.fmu.setReal, [v.valueReference], [float(value)])
             elif v.type == "Boolean":
-                self.fmu.setBoolean([v.valueReference], [bool(value)])
+                s = status_of(self.fmu.setBoolean, [v.valueReference], [bool(value)])
             else:
-                self.fmu.setString([v.valueReference], [str(value)])
+                s = status_of(self.fmu.setString, [v.valueReference], [str(value)])
+            worst = max(worst, s)
+        return worst
 
     def init(self, values=None, t0=0.0):
+        """Initialize; the status of exitInitializationMode (0 OK, 3 Error)."""
         self.fmu.setupExperiment(startTime=t0)
         self.fmu.enterInitializationMode()
         self.set(values or {})
-        self.fmu.exitInitializationMode()
+        return status_of(self.fmu.exitInitializationMode)
 
     def reals(self, names=None):
         names = names or REAL_OUTPUTS

@@ -22,6 +22,9 @@ INIT_FAULTS = {  # name: (start values, expected text of the Error message logge
     "zero_max_step": ({"solver.max_step": 0.0}, "parameter solver.max_step = 0.0 s must be > 0"),
     "negative_imbalance": ({"imbalance.U2": -1e-8}, "parameter imbalance.U2 = -1e-08 kg m must be >= 0"),
     "nan_parameter": ({"init.phi": math.nan}, "parameter init.phi = nan is not finite"),
+    "corrupt_model": ({"model.file": "gbrom_fmu.json"}, "ModelFileError"),  # exists, but is no model
+    "strict_outside_box": ({"rom.strict": True, "bearing.Lambda": 100.0}, "OutOfDomainError"),
+    "zero_speed_start": ({"rotor.speed": 0.0}, "input rotor.speed = 0.0 rad/s must be > 0"),
 }
 
 
@@ -46,9 +49,13 @@ def test_each_fault_discards_with_a_logged_reason(fmu_run):
             out[name] = {{"result": result_to_json(res), "log": list(LOG)}}
         for name, (start_values, _) in init_faults.items():
             del LOG[:]
-            res = simulate_fmu(unzipdir, stop_time=0.001, output_interval=1e-4, debug_logging=True,
-                               logger=logger, start_values=start_values)
-            out[name] = {{"result": result_to_json(res), "log": list(LOG)}}
+            try:  # fmpy's default: logging off; a failed initialization must still be heard and be an Error
+                simulate_fmu(unzipdir, stop_time=0.001, output_interval=1e-4, debug_logging=False,
+                             logger=logger, start_values=start_values)
+                raised = None
+            except FMICallException as exc:
+                raised = [exc.function, int(exc.status)]
+            out[name] = {{"raised": raised, "log": list(LOG)}}
         done(out)
     """)
     for name, (_, text) in STEP_FAULTS.items():
@@ -68,12 +75,11 @@ def test_each_fault_discards_with_a_logged_reason(fmu_run):
         assert not messages(log, status=3) and not messages(log, status=4), (name, dumps(log))
         assert not [m for m in messages(log) if "Fatal" in m]
     for name, (_, text) in INIT_FAULTS.items():
-        res, log = r[name]["result"], r[name]["log"]
-        assert res["time"] == [0.0, 0.0], name  # the first step is discarded
+        log = r[name]["log"]
+        assert r[name]["raised"] == ["fmi2ExitInitializationMode", 3], (name, dumps(r[name]))  # Error, loud
         errors = messages(log, status=3)
         assert len(errors) == 1 and "initialization failed" in errors[0] and text in errors[0], (name, dumps(log))
-        discards = messages(log, status=2)
-        assert len(discards) == 1 and "the instance is unusable" in discards[0], (name, dumps(log))
+        assert not messages(log, status=0), (name, dumps(log))  # logging off: only what the host must hear
         assert not messages(log, status=4)
 
 
@@ -110,9 +116,10 @@ def test_misuse_is_logged_not_fatal(fmu_run):
         unzipdir = extract(FMU)
         a = Instance(unzipdir, "misuse")
         s_before_init = a.step(0.0, 1e-4)          # doStep before initialization
-        a.init()
-        a.set({"bearing1.Fx": 1.0})                 # setting an output
-        a.set({"init.eps_x": 0.5})                  # changing a fixed parameter after initialization
+        s_init = a.init()
+        s_output = a.set({"bearing1.Fx": 1.0})      # setting an output
+        s_fixed = a.set({"init.eps_x": 0.5})        # changing a fixed parameter after initialization
+        s_same = a.set({"init.eps_x": 0.0})         # setting it to the value it has: harmless
         s_ok = a.step(0.0, 1e-4)
         s_wrong_time = a.step(0.5, 1e-4)            # communication point that is not the FMU time
         s_negative = a.step(1e-4, -1e-4)
@@ -120,14 +127,16 @@ def test_misuse_is_logged_not_fatal(fmu_run):
         eps = a.fmu.getReal([VARS["init.eps_x"].valueReference])[0]
         a.fmu.terminate()
         a.fmu.freeInstance()
-        done({"s": [s_before_init, s_ok, s_wrong_time, s_negative, s_zero], "eps": eps})
+        done({"s": [s_before_init, s_ok, s_wrong_time, s_negative, s_zero], "eps": eps,
+              "set": [s_init, s_output, s_fixed, s_same]})
     """)
     assert r["s"] == [2, 0, 2, 2, 0]
+    assert r["set"] == [0, 3, 3, 0]  # setting an output or a fixed parameter after initialization: fmi2Error
     assert r["eps"] == 0.0
     log = r["log"]
     assert any("doStep called before exitInitializationMode" in m for m in messages(log, 2))
-    assert any("bearing1.Fx is an output and cannot be set" in m for m in messages(log, 1))
-    assert any("parameter init.eps_x is fixed after initialization" in m for m in messages(log, 1))
+    assert any("bearing1.Fx is an output and cannot be set" in m for m in messages(log, 3))
+    assert any("parameter init.eps_x is fixed after initialization" in m for m in messages(log, 3))
     assert any("differs from the FMU time" in m for m in messages(log, 2))
     assert any("invalid communication step size -0.0001" in m for m in messages(log, 2))
     assert not messages(log, 4)
@@ -138,10 +147,10 @@ def test_log_messages_escape_printf_and_fmi_markers(fmu_run):
     r = fmu_run("""
         unzipdir = extract(FMU)
         a = Instance(unzipdir, "weird%s#r0#name")
-        a.init({"model.file": "/no/such/dir/100%d#1.json"})
+        s_init = a.init({"model.file": "/no/such/dir/100%d#1.json"})
         s = a.step(0.0, 1e-4)
-        done({"s": s})
+        done({"s": [s_init, s]})
     """)
-    assert r["s"] == 2
+    assert r["s"] == [3, 2]
     errors = messages(r["log"], 3)
     assert len(errors) == 1 and "100%d##1.json" in errors[0] and "[weird%s##r0##name]" in errors[0]

@@ -192,3 +192,28 @@ def test_the_variable_table_matches_the_backend_protocol():
     assert variables.INPUT_NAMES == tuple(INPUTS)
     assert variables.PARAMETER_NAMES == tuple(PARAMETERS)
     assert {u for v in variables.VARIABLES for u in (v.unit,) if u} <= {u.name for u in units.UNITS}
+
+
+def test_guid_comes_from_the_content_and_generation_tool_names_gbrom(md, fake_fmu, fake_model, tmp_path):
+    from gbrom import __version__
+    from gbrom.fmu.build import build_fmu
+
+    assert md.generationTool == f"gbrom {__version__} (python runtime)"
+    assert md.guid.startswith("{") and md.guid.endswith("}")
+    again = build_fmu(fake_model, tmp_path / "again" / "GasBearingRotor.fmu", backend_module=FAKE_BACKEND)
+    assert read_model_description(str(again)).guid == md.guid  # identical content, identical GUID
+    other = build_fmu(
+        fake_model,
+        tmp_path / "other" / "GasBearingRotor.fmu",
+        backend_module=FAKE_BACKEND,
+        start_values={"load.Fx": 1.0},
+    )
+    assert read_model_description(str(other)).guid != md.guid
+
+
+def test_archive_has_documentation_and_the_status_shim(fake_fmu, md):
+    with zipfile.ZipFile(fake_fmu) as z:
+        names = set(z.namelist())
+        page = z.read("documentation/index.html").decode("utf-8")
+    assert "rotor.speed" in page and md.guid in page and "Python" in page
+    assert {"binaries/linux64/GasBearingRotor.so", "binaries/linux64/GasBearingRotor.pythonfmu.so"} <= names

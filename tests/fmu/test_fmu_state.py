@@ -101,16 +101,21 @@ def test_serialized_state_restores_into_another_unpacking(fmu_run):
     assert not r["path_in_state"]  # no absolute path of the unpacking in the state
 
 
-def test_bad_serialized_state_makes_the_instance_discard(fmu_run):
+def test_bad_serialized_state_is_an_error_and_the_instance_discards(fmu_run):
     r = fmu_run("""
         unzipdir = extract(FMU)
         a = Instance(unzipdir, "a")
         a.init()
         state = a.fmu.deSerializeFMUstate(b"this is not a state")
-        a.fmu.setFMUstate(state)
+        try:
+            a.fmu.setFMUstate(state)
+            set_status = 0
+        except FMICallException as exc:
+            set_status = int(exc.status)
         s = a.step(0.0, 1e-4)
-        done({"s": s})
+        done({"s": s, "set_status": set_status})
     """)
+    assert r["set_status"] == 3  # fmi2Error (the slave logged an Error)
     assert r["s"] == 2
     assert any("setFMUstate failed" in m for _, s, _, m in r["log"] if s == 3)
 

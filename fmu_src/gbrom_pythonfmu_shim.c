@@ -1,0 +1,412 @@
+/*
+ * gbrom_pythonfmu_shim.c - the FMI 2.0 binary of the pythonfmu FMU: a thin C99 layer in front of pythonfmu's
+ * export library that makes the FMU tell the host the truth.
+ *
+ * pythonfmu 0.7 cannot say "Error" from Python: a return value of exit_initialization_mode or of a setter is
+ * ignored (fmi2OK), and a raised exception becomes fmi2Fatal after pythonfmu has released the Python slave (later
+ * calls use a freed object). Its logger also drops every message, errors included, while loggingOn is false.
+ * This layer fixes both without touching pythonfmu:
+ *
+ *   - it instantiates pythonfmu's library (binaries/<platform>/<name>.pythonfmu.so beside this file) with
+ *     loggingOn = true and its own logger callback, and keeps the host's loggingOn and categories itself;
+ *   - messages with a status other than fmi2OK always reach the host's logger; fmi2OK messages only while the
+ *     host's logging is on (and, if the host named categories, in one of them);
+ *   - every call returns the worse of pythonfmu's status and the worst status the slave logged during the call,
+ *     so a slave that logs an Error (failed initialization, a fixed parameter set after initialization) makes
+ *     the call return fmi2Error.
+ *
+ * Everything else is forwarded unchanged. No Python C-API: this file knows only the FMI 2.0 interface.
+ * Build: cc -shared -fPIC -O2 -std=c99 -ffp-contract=off -Wall -Wextra -I<fmi2 headers> -o <name>.so this.c -ldl
+ */
+#define _GNU_SOURCE /* dladdr */
+#include <dlfcn.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi2Functions.h"
+
+#define INNER_SUFFIX ".pythonfmu.so"
+
+typedef struct {
+    fmi2Component inner;
+    fmi2CallbackFunctions host;    /* the host's callbacks */
+    fmi2CallbackFunctions wrapped; /* given to pythonfmu (it keeps the pointer): our logger, our environment */
+    fmi2Boolean logging_on;
+    size_t n_categories;
+    char **categories;
+    fmi2Status worst; /* worst status logged during the current call */
+} Shim;
+
+/* pythonfmu's functions, loaded once */
+static struct {
+    void *handle;
+    fmi2GetTypesPlatformTYPE *GetTypesPlatform;
+    fmi2GetVersionTYPE *GetVersion;
+    fmi2SetDebugLoggingTYPE *SetDebugLogging;
+    fmi2InstantiateTYPE *Instantiate;
+    fmi2FreeInstanceTYPE *FreeInstance;
+    fmi2SetupExperimentTYPE *SetupExperiment;
+    fmi2EnterInitializationModeTYPE *EnterInitializationMode;
+    fmi2ExitInitializationModeTYPE *ExitInitializationMode;
+    fmi2TerminateTYPE *Terminate;
+    fmi2ResetTYPE *Reset;
+    fmi2GetRealTYPE *GetReal;
+    fmi2GetIntegerTYPE *GetInteger;
+    fmi2GetBooleanTYPE *GetBoolean;
+    fmi2GetStringTYPE *GetString;
+    fmi2SetRealTYPE *SetReal;
+    fmi2SetIntegerTYPE *SetInteger;
+    fmi2SetBooleanTYPE *SetBoolean;
+    fmi2SetStringTYPE *SetString;
+    fmi2GetFMUstateTYPE *GetFMUstate;
+    fmi2SetFMUstateTYPE *SetFMUstate;
+    fmi2FreeFMUstateTYPE *FreeFMUstate;
+    fmi2SerializedFMUstateSizeTYPE *SerializedFMUstateSize;
+    fmi2SerializeFMUstateTYPE *SerializeFMUstate;
+    fmi2DeSerializeFMUstateTYPE *DeSerializeFMUstate;
+    fmi2GetDirectionalDerivativeTYPE *GetDirectionalDerivative;
+    fmi2SetRealInputDerivativesTYPE *SetRealInputDerivatives;
+    fmi2GetRealOutputDerivativesTYPE *GetRealOutputDerivatives;
+    fmi2DoStepTYPE *DoStep;
+    fmi2CancelStepTYPE *CancelStep;
+    fmi2GetStatusTYPE *GetStatus;
+    fmi2GetRealStatusTYPE *GetRealStatus;
+    fmi2GetIntegerStatusTYPE *GetIntegerStatus;
+    fmi2GetBooleanStatusTYPE *GetBooleanStatus;
+    fmi2GetStringStatusTYPE *GetStringStatus;
+} lib;
+
+static void *symbol(const char *name, char *error, size_t n)
+{
+    void *f = dlsym(lib.handle, name);
+    if (f == NULL && error[0] == '\0') snprintf(error, n, "%s lacks %s", INNER_SUFFIX, name);
+    return f;
+}
+
+/* dlsym gives a void *; ISO C has no cast to a function pointer, so copy the bytes (POSIX guarantees the size) */
+#define LOAD(name) \
+    do { \
+        void *f_ = symbol("fmi2" #name, error, n); \
+        memcpy(&lib.name, &f_, sizeof f_); \
+    } while (0)
+
+/* Load pythonfmu's library from this library's folder; on failure write the reason to error. */
+static int load_inner(char *error, size_t n)
+{
+    Dl_info info;
+    char *path, *dot;
+    if (lib.handle != NULL) return 1;
+    error[0] = '\0';
+    if (dladdr((void *)&load_inner, &info) == 0 || info.dli_fname == NULL) {
+        snprintf(error, n, "cannot locate the FMU binary (dladdr failed)");
+        return 0;
+    }
+    path = malloc(strlen(info.dli_fname) + sizeof(INNER_SUFFIX));
+    if (path == NULL) {
+        snprintf(error, n, "out of memory");
+        return 0;
+    }
+    strcpy(path, info.dli_fname);
+    dot = strrchr(path, '.');
+    if (dot != NULL && strrchr(path, '/') < dot) *dot = '\0'; /* drop ".so" */
+    strcat(path, INNER_SUFFIX);
+    lib.handle = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    if (lib.handle == NULL) {
+        snprintf(error, n, "cannot load %s: %s", path, dlerror());
+        free(path);
+        return 0;
+    }
+    free(path);
+    LOAD(GetTypesPlatform);
+    LOAD(GetVersion);
+    LOAD(SetDebugLogging);
+    LOAD(Instantiate);
+    LOAD(FreeInstance);
+    LOAD(SetupExperiment);
+    LOAD(EnterInitializationMode);
+    LOAD(ExitInitializationMode);
+    LOAD(Terminate);
+    LOAD(Reset);
+    LOAD(GetReal);
+    LOAD(GetInteger);
+    LOAD(GetBoolean);
+    LOAD(GetString);
+    LOAD(SetReal);
+    LOAD(SetInteger);
+    LOAD(SetBoolean);
+    LOAD(SetString);
+    LOAD(GetFMUstate);
+    LOAD(SetFMUstate);
+    LOAD(FreeFMUstate);
+    LOAD(SerializedFMUstateSize);
+    LOAD(SerializeFMUstate);
+    LOAD(DeSerializeFMUstate);
+    LOAD(GetDirectionalDerivative);
+    LOAD(SetRealInputDerivatives);
+    LOAD(GetRealOutputDerivatives);
+    LOAD(DoStep);
+    LOAD(CancelStep);
+    LOAD(GetStatus);
+    LOAD(GetRealStatus);
+    LOAD(GetIntegerStatus);
+    LOAD(GetBooleanStatus);
+    LOAD(GetStringStatus);
+    if (error[0] != '\0') {
+        dlclose(lib.handle);
+        lib.handle = NULL;
+        return 0;
+    }
+    return 1;
+}
+
+static int category_selected(const Shim *s, fmi2String category)
+{
+    size_t i;
+    if (s->n_categories == 0) return 1;
+    for (i = 0; i < s->n_categories; i++)
+        if (category != NULL && strcmp(s->categories[i], category) == 0) return 1;
+    return 0;
+}
+
+/* The logger pythonfmu calls: remember the worst status, forward what the host must see. */
+static void shim_logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
+                        fmi2String message, ...)
+{
+    Shim *s = (Shim *)env;
+    va_list args;
+    char small[1024], *text = small;
+    int len;
+    if (s == NULL || message == NULL) return;
+    if (status > s->worst) s->worst = status;
+    if (s->host.logger == NULL) return;
+    if (status == fmi2OK && !(s->logging_on && category_selected(s, category))) return;
+    va_start(args, message);
+    len = vsnprintf(small, sizeof small, message, args);
+    va_end(args);
+    if (len < 0) return;
+    if ((size_t)len >= sizeof small) {
+        text = malloc((size_t)len + 1);
+        if (text == NULL) return;
+        va_start(args, message);
+        vsnprintf(text, (size_t)len + 1, message, args);
+        va_end(args);
+    }
+    s->host.logger(s->host.componentEnvironment, name, status, category, "%s", text);
+    if (text != small) free(text);
+}
+
+/* The status of a call: the worse of pythonfmu's and of what the slave logged during the call. */
+static fmi2Status done(Shim *s, fmi2Status status)
+{
+    fmi2Status logged = s->worst;
+    s->worst = fmi2OK;
+    return logged > status ? logged : status;
+}
+
+#define S ((Shim *)c)
+#define BEGIN(c) \
+    if ((c) == NULL) return fmi2Error; \
+    S->worst = fmi2OK
+
+static void free_categories(Shim *s)
+{
+    size_t i;
+    for (i = 0; i < s->n_categories; i++) free(s->categories[i]);
+    free(s->categories);
+    s->categories = NULL;
+    s->n_categories = 0;
+}
+
+/* ------------------------------------------------------------------------------------------------------------ */
+const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+
+const char *fmi2GetVersion(void) { return fmi2Version; }
+
+fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
+                              fmi2String fmuResourceLocation, const fmi2CallbackFunctions *functions,
+                              fmi2Boolean visible, fmi2Boolean loggingOn)
+{
+    char error[512];
+    Shim *s;
+    if (!load_inner(error, sizeof error)) {
+        if (functions != NULL && functions->logger != NULL)
+            functions->logger(functions->componentEnvironment, instanceName, fmi2Fatal, "logStatusFatal", "%s",
+                              error);
+        return NULL;
+    }
+    s = calloc(1, sizeof *s);
+    if (s == NULL) return NULL;
+    if (functions != NULL) s->host = *functions;
+    s->wrapped = s->host;
+    s->wrapped.logger = shim_logger;
+    s->wrapped.componentEnvironment = s;
+    s->logging_on = loggingOn;
+    s->inner = lib.Instantiate(instanceName, fmuType, fmuGUID, fmuResourceLocation, &s->wrapped, visible, fmi2True);
+    if (s->inner == NULL) {
+        free(s);
+        return NULL;
+    }
+    return s;
+}
+
+void fmi2FreeInstance(fmi2Component c)
+{
+    if (c == NULL) return;
+    lib.FreeInstance(S->inner);
+    free_categories(S);
+    free(c);
+}
+
+fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
+                               const fmi2String categories[])
+{
+    size_t i;
+    BEGIN(c);
+    free_categories(S);
+    S->logging_on = loggingOn;
+    if (nCategories > 0 && categories != NULL) {
+        S->categories = calloc(nCategories, sizeof(char *));
+        if (S->categories == NULL) return fmi2Error;
+        for (i = 0; i < nCategories; i++) {
+            const char *cat = categories[i] != NULL ? categories[i] : "";
+            S->categories[i] = malloc(strlen(cat) + 1);
+            if (S->categories[i] == NULL) return fmi2Error;
+            strcpy(S->categories[i], cat);
+            S->n_categories = i + 1;
+        }
+    }
+    return fmi2OK; /* pythonfmu keeps logging everything to us */
+}
+
+#define FORWARD(call) \
+    BEGIN(c); \
+    return done(S, lib.call)
+
+fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance,
+                               fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime)
+{
+    FORWARD(SetupExperiment(S->inner, toleranceDefined, tolerance, startTime, stopTimeDefined, stopTime));
+}
+
+fmi2Status fmi2EnterInitializationMode(fmi2Component c) { FORWARD(EnterInitializationMode(S->inner)); }
+
+fmi2Status fmi2ExitInitializationMode(fmi2Component c) { FORWARD(ExitInitializationMode(S->inner)); }
+
+fmi2Status fmi2Terminate(fmi2Component c) { FORWARD(Terminate(S->inner)); }
+
+fmi2Status fmi2Reset(fmi2Component c) { FORWARD(Reset(S->inner)); }
+
+fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[])
+{
+    FORWARD(GetReal(S->inner, vr, nvr, value));
+}
+
+fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[])
+{
+    FORWARD(GetInteger(S->inner, vr, nvr, value));
+}
+
+fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[])
+{
+    FORWARD(GetBoolean(S->inner, vr, nvr, value));
+}
+
+fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[])
+{
+    FORWARD(GetString(S->inner, vr, nvr, value));
+}
+
+fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[])
+{
+    FORWARD(SetReal(S->inner, vr, nvr, value));
+}
+
+fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[])
+{
+    FORWARD(SetInteger(S->inner, vr, nvr, value));
+}
+
+fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[])
+{
+    FORWARD(SetBoolean(S->inner, vr, nvr, value));
+}
+
+fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[])
+{
+    FORWARD(SetString(S->inner, vr, nvr, value));
+}
+
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) { FORWARD(GetFMUstate(S->inner, state)); }
+
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) { FORWARD(SetFMUstate(S->inner, state)); }
+
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) { FORWARD(FreeFMUstate(S->inner, state)); }
+
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size)
+{
+    FORWARD(SerializedFMUstateSize(S->inner, state, size));
+}
+
+fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte bytes[], size_t size)
+{
+    FORWARD(SerializeFMUstate(S->inner, state, bytes, size));
+}
+
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size_t size, fmi2FMUstate *state)
+{
+    FORWARD(DeSerializeFMUstate(S->inner, bytes, size, state));
+}
+
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown[], size_t nUnknown,
+                                        const fmi2ValueReference vKnown[], size_t nKnown, const fmi2Real dvKnown[],
+                                        fmi2Real dvUnknown[])
+{
+    FORWARD(GetDirectionalDerivative(S->inner, vUnknown, nUnknown, vKnown, nKnown, dvKnown, dvUnknown));
+}
+
+fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                       const fmi2Integer order[], const fmi2Real value[])
+{
+    FORWARD(SetRealInputDerivatives(S->inner, vr, nvr, order, value));
+}
+
+fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                        const fmi2Integer order[], fmi2Real value[])
+{
+    FORWARD(GetRealOutputDerivatives(S->inner, vr, nvr, order, value));
+}
+
+fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
+                      fmi2Boolean noSetFMUStatePriorToCurrentPoint)
+{
+    FORWARD(DoStep(S->inner, currentCommunicationPoint, communicationStepSize, noSetFMUStatePriorToCurrentPoint));
+}
+
+fmi2Status fmi2CancelStep(fmi2Component c) { FORWARD(CancelStep(S->inner)); }
+
+fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value)
+{
+    FORWARD(GetStatus(S->inner, s, value));
+}
+
+fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value)
+{
+    FORWARD(GetRealStatus(S->inner, s, value));
+}
+
+fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value)
+{
+    FORWARD(GetIntegerStatus(S->inner, s, value));
+}
+
+fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value)
+{
+    FORWARD(GetBooleanStatus(S->inner, s, value));
+}
+
+fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value)
+{
+    FORWARD(GetStringStatus(S->inner, s, value));
+}
