@@ -51,10 +51,9 @@ def _fmu_worker(request_path: str) -> None:
     """Body of the FMU child process: one ``fmpy.simulate_fmu``, results to an npz, then ``os._exit``."""
     code = 1
     req = json.loads(Path(request_path).read_text(encoding="utf-8"))
+    messages: list[str] = []
     try:
         from fmpy import simulate_fmu
-
-        messages: list[str] = []
 
         def logger(component, instance, status, category, message):
             if status >= 1 and len(messages) < 200:
@@ -80,7 +79,9 @@ def _fmu_worker(request_path: str) -> None:
         os.replace(tmp, req["result"])
         code = 0
     except BaseException as exc:  # report anything to the parent; never a traceback at interpreter exit
-        Path(req["error"]).write_text(f"{type(exc).__name__}: {_one_line(exc)}", encoding="utf-8")
+        said = next((m for m in reversed(messages) if m.startswith(("Error", "Fatal"))), None)
+        text = f"{type(exc).__name__}: {_one_line(exc)}" + (f"; the FMU logged {said}" if said else "")
+        Path(req["error"]).write_text(text, encoding="utf-8")
     finally:
         sys.stdout.flush()
         sys.stderr.flush()

@@ -326,8 +326,9 @@ def test_corrupt_model_file_is_error_exit_1(tmp_path):
         assert line.startswith("error: ") and str(bad) in line
 
 
-def test_fmu_discard_is_reported(model_file, fmu_file, tmp_path):
-    """An FMU whose initialisation fails discards every step: the run stops at t = 0, which must be an error."""
+def test_fmu_failed_initialization_is_reported(model_file, fmu_file, tmp_path):
+    """An FMU whose initialisation fails returns Error from exitInitializationMode: the run fails with the FMU's
+    logged reason."""
     result = run(
         [
             "simulate",
@@ -350,7 +351,8 @@ def test_fmu_discard_is_reported(model_file, fmu_file, tmp_path):
     )
     assert result.exit_code == 1, result.output
     (line,) = error_lines(result)
-    assert "stopped at t = 0 s before stop_time" in line
+    assert "fmi2ExitInitializationMode failed with status 3 (error)" in line
+    assert "the FMU logged Error:" in line and "initialization failed" in line
     assert not list(tmp_path.iterdir())
 
 
@@ -571,7 +573,7 @@ def test_info_fmu(fmu_file):
     for needle in (
         "FMI version         2.0",
         "GasBearingRotor",
-        "PythonFMU",
+        "gbrom 0.1.0 (python runtime)",
         "rotor.speed",
         "input",
         "rad/s",
