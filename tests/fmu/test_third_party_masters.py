@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import importlib.util
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -74,6 +76,16 @@ def _have(module: str) -> bool:
         return False
 
 
+def _import_problem(module: str) -> str | None:
+    """Why ``module`` cannot be imported (in a fresh process: its native library may be what is missing)."""
+    if not _have(module):
+        return "not installed"
+    proc = subprocess.run([sys.executable, "-c", f"import {module}"], capture_output=True, text=True, check=False)
+    if proc.returncode != 0:
+        return (proc.stderr.strip().splitlines() or [f"exit code {proc.returncode}"])[-1]
+    return None
+
+
 @pytest.fixture(scope="module", params=["python", "native"])
 def runtime_fmu(request, tmp_path_factory):
     out = tmp_path_factory.mktemp(f"{request.param}-fmu") / "GasBearingRotor.fmu"
@@ -103,8 +115,9 @@ def fmpy_rows(runtime_fmu, tmp_path_factory):
 @pytest.mark.parametrize("master", sorted(MASTERS))
 def test_master_runs_the_fmu_like_fmpy(master, runtime_fmu, fmpy_rows, tmp_path):
     module, body = MASTERS[master]
-    if not _have(module):
-        pytest.skip(f"{module} cannot be imported here (pip install {module}: the test extras list it)")
+    problem = _import_problem(module)
+    if problem:
+        pytest.skip(f"{module} cannot be imported here ({problem}); the test extras list it")
     import textwrap
 
     r = _run(textwrap.dedent(body), runtime_fmu[1], tmp_path)
