@@ -14,6 +14,10 @@
  *   - every call returns the worse of pythonfmu's status and the worst status the slave logged during the call,
  *     so a slave that logs an Error (failed initialization, a fixed parameter set after initialization) makes
  *     the call return fmi2Error.
+ *   - at exit (atexit, or when this library is unloaded) it calls pythonfmu's finalizePythonInterpreter, so an
+ *     interpreter that pythonfmu started in a C host is finalised while every library is still loaded; left to
+ *     pythonfmu's own destructor, Py_Finalize runs inside _dl_fini, after which NumPy's bundled libgfortran
+ *     aborts with "free(): corrupted unsorted chunks" (fmu_src/README.md). In a Python host it does nothing.
  *
  * Everything else is forwarded unchanged. No Python C-API: this file knows only the FMI 2.0 interface.
  * Build: cc -shared -fPIC -O2 -std=c99 -ffp-contract=off -Wall -Wextra -I<fmi2 headers> -o <name>.so this.c -ldl
@@ -42,6 +46,7 @@ typedef struct {
 /* pythonfmu's functions, loaded once */
 static struct {
     void *handle;
+    void (*finalize)(void); /* finalizePythonInterpreter */
     fmi2GetTypesPlatformTYPE *GetTypesPlatform;
     fmi2GetVersionTYPE *GetVersion;
     fmi2SetDebugLoggingTYPE *SetDebugLogging;
@@ -91,6 +96,12 @@ static void *symbol(const char *name, char *error, size_t n)
         void *f_ = symbol("fmi2" #name, error, n); \
         memcpy(&lib.name, &f_, sizeof f_); \
     } while (0)
+
+/* Finalise pythonfmu's interpreter before the libraries are torn down (a no-op where the host owns Python). */
+static void finalize_python(void)
+{
+    if (lib.finalize != NULL) lib.finalize();
+}
 
 /* Load pythonfmu's library from this library's folder; on failure write the reason to error. */
 static int load_inner(char *error, size_t n)
@@ -158,6 +169,11 @@ static int load_inner(char *error, size_t n)
         lib.handle = NULL;
         return 0;
     }
+    {
+        void *f = dlsym(lib.handle, "finalizePythonInterpreter");
+        memcpy(&lib.finalize, &f, sizeof f);
+    }
+    if (lib.finalize != NULL) atexit(finalize_python);
     return 1;
 }
 
