@@ -540,10 +540,19 @@ def test_build_fmu_output_message(model_file, tmp_path):
     out = tmp_path / "sub" / "G.fmu"
     result = run(["build-fmu", model_file, "-o", out], env={gcli.MODEL_ENV: "/nonexistent.npz"})
     assert result.exit_code == 0, result.output
-    assert str(out) in result.output and "MB" in result.output and "no problems" in result.output
+    assert str(out) in result.output and "native runtime" in result.output and "no problems" in result.output
     result = run(["build-fmu", "-o", tmp_path / "H.fmu"], env={gcli.MODEL_ENV: str(model_file)})
     assert result.exit_code == 0, result.output
     assert (tmp_path / "H.fmu").is_file()
+
+
+def test_build_fmu_without_a_compiler_names_it(model_file, tmp_path):
+    result = run(["build-fmu", model_file, "-o", tmp_path / "N.fmu"], env={"CC": "no-such-cc-xyz"})
+    assert result.exit_code == 1, result.output
+    (line,) = error_lines(result)
+    assert "no-such-cc-xyz" in line and "C compiler" in line
+    assert not (tmp_path / "N.fmu").exists()
+    assert_usage_error(run(["build-fmu", model_file, "--runtime", "java", "-o", tmp_path / "J.fmu"]), "'--runtime'")
 
 
 def test_info_model(model_file):
@@ -566,8 +575,32 @@ def test_info_model(model_file):
         assert needle in out, needle
 
 
-def test_info_fmu(fmu_file):
+@pytest.fixture(scope="module")
+def python_fmu_file(model_file, tmp_path_factory) -> Path:
+    """An FMU built by ``gbrom build-fmu --runtime python`` from the coarse model."""
+    out = tmp_path_factory.mktemp("cli-python-fmu") / "GasBearingRotor.fmu"
+    result = run(["build-fmu", str(model_file), "--runtime", "python", "--output", str(out)])
+    assert result.exit_code == 0, result.output
+    assert "python runtime" in result.output and "MB" in result.output
+    return out
+
+
+def test_info_native_fmu(fmu_file):
     result = run(["info", fmu_file])
+    assert result.exit_code == 0, result.output
+    for needle in (
+        "FMI version         2.0",
+        "(native runtime)",
+        "rotor.speed",
+        "native runtime (compiled C",
+        "linux64/GasBearingRotor.so",
+        "resources/model.gbcore + resources/model.gbsession",
+    ):
+        assert needle in result.output, needle
+
+
+def test_info_fmu(python_fmu_file):
+    result = run(["info", python_fmu_file])
     assert result.exit_code == 0, result.output
     out = result.output
     for needle in (
