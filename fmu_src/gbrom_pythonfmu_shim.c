@@ -20,7 +20,7 @@
  *     aborts with "free(): corrupted unsorted chunks" (fmu_src/README.md). In a Python host it does nothing.
  *
  * Everything else is forwarded unchanged. No Python C-API: this file knows only the FMI 2.0 interface.
- * Build: cc -shared -fPIC -O2 -std=c99 -ffp-contract=off -Wall -Wextra -I<fmi2 headers> -o <name>.so this.c -ldl
+ * Build: cc -shared -fPIC -O2 -std=c99 -ffp-contract=off -Wall -Wextra -Ifmu_src/native/fmi2 -o <name>.so this.c -ldl
  */
 #define _GNU_SOURCE /* dladdr */
 #include <dlfcn.h>

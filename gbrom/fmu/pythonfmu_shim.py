@@ -7,7 +7,7 @@ plain FMI 2.0 forwarding, becomes ``binaries/linux64/<id>.so``; pythonfmu's libr
 returns the worse of pythonfmu's status and the worst status the slave logged during the call.
 
 Only linux64 gets the shim (this machine's compiler); the win64 binary stays pythonfmu's own (fmu_src/README.md).
-Build time only: needs a C compiler (``cc`` or ``$CC``) and fmpy's FMI 2.0 headers.
+Build time only: needs a C compiler (``cc`` or ``$CC``); the FMI 2.0 headers are ``fmu_src/native/fmi2/``.
 """
 
 from __future__ import annotations
@@ -22,6 +22,8 @@ from pathlib import Path
 __all__ = ["INNER_SUFFIX", "SHIM_SOURCE", "ShimBuildError", "compile_shim", "rewrite_fmu"]
 
 SHIM_SOURCE = Path(__file__).resolve().parents[2] / "fmu_src" / "gbrom_pythonfmu_shim.c"
+#: The FMI 2.0 headers (fmu_src/native/fmi2/, the standard's files).
+FMI2_HEADERS = SHIM_SOURCE.parent / "native" / "fmi2"
 #: pythonfmu's library is renamed <id> + this (the shim derives the name from its own file name).
 INNER_SUFFIX = ".pythonfmu.so"
 CFLAGS = ("-shared", "-fPIC", "-O2", "-std=c99", "-ffp-contract=off", "-Wall", "-Wextra")
@@ -32,14 +34,10 @@ class ShimBuildError(RuntimeError):
 
 
 def _fmi2_headers() -> Path:
-    try:
-        import fmpy
-    except ImportError:  # pragma: no cover - fmpy is a build dependency of the python FMU
-        raise ShimBuildError("fmpy (its FMI 2.0 headers c-code/fmi2Functions.h) is needed to build the FMU") from None
-    headers = Path(fmpy.__file__).parent / "c-code"
-    if not (headers / "fmi2Functions.h").is_file():
-        raise ShimBuildError(f"fmi2Functions.h not found in {headers}")
-    return headers
+    """The standard FMI 2.0 headers of this source tree (shared with the native FMU)."""
+    if not (FMI2_HEADERS / "fmi2Functions.h").is_file():
+        raise ShimBuildError(f"fmi2Functions.h not found in {FMI2_HEADERS}")
+    return FMI2_HEADERS
 
 
 def compile_shim(output: str | Path, source: str | Path = SHIM_SOURCE) -> Path:

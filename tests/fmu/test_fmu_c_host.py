@@ -35,14 +35,13 @@ def _libpython() -> Path | None:
 
 @pytest.fixture(scope="module")
 def c_master(tmp_path_factory) -> Path:
-    import fmpy
+    from gbrom.fmu.pythonfmu_shim import FMI2_HEADERS
 
     cc = shutil.which("cc") or shutil.which("gcc")
     if not sys.platform.startswith("linux") or cc is None:
         pytest.skip("needs Linux and a C compiler")
     exe = tmp_path_factory.mktemp("c-master") / "fmi2_c_master"
-    headers = Path(fmpy.__file__).parent / "c-code"
-    cmd = [cc, "-O2", "-std=c99", "-Wall", "-Wextra", "-Werror", "-D_POSIX_C_SOURCE=200809L", f"-I{headers}"]
+    cmd = [cc, "-O2", "-std=c99", "-Wall", "-Wextra", "-Werror", "-D_POSIX_C_SOURCE=200809L", f"-I{FMI2_HEADERS}"]
     subprocess.run([*cmd, "-o", str(exe), str(MASTER_SOURCE), "-ldl"], check=True, capture_output=True)
     return exe
 
