@@ -154,3 +154,21 @@ def test_log_messages_escape_printf_and_fmi_markers(fmu_run):
     assert r["s"] == [3, 2]
     errors = messages(r["log"], 3)
     assert len(errors) == 1 and "100%d##1.json" in errors[0] and "[weird%s##r0##name]" in errors[0]
+
+
+def test_input_derivatives_are_refused_as_declared(fmu_run):
+    """canInterpolateInputs="false": pythonfmu has no fmi2SetRealInputDerivatives; a master that calls it anyway
+    gets fmi2Error and a logged reason (even with logging off), and the instance goes on."""
+    r = fmu_run("""
+        a = Instance(extract(FMU), "derivatives")
+        a.fmu.setDebugLogging(False, [])  # off, as fmpy's default debug_logging=False
+        a.init()
+        vr = VARS["rotor.speed"].valueReference
+        s = status_of(a.fmu.setRealInputDerivatives, [vr], [1], [1000.0])
+        step = a.step(0.0, 1e-4)
+        done({"s": s, "step": step, "interpolate": MD.coSimulation.canInterpolateInputs})
+    """)
+    assert r["interpolate"] is False
+    assert r["s"] == 3 and r["step"] == 0
+    assert any("fmi2SetRealInputDerivatives" in m for m in messages(r["log"], 3)), dumps(r["log"])
+    assert not messages(r["log"], 0), dumps(r["log"])  # logging off: no OK-status messages
