@@ -14,6 +14,8 @@
  *   - every call returns the worse of pythonfmu's status and the worst status the slave logged during the call,
  *     so a slave that logs an Error (failed initialization, a fixed parameter set after initialization) makes
  *     the call return fmi2Error.
+ *   - in a C host without Python it loads the libpython the FMU was built with (RTLD_GLOBAL) if it is on the
+ *     library path, else instantiation fails with a message saying what the host must preload;
  *   - at exit (atexit, or when this library is unloaded) it calls pythonfmu's finalizePythonInterpreter, so an
  *     interpreter that pythonfmu started in a C host is finalised while every library is still loaded; left to
  *     pythonfmu's own destructor, Py_Finalize runs inside _dl_fini, after which NumPy's bundled libgfortran
@@ -32,6 +34,10 @@
 #include "fmi2Functions.h"
 
 #define INNER_SUFFIX ".pythonfmu.so"
+/* soname of the libpython the FMU was built with (the build passes -DGBROM_LIBPYTHON="libpython3.11.so.1.0") */
+#ifndef GBROM_LIBPYTHON
+#define GBROM_LIBPYTHON ""
+#endif
 
 typedef struct {
     fmi2Component inner;
@@ -110,6 +116,17 @@ static int load_inner(char *error, size_t n)
     char *path, *dot;
     if (lib.handle != NULL) return 1;
     error[0] = '\0';
+    /* pythonfmu's library needs the Python C-API in the global namespace: a Python host has it, a C host must
+       preload libpython; else try the build's soname on the library path (RTLD_GLOBAL, as LD_PRELOAD would) */
+    if (dlsym(RTLD_DEFAULT, "Py_IsInitialized") == NULL &&
+        (GBROM_LIBPYTHON[0] == '\0' || dlopen(GBROM_LIBPYTHON, RTLD_NOW | RTLD_GLOBAL) == NULL)) {
+        snprintf(error, n,
+                 "this process has no Python and %s is not on the library path: start the host with "
+                 "LD_PRELOAD=/path/to/%s (or that folder in LD_LIBRARY_PATH) and PYTHONPATH=<site-packages with "
+                 "numpy and scipy>",
+                 GBROM_LIBPYTHON[0] ? GBROM_LIBPYTHON : "libpython3", GBROM_LIBPYTHON[0] ? GBROM_LIBPYTHON : "libpython3");
+        return 0;
+    }
     if (dladdr((void *)&load_inner, &info) == 0 || info.dli_fname == NULL) {
         snprintf(error, n, "cannot locate the FMU binary (dladdr failed)");
         return 0;

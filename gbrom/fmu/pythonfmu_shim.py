@@ -15,6 +15,7 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
+import sysconfig
 import tempfile
 import zipfile
 from pathlib import Path
@@ -56,7 +57,9 @@ def compile_shim(output: str | Path, source: str | Path = SHIM_SOURCE) -> Path:
     cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
     if not cc:
         raise ShimBuildError("no C compiler (cc, gcc or $CC) to build the FMU's linux64 binary")
-    cmd = [cc, *CFLAGS, "-Werror", f"-I{_fmi2_headers()}", "-o", str(output), str(source), "-ldl"]
+    soname = sysconfig.get_config_var("INSTSONAME") or ""  # the libpython a C host needs (e.g. libpython3.11.so.1.0)
+    define = f'-DGBROM_LIBPYTHON="{soname}"' if soname.startswith("libpython") else "-DGBROM_LIBPYTHON=\"\""
+    cmd = [cc, *CFLAGS, "-Werror", define, f"-I{_fmi2_headers()}", "-o", str(output), str(source), "-ldl"]
     proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if proc.returncode != 0:
         raise ShimBuildError(f"compiling the shim failed ({' '.join(cmd)}):\n{proc.stderr}")

@@ -46,7 +46,9 @@ def c_master(tmp_path_factory) -> Path:
     return exe
 
 
-def _run_c_master(exe: Path, fmu: Path, workdir: Path, *args: str, wrapper=()) -> subprocess.CompletedProcess:
+def _run_c_master(
+    exe: Path, fmu: Path, workdir: Path, *args: str, wrapper=(), preload: bool = True
+) -> subprocess.CompletedProcess:
     libpython = _libpython()
     if libpython is None:
         pytest.skip("this Python has no shared libpython to LD_PRELOAD (a C host needs one)")
@@ -56,7 +58,12 @@ def _run_c_master(exe: Path, fmu: Path, workdir: Path, *args: str, wrapper=()) -
             z.extractall(unpacked)
     # the host's own thread settings: with OMP_NUM_THREADS=1 (no OpenMP pool alive at exit) the abort did not show
     env = {k: v for k, v in os.environ.items() if not k.startswith("PYTHON") and not k.endswith("_NUM_THREADS")}
-    env.update(LD_PRELOAD=str(libpython), PYTHONPATH=sysconfig.get_paths()["purelib"])
+    env.update(PYTHONPATH=sysconfig.get_paths()["purelib"])
+    if preload:
+        env["LD_PRELOAD"] = str(libpython)
+    else:  # the shim loads the build's libpython soname itself when the loader can find it
+        env.pop("LD_PRELOAD", None)
+        env["LD_LIBRARY_PATH"] = str(libpython.parent)
     # stdout to /dev/null and stderr to a regular file: the set-up in which the abort at exit showed every time
     # (with a pipe it did not: it depends on the heap layout that libgfortran's unit buffers end up in)
     log = workdir / "c_master_stderr.txt"
@@ -123,3 +130,10 @@ def test_c_host_exit_touches_no_freed_memory(c_master, fake_fmu, tmp_path):
     at_exit = [r for r in reports if "Invalid" in r and ("_dl_fini" in r or "exit (exit.c" in r)]
     assert not at_exit, "\n\n".join(at_exit)[:4000]
     assert not [r for r in reports if "finalizePythonInterpreter" in r], proc.stderr[-3000:]
+
+
+def test_c_host_without_preload_finds_libpython_on_the_library_path(c_master, fake_fmu, tmp_path):
+    proc = _run_c_master(c_master, fake_fmu, tmp_path, "5", "2e-5", _vr(fake_fmu, "rotor.angle"), preload=False)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    lines = proc.stderr.splitlines()
+    assert "init 0" in lines and lines[-1] == "leaving main", proc.stderr[-3000:]
