@@ -9,8 +9,10 @@ extras), the state codec (``<package>.fmu.state_codec``) and the backend ``<pack
 
 What stays here is FMI: the life cycle, error mapping (every failure of a step becomes a logged Discard with the
 state rolled back to the start of the step; nothing is ever raised into pythonfmu, which would turn it into Fatal)
-and the FMU state. See ``fmu_src/README.md``. Only the standard library and pythonfmu are imported at module level;
-no module-level mutable state.
+and the FMU state. A failure outside a step (initialization, a refused set, a bad FMU state) is logged with Error
+status: the FMU's C layer (``fmu_src/gbrom_pythonfmu_shim.c``) makes the call return fmi2Error from that, since
+pythonfmu itself cannot. See ``fmu_src/README.md``. Only the standard library and pythonfmu are imported at module
+level; no module-level mutable state.
 """
 
 from __future__ import annotations

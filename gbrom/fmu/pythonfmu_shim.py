@@ -58,7 +58,7 @@ def compile_shim(output: str | Path, source: str | Path = SHIM_SOURCE) -> Path:
     if not cc:
         raise ShimBuildError("no C compiler (cc, gcc or $CC) to build the FMU's linux64 binary")
     soname = sysconfig.get_config_var("INSTSONAME") or ""  # the libpython a C host needs (e.g. libpython3.11.so.1.0)
-    define = f'-DGBROM_LIBPYTHON="{soname}"' if soname.startswith("libpython") else "-DGBROM_LIBPYTHON=\"\""
+    define = f'-DGBROM_LIBPYTHON="{soname}"' if soname.startswith("libpython") else '-DGBROM_LIBPYTHON=""'
     cmd = [cc, *CFLAGS, "-Werror", define, f"-I{_fmi2_headers()}", "-o", str(output), str(source), "-ldl"]
     proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if proc.returncode != 0:
