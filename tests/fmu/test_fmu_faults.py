@@ -172,3 +172,23 @@ def test_input_derivatives_are_refused_as_declared(fmu_run):
     assert r["s"] == 3 and r["step"] == 0
     assert any("fmi2SetRealInputDerivatives" in m for m in messages(r["log"], 3)), dumps(r["log"])
     assert not messages(r["log"], 0), dumps(r["log"])  # logging off: no OK-status messages
+
+
+def test_debug_logging_categories_filter_only_ok_messages(fmu_run):
+    """fmi2SetDebugLogging with categories: OK messages only in a named category; non-OK always reach the host."""
+    r = fmu_run("""
+        a = Instance(extract(FMU), "categories")
+        a.fmu.setDebugLogging(True, ["logStatusError"])
+        s_init = a.init()  # logs "loaded model ..." with status OK, category logAll: filtered
+        s_set = a.set({"init.eps_x": 0.5})  # Error, category logStatusError
+        b = Instance(extract(FMU), "all")
+        b.init()
+        done({"s": [s_init, s_set]})
+    """)
+    assert r["s"] == [0, 3]
+    by_instance = {}
+    for instance, status, category, message in r["log"]:
+        by_instance.setdefault(instance, []).append((status, category, message))
+    assert not [m for s, c, m in by_instance["categories"] if s == 0], dumps(r["log"])
+    assert any(s == 3 and "init.eps_x" in m for s, c, m in by_instance["categories"])
+    assert any(s == 0 and "loaded model" in m for s, c, m in by_instance["all"])  # logging on, no categories
