@@ -40,7 +40,7 @@ from typing import Any
 from .. import __version__
 from .documentation import documentation_html
 from .identity import content_guid, generation_tool
-from .pythonfmu_shim import SHIM_SOURCE, rewrite_fmu
+from .pythonfmu_shim import SHIM_SOURCE, ShimBuildError, rewrite_fmu
 from .variables import DEFAULT_EXPERIMENT, START_VALUES, VARIABLES
 
 __all__ = ["DEFAULT_OUTPUT", "FmuBuildError", "build_fmu", "check_runtime_imports"]
@@ -209,7 +209,10 @@ def build_fmu(
         guid=manifest["guid"],
         default_experiment=(start, stop, step),
     )
-    rewrite_fmu(fmu, MODEL_IDENTIFIER, {"documentation/index.html": documentation.encode("utf-8")})
+    try:
+        rewrite_fmu(fmu, MODEL_IDENTIFIER, {"documentation/index.html": documentation.encode("utf-8")})
+    except ShimBuildError as exc:  # e.g. no C compiler: one clear error (the CLI prints FmuBuildError as a line)
+        raise FmuBuildError(f"the python FMU's linux64 binary (the status shim) could not be built: {exc}") from None
     if validate:
         _validate(fmu)
     logger.info("built %s (runtime %s, model %s)", fmu, package, model_name)

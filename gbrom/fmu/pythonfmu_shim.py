@@ -60,7 +60,10 @@ def compile_shim(output: str | Path, source: str | Path = SHIM_SOURCE) -> Path:
     soname = sysconfig.get_config_var("INSTSONAME") or ""  # the libpython a C host needs (e.g. libpython3.11.so.1.0)
     define = f'-DGBROM_LIBPYTHON="{soname}"' if soname.startswith("libpython") else '-DGBROM_LIBPYTHON=""'
     cmd = [cc, *CFLAGS, "-Werror", define, f"-I{_fmi2_headers()}", "-o", str(output), str(source), "-ldl"]
-    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    except OSError as exc:
+        raise ShimBuildError(f"cannot run the C compiler {cc!r}: {exc}") from None
     if proc.returncode != 0:
         raise ShimBuildError(f"compiling the shim failed ({' '.join(cmd)}):\n{proc.stderr}")
     return output

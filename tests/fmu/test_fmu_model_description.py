@@ -217,3 +217,11 @@ def test_archive_has_documentation_and_the_status_shim(fake_fmu, md):
         page = z.read("documentation/index.html").decode("utf-8")
     assert "rotor.speed" in page and md.guid in page and "Python" in page
     assert {"binaries/linux64/GasBearingRotor.so", "binaries/linux64/GasBearingRotor.pythonfmu.so"} <= names
+
+
+def test_build_without_a_c_compiler_is_one_clear_error(fake_model, tmp_path, monkeypatch):
+    from gbrom.fmu.build import FmuBuildError, build_fmu
+
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
+    with pytest.raises(FmuBuildError, match=r"status shim\) could not be built: cannot run the C compiler"):
+        build_fmu(fake_model, tmp_path / "GasBearingRotor.fmu", backend_module=FAKE_BACKEND)
