@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import math
 import textwrap
 
 START = {"init.eps_x": 0.15, "init.eps_y": -0.05, "init.zeta": 0.01, "imbalance.phase1": 0.7, "load.Fx": 0.3}
@@ -99,6 +100,29 @@ def test_serialized_state_restores_into_another_unpacking(fmu_run):
     assert r["rows"] == r["continued"]
     assert not [m for _, s, _, m in r["log"] if s >= 2], r["log"]
     assert not r["path_in_state"]  # no absolute path of the unpacking in the state
+
+
+def test_simulate_fmu_continues_from_a_serialized_state(fmu_run):
+    """The user's scenario: fmpy's simulate_fmu(fmu_state=bytes) unpacks the FMU afresh (and deletes it after)."""
+    r = fmu_run("""
+        h = 2e-5
+        a = Instance(extract(FMU), "writer")
+        a.init()
+        a.run(0.0, h, 25)
+        data = a.fmu.serializeFMUstate(a.fmu.getFMUstate())
+        continued, _, _ = a.run(25 * h, h, 40)
+        names = ["bearing1.eps_x", "bearing2.Fy", "rotor.angle"]
+        res = simulate_fmu(FMU, start_time=25 * h, stop_time=65 * h, output_interval=h, fmu_state=data,
+                           output=names, logger=logger)
+        idx = [REAL_OUTPUTS.index(n) for n in names]
+        done({"fmpy": [[float(res[n][k]) for n in names] for k in range(1, len(res))],
+               "continued": [[row[i] for i in idx] for row in continued], "t_end": float(res["time"][-1])})
+    """)
+    assert abs(r["t_end"] - 65 * 2e-5) < 1e-15
+    # fmpy computes its communication points as start + n*h, the helper as a running sum: last-bit differences
+    flat = [(a, b) for ra, rb in zip(r["fmpy"], r["continued"], strict=True) for a, b in zip(ra, rb, strict=True)]
+    assert len(r["fmpy"]) == 40 and all(math.isclose(a, b, rel_tol=1e-12, abs_tol=1e-15) for a, b in flat)
+    assert not [m for _, s, _, m in r["log"] if s >= 2], r["log"]
 
 
 def test_bad_serialized_state_is_an_error_and_the_instance_discards(fmu_run):
