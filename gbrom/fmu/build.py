@@ -40,6 +40,7 @@ from typing import Any
 from .. import __version__
 from .documentation import documentation_html
 from .identity import content_guid, generation_tool
+from .model_description import MODEL_NAME
 from .pythonfmu_shim import SHIM_SOURCE, ShimBuildError, rewrite_fmu
 from .variables import DEFAULT_EXPERIMENT, START_VALUES, VARIABLES
 
@@ -49,8 +50,8 @@ logger = logging.getLogger(__name__)
 
 DEFAULT_OUTPUT = Path("dist/GasBearingRotor.fmu")
 SLAVE_STEM = "gbrom_gas_bearing_rotor_slave"
-#: The slave's class name, which pythonfmu makes the modelIdentifier (binaries/<platform>/<id>.so).
-MODEL_IDENTIFIER = "GasBearingRotor"
+#: The modelIdentifier (binaries/<platform>/<id>.so); pythonfmu takes it from the slave's class name, which is it.
+MODEL_IDENTIFIER = MODEL_NAME
 MANIFEST_NAME = "gbrom_fmu.json"
 MANIFEST_FORMAT = "gbrom-fmu-manifest/1"
 BACKEND_MODULE = "fmu.backend"
