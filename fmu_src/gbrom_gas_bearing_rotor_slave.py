@@ -9,8 +9,10 @@ extras), the state codec (``<package>.fmu.state_codec``) and the backend ``<pack
 
 What stays here is FMI: the life cycle, error mapping (every failure of a step becomes a logged Discard with the
 state rolled back to the start of the step; nothing is ever raised into pythonfmu, which would turn it into Fatal)
-and the FMU state. See ``fmu_src/README.md``. Only the standard library and pythonfmu are imported at module level;
-no module-level mutable state.
+and the FMU state. A failure outside a step (initialization, a refused set, a bad FMU state) is logged with Error
+status: the FMU's C layer (``fmu_src/gbrom_pythonfmu_shim.c``) makes the call return fmi2Error from that, since
+pythonfmu itself cannot. See ``fmu_src/README.md``. Only the standard library and pythonfmu are imported at module
+level; no module-level mutable state.
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ from pythonfmu.enums import Fmi2Initial, Fmi2Status
 # the manifest is read before the bundled package is known, so its name and format are stated here and in build.py
 MANIFEST_NAME = "gbrom_fmu.json"
 MANIFEST_FORMAT = "gbrom-fmu-manifest/1"
-STATE_FORMAT = "gbrom-fmu-state/1"
+STATE_FORMAT = "gbrom-fmu-state/2"  # 2: model.file as given instead of an absolute path
 
 _BACKEND_METHODS = ("describe", "start", "advance", "outputs", "in_domain", "distance", "get_state", "set_state")
 _TYPES = {"Real": Real, "Boolean": Boolean, "String": String}
@@ -133,7 +135,8 @@ class GasBearingRotor(Fmi2Slave):
         self._start_time = float(start)
         self._time = float(start)
         self._backend = None
-        self._model_path: str | None = None
+        self._model_file: str | None = None  # model.file as given (relative to the resources, or absolute)
+        self._model_path: str | None = None  # where this instance loaded it from
         self._was_in_domain = True
         self._logged_warnings: set[str] = set()
         for var in specs:
@@ -158,10 +161,11 @@ class GasBearingRotor(Fmi2Slave):
         def setter(value: Any) -> None:
             try:
                 if var.causality == "parameter" and self._phase not in ("instantiated", "initialization"):
-                    if self._vars.coerce(var, value) != self._values[var.name]:
+                    if self._vars.coerce(var, value) != self._values[var.name]:  # the same value is harmless
                         self._log(
-                            f"parameter {var.name} is fixed after initialization; the new value {value!r} is ignored",
-                            Fmi2Status.warning,
+                            f"parameter {var.name} is fixed after initialization; the new value {value!r} is "
+                            "refused (the call returns Error)",
+                            Fmi2Status.error,
                         )
                     return
                 self._values[var.name] = self._vars.coerce(var, value)
@@ -172,7 +176,7 @@ class GasBearingRotor(Fmi2Slave):
 
     def _output_setter(self, name: str):
         def setter(value: Any) -> None:
-            self._log(f"{name} is an output and cannot be set; ignored", Fmi2Status.warning)
+            self._log(f"{name} is an output and cannot be set; refused (the call returns Error)", Fmi2Status.error)
 
         return setter
 
@@ -189,6 +193,10 @@ class GasBearingRotor(Fmi2Slave):
         if self._init_problem:
             raise RuntimeError(self._init_problem)
         root = super().to_xml(model_options or {})
+        # the build derives the GUID from the FMU's content (pythonfmu draws a random one)
+        for attribute, key in (("guid", "guid"), ("generationTool", "generation_tool")):
+            if self._manifest.get(key):
+                root.set(attribute, str(self._manifest[key]))
         self._vars.extend_model_description(root, self._values, self._manifest.get("describe"))
         return root
 
@@ -225,14 +233,22 @@ class GasBearingRotor(Fmi2Slave):
         self._failure = reason
         self._log(reason, Fmi2Status.error)
 
-    def _load_backend(self, model_path: str) -> None:
+    def _resolve_model(self, model_file: str) -> str:
+        """The path of ``model.file`` (as given) for this instance: relative paths against its resources."""
+        path = Path(model_file)
+        return str(path if path.is_absolute() else Path(self.resources) / path)
+
+    def _load_backend(self, model_file: str) -> None:
+        """Load ``model.file`` (as given: the FMU state stores this, never the path of one unpacking)."""
         _import_runtime_package(Path(self.resources), self._manifest["package"])  # its folder may be new
         module = importlib.import_module(self._manifest["backend_module"])
+        model_path = self._resolve_model(model_file)
         backend = module.Backend.load(model_path)
         missing = [m for m in _BACKEND_METHODS if not callable(getattr(backend, m, None))]
         if missing:
             raise TypeError(f"the backend {module.Backend.__name__} lacks {', '.join(missing)}")
         self._backend = backend
+        self._model_file = model_file
         self._model_path = model_path
         self._log(f"loaded model {model_path} with {module.__name__}.Backend", Fmi2Status.ok)
 
@@ -261,8 +277,7 @@ class GasBearingRotor(Fmi2Slave):
             return
         if not v["model.file"]:
             raise ValueError("parameter model.file is empty")
-        path = Path(v["model.file"])
-        self._load_backend(str(path if path.is_absolute() else Path(self.resources) / path))
+        self._load_backend(v["model.file"])
         with self._forward_warnings():
             self._backend.start(
                 time=self._start_time,
@@ -396,7 +411,7 @@ class GasBearingRotor(Fmi2Slave):
                 "failure": self._failure,
                 "was_in_domain": self._was_in_domain,
                 "logged_warnings": sorted(self._logged_warnings),
-                "model_path": self._model_path,
+                "model_file": self._model_file,
                 "backend": backend_state,
             }
         except BaseException as exc:
@@ -414,9 +429,9 @@ class GasBearingRotor(Fmi2Slave):
             if set(state["values"]) != set(self._values):
                 raise ValueError("the state has other variables than this FMU")
             if state["backend"] is not None:
-                model_path = state["model_path"]
-                if self._backend is None or model_path != self._model_path:
-                    self._load_backend(model_path)
+                model_file = state["model_file"]  # resolved against this instance's resources
+                if self._backend is None or self._resolve_model(model_file) != self._model_path:
+                    self._load_backend(model_file)
                 with self._forward_warnings():  # decoding makes new arrays: the stored state stays intact
                     self._backend.set_state(self._codec.decode_state(state["backend"]))
             self._values.clear()

@@ -108,12 +108,29 @@ def test_units_display_units_and_limits(md):
     for name, (unit, display) in UNITS.items():
         assert (by[name].unit, by[name].displayUnit) == (unit, display), name
     assert all(v.unit for v in md.modelVariables if v.type == "Real")
-    assert float(by["rotor.speed"].min) == 0.0
+    assert float(by["rotor.speed"].min) == 5e-324  # > 0 (0 is refused): the smallest positive double
     assert (float(by["init.eps_x"].min), float(by["init.eps_x"].max)) == (-1.0, 1.0)
     assert (float(by["bearing2.eps_y"].min), float(by["bearing2.eps_y"].max)) == (-1.0, 1.0)
     assert float(by["bearing1.h_min"].min) == 0.0
     assert float(by["ambient.pressure"].min) == 0.0
-    assert float(by["solver.max_step"].min) == 0.0
+    assert float(by["solver.max_step"].min) == 5e-324
+
+
+BOUNDED = ["rotor.speed", "bearing.Lambda", "imbalance.U1", "imbalance.U2", "solver.max_step"]
+
+
+@pytest.mark.parametrize("name", BOUNDED)
+def test_declared_min_is_exactly_what_the_checks_accept(md, name):
+    """FMI's min is inclusive: the declared min must be accepted and the next double below it refused."""
+    by = {v.name: v for v in md.modelVariables}
+    declared = float(by[name].min)
+    check = variables.check_inputs if name in INPUTS else variables.check_parameters
+    values = dict(variables.START_VALUES)
+    assert check({**values, name: declared}) is None, (name, declared)
+    below = math.nextafter(declared, -math.inf)
+    problem = check({**values, name: below})
+    assert problem is not None and name in problem, (name, below, problem)
+    assert check({**values, name: 0.0 if declared > 0 else -1e-300}) is not None
 
 
 def test_model_structure_is_complete(md):
@@ -175,3 +192,36 @@ def test_the_variable_table_matches_the_backend_protocol():
     assert variables.INPUT_NAMES == tuple(INPUTS)
     assert variables.PARAMETER_NAMES == tuple(PARAMETERS)
     assert {u for v in variables.VARIABLES for u in (v.unit,) if u} <= {u.name for u in units.UNITS}
+
+
+def test_guid_comes_from_the_content_and_generation_tool_names_gbrom(md, fake_fmu, fake_model, tmp_path):
+    from gbrom import __version__
+    from gbrom.fmu.build import build_fmu
+
+    assert md.generationTool == f"gbrom {__version__} (python runtime)"
+    assert md.guid.startswith("{") and md.guid.endswith("}")
+    again = build_fmu(fake_model, tmp_path / "again" / "GasBearingRotor.fmu", backend_module=FAKE_BACKEND)
+    assert read_model_description(str(again)).guid == md.guid  # identical content, identical GUID
+    other = build_fmu(
+        fake_model,
+        tmp_path / "other" / "GasBearingRotor.fmu",
+        backend_module=FAKE_BACKEND,
+        start_values={"load.Fx": 1.0},
+    )
+    assert read_model_description(str(other)).guid != md.guid
+
+
+def test_archive_has_documentation_and_the_status_shim(fake_fmu, md):
+    with zipfile.ZipFile(fake_fmu) as z:
+        names = set(z.namelist())
+        page = z.read("documentation/index.html").decode("utf-8")
+    assert "rotor.speed" in page and md.guid in page and "Python" in page
+    assert {"binaries/linux64/GasBearingRotor.so", "binaries/linux64/GasBearingRotor.pythonfmu.so"} <= names
+
+
+def test_build_without_a_c_compiler_is_one_clear_error(fake_model, tmp_path, monkeypatch):
+    from gbrom.fmu.build import FmuBuildError, build_fmu
+
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
+    with pytest.raises(FmuBuildError, match=r"status shim\) could not be built: cannot run the C compiler"):
+        build_fmu(fake_model, tmp_path / "GasBearingRotor.fmu", backend_module=FAKE_BACKEND)
