@@ -74,6 +74,11 @@ class SimulationResult:
         Integrator statistics and timings (wall_time [s], n_steps, n_fev, n_jev, n_lu, ...).
     info : dict
         Model description (kind, grid, ranks) and run settings.
+    states : ndarray (k, n) or None
+        The model's states at the output times.
+    error_indicator : ndarray (k,) or None
+        The h-ROM's a-posteriori error indicator η [-] at the output times (:mod:`gbrom.rom.indicator`; None for
+        a model without one).
     """
 
     kind: str
@@ -90,6 +95,7 @@ class SimulationResult:
     stats: dict = field(default_factory=dict)
     info: dict = field(default_factory=dict)
     states: np.ndarray | None = None
+    error_indicator: np.ndarray | None = None
 
     @classmethod
     def from_outputs(
@@ -109,11 +115,14 @@ class SimulationResult:
         if isinstance(outputs, dict):  # batched outputs
             ecc, force, hmin = outputs["eccentricity"], outputs["force"], outputs["min_film"]
             pressure = outputs.get("pressure") if store_pressure else None
+            indicator = outputs.get("error_indicator")
         else:
             ecc = np.stack([o["eccentricity"] for o in outputs])
             force = np.stack([o["force"] for o in outputs])
             hmin = np.stack([o["min_film"] for o in outputs])
             pressure = np.stack([o["pressure"] for o in outputs]) if store_pressure else None
+            has = all("error_indicator" in o for o in outputs)
+            indicator = np.array([o["error_indicator"] for o in outputs]) if has and outputs else None
         speed = np.array([operating_point.speed_at(t) for t in time])
         lam = np.array([operating_point.compressibility_number_at(t) for t in time])
         return cls(
@@ -136,6 +145,7 @@ class SimulationResult:
                 "reference_pressure": groups.reference_pressure,
             },
             states=states,
+            error_indicator=None if indicator is None else np.asarray(indicator, dtype=float),
         )
 
     # ------------------------------------------------------------------------------------------------

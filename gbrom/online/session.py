@@ -542,7 +542,10 @@ class OnlineSession:
         """Physical outputs at the current state (or at (τ, y)): forces [N], orbits, films [m], pressure [Pa]."""
         if y is None:
             y, tau = self.state, self.tau_now
-        out = (rom or self.rom).outputs(tau, y, self.rotor)
+        model = rom or self.rom
+        out = model.outputs(tau, y, self.rotor)
+        if "error_indicator" not in out:  # NaN for a model without an indicator (gbrom.rom.indicator)
+            out["error_indicator"] = model.error_indicator(tau, y, self.rotor)
         t = self.time0 + tau / self.reference_speed
         out["rotor_position"] = y[StateLayout.position].copy()
         out["rotor_angle"] = float(y[StateLayout.angle])

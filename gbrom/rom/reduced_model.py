@@ -44,6 +44,7 @@ from ..physics.rotor import RotorModel
 from ..state import StateLayout
 from .bases import FAMILIES
 from .error_budget import HROM_ATOL, HROM_RTOL
+from .indicator import ErrorIndicator
 from .terms import (
     ReducedCouetteTerm,
     ReducedEdgeLifting,
@@ -162,6 +163,7 @@ class _Sampler:
                 _, b, i = g.samples[name]
                 keys.append((b - 1) * m + i)
         keys = np.unique(np.concatenate(keys))
+        self.keys, self.m = keys, m
         self.bearing = keys // m  # 0-based
         node = keys % m
         self.theta = node * (2.0 * math.pi / m)
@@ -288,8 +290,53 @@ class HyperReducedModel(TransientModel):
         self._sampler = _Sampler(self.groups, self.n_theta - 1)
         self._E = bearing_eccentricity_jacobian(*self.arms)
         self._batches = self._make_batches()
+        self.indicator: ErrorIndicator | None = None
+        self._indicator_flat: list | None = None
 
     # ---------------------------------------------------------------------------------------------
+    def set_error_indicator(self, indicator: ErrorIndicator | None) -> None:
+        """Attach the a-posteriori error indicator (:mod:`gbrom.rom.indicator`; None: none)."""
+        if indicator is not None and len(indicator.groups) != len(self.groups):
+            raise ParameterError(f"the indicator has {len(indicator.groups)} groups, the model {len(self.groups)}")
+        self.indicator = indicator
+        self._indicator_flat = None
+        if indicator is None:
+            return
+        s = self._sampler
+        nu = s.theta.size
+        flat = []
+        for sel, fam in zip(s.select, indicator.groups, strict=True):
+            per = {}
+            for name in FAMILIES:
+                f, pos, _ = sel[name]
+                rows = fam[name]
+                keys = (rows.bearing - 1) * s.m + rows.node
+                epos = np.searchsorted(s.keys, keys)
+                if np.any(epos >= s.keys.size) or np.any(s.keys[np.minimum(epos, s.keys.size - 1)] != keys):
+                    raise ParameterError(f"indicator rows of family {name} lie outside the sampled nodes")
+                per[name] = (f * nu + pos, rows.function * nu + epos)
+            flat.append(per)
+        self._indicator_flat = flat
+
+    def _indicator_from(self, co) -> float:
+        values, extra = [], []
+        for per in self._indicator_flat:
+            v, e = {}, {}
+            for name, (fp, fe) in per.items():
+                arr = np.asarray(getattr(co, name)).ravel()
+                v[name], e[name] = arr.take(fp), arr.take(fe)
+            values.append(v)
+            extra.append(e)
+        return ErrorIndicator.combine(self.indicator.residuals(values, extra))
+
+    def error_indicator(self, tau: float, y: np.ndarray, rotor: RotorModel) -> float:
+        """The a-posteriori error indicator η [-] at one state (:mod:`gbrom.rom.indicator`; NaN without one):
+        the largest relative DEIM residual of the film coefficients at the extra rows."""
+        if self.indicator is None:
+            return math.nan
+        cond = rotor.conditions(tau)
+        return self._indicator_from(self._sample(y[StateLayout.position], cond, False))
+
     def online_shapes(self) -> dict[str, tuple[int, ...]]:
         """Shapes of every array used online (grid-independent by construction)."""
         out = {}
@@ -479,6 +526,8 @@ class HyperReducedModel(TransientModel):
             "force": forces.reshape(2, 2) * rotor.groups.force_scale,
             "min_film": minimum_film_ratio(ecc, cond.growth_ratio) * self.params.ridge_clearance,
         }
+        if self.indicator is not None:
+            out["error_indicator"] = self.error_indicator(tau, y, rotor)
         if store_pressure:
             out["pressure"] = self.reconstruct_pressure(tau, y, rotor) * rotor.groups.reference_pressure
         return out
@@ -504,6 +553,10 @@ class HyperReducedModel(TransientModel):
             "force": forces.reshape(k, 2, 2) * rotor.groups.force_scale,
             "min_film": minimum_film_ratio(ecc, rg[:, None]) * self.params.ridge_clearance,
         }
+        if self.indicator is not None:
+            out["error_indicator"] = np.array(
+                [self.error_indicator(t, y, rotor) for t, y in zip(taus, states, strict=True)]
+            )
         if store_pressure:
             out["pressure"] = np.stack(
                 [self.reconstruct_pressure(t, y, rotor) for t, y in zip(taus, states, strict=True)]

@@ -74,6 +74,7 @@ class _Outputs(ctypes.Structure):
         ("ambient_pressure", _D),
         ("distance", _D),
         ("in_domain", ctypes.c_int),
+        ("error_indicator", _D),
     ]
 
 
@@ -315,6 +316,7 @@ class NativeSession:
             "ambient_pressure": o.ambient_pressure,
             "distance": o.distance,
             "in_domain": bool(o.in_domain),
+            "error_indicator": o.error_indicator,
         }
 
     @property

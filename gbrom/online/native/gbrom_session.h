@@ -62,6 +62,7 @@ typedef struct gbrom_session_outputs {
     double ambient_pressure;  /* p_a = 6 mu omega R^2 / (Lambda c^2) [Pa] */
     double distance;          /* normalised distance of (speed, Lambda) to the training box (0 inside) */
     int in_domain;            /* distance == 0 */
+    double error_indicator;   /* a-posteriori error indicator eta [-] (gbrom_error_indicator; NaN without one) */
 } gbrom_session_outputs;
 
 /* Open from the two files (message: NULL or a buffer of message_size bytes for the reason of a failure). */

@@ -193,6 +193,8 @@ def _declare(lib: ctypes.CDLL) -> ctypes.CDLL:
         "gbrom_outputs": (ctypes.c_int, [_P, _P, _P, _P, _P]),
         "gbrom_min_film_ratio": (ctypes.c_int, [_P, _P, _P, _P]),
         "gbrom_tolerances": (ctypes.c_int, [_P, _D, _D, _P, _P]),
+        "gbrom_error_indicator": (ctypes.c_int, [_P, _P, _P]),
+        "gbrom_has_error_indicator": (ctypes.c_int, [_P]),
         "gbrom_integrator_new": (ctypes.c_int, [_P, _D, _P, _P, _P, _D, ctypes.POINTER(_P)]),
         "gbrom_integrator_free": (None, [_P]),
         "gbrom_integrator_step": (ctypes.c_int, [_P, _D]),
@@ -418,6 +420,13 @@ class NativeModel:
         force, ecc, h = np.empty(4), np.empty(4), np.empty(2)
         self.check_status(self.lib.gbrom_outputs(self.handle, _ptr(y), _ptr(force), _ptr(ecc), _ptr(h)))
         return {"force": force.reshape(2, 2), "eccentricity": ecc.reshape(2, 2), "min_film": h}
+
+    def error_indicator(self, y) -> float:
+        """The error indicator η [-] at state y (NaN for a model exported without it; :mod:`gbrom.rom.indicator`)."""
+        y = self.as_state_vector(y)
+        value = np.empty(1)
+        self.check_status(self.lib.gbrom_error_indicator(self.handle, _ptr(y), _ptr(value)))
+        return float(value[0])
 
     def min_film_ratio(self, y) -> tuple[float, int]:
         """(min over bearings of 1 − r̄_g − |ε_b|, bearing 1 or 2): contact when the ratio is <= 0."""

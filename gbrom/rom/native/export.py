@@ -9,6 +9,9 @@ and is padded to a multiple of 8 bytes):
     nodes     : int64 bearing[n_nodes] (0-based), float64 cos θ[n_nodes], float64 sin θ[n_nodes]
     per group : int64 group header (:data:`GROUP_HEADER`), int64 sample tables, float64 operators (G_r: float32
                 or float64, the width in the header's ``quadratic_width``)
+    indicator : optional (a model with :attr:`~gbrom.rom.reduced_model.HyperReducedModel.indicator`), per group
+                and family: int64 n_E, int64 function[n_E], int64 node position[n_E], float64 M[n_E × s]
+                (:mod:`gbrom.rom.indicator`)
 
 Only public data are used: the reduced operators of each :class:`~gbrom.rom.reduced_model.ReducedGroup`, its sample sets
 ``samples`` and the physical parameters. The sampled nodes are recomputed here from ``samples`` in the same
@@ -40,8 +43,9 @@ __all__ = [
 ]
 
 MAGIC = b"GBROMCR\0"
-#: 2: G_r stored in the model's dtype (float32 or float64), its width in the group header; 1: all float64.
-FORMAT_VERSION = 2
+#: 3: plus the optional error-indicator section at the end; 2: G_r stored in the model's dtype (float32 or
+#: float64), its width in the group header; 1: all float64.
+FORMAT_VERSION = 3
 
 #: Physical parameters in the order of the ``params`` block (SI units, derived ratios nondimensional).
 PARAMETER_NAMES = (
@@ -189,6 +193,19 @@ def export_bytes(model: HyperReducedModel) -> bytes:
         out.append(np.array([g.psi_scale], dtype="<f8").tobytes())
         film0 += g.r
         gamma0 += g.r_gamma
+    if model.indicator is not None:
+        for g, fam in zip(model.groups, model.indicator.groups, strict=True):
+            for name in FAMILIES:
+                rows = fam[name]
+                s = int(g.samples[name][0].size)
+                op = np.asarray(rows.operator)
+                if op.shape != (rows.function.size, s):
+                    expected = (rows.function.size, s)
+                    raise ParameterError(f"indicator operator {name} has shape {op.shape}, expected {expected}")
+                pos = np.searchsorted(keys, (np.asarray(rows.bearing) - 1) * m + np.asarray(rows.node))
+                out.append(np.array([rows.function.size], dtype="<i8").tobytes())
+                out += [np.asarray(rows.function, dtype="<i8").tobytes(), pos.astype("<i8").tobytes()]
+                out.append(np.ascontiguousarray(op, dtype="<f8").tobytes())
     return b"".join(out)
 
 

@@ -40,6 +40,10 @@ typedef struct {
     /* workspace */
     double *pb, *pairs, *val[N_FAMILIES], *dval[N_FAMILIES]; /* sampled values and d/dq (s x 4) */
     double *Gv, *Msp, *cu, *qp, *ck, *cf, *Jpsi, *Kw, *Qg, *de_dq;
+    /* error indicator (optional section): extra rows per family (function, node position), M = U[E](PᵀU)⁻¹ */
+    int ind_n[N_FAMILIES];
+    const int64_t *ind_f[N_FAMILIES], *ind_pos[N_FAMILIES];
+    const double *ind_op[N_FAMILIES];
 } group_t;
 
 struct gbrom_model {
@@ -62,6 +66,7 @@ struct gbrom_model {
     double *H, *fv, *g, *u, *v, *w;
     double *d_fv, *d_g, *d_u, *d_v, *d_w; /* [node][2][k] */
     double *dF;                           /* d(bearing forces)/dy, 4 x n */
+    int has_indicator;                    /* the model carries the error indicator's section */
 };
 
 int gbrom_format_version(void) { return GBROM_FORMAT_VERSION; }
@@ -198,6 +203,8 @@ static int read_group(reader_t *rd, gbrom_model *m, group_t *g) {
     return ok ? 1 : -1;
 }
 
+static int read_indicator(reader_t *rd, gbrom_model *m);
+
 int gbrom_model_load(const void *buffer, size_t size, gbrom_model **out) {
     *out = NULL;
     if (!buffer || size < 56 || memcmp(buffer, "GBROMCR", 8) != 0) return GBROM_BAD_FORMAT;
@@ -231,7 +238,11 @@ int gbrom_model_load(const void *buffer, size_t size, gbrom_model **out) {
         r_total += m->group[k].r;
         m->n_alg += m->group[k].rg;
     }
-    if (rd.p != rd.end || ROTOR + r_total + m->n_alg != m->n_state) goto fail;
+    if (ROTOR + r_total + m->n_alg != m->n_state) goto fail;
+    if (rd.p != rd.end) {
+        int res = read_indicator(&rd, m);
+        if (res == 0 || rd.p != rd.end) goto fail;
+    }
     const double a1 = m->par[P_ARM1], a2 = m->par[P_ARM2];
     const double E[4][4] = {{1, 0, 0, -a1}, {0, 1, a1, 0}, {1, 0, 0, a2}, {0, 1, -a2, 0}};
     memcpy(m->E, E, sizeof E);
@@ -1505,5 +1516,71 @@ int gbrom_integrator_set_state(gbrom_integrator *it, const void *buffer, size_t 
     if (memcmp(p, "GBROMIS1", 8) != 0 || s.n != it->n) return GBROM_BAD_FORMAT;
     it->s = s;
     memcpy(it->state, p + 8 + sizeof s, sizeof(double) * payload_doubles(it->n));
+    return GBROM_OK;
+}
+
+/* ------------------------------------------------------------------------------------------------ error indicator */
+/*
+ * The optional trailing section of the exported file (export.py, docs/native_core.md): per group and family the
+ * count n_E, the function index and node position of each extra row, and M = U[E](PᵀU)⁻¹ (n_E x s, row-major).
+ */
+static int read_indicator(reader_t *rd, gbrom_model *m) {
+    static const int n_functions[N_FAMILIES] = {1, 3, 9, 4, 1};
+    for (int k = 0; k < m->n_groups; k++) {
+        group_t *g = &m->group[k];
+        for (int f = 0; f < N_FAMILIES; f++) {
+            int64_t n = take_int(rd);
+            if (!rd->ok || n < 1 || n > 1000000) return 0;
+            g->ind_n[f] = (int)n;
+            g->ind_f[f] = take(rd, (size_t)n);
+            g->ind_pos[f] = take(rd, (size_t)n);
+            g->ind_op[f] = take(rd, (size_t)n * g->s[f]);
+            if (!rd->ok) return 0;
+            for (int i = 0; i < g->ind_n[f]; i++)
+                if (g->ind_f[f][i] < 0 || g->ind_f[f][i] >= n_functions[f] || g->ind_pos[f][i] < 0
+                    || g->ind_pos[f][i] >= m->n_nodes)
+                    return 0;
+        }
+    }
+    m->has_indicator = 1;
+    return 1;
+}
+
+/* Value of function f of family k at node i (after sample_coefficients). */
+static double node_value(const gbrom_model *m, int k, int f, int i) {
+    switch (k) {
+    case FAM_FV: return m->fv[i];
+    case FAM_G: return m->g[i];
+    case FAM_U: return m->u[3 * i + f];
+    case FAM_V: return m->v[9 * i + f];
+    default: return m->w[4 * i + f];
+    }
+}
+
+int gbrom_has_error_indicator(const gbrom_model *m) { return m->has_indicator; }
+
+/* eta = max over groups and families of |f(E) - M f(P)| / |f(E)| (gbrom.rom.indicator.ErrorIndicator). */
+int gbrom_error_indicator(gbrom_model *m, const double *y, double *value) {
+    *value = NAN;
+    if (!m->has_indicator) return GBROM_OK;
+    int status = sample_coefficients(m, y, 0);
+    if (status != GBROM_OK) return status;
+    double eta = 0.0;
+    for (int k = 0; k < m->n_groups; k++) {
+        group_t *g = &m->group[k];
+        group_values(m, g, 0);
+        for (int f = 0; f < N_FAMILIES; f++) {
+            double rr = 0.0, ff = 0.0;
+            for (int i = 0; i < g->ind_n[f]; i++) {
+                double fe = node_value(m, f, (int)g->ind_f[f][i], (int)g->ind_pos[f][i]);
+                double r = fe - dot(g->ind_op[f] + (size_t)i * g->s[f], g->val[f], g->s[f]);
+                rr += r * r;
+                ff += fe * fe;
+            }
+            double rho = sqrt(rr) / sqrt(ff);
+            if (!(rho <= eta)) eta = rho; /* NaN propagates */
+        }
+    }
+    *value = eta;
     return GBROM_OK;
 }

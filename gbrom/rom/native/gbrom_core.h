@@ -20,7 +20,7 @@
 extern "C" {
 #endif
 
-#define GBROM_FORMAT_VERSION 2
+#define GBROM_FORMAT_VERSION 3
 
 enum gbrom_status {
     GBROM_OK = 0,
@@ -132,6 +132,15 @@ void gbrom_integrator_reset_jacobian(gbrom_integrator *integ);
 size_t gbrom_integrator_state_size(const gbrom_integrator *integ);
 int gbrom_integrator_get_state(const gbrom_integrator *integ, void *buffer, size_t size);
 int gbrom_integrator_set_state(gbrom_integrator *integ, const void *buffer, size_t size);
+
+/*
+ * The a-posteriori error indicator eta [-] at state y (gbrom.rom.indicator): the largest relative DEIM residual
+ * of the film coefficient families at the extra rows of the exported indicator section (0: reproduced exactly).
+ * *value is NaN for a model exported without the section; GBROM_REJECTED for a non-positive film at a node.
+ */
+int gbrom_error_indicator(gbrom_model *model, const double *y, double *value);
+/* 1 if the model carries the error indicator's section, else 0. */
+int gbrom_has_error_indicator(const gbrom_model *model);
 
 #ifdef __cplusplus
 }
