@@ -52,7 +52,6 @@ from ..reduction import (
     tensor_grid_weights,
 )
 from ..rom.bases import FAMILIES, GroupBases, ReductionRanks
-from ..rom.indicator import ErrorIndicator
 from ..rom.reduced_model import HyperReducedModel
 from ..rom.reductor import assemble_group, reconstruction_data
 from .pointdata import OfflineModel, PointBases, TrainingPlan
@@ -75,20 +74,6 @@ class AdaptedPoint:
     weights: dict
     time: float
     max_principal_angle: float = math.nan
-
-
-def _union_basis(bases, weights, rank: int) -> np.ndarray:
-    """The union of weighted bases: POD of the singular-value-weighted bases (``bases``: (U, σ) pairs)."""
-    blocks = [U * (sv * math.sqrt(max(w, 0.0)))[None, :] for (U, sv), w in zip(bases, weights, strict=True)]
-    X = np.concatenate(blocks, axis=1)
-    return pod(X, rank=min(rank, min(X.shape))).basis
-
-
-def _sample_rows(group, name: str, n_theta: int) -> np.ndarray:
-    """Rows of the stacked family basis that a group's samples of family ``name`` use."""
-    m = n_theta - 1
-    f, b, node = (np.asarray(a, dtype=np.int64) for a in group.samples[name])
-    return (f * len(group.bearings) + np.searchsorted(group.bearings, b)) * m + node
 
 
 @dataclass
@@ -352,7 +337,6 @@ class ParametricModel:
         op = OperatingPoint(*(concentric_at or (speed, compressibility_number)))
         cond = model.rotor_model(op, imbalance=False).conditions(0.0)
         model.info["concentric_state"] = model.project_state(concentric_state(ops, model.geometry, cond))
-        model.set_error_indicator(ErrorIndicator.from_deim(groups, [b.deim for b in bases], self.plan.grid.n_theta))
         model.info["adapt_time"] = _time.perf_counter() - t0
         return model
 
@@ -370,7 +354,13 @@ class ParametricModel:
                 U, info = interpolate_subspace(bs, w, reference=ids.index(ref), return_info=True)
                 ang = float(np.max(info["max_angles"])) if "max_angles" in info else math.nan
                 return U, ang
-            return _union_basis([get(i) for i in ids], [wts[i] for i in ids], rank), 0.0
+            # union: POD of the singular-value-weighted bases of the cell
+            blocks = []
+            for i in ids:
+                U, s = get(i)
+                blocks.append(U * (s * math.sqrt(max(wts[i], 0.0)))[None, :])
+            X = np.concatenate(blocks, axis=1)
+            return pod(X, rank=min(rank, min(X.shape))).basis, 0.0
 
         V, a1 = combine(lambda i: pts[i].film[k], ranks.film)
         VG, a2 = combine(lambda i: pts[i].gamma[k], ranks.gamma)
@@ -514,20 +504,7 @@ class ParametricModel:
                 "concentric_state": om.concentric_state,
                 "offline": {"kind": om.kind, "index": index, "corners": om.corners},
             }
-            model = HyperReducedModel(self.params, self.plan.grid.n_theta, om.groups, info, rec)
-            from ..numerics.blas import single_threaded_blas
-
-            with single_threaded_blas():
-                deim = self._offline_deim(index)
-            model.set_error_indicator(ErrorIndicator.from_deim(om.groups, deim, self.plan.grid.n_theta))
-            # the rebuilt bases select the stored samples when they span the stored ones (recorded, not assumed)
-            same = [
-                np.isin(_sample_rows(g, name, self.plan.grid.n_theta), d[name].indices).mean()
-                for g, d in zip(om.groups, deim, strict=True)
-                for name in FAMILIES
-            ]
-            model.info["indicator_samples_match"] = float(np.mean(same))
-            self._offline_cache[index] = model
+            self._offline_cache[index] = HyperReducedModel(self.params, self.plan.grid.n_theta, om.groups, info, rec)
         return self._offline_cache[index]
 
     def _select_offline(self, speed, compressibility_number, allow_extrapolation, strict) -> HyperReducedModel:
@@ -548,23 +525,6 @@ class ParametricModel:
             "adapt_time": elapsed,
         }
         return model
-
-    def _offline_deim(self, index: int) -> list[dict]:
-        """The DEIM bases of ``self.offline[index]`` (not stored in the file: rebuilt from its corners' bases as
-        :meth:`build_offline` built them, the union with equal weights, at the stored sample counts), for the
-        error indicator."""
-        om = self.offline[index]
-        ids = list(om.corners)
-        wts = [1.0 / len(ids)] * len(ids)
-        out = []
-        for k, g in enumerate(om.groups):
-            deim = {}
-            for name in FAMILIES:
-                s = int(g.samples[name][0].size)
-                U = _union_basis([self.points[i].deim[k][name] for i in ids], wts, s)
-                deim[name] = EmpiricalInterpolation.from_basis(U, method=self.ranks.method)
-            out.append(deim)
-        return out
 
     def _reference(self, speed, lam, ids):
         return min(ids, key=lambda i: self.point_distance(self.plan.points[i], (speed, lam)))

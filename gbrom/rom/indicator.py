@@ -1,25 +1,32 @@
-"""A-posteriori error indicator of the h-ROM: the DEIM residual of the coefficient functions at extra rows.
+"""A-posteriori error indicator of the h-ROM: the full-order film residual at a few extra grid rows.
 
-The h-ROM replaces each coefficient family f (f_v, u, v, w, g: functions of the circumferential clearance, that is
-of the rotor position) by its DEIM interpolant U (PᵀU)⁻¹ f(P) from the sampled rows P. At a state the training did
-not cover (an eccentricity, tilt or orbit the snapshots never saw) the interpolant is poor, and so is the model.
-The indicator measures this directly, at rows the model already evaluates: every node the sampler visits (the
-union of the families' sample nodes) carries the values of *every* family, so each family has extra rows E (its
-functions at those nodes, minus its own samples) where f is known exactly at no extra coefficient evaluation. With
-the offline matrix M_f = U_f[E] (P_fᵀU_f)⁻¹ (shape (n_E, s_f)) the residual there is
+The reduced state y = (rotor, a, b) reconstructs the film ψ = V a and the mid-plane ψ_Γ = V_Γ b of each bearing,
+and the reduced right-hand side gives ψ̇ = V ȧ with σ ȧ = f_r (the film rows of the reduced system). Put into the
+full-order film equation (eq. 5, :mod:`gbrom.discretization.terms`) at a grid row, the reconstruction leaves the
+residual
 
-    ρ_f = ‖f(E) − M_f f(P)‖₂ / ‖f(E)‖₂        (relative DEIM residual of family f, one group)
+    R = σ ψ̇ − ( −Λ_c ∂_θψ̄  +  c_s Σ_i u_i (C_i ψ̄)  +  Σ_k v_k (D_k ψ̄)(E_k ψ̄) )
 
-and the indicator is the largest over the families and the groups (bearings):
+(zero for the FOM's own solution). The Galerkin projection makes Vᵀ R vanish only when the DEIM is exact; R itself
+vanishes only where the film lies in span V. It is evaluated at a fixed set E of n_E interior rows per bearing
+(:data:`ROWS_PER_BEARING`, spread over the bearing length and over the circumferential nodes that the DEIM samples
+already visit, so the coefficient functions u, v there are exact and come free with the right-hand side; rows next
+to the edge are left out so the edge values are never needed). Normalised by the two transport terms of the same
+rows,
 
-    η = max_{group, f} ρ_f                     [-], 0 for a state the DEIM bases reproduce exactly.
+    η_b = ‖R_E‖₂ / sqrt(‖σ ψ̇_E‖₂² + ‖Λ_c ∂_θ ψ̄_E‖₂²),      η = max_b η_b        [-]
 
-η is a relative interpolation error of the film coefficients (1e-3 = 0.1 %); docs/error_indicator.md relates its
-scale to the orbit error on the validation set. Online cost: one product (n_E × s_f) per family and group, on values
-the right-hand side computes anyway (independent of the grid; about 1 % of a right-hand side).
+η is dimensionless and 0 for a state whose film the bases reproduce; about 1e-2 at training-like states of the
+shipped model, growing with the distance from the training data (docs/error_indicator.md relates it to the orbit
+error: its mean over a run is the statistic that ranks the runs' errors).
 
-The NumPy reference is :meth:`ErrorIndicator.evaluate`; the C core computes the same (``gbrom_error_indicator`` in
-gbrom_core.c, its arrays exported by :mod:`gbrom.rom.native.export`).
+Offline, each row keeps the stencil rows applied to the bases, W_S = (Op_S [V; V_Γ])[row] for the six stencils of
+:data:`~gbrom.discretization.film.STENCILS`, and the row V[row] of the film basis: online cost n_E × 6 × (r + r_Γ)
+multiply-adds per bearing plus one reduced right-hand side, independent of the grid.
+
+The NumPy reference is :meth:`HyperReducedModel.error_indicator <gbrom.rom.reduced_model.HyperReducedModel>`
+(through :meth:`ErrorIndicator.evaluate`); the C core computes the same (``gbrom_error_indicator`` in
+gbrom_core.c, its arrays in the trailing section written by :mod:`gbrom.rom.native.export`).
 """
 
 from __future__ import annotations
@@ -28,130 +35,136 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..discretization.film import LINEAR_CS_TERMS, LINEAR_TERM, QUADRATIC_TERMS, STENCILS
 from ..errors import ParameterError
-from .bases import FAMILIES
 
-__all__ = ["ErrorIndicator", "IndicatorRows"]
+__all__ = ["ROWS_PER_BEARING", "ErrorIndicator", "IndicatorRows", "stencil_tables"]
+
+#: Interior grid rows per bearing at which the film residual is evaluated.
+ROWS_PER_BEARING = 24
+
+
+def stencil_tables() -> tuple[int, tuple[int, ...], tuple[tuple[int, int], ...]]:
+    """Positions in :data:`STENCILS` of the Couette stencil, the three groove-pumping stencils and the nine
+    quadratic pairs (exported to C with the indicator, so the term structure lives in one place)."""
+    idx = {name: k for k, name in enumerate(STENCILS)}
+    return idx[LINEAR_TERM], tuple(idx[n] for n in LINEAR_CS_TERMS), tuple((idx[a], idx[b]) for a, b in QUADRATIC_TERMS)
 
 
 @dataclass(frozen=True)
 class IndicatorRows:
-    """The extra rows of one family of one group and their DEIM reconstruction matrix.
+    """The extra rows of one group.
 
     Attributes
     ----------
-    function, bearing, node : ndarray of int (n_E,)
-        Function index within the family, bearing (1 or 2) and circumferential node of each extra row.
-    operator : ndarray (n_E, s)
-        M = U[E] (PᵀU)⁻¹: the DEIM interpolant at the extra rows from the family's sampled values (sample order).
+    bearing : ndarray of int (n_E,)
+        Bearing (1 or 2) of each row.
+    node : ndarray of int (n_E,)
+        Circumferential node of each row (one the DEIM samples visit).
+    row : ndarray of int (n_E,)
+        Flattened interior row (j − 1)·m + node of the bearing's film equation.
+    stencil : ndarray (n_E, len(STENCILS), r + r_Γ)
+        W_S: the stencil rows applied to the group's film and mid-plane bases ([a; b] coordinates).
+    film : ndarray (n_E, r)
+        V[row]: ψ at the row from the film coordinates (for ψ̇ = V ȧ).
     """
 
-    function: np.ndarray
     bearing: np.ndarray
     node: np.ndarray
-    operator: np.ndarray
+    row: np.ndarray
+    stencil: np.ndarray
+    film: np.ndarray
 
 
 @dataclass(frozen=True)
 class ErrorIndicator:
-    """Extra rows per group and family (``groups[k][family]``), see the module docstring."""
+    """The rows of every group (``groups[k]``), see the module docstring."""
 
-    groups: tuple[dict[str, IndicatorRows], ...]
+    groups: tuple[IndicatorRows, ...]
 
     @classmethod
-    def from_deim(cls, reduced_groups, deims, n_theta: int) -> ErrorIndicator:
-        """Build the indicator of a reduced model from its groups and DEIM bases.
+    def from_bases(cls, ops, reduced_groups, film, gamma, n_rows: int = ROWS_PER_BEARING) -> ErrorIndicator:
+        """Choose the rows and precompute their stencil rows.
 
         Parameters
         ----------
+        ops : FilmOperators
+            Grid operators of the training grid.
         reduced_groups : list of ReducedGroup
-            The model's groups (their ``samples`` fix P and the node set).
-        deims : list of dict[str, EmpiricalInterpolation]
-            The DEIM bases of each group (``GroupBases.deim``) whose samples the groups use.
-        n_theta : int
-            Circumferential nodes of the training grid including the periodic duplicate.
+            The model's groups (their DEIM samples give the circumferential nodes of the rows).
+        film, gamma : list of ndarray
+            Film bases V ((len(bearings)·n, r)) and mid-plane bases V_Γ ((len(bearings)·m, r_Γ)) of the groups.
+        n_rows : int
+            Rows per bearing (>= 1).
         """
-        m = int(n_theta) - 1
-        if len(deims) != len(reduced_groups):
-            raise ParameterError(f"one DEIM set per group is needed, got {len(deims)} for {len(reduced_groups)}")
-        keys = np.unique(
-            np.concatenate(
-                [
-                    (np.asarray(g.samples[f][1]) - 1) * m + np.asarray(g.samples[f][2])
-                    for g in reduced_groups
-                    for f in FAMILIES
-                ]
-            )
-        )
+        if not isinstance(n_rows, (int, np.integer)) or n_rows < 1:
+            raise ParameterError(f"n_rows must be an integer >= 1, got {n_rows!r}")
+        m, nz, n = ops.m, ops.nz, ops.n
+        if nz < 4:
+            raise ParameterError(f"the grid needs n_z >= 4 for interior rows away from the edge, got {nz}")
         out = []
-        for g, deim in zip(reduced_groups, deims, strict=True):
-            nbear = len(g.bearings)
-            fam = {}
-            for name, nfun in FAMILIES.items():
-                U = np.asarray(deim[name].basis, dtype=float)
-                fs, bs, ns = (np.asarray(a, dtype=np.int64) for a in g.samples[name])
-                pos = np.searchsorted(g.bearings, bs)  # position of the bearing in the group
-                rows_p = (fs * nbear + pos) * m + ns
-                if U.shape[0] != nfun * nbear * m:
-                    raise ParameterError(f"DEIM basis {name} has {U.shape[0]} rows, expected {nfun * nbear * m}")
-                sampled = set(rows_p.tolist())
-                cand = [
-                    (f, b, k % m)
-                    for k in keys
-                    if (b := int(k // m) + 1) in g.bearings
-                    for f in range(nfun)
-                    if (f * nbear + g.bearings.index(b)) * m + int(k % m) not in sampled
-                ]
-                if not cand:
-                    raise ParameterError(f"family {name} of group {g.bearings} has no extra rows")
-                f_e, b_e, n_e = (np.array(c, dtype=np.int64) for c in zip(*cand, strict=True))
-                rows_e = (f_e * nbear + np.searchsorted(g.bearings, b_e)) * m + n_e
-                operator = U[rows_e] @ np.linalg.pinv(U[rows_p])
-                fam[name] = IndicatorRows(f_e, b_e, n_e, np.ascontiguousarray(operator))
-            out.append(fam)
+        for g, V, VG in zip(reduced_groups, film, gamma, strict=True):
+            r, rg = V.shape[1], VG.shape[1]
+            rows = {"bearing": [], "node": [], "row": [], "stencil": [], "film": []}
+            for pos, b in enumerate(g.bearings):
+                nodes = np.unique(
+                    np.concatenate([np.asarray(i)[np.asarray(bb) == b] for _, bb, i in g.samples.values()])
+                )
+                if nodes.size == 0:
+                    raise ParameterError(f"bearing {b} has no sampled nodes")
+                k = np.arange(n_rows)
+                j = 1 + np.rint(k * (nz - 4) / max(n_rows - 1, 1)).astype(np.int64)  # interior rows 1 .. n_z − 3
+                node = nodes[(7 * k) % nodes.size]
+                row = j * m + node
+                trial = np.zeros((ops.n_full, r + rg))
+                trial[ops.interior, :r] = V[pos * n : (pos + 1) * n]
+                trial[ops.gamma, r:] = VG[pos * m : (pos + 1) * m]
+                W = np.empty((n_rows, len(STENCILS), r + rg))
+                for s, name in enumerate(STENCILS):
+                    sub = ops.operators[name][row]
+                    if sub[:, ops.edge].count_nonzero():
+                        raise ParameterError("an indicator row reads the edge row")
+                    W[:, s] = sub @ trial
+                rows["bearing"].append(np.full(n_rows, b, dtype=np.int64))
+                rows["node"].append(node.astype(np.int64))
+                rows["row"].append(row.astype(np.int64))
+                rows["stencil"].append(W)
+                rows["film"].append(np.asarray(V[pos * n + row], dtype=float))
+            out.append(IndicatorRows(**{key: np.concatenate(v) for key, v in rows.items()}))
         return cls(tuple(out))
 
-    def arrays(self) -> dict[str, np.ndarray]:
-        """The indicator's arrays by name (``g{k}.{family}.rows``: (3, n_E) function, bearing, node;
-        ``g{k}.{family}.operator``: (n_E, s))."""
-        out = {}
-        for k, fam in enumerate(self.groups):
-            for name, rows in fam.items():
-                out[f"g{k}.{name}.rows"] = np.stack([rows.function, rows.bearing, rows.node])
-                out[f"g{k}.{name}.operator"] = rows.operator
-        return out
-
-    @classmethod
-    def from_arrays(cls, arrays: dict[str, np.ndarray], n_groups: int) -> ErrorIndicator:
-        """Inverse of :meth:`arrays`."""
-        groups = []
-        for k in range(n_groups):
-            fam = {}
-            for name in FAMILIES:
-                f, b, n = np.asarray(arrays[f"g{k}.{name}.rows"], dtype=np.int64)
-                fam[name] = IndicatorRows(f, b, n, np.asarray(arrays[f"g{k}.{name}.operator"], dtype=float))
-            groups.append(fam)
-        return cls(tuple(groups))
-
-    def residuals(self, values: list[dict[str, np.ndarray]], extra: list[dict[str, np.ndarray]]) -> np.ndarray:
-        """ρ_f per group and family, shape (n_groups, 5) (family order of :data:`FAMILIES`).
+    def evaluate(self, groups_state, rhs_film, u, v, cond) -> float:
+        """η from the reduced state and right-hand side.
 
         Parameters
         ----------
-        values : list of dict
-            Per group, the sampled values f(P) of each family (sample order).
-        extra : list of dict
-            Per group, the exact values f(E) at the extra rows.
+        groups_state : list of ndarray
+            Per group, its [a; b] coordinates (r + r_Γ,).
+        rhs_film : list of ndarray
+            Per group, the film rows of the reduced right-hand side f_r (= σ ȧ), (r,).
+        u, v : list of ndarray
+            Per group, the exact coefficients at the rows' nodes, (3, n_E) and (9, n_E).
+        cond : FilmConditions or InstantConditions
+            Λ_c (``couette``) and c_s (``cs``).
         """
-        out = np.empty((len(self.groups), len(FAMILIES)))
-        for k, fam in enumerate(self.groups):
-            for j, name in enumerate(FAMILIES):
-                fe = extra[k][name]
-                r = fe - fam[name].operator @ values[k][name]
-                out[k, j] = np.sqrt(np.dot(r, r)) / np.sqrt(np.dot(fe, fe))
-        return out
-
-    @staticmethod
-    def combine(residuals: np.ndarray) -> float:
-        """η = the largest ρ_f over groups and families."""
-        return float(np.max(residuals))
+        lin, cs_idx, quad = stencil_tables()
+        eta = {}
+        for rows, ab, f, uu, vv in zip(self.groups, groups_state, rhs_film, u, v, strict=True):
+            F = rows.stencil @ ab  # (n_E, n_stencils)
+            lhs = rows.film @ f  # σ ψ̇ = V σ ȧ
+            couette = -cond.couette * F[:, lin]
+            groove = None
+            for i, s in enumerate(cs_idx):
+                t = (cond.cs * uu[i]) * F[:, s]
+                groove = t if groove is None else groove + t
+            quadratic = None
+            for k, (a, b) in enumerate(quad):
+                t = vv[k] * (F[:, a] * F[:, b])
+                quadratic = t if quadratic is None else quadratic + t
+            R = lhs - (couette + groove + quadratic)
+            for b in np.unique(rows.bearing):
+                sel = rows.bearing == b
+                num = np.dot(R[sel], R[sel])
+                den = np.dot(lhs[sel], lhs[sel]) + np.dot(couette[sel], couette[sel])
+                eta[int(b)] = float(np.sqrt(num / den))
+        return max(eta.values())

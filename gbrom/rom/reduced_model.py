@@ -291,51 +291,46 @@ class HyperReducedModel(TransientModel):
         self._E = bearing_eccentricity_jacobian(*self.arms)
         self._batches = self._make_batches()
         self.indicator: ErrorIndicator | None = None
-        self._indicator_flat: list | None = None
+        self._indicator_nodes: list | None = None
+        rec = self.reconstruction or {}
+        if all(k in rec for k in ("operators", "film", "gamma")):
+            self.set_error_indicator(
+                ErrorIndicator.from_bases(rec["operators"], self.groups, rec["film"], rec["gamma"])
+            )
 
     # ---------------------------------------------------------------------------------------------
     def set_error_indicator(self, indicator: ErrorIndicator | None) -> None:
-        """Attach the a-posteriori error indicator (:mod:`gbrom.rom.indicator`; None: none)."""
-        if indicator is not None and len(indicator.groups) != len(self.groups):
-            raise ParameterError(f"the indicator has {len(indicator.groups)} groups, the model {len(self.groups)}")
+        """Attach an a-posteriori error indicator (:mod:`gbrom.rom.indicator`; None: none). A model built with its
+        bases (``reconstruction``) gets one at construction."""
         self.indicator = indicator
-        self._indicator_flat = None
+        self._indicator_nodes = None
         if indicator is None:
             return
+        if len(indicator.groups) != len(self.groups):
+            raise ParameterError(f"the indicator has {len(indicator.groups)} groups, the model {len(self.groups)}")
         s = self._sampler
-        nu = s.theta.size
-        flat = []
-        for sel, fam in zip(s.select, indicator.groups, strict=True):
-            per = {}
-            for name in FAMILIES:
-                f, pos, _ = sel[name]
-                rows = fam[name]
-                keys = (rows.bearing - 1) * s.m + rows.node
-                epos = np.searchsorted(s.keys, keys)
-                if np.any(epos >= s.keys.size) or np.any(s.keys[np.minimum(epos, s.keys.size - 1)] != keys):
-                    raise ParameterError(f"indicator rows of family {name} lie outside the sampled nodes")
-                per[name] = (f * nu + pos, rows.function * nu + epos)
-            flat.append(per)
-        self._indicator_flat = flat
-
-    def _indicator_from(self, co) -> float:
-        values, extra = [], []
-        for per in self._indicator_flat:
-            v, e = {}, {}
-            for name, (fp, fe) in per.items():
-                arr = np.asarray(getattr(co, name)).ravel()
-                v[name], e[name] = arr.take(fp), arr.take(fe)
-            values.append(v)
-            extra.append(e)
-        return ErrorIndicator.combine(self.indicator.residuals(values, extra))
+        nodes = []
+        for rows in indicator.groups:
+            keys = (rows.bearing - 1) * s.m + rows.node
+            pos = np.minimum(np.searchsorted(s.keys, keys), s.keys.size - 1)
+            if np.any(s.keys[pos] != keys):
+                raise ParameterError("indicator rows lie at nodes the DEIM samples do not visit")
+            nodes.append(pos)
+        self._indicator_nodes = nodes
 
     def error_indicator(self, tau: float, y: np.ndarray, rotor: RotorModel) -> float:
-        """The a-posteriori error indicator η [-] at one state (:mod:`gbrom.rom.indicator`; NaN without one):
-        the largest relative DEIM residual of the film coefficients at the extra rows."""
+        """The a-posteriori error indicator η [-] at one state (:mod:`gbrom.rom.indicator`; NaN without one): the
+        full-order film residual of the reconstructed state at the extra rows, relative to the transport terms."""
         if self.indicator is None:
             return math.nan
         cond = rotor.conditions(tau)
-        return self._indicator_from(self._sample(y[StateLayout.position], cond, False))
+        f = self.rhs(tau, y, rotor)
+        co = self._sample(y[StateLayout.position], cond, False)
+        ab = [np.concatenate([y[fs], y[gs]]) for fs, gs in zip(self._film_slices, self._gamma_slices, strict=True)]
+        rhs_film = [f[fs] for fs in self._film_slices]
+        u = [co.u[:, pos] for pos in self._indicator_nodes]
+        v = [co.v[:, pos] for pos in self._indicator_nodes]
+        return self.indicator.evaluate(ab, rhs_film, u, v, cond)
 
     def online_shapes(self) -> dict[str, tuple[int, ...]]:
         """Shapes of every array used online (grid-independent by construction)."""

@@ -21,7 +21,6 @@ from ..numerics.blas import single_threaded_blas
 from ..parameters import OperatingPoint, RotorBearingParameters
 from ..physics.film_coefficients import NGTGeometry
 from .bases import FAMILIES, GroupBases, ReductionRanks
-from .indicator import ErrorIndicator
 from .reduced_model import HyperReducedModel, ReducedGroup, pair_indices
 from .snapshots import FilmSnapshots
 
@@ -177,7 +176,6 @@ def build_hrom(
     rec = reconstruction_data(operators, bases)
     diag["fom_differential_size"] = int(operators.state_layout.differential_mask().sum())
     model = HyperReducedModel(params, operators.grid.n_theta, groups, diag, rec)
-    model.set_error_indicator(ErrorIndicator.from_deim(groups, [b.deim for b in bases], operators.grid.n_theta))
     if operating_point is not None:
         rotor = model.rotor_model(operating_point, imbalance=False)
         geometry = NGTGeometry.from_parameters(params)

@@ -9,9 +9,10 @@ and is padded to a multiple of 8 bytes):
     nodes     : int64 bearing[n_nodes] (0-based), float64 cos θ[n_nodes], float64 sin θ[n_nodes]
     per group : int64 group header (:data:`GROUP_HEADER`), int64 sample tables, float64 operators (G_r: float32
                 or float64, the width in the header's ``quadratic_width``)
-    indicator : optional (a model with :attr:`~gbrom.rom.reduced_model.HyperReducedModel.indicator`), per group
-                and family: int64 n_E, int64 function[n_E], int64 node position[n_E], float64 M[n_E × s]
-                (:mod:`gbrom.rom.indicator`)
+    indicator : optional (a model with :attr:`~gbrom.rom.reduced_model.HyperReducedModel.indicator`,
+                :mod:`gbrom.rom.indicator`): int64 n_stencils, Couette stencil, 3 groove-pumping stencils, 9
+                quadratic stencil pairs (:func:`~gbrom.rom.indicator.stencil_tables`); per group int64 n_E, int64
+                bearing[n_E], int64 node position[n_E], float64 W[n_E, n_stencils, r + r_Γ], float64 V rows[n_E, r]
 
 Only public data are used: the reduced operators of each :class:`~gbrom.rom.reduced_model.ReducedGroup`, its sample sets
 ``samples`` and the physical parameters. The sampled nodes are recomputed here from ``samples`` in the same
@@ -28,8 +29,10 @@ from pathlib import Path
 import numpy as np
 
 from ...errors import ParameterError
+from ...discretization.film import STENCILS
 from ...state import ROTOR_SIZE
 from ..bases import FAMILIES
+from ..indicator import stencil_tables
 from ..reduced_model import HyperReducedModel
 
 __all__ = [
@@ -194,18 +197,22 @@ def export_bytes(model: HyperReducedModel) -> bytes:
         film0 += g.r
         gamma0 += g.r_gamma
     if model.indicator is not None:
-        for g, fam in zip(model.groups, model.indicator.groups, strict=True):
-            for name in FAMILIES:
-                rows = fam[name]
-                s = int(g.samples[name][0].size)
-                op = np.asarray(rows.operator)
-                if op.shape != (rows.function.size, s):
-                    expected = (rows.function.size, s)
-                    raise ParameterError(f"indicator operator {name} has shape {op.shape}, expected {expected}")
-                pos = np.searchsorted(keys, (np.asarray(rows.bearing) - 1) * m + np.asarray(rows.node))
-                out.append(np.array([rows.function.size], dtype="<i8").tobytes())
-                out += [np.asarray(rows.function, dtype="<i8").tobytes(), pos.astype("<i8").tobytes()]
-                out.append(np.ascontiguousarray(op, dtype="<f8").tobytes())
+        lin, cs, quad = stencil_tables()
+        table = [len(STENCILS), lin, *cs, *(k for pair in quad for k in pair)]
+        out.append(np.asarray(table, dtype="<i8").tobytes())
+        for g, rows in zip(model.groups, model.indicator.groups, strict=True):
+            n_e, nab = rows.row.size, g.r + g.r_gamma
+            for name, arr, shape in (
+                ("stencil", rows.stencil, (n_e, len(STENCILS), nab)),
+                ("film", rows.film, (n_e, g.r)),
+            ):
+                if np.shape(arr) != shape:
+                    raise ParameterError(f"indicator {name} has shape {np.shape(arr)}, expected {shape}")
+            pos = np.searchsorted(keys, (np.asarray(rows.bearing) - 1) * m + np.asarray(rows.node))
+            out.append(np.array([n_e], dtype="<i8").tobytes())
+            out += [np.asarray(rows.bearing, dtype="<i8").tobytes(), pos.astype("<i8").tobytes()]
+            out.append(np.ascontiguousarray(rows.stencil, dtype="<f8").tobytes())
+            out.append(np.ascontiguousarray(rows.film, dtype="<f8").tobytes())
     return b"".join(out)
 
 

@@ -40,11 +40,14 @@ typedef struct {
     /* workspace */
     double *pb, *pairs, *val[N_FAMILIES], *dval[N_FAMILIES]; /* sampled values and d/dq (s x 4) */
     double *Gv, *Msp, *cu, *qp, *ck, *cf, *Jpsi, *Kw, *Qg, *de_dq;
-    /* error indicator (optional section): extra rows per family (function, node position), M = U[E](PᵀU)⁻¹ */
-    int ind_n[N_FAMILIES];
-    const int64_t *ind_f[N_FAMILIES], *ind_pos[N_FAMILIES];
-    const double *ind_op[N_FAMILIES];
 } group_t;
+
+/* Error indicator rows of one group (the optional trailing section, gbrom.rom.indicator). */
+typedef struct {
+    int n;                        /* rows */
+    const int64_t *bearing, *pos; /* bearing (1/2) and node-list position of each row */
+    const double *stencil, *film; /* W_S rows (n x n_stencils x (r + r_G)), V rows (n x r) */
+} indicator_t;
 
 struct gbrom_model {
     char *buffer; /* owned copy of the exported file; the operator pointers point into it */
@@ -66,7 +69,10 @@ struct gbrom_model {
     double *H, *fv, *g, *u, *v, *w;
     double *d_fv, *d_g, *d_u, *d_v, *d_w; /* [node][2][k] */
     double *dF;                           /* d(bearing forces)/dy, 4 x n */
-    int has_indicator;                    /* the model carries the error indicator's section */
+    /* error indicator (optional section): term structure, rows per group, workspace */
+    int has_indicator, ind_ns, ind_lin, ind_cs[3], ind_quad[9][2];
+    indicator_t ind[2];
+    double *ind_f, *ind_ab, *ind_F;
 };
 
 int gbrom_format_version(void) { return GBROM_FORMAT_VERSION; }
@@ -130,6 +136,7 @@ void gbrom_model_free(gbrom_model *m) {
     for (int k = 0; k < 2; k++) group_free(&m->group[k]);
     free(m->H); free(m->fv); free(m->g); free(m->u); free(m->v); free(m->w);
     free(m->d_fv); free(m->d_g); free(m->d_u); free(m->d_v); free(m->d_w); free(m->dF);
+    free(m->ind_f); free(m->ind_ab); free(m->ind_F);
     free(m->buffer);
     free(m);
 }
@@ -241,6 +248,7 @@ int gbrom_model_load(const void *buffer, size_t size, gbrom_model **out) {
     if (ROTOR + r_total + m->n_alg != m->n_state) goto fail;
     if (rd.p != rd.end) {
         int res = read_indicator(&rd, m);
+        if (res == -1) { status = GBROM_NO_MEMORY; goto fail; }
         if (res == 0 || rd.p != rd.end) goto fail;
     }
     const double a1 = m->par[P_ARM1], a2 = m->par[P_ARM2];
@@ -1521,63 +1529,91 @@ int gbrom_integrator_set_state(gbrom_integrator *it, const void *buffer, size_t 
 
 /* ------------------------------------------------------------------------------------------------ error indicator */
 /*
- * The optional trailing section of the exported file (export.py, docs/native_core.md): per group and family the
- * count n_E, the function index and node position of each extra row, and M = U[E](PᵀU)⁻¹ (n_E x s, row-major).
+ * The optional trailing section of the exported file (export.py, docs/native_core.md): int64 n_stencils, the
+ * Couette stencil, the 3 groove-pumping stencils and the 9 quadratic stencil pairs (positions in the stencil
+ * list), then per group int64 n_E, int64 bearing[n_E], int64 node position[n_E], float64 W[n_E][n_stencils][r+r_G],
+ * float64 V rows[n_E][r].
  */
 static int read_indicator(reader_t *rd, gbrom_model *m) {
-    static const int n_functions[N_FAMILIES] = {1, 3, 9, 4, 1};
+    int64_t h[23];
+    for (int k = 0; k < 23; k++) h[k] = take_int(rd);
+    if (!rd->ok || h[0] < 1 || h[0] > 64) return 0;
+    m->ind_ns = (int)h[0];
+    for (int k = 1; k < 23; k++)
+        if (h[k] < 0 || h[k] >= h[0]) return 0;
+    m->ind_lin = (int)h[1];
+    for (int k = 0; k < 3; k++) m->ind_cs[k] = (int)h[2 + k];
+    for (int k = 0; k < 9; k++) { m->ind_quad[k][0] = (int)h[5 + 2 * k]; m->ind_quad[k][1] = (int)h[6 + 2 * k]; }
+    int max_nab = 0;
     for (int k = 0; k < m->n_groups; k++) {
-        group_t *g = &m->group[k];
-        for (int f = 0; f < N_FAMILIES; f++) {
-            int64_t n = take_int(rd);
-            if (!rd->ok || n < 1 || n > 1000000) return 0;
-            g->ind_n[f] = (int)n;
-            g->ind_f[f] = take(rd, (size_t)n);
-            g->ind_pos[f] = take(rd, (size_t)n);
-            g->ind_op[f] = take(rd, (size_t)n * g->s[f]);
-            if (!rd->ok) return 0;
-            for (int i = 0; i < g->ind_n[f]; i++)
-                if (g->ind_f[f][i] < 0 || g->ind_f[f][i] >= n_functions[f] || g->ind_pos[f][i] < 0
-                    || g->ind_pos[f][i] >= m->n_nodes)
-                    return 0;
+        const group_t *g = &m->group[k];
+        indicator_t *d = &m->ind[k];
+        int64_t n = take_int(rd);
+        if (!rd->ok || n < 1 || n > 100000) return 0;
+        d->n = (int)n;
+        d->bearing = take(rd, (size_t)n);
+        d->pos = take(rd, (size_t)n);
+        d->stencil = take(rd, (size_t)n * m->ind_ns * (g->r + g->rg));
+        d->film = take(rd, (size_t)n * g->r);
+        if (!rd->ok) return 0;
+        for (int i = 0; i < d->n; i++) {
+            int b = (int)d->bearing[i];
+            if (!(b == g->bearing[0] || (g->n_bearings == 2 && b == g->bearing[1]))) return 0;
+            if (d->pos[i] < 0 || d->pos[i] >= m->n_nodes || m->node_bearing[d->pos[i]] != b - 1) return 0;
         }
+        if (g->r + g->rg > max_nab) max_nab = g->r + g->rg;
     }
+    int ok = 1;
+    m->ind_f = alloc(m->n_state, &ok);
+    m->ind_ab = alloc(max_nab, &ok);
+    m->ind_F = alloc(m->ind_ns, &ok);
+    if (!ok) return -1;
     m->has_indicator = 1;
     return 1;
 }
 
-/* Value of function f of family k at node i (after sample_coefficients). */
-static double node_value(const gbrom_model *m, int k, int f, int i) {
-    switch (k) {
-    case FAM_FV: return m->fv[i];
-    case FAM_G: return m->g[i];
-    case FAM_U: return m->u[3 * i + f];
-    case FAM_V: return m->v[9 * i + f];
-    default: return m->w[4 * i + f];
-    }
-}
-
 int gbrom_has_error_indicator(const gbrom_model *m) { return m->has_indicator; }
 
-/* eta = max over groups and families of |f(E) - M f(P)| / |f(E)| (gbrom.rom.indicator.ErrorIndicator). */
+/*
+ * eta = max over bearings of |R_E| / sqrt(|sigma psi'_E|^2 + |Lambda_c d_theta psi_E|^2), R the full-order film
+ * residual of the reconstructed state at the rows E (ErrorIndicator.evaluate, same operand order).
+ */
 int gbrom_error_indicator(gbrom_model *m, const double *y, double *value) {
     *value = NAN;
     if (!m->has_indicator) return GBROM_OK;
-    int status = sample_coefficients(m, y, 0);
+    int status = gbrom_rhs(m, y, m->ind_f); /* also leaves the coefficients at the nodes for y */
     if (status != GBROM_OK) return status;
     double eta = 0.0;
     for (int k = 0; k < m->n_groups; k++) {
-        group_t *g = &m->group[k];
-        group_values(m, g, 0);
-        for (int f = 0; f < N_FAMILIES; f++) {
-            double rr = 0.0, ff = 0.0;
-            for (int i = 0; i < g->ind_n[f]; i++) {
-                double fe = node_value(m, f, (int)g->ind_f[f][i], (int)g->ind_pos[f][i]);
-                double r = fe - dot(g->ind_op[f] + (size_t)i * g->s[f], g->val[f], g->s[f]);
-                rr += r * r;
-                ff += fe * fe;
+        const group_t *g = &m->group[k];
+        const indicator_t *d = &m->ind[k];
+        const int nab = g->r + g->rg;
+        for (int j = 0; j < g->r; j++) m->ind_ab[j] = y[g->film_off + j];
+        for (int j = 0; j < g->rg; j++) m->ind_ab[g->r + j] = y[g->gamma_off + j];
+        for (int b = 0; b < g->n_bearings; b++) {
+            double num = 0.0, den = 0.0;
+            for (int i = 0; i < d->n; i++) {
+                if (d->bearing[i] != g->bearing[b]) continue;
+                double *F = m->ind_F;
+                for (int s = 0; s < m->ind_ns; s++)
+                    F[s] = dot(d->stencil + ((size_t)i * m->ind_ns + s) * nab, m->ind_ab, nab);
+                const int p = (int)d->pos[i];
+                const double lhs = dot(d->film + (size_t)i * g->r, m->ind_f + g->film_off, g->r);
+                const double couette = -m->couette * F[m->ind_lin];
+                double groove = 0.0, quadratic = 0.0;
+                for (int q = 0; q < 3; q++) {
+                    double t = (m->cs * m->u[3 * p + q]) * F[m->ind_cs[q]];
+                    groove = q == 0 ? t : groove + t;
+                }
+                for (int q = 0; q < 9; q++) {
+                    double t = m->v[9 * p + q] * (F[m->ind_quad[q][0]] * F[m->ind_quad[q][1]]);
+                    quadratic = q == 0 ? t : quadratic + t;
+                }
+                const double R = lhs - (couette + groove + quadratic);
+                num += R * R;
+                den += lhs * lhs + couette * couette;
             }
-            double rho = sqrt(rr) / sqrt(ff);
+            const double rho = sqrt(num / den);
             if (!(rho <= eta)) eta = rho; /* NaN propagates */
         }
     }

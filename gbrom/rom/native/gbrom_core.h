@@ -134,8 +134,9 @@ int gbrom_integrator_get_state(const gbrom_integrator *integ, void *buffer, size
 int gbrom_integrator_set_state(gbrom_integrator *integ, const void *buffer, size_t size);
 
 /*
- * The a-posteriori error indicator eta [-] at state y (gbrom.rom.indicator): the largest relative DEIM residual
- * of the film coefficient families at the extra rows of the exported indicator section (0: reproduced exactly).
+ * The a-posteriori error indicator eta [-] at state y with the inputs in force (gbrom.rom.indicator): the
+ * full-order film residual of the reconstructed state at the rows of the exported indicator section, relative to
+ * the transport terms there (0: the bases reproduce the film). Costs one gbrom_rhs plus a few thousand flops.
  * *value is NaN for a model exported without the section; GBROM_REJECTED for a non-positive film at a node.
  */
 int gbrom_error_indicator(gbrom_model *model, const double *y, double *value);
