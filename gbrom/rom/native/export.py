@@ -28,8 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ...errors import ParameterError
 from ...discretization.film import STENCILS
+from ...errors import ParameterError
 from ...state import ROTOR_SIZE
 from ..bases import FAMILIES
 from ..indicator import stencil_tables
