@@ -348,6 +348,8 @@ class GasBearingRotor(Fmi2Slave):
                     load=(v["load.Fx"], v["load.Fy"], v["load.Mx"], v["load.My"]),
                 )
                 outputs, problem = self._vars.read_outputs(self._backend)
+                if problem is None:
+                    problem = self._vars.error_indicator_problem(v, outputs)
             except BaseException as exc:
                 problem = self._explain(exc)
             if problem is not None:

@@ -186,6 +186,7 @@ static int read_outputs(component *c, char *msg, size_t size) {
         case GBF_SRC_POSITION: x = o.position[v->index]; break;
         case GBF_SRC_ANGLE: x = o.angle; break;
         case GBF_SRC_AMBIENT_PRESSURE: x = o.ambient_pressure; break;
+        case GBF_SRC_ERROR_INDICATOR: x = o.error_indicator; break;
         case GBF_SRC_DISTANCE: x = o.distance; break;
         case GBF_SRC_IN_DOMAIN: x = o.in_domain ? 1.0 : 0.0; break;
         default: x = NAN;
@@ -968,6 +969,13 @@ fmi2Status fmi2DoStep(fmi2Component instance, fmi2Real currentCommunicationPoint
         snprintf(msg, sizeof msg, "%s", explain(c, status));
     else if (!read_outputs(c, msg, sizeof msg))
         status = GBROM_FAILED;
+    else if (c->boolean[GBF_VR_ROM_STRICT] && c->real[GBF_VR_ROM_ERROR_THRESHOLD] > 0.0
+             && c->real[GBF_VR_ROM_ERROR_INDICATOR] > c->real[GBF_VR_ROM_ERROR_THRESHOLD]) {
+        /* the rule of gbrom.fmu.variables.error_indicator_problem */
+        snprintf(msg, sizeof msg, "rom.error_indicator = %.6g exceeds rom.error_threshold = %.6g (strict mode)",
+                 c->real[GBF_VR_ROM_ERROR_INDICATOR], c->real[GBF_VR_ROM_ERROR_THRESHOLD]);
+        status = GBROM_FAILED;
+    }
     if (status != GBROM_OK) {
         if (gbrom_session_set_state(c->session, c->snapshot, size) != GBROM_OK || !read_outputs(c, msg, 0)) {
             c->failed = 1;

@@ -203,6 +203,7 @@ def run_fmu(
         clearance=c,
         speed=np.full(k, float(speed)),
         compressibility_number=np.full(k, float(lam)),
+        error_indicator=q.get("error_indicator"),
         stats={"wall_time": wall, "n_steps": k - 1, "revolutions": float(revolutions), "process_time": elapsed},
         info={
             "kind": "FMU",

@@ -33,6 +33,7 @@ __all__ = [
     "check_parameters",
     "coerce",
     "describe_variable",
+    "error_indicator_problem",
     "extend_model_description",
     "outputs_from_quantities",
     "quantities_from_outputs",
@@ -207,6 +208,13 @@ VARIABLES: tuple[FmuVariable, ...] = (
         start=False,
     ),
     _parameter(
+        "rom.error_threshold", "Real", "1",
+        "Largest accepted rom.error_indicator in strict mode (rom.strict = true), >= 0; 0 = no check. A step "
+        "that ends with the indicator above it is discarded (logged reason; the state stays at the last good "
+        "time), so the host can shorten the step, change the inputs or switch to a full-order model.",
+        start=0.0, min=0.0, bound=">= 0",
+    ),
+    _parameter(
         "solver.max_step", "Real", "s",
         "Largest internal sub-step of the stiff integrator, > 0; each communication step is integrated with "
         "sub-steps no longer than this.",
@@ -266,6 +274,16 @@ VARIABLES: tuple[FmuVariable, ...] = (
         "Ambient (lubricant) pressure implied by rotor.speed and bearing.Lambda of the last step: "
         "p_a = 6 mu omega R^2 / (Lambda c^2).",
         quantity=("ambient_pressure", (), "1"), display="bar", min=0.0,
+    ),
+    _output(
+        "rom.error_indicator", "1",
+        "A-posteriori error indicator eta >= 0 at the communication point: the full-order film residual of the "
+        "reduced state at 24 extra grid rows per bearing, relative to the film's transport terms there (max over "
+        "the bearings; 0 = the reduced basis reproduces the film). Scale on the shipped model's validation set: "
+        "about 0.05 to 0.1 in runs with orbit errors below 0.5 %, 0.2 to 0.4 where they reach 1 to 3 %; its mean "
+        "over a run ranks the runs' orbit errors (Spearman 0.87). Short peaks (up to about 1) follow starts and "
+        "input jumps.",
+        quantity=("error_indicator", (), "1"), min=0.0,
     ),
     _output(
         "rom.in_domain", None,
@@ -340,6 +358,16 @@ def check_inputs(values: dict[str, Any]) -> str | None:
 def check_parameters(values: dict[str, Any]) -> str | None:
     """The first problem of the Real parameters (not finite, or refused by the variable's bound), or None."""
     return _check(PARAMETER_NAMES, values, "parameter")
+
+
+def error_indicator_problem(values: dict[str, Any], outputs: dict[str, Any]) -> str | None:
+    """In strict mode with ``rom.error_threshold`` > 0: the reason to discard a step whose ``rom.error_indicator``
+    exceeds the threshold, else None (the native FMU applies the same rule in fmi2_gbrom.c)."""
+    threshold = float(values["rom.error_threshold"])
+    eta = float(outputs["rom.error_indicator"])
+    if values["rom.strict"] and threshold > 0.0 and eta > threshold:
+        return f"rom.error_indicator = {eta:.6g} exceeds rom.error_threshold = {threshold:.6g} (strict mode)"
+    return None
 
 
 def read_outputs(backend) -> tuple[dict[str, Any], str | None]:

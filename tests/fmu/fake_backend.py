@@ -215,6 +215,7 @@ class Backend:
             "rotor.tilt_y": self._y[3],
             "rotor.angle": self._y[8],
             "ambient.pressure": 6.0 * p["viscosity"] * self._speed * p["radius"] ** 2 / (self._lambda * c * c),
+            "rom.error_indicator": float(np.hypot(d[0], d[1]) / c),  # a state function for the threshold tests
         }
         assert set(out) == set(REAL_OUTPUT_NAMES)
         if self._corrupt:

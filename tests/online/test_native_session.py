@@ -115,6 +115,9 @@ def test_start_state_matches_the_python_session(model, native, engine):
     np.testing.assert_allclose(a["min_film"], b["min_film"], rtol=1e-12)
     assert a["ambient_pressure"] == pytest.approx(b["ambient_pressure"], rel=1e-15)
     assert (a["speed"], a["compressibility_number"], a["time"]) == (W, LAM, 0.0)
+    # the error indicator: C session against the Python session at the same start state
+    assert a["error_indicator"] > 0.0
+    assert a["error_indicator"] == pytest.approx(b["error_indicator"], rel=1e-8)
 
 
 @pytest.mark.parametrize(("engine", "max_step"), [("native", None), ("numpy", None), ("native", PERIOD / 7)])

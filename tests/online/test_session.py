@@ -151,3 +151,12 @@ def test_simulate_varying_counts_revolutions_at_the_reference_speed(model):
     assert res.time[-1] == pytest.approx(2 * 2 * math.pi * g.time_scale, rel=1e-12)
     assert res.info["reference_speed"] == 2 * SPEED
     assert res.time.size == 21
+
+
+def test_outputs_carry_the_error_indicator_of_the_state(model):
+    """OnlineSession.outputs()["error_indicator"] is the reduced model's indicator at the session's state."""
+    s = _started(model)
+    s.advance(1e-3)
+    out = s.outputs()
+    assert out["error_indicator"] == s.rom.error_indicator(s.tau_now, s.state, s.rotor)
+    assert 0.0 < out["error_indicator"] < 10.0

@@ -204,6 +204,10 @@ def _quadratic_widths(data, model):
         )
         quadratic = np.asarray(g.quadratic).size * widths[-1]
         offset += 8 * (floats + 1) + quadratic + (-quadratic % 8)
+    if model.indicator is not None:  # the trailing error-indicator section: term table, then rows per group
+        offset += 8 * 23
+        for rows in model.indicator.groups:
+            offset += 8 * (1 + 2 * rows.row.size + rows.stencil.size + rows.film.size)
     assert offset == len(data)  # the walk covers the whole buffer: the sizes above are the layout's
     return widths
 

@@ -1,0 +1,125 @@
+"""The a-posteriori error indicator (gbrom.rom.indicator): the NumPy reference against an independent full-grid
+evaluation of the film residual, the C core against NumPy (1e-9), its export, and its place in the results."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gbrom.discretization.terms import film_terms
+from gbrom.errors import ParameterError
+from gbrom.parameters import OperatingPoint, krpm
+from gbrom.physics.film_coefficients import film_coefficients
+from gbrom.rom.indicator import ROWS_PER_BEARING, ErrorIndicator
+from gbrom.rom.native.binding import NativeModel, native_available, native_unavailable_reason
+from gbrom.rom.native.export import export_bytes
+from gbrom.state import StateLayout
+
+REPO = Path(__file__).resolve().parents[2]
+OP = OperatingPoint(krpm(87), 38.0)
+needs_native = pytest.mark.skipif(not native_available(), reason=f"no compiled core: {native_unavailable_reason()}")
+
+
+@pytest.fixture(scope="module")
+def shipped():
+    from gbrom.parametric.modelfile import load_model
+
+    return load_model(REPO / "models" / "default-40x40.npz").adapt(krpm(87), 38.0)
+
+
+@pytest.fixture(scope="module")
+def run(shipped):
+    """A short off-centre run of the NumPy model (its states and the indicator it reports)."""
+    return shipped.simulate(OP, revolutions=1.0, initial_position=(0.35, -0.1, 0.05, 0.02), engine="numpy")
+
+
+def _full_grid_eta(rom, tau, y, rotor):
+    """η from the full-order film terms on the whole grid (the reconstructed ψ̄, exact coefficients at every node),
+    then taken at the indicator's rows: independent of the precomputed stencil rows."""
+    cond = rotor.conditions(tau)
+    f = rom.rhs(tau, y, rotor)
+    rec = rom.reconstruction
+    ops = rec["operators"]
+    film, _, _ = film_terms(ops)
+    m, n = ops.m, ops.n
+    ecc = rom.bearing_eccentricities(y[StateLayout.position])
+    etas = []
+    for k, g in enumerate(rom.groups):
+        rows = rom.indicator.groups[k]
+        psi = rec["film"][k] @ y[rom.layout.group_films[k]]
+        psid = rec["film"][k] @ f[rom.layout.group_films[k]]  # σ ψ̇
+        psig = rec["gamma"][k] @ y[rom.layout.group_gammas[k]]
+        for pos, b in enumerate(g.bearings):
+            co = film_coefficients(ops.theta, ecc[b - 1, 0], ecc[b - 1, 1], cond.growth_ratio, rom.geometry)
+            edge = cond.edge_pressure * co.f_v  # the rows never read it (from_bases refuses rows that do)
+            full = np.concatenate([edge, psi[pos * n : (pos + 1) * n], psig[pos * m : (pos + 1) * m]])
+            fields = ops.fields(full)
+            terms = [t.apply(fields, c, cond) for t, c in zip(film, (None, co.u, co.v), strict=True)]
+            lhs = psid[pos * n : (pos + 1) * n]
+            sel = rows.row[rows.bearing == b]
+            R = lhs[sel] - sum(t.ravel()[sel] for t in terms)
+            couette = terms[0].ravel()[sel]
+            etas.append(np.sqrt(np.sum(R**2) / (np.sum(lhs[sel] ** 2) + np.sum(couette**2))))
+    return max(etas)
+
+
+def test_indicator_is_the_film_residual_at_its_rows(shipped, run):
+    rotor = shipped.rotor_model(OP)
+    taus = run.time * run.info["reference_speed"]
+    for i in (0, 7, 30, len(taus) - 1):
+        eta = shipped.error_indicator(taus[i], run.states[i], rotor)
+        assert eta == pytest.approx(_full_grid_eta(shipped, taus[i], run.states[i], rotor), rel=1e-9)
+        assert eta > 0.0
+
+
+def test_rows_avoid_the_edge_and_use_sampled_nodes(shipped):
+    ops = shipped.reconstruction["operators"]
+    for g, rows in zip(shipped.groups, shipped.indicator.groups, strict=True):
+        assert rows.row.size == ROWS_PER_BEARING * len(g.bearings)
+        j = rows.row // ops.m  # interior row index: 0 is next to the edge
+        assert j.min() >= 1 and j.max() <= ops.nz - 3
+        for b in g.bearings:
+            visited = {int(i) for _, bb, ii in g.samples.values() for i in np.asarray(ii)[np.asarray(bb) == b]}
+            assert set(rows.node[rows.bearing == b].tolist()) <= visited
+    with pytest.raises(ParameterError, match="n_rows"):
+        ErrorIndicator.from_bases(ops, shipped.groups, shipped.reconstruction["film"], [], n_rows=0)
+
+
+def test_results_and_outputs_carry_it(shipped, run):
+    rotor = shipped.rotor_model(OP)
+    taus = run.time * run.info["reference_speed"]
+    assert run.error_indicator.shape == run.time.shape
+    expect = [shipped.error_indicator(t, y, rotor) for t, y in zip(taus[::10], run.states[::10], strict=True)]
+    np.testing.assert_allclose(run.error_indicator[::10], expect, rtol=1e-12)
+    out = shipped.outputs(taus[5], run.states[5], rotor)
+    assert out["error_indicator"] == pytest.approx(run.error_indicator[5], rel=1e-12)
+
+
+def test_a_model_without_its_bases_has_none(shipped, run):
+    bare = shipped.with_parameters(shipped.params)
+    bare.set_error_indicator(None)
+    rotor = bare.rotor_model(OP)
+    assert np.isnan(bare.error_indicator(0.0, run.states[0], rotor))
+    assert "error_indicator" not in bare.outputs(0.0, run.states[0], rotor)
+
+
+@needs_native
+def test_c_core_matches_numpy(shipped, run):
+    native = NativeModel(shipped)
+    rotor = shipped.rotor_model(OP)
+    taus = run.time * run.info["reference_speed"]
+    for i in (0, 3, 17, 33, len(taus) - 1):
+        native.set_rotor(rotor, taus[i])
+        assert native.error_indicator(run.states[i]) == pytest.approx(
+            shipped.error_indicator(taus[i], run.states[i], rotor), rel=1e-9
+        )
+
+
+@needs_native
+def test_c_core_without_the_section_gives_nan(shipped, run):
+    bare = shipped.with_parameters(shipped.params)
+    bare.set_error_indicator(None)
+    assert len(export_bytes(bare)) < len(export_bytes(shipped))
+    native = NativeModel(bare)
+    native.set_rotor(bare.rotor_model(OP), 0.0)
+    assert np.isnan(native.error_indicator(run.states[0]))
