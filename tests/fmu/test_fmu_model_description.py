@@ -27,6 +27,7 @@ PARAMETERS = [
     "imbalance.phase2",
     "model.file",
     "rom.strict",
+    "rom.error_threshold",
     "solver.max_step",
 ]
 OUTPUTS = [*REAL_OUTPUT_NAMES, "rom.in_domain", "rom.distance"]
@@ -49,6 +50,8 @@ UNITS = {  # variable -> (unit, displayUnit)
     "rotor.angle": ("rad", "deg"),
     "ambient.pressure": ("Pa", "bar"),
     "rom.distance": ("1", None),
+    "rom.error_indicator": ("1", None),
+    "rom.error_threshold": ("1", None),
 }
 
 
