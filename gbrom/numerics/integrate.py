@@ -1326,6 +1326,36 @@ class StiffIntegrator:
         p = np.cumprod((ta[:, None] - shift) / denom, axis=1)
         return D[0] + p @ D[1 : k + 1]
 
+    def dense_derivative(self, t: float) -> np.ndarray:
+        """Time derivative of the interpolation polynomial of :meth:`dense` at ``t`` in the last step.
+
+        With p_m(t) = Π_{j<=m} (t − t_n + h j)/(h (j + 1)) the derivative is Σ_m p_m'(t) D_{m+1}, p_m' by the
+        product rule (p_m' = p_{m−1}' q_m + p_{m−1}/(h (m + 1))); at the step end it is the BDF derivative
+        Σ_m D_{m+1}/(h (m + 1)). The C core's ``gbrom_integrator_dense_derivative`` is the same.
+
+        Raises
+        ------
+        ValueError
+            Before the first step (no polynomial yet) or for ``t`` outside the last step.
+        """
+        t = float(t)
+        if not self._started or self.stats.n_steps == 0:
+            raise ValueError("no step taken yet: the dense derivative needs an accepted step")
+        h = self._h_last
+        slack = 1e-12 * h + 4 * EPS * abs(self.t)
+        if t < self.t_old - slack or t > self.t + slack:
+            raise ValueError(f"t must lie in the last step [{self.t_old!r}, {self.t!r}]")
+        k = self._order_last
+        p, dp = 1.0, 0.0
+        dps = np.empty(k)
+        for m in range(k):
+            d = h * (m + 1.0)
+            q = (t - (self.t - h * m)) / d
+            dp = dp * q + p / d
+            p = p * q
+            dps[m] = dp
+        return dps @ self._D[1 : k + 1]
+
     def solve(self, t_eval: np.ndarray) -> np.ndarray:
         """Integrate over sorted output times and return the interpolated solution.
 

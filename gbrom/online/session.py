@@ -110,6 +110,10 @@ class _NumpyStepper:
     def dense(self, tau):
         return self.integ.dense(tau)
 
+    def dense_derivative(self, tau):
+        """dy/dτ of the dense output, or None before the first step."""
+        return self.integ.dense_derivative(tau) if self.integ.stats.n_steps else None
+
     def set_rotor(self, rotor) -> None:
         pass  # the right-hand side reads session.rotor
 
@@ -155,6 +159,10 @@ class _NativeStepper:
         if tau.ndim == 0:
             return self.integ.dense(float(tau))
         return np.stack([self.integ.dense(float(x)) for x in tau])
+
+    def dense_derivative(self, tau):
+        """dy/dτ of the dense output, or None before the first step."""
+        return self.integ.dense_derivative(float(tau)) if self.integ.stats["n_steps"] else None
 
     def set_rotor(self, rotor) -> None:
         """New inputs for the C model: held when constant, else followed at every evaluation (as rotor.conditions)."""
@@ -538,14 +546,17 @@ class OnlineSession:
             raise SolverError(getattr(exc, "reason", str(exc)), time=self.time) from exc
 
     # ------------------------------------------------------------------------------------------------
-    def outputs(self, y: np.ndarray | None = None, tau: float | None = None, rom=None) -> dict:
-        """Physical outputs at the current state (or at (τ, y)): forces [N], orbits, films [m], pressure [Pa]."""
+    def outputs(self, y: np.ndarray | None = None, tau: float | None = None, rom=None, ydot=None) -> dict:
+        """Physical outputs at the current state (or at (τ, y)): forces [N], orbits, films [m], pressure [Pa], and
+        the error indicator, its ψ̇ from the integrator's dense derivative (or ``ydot``): no extra right-hand side
+        (before the first step, from one)."""
         if y is None:
             y, tau = self.state, self.tau_now
+            ydot = self.integ.dense_derivative(tau)
         model = rom or self.rom
-        out = model.outputs(tau, y, self.rotor)
+        out = model.outputs(tau, y, self.rotor, ydot=ydot)
         if "error_indicator" not in out:  # NaN for a model without an indicator (gbrom.rom.indicator)
-            out["error_indicator"] = model.error_indicator(tau, y, self.rotor)
+            out["error_indicator"] = math.nan
         t = self.time0 + tau / self.reference_speed
         out["rotor_position"] = y[StateLayout.position].copy()
         out["rotor_angle"] = float(y[StateLayout.angle])
@@ -688,7 +699,7 @@ def simulate_varying(
         while j < t_eval.size and t_eval[j] <= integ.t:
             j += 1
         for tau in t_eval[k:j]:
-            outs.append(sess.outputs(integ.dense(tau), tau, rom))
+            outs.append(sess.outputs(integ.dense(tau), tau, rom, ydot=integ.dense_derivative(tau)))
         k = j
     wall = _time.perf_counter() - t0
     g = sess.rotor.groups

@@ -318,16 +318,24 @@ class HyperReducedModel(TransientModel):
             nodes.append(pos)
         self._indicator_nodes = nodes
 
-    def error_indicator(self, tau: float, y: np.ndarray, rotor: RotorModel) -> float:
+    def error_indicator(self, tau: float, y: np.ndarray, rotor: RotorModel, ydot: np.ndarray | None = None) -> float:
         """The a-posteriori error indicator η [-] at one state (:mod:`gbrom.rom.indicator`; NaN without one): the
-        full-order film residual of the reconstructed state at the extra rows, relative to the transport terms."""
+        full-order film residual of the reconstructed state at the extra rows, relative to the transport terms.
+
+        ψ̇ = V ȧ comes from the reduced right-hand side (σ ȧ = f_r), or from ``ydot`` (dy/dτ, e.g. an integrator's
+        dense derivative: no right-hand side, the online sessions' way).
+        """
         if self.indicator is None:
             return math.nan
         cond = rotor.conditions(tau)
-        f = self.rhs(tau, y, rotor)
+        if ydot is None:
+            f = self.rhs(tau, y, rotor)
+            rhs_film = [f[fs] for fs in self._film_slices]
+        else:
+            sigma = rotor.groups.squeeze_number
+            rhs_film = [sigma * np.asarray(ydot)[fs] for fs in self._film_slices]
         co = self._sample(y[StateLayout.position], cond, False)
         ab = [np.concatenate([y[fs], y[gs]]) for fs, gs in zip(self._film_slices, self._gamma_slices, strict=True)]
-        rhs_film = [f[fs] for fs in self._film_slices]
         u = [co.u[:, pos] for pos in self._indicator_nodes]
         v = [co.v[:, pos] for pos in self._indicator_nodes]
         return self.indicator.evaluate(ab, rhs_film, u, v, cond)
@@ -511,8 +519,9 @@ class HyperReducedModel(TransientModel):
             raise ParameterError("no initial state for the reduced steady state")
         return np.array(self.info["concentric_state"], dtype=float)
 
-    def outputs(self, tau, y, rotor, store_pressure=False) -> dict:
-        """Physical outputs at one state: eccentricities, forces [N], minimum films [m] (and pressure [Pa])."""
+    def outputs(self, tau, y, rotor, store_pressure=False, ydot=None) -> dict:
+        """Physical outputs at one state: eccentricities, forces [N], minimum films [m] (and pressure [Pa]), the
+        error indicator (its ψ̇ from ``ydot`` when given, see :meth:`error_indicator`)."""
         cond = rotor.conditions(tau)
         forces = self.bearing_forces(tau, y, rotor)
         ecc = self.bearing_eccentricities(y[StateLayout.position])
@@ -522,7 +531,7 @@ class HyperReducedModel(TransientModel):
             "min_film": minimum_film_ratio(ecc, cond.growth_ratio) * self.params.ridge_clearance,
         }
         if self.indicator is not None:
-            out["error_indicator"] = self.error_indicator(tau, y, rotor)
+            out["error_indicator"] = self.error_indicator(tau, y, rotor, ydot)
         if store_pressure:
             out["pressure"] = self.reconstruct_pressure(tau, y, rotor) * rotor.groups.reference_pressure
         return out

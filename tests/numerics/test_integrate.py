@@ -937,3 +937,23 @@ def test_difference_array_transformations_are_exact_for_polynomials(order):
     for rho in (0.2, 1.0, 2.5):
         rescaled = diffs(tn - rho * h * np.arange(order + 1))
         np.testing.assert_allclose(_rescale_matrix(order, rho) @ D, rescaled, atol=1e-11)
+
+
+def test_dense_derivative_is_the_derivative_of_the_dense_polynomial():
+    """dense_derivative against central differences of dense inside the last step (the polynomial of a step of
+    order > 1), against the ODE's own right-hand side at the step end, and refused before the first step."""
+    f, j = _decay()
+    integ = StiffIntegrator(f, j, 0.0, np.array([1.0, 2.0]), rtol=1e-8, atol=1e-10)
+    with pytest.raises(ValueError, match="no step"):
+        integ.dense_derivative(0.0)
+    for _ in range(12):
+        integ.step()
+    assert integ._order_last > 1
+    t0, t1 = integ.t_old, integ.t
+    d = 1e-6 * (t1 - t0)
+    for t in (t0 + 0.3 * (t1 - t0), t0 + 0.8 * (t1 - t0)):
+        fd = (integ.dense(t + d) - integ.dense(t - d)) / (2 * d)
+        np.testing.assert_allclose(integ.dense_derivative(t), fd, rtol=1e-6)
+    np.testing.assert_allclose(integ.dense_derivative(t1), f(t1, integ.y), rtol=1e-4)
+    with pytest.raises(ValueError, match="last step"):
+        integ.dense_derivative(t1 + (t1 - t0))

@@ -154,9 +154,14 @@ def test_simulate_varying_counts_revolutions_at_the_reference_speed(model):
 
 
 def test_outputs_carry_the_error_indicator_of_the_state(model):
-    """OnlineSession.outputs()["error_indicator"] is the reduced model's indicator at the session's state."""
+    """OnlineSession.outputs()["error_indicator"] is the reduced model's indicator at the session's state, with ψ̇
+    from the integrator's dense derivative (no right-hand side): within 1 % of the one from the right-hand side."""
     s = _started(model)
+    first = s.outputs()["error_indicator"]  # before the first step: from a right-hand side
+    assert first == s.rom.error_indicator(s.tau_now, s.state, s.rotor)
     s.advance(1e-3)
     out = s.outputs()
-    assert out["error_indicator"] == s.rom.error_indicator(s.tau_now, s.state, s.rotor)
+    ydot = s.integ.dense_derivative(s.tau_now)
+    assert out["error_indicator"] == s.rom.error_indicator(s.tau_now, s.state, s.rotor, ydot=ydot)
+    assert out["error_indicator"] == pytest.approx(s.rom.error_indicator(s.tau_now, s.state, s.rotor), rel=1e-2)
     assert 0.0 < out["error_indicator"] < 10.0

@@ -116,6 +116,23 @@ def test_c_core_matches_numpy(shipped, run):
 
 
 @needs_native
+def test_c_core_matches_numpy_from_a_given_derivative(shipped, run):
+    """gbrom_error_indicator_rate (ψ̇ from a given dy/dτ, as the sessions pass the dense derivative)."""
+    native = NativeModel(shipped)
+    rotor = shipped.rotor_model(OP)
+    taus = run.time * run.info["reference_speed"]
+    rng = np.random.default_rng(4)
+    for i in (2, 20, 40):
+        y = run.states[i]
+        ydot = shipped.rhs(taus[i], y, rotor) / shipped.mass_diagonal(rotor).clip(min=1e-300)
+        ydot *= 1.0 + 0.01 * rng.standard_normal(ydot.size)  # any derivative, not only the right-hand side's
+        native.set_rotor(rotor, taus[i])
+        expect = shipped.error_indicator(taus[i], y, rotor, ydot=ydot)
+        assert native.error_indicator(y, ydot) == pytest.approx(expect, rel=1e-9)
+        assert expect != pytest.approx(shipped.error_indicator(taus[i], y, rotor), rel=1e-6)  # ydot is used
+
+
+@needs_native
 def test_c_core_without_the_section_gives_nan(shipped, run):
     bare = shipped.with_parameters(shipped.params)
     bare.set_error_indicator(None)

@@ -126,3 +126,31 @@ def test_advance_to_communication_points_takes_the_numpy_steps(shipped):
     exact = [k for k in COUNTERS if k != "n_fev"]
     assert {k: integ.stats[k] for k in exact} == {k: getattr(ref.stats, k) for k in exact}
     assert abs(integ.stats["n_fev"] - ref.stats.n_fev) <= 0.01 * ref.stats.n_fev
+
+
+def test_dense_derivative_matches_numpy(shipped):
+    """gbrom_integrator_dense_derivative against StiffIntegrator.dense_derivative after the same steps (what the
+    sessions feed the error indicator), inside and at the end of the last step."""
+    y0 = shipped.initial_state(POINT_4, E0_4)
+    rotor = shipped.rotor_model(POINT_4)
+    rtol, atol = shipped.tolerances(1e-6, 1e-8)
+    ref = StiffIntegrator(
+        lambda t, y: shipped.rhs(t, y, rotor),
+        lambda t, y: shipped.jacobian(t, y, rotor),
+        0.0,
+        y0,
+        mass=shipped.mass_diagonal(rotor),
+        rtol=rtol,
+        atol=atol,
+        error_mask=shipped.layout.differential_mask(),
+    )
+    integ = NativeIntegrator(_native(shipped, POINT_4), y0, rtol=1e-6)
+    with pytest.raises(ParameterError):
+        integ.dense_derivative(0.0)  # no step yet
+    for _ in range(15):
+        ref.step()
+        integ.step()
+    assert integ.t == pytest.approx(ref.t, rel=1e-12)
+    for t in (integ.t, 0.5 * (integ.t + ref.t_old)):
+        a, b = integ.dense_derivative(t), ref.dense_derivative(t)
+        assert np.max(np.abs(a - b)) <= 1e-8 * np.max(np.abs(b))

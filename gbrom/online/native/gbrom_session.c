@@ -775,7 +775,12 @@ int gbrom_session_get_outputs(gbrom_session *s, gbrom_session_outputs *out) {
     int st = current_state(s, s->y);
     if (st == GBROM_OK) st = set_inputs_at(s, s->c.tau_now, (int)s->c.imbalance_on);
     if (st == GBROM_OK) st = gbrom_outputs(s->model, s->y, out->force, out->eccentricity, out->min_film);
-    if (st == GBROM_OK) st = gbrom_error_indicator(s->model, s->y, &out->error_indicator);
+    if (st == GBROM_OK) { /* psi' from the dense derivative (no right-hand side); before the first step from f */
+        if (gbrom_integrator_dense_derivative(s->integ, s->c.tau_now, s->f) == GBROM_OK)
+            st = gbrom_error_indicator_rate(s->model, s->y, s->f, &out->error_indicator);
+        else
+            st = gbrom_error_indicator(s->model, s->y, &out->error_indicator);
+    }
     if (st != GBROM_OK) return fail(s, st, "the outputs cannot be evaluated: %s", gbrom_status_text(st));
     const double t = now(s);
     double in[7];

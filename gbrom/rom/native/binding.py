@@ -201,6 +201,8 @@ def _declare(lib: ctypes.CDLL) -> ctypes.CDLL:
         "gbrom_integrator_advance": (ctypes.c_int, [_P, _D]),
         "gbrom_integrator_solve": (ctypes.c_int, [_P, _P, ctypes.c_int, _P, _P]),
         "gbrom_integrator_dense": (ctypes.c_int, [_P, _D, _P]),
+        "gbrom_integrator_dense_derivative": (ctypes.c_int, [_P, _D, _P]),
+        "gbrom_error_indicator_rate": (ctypes.c_int, [_P, _P, _P, _P]),
         "gbrom_integrator_time": (_D, [_P]),
         "gbrom_integrator_solution": (ctypes.c_int, [_P, _P]),
         "gbrom_integrator_stats": (ctypes.c_int, [_P, _P]),
@@ -421,11 +423,16 @@ class NativeModel:
         self.check_status(self.lib.gbrom_outputs(self.handle, _ptr(y), _ptr(force), _ptr(ecc), _ptr(h)))
         return {"force": force.reshape(2, 2), "eccentricity": ecc.reshape(2, 2), "min_film": h}
 
-    def error_indicator(self, y) -> float:
-        """The error indicator η [-] at state y (NaN for a model exported without it; :mod:`gbrom.rom.indicator`)."""
+    def error_indicator(self, y, ydot=None) -> float:
+        """The error indicator η [-] at state y (NaN for a model exported without it; :mod:`gbrom.rom.indicator`),
+        from a right-hand side, or from the time derivative ``ydot`` when given."""
         y = self.as_state_vector(y)
         value = np.empty(1)
-        self.check_status(self.lib.gbrom_error_indicator(self.handle, _ptr(y), _ptr(value)))
+        if ydot is None:
+            self.check_status(self.lib.gbrom_error_indicator(self.handle, _ptr(y), _ptr(value)))
+        else:
+            yd = self.as_state_vector(ydot)
+            self.check_status(self.lib.gbrom_error_indicator_rate(self.handle, _ptr(y), _ptr(yd), _ptr(value)))
         return float(value[0])
 
     def min_film_ratio(self, y) -> tuple[float, int]:
@@ -544,6 +551,12 @@ class NativeIntegrator:
         y = np.empty(self.n)
         self.model.check_status(self._lib.gbrom_integrator_dense(self._handle, float(t), _ptr(y)))
         return y
+
+    def dense_derivative(self, t: float) -> np.ndarray:
+        """d/dt of the dense output within the last step (StiffIntegrator.dense_derivative)."""
+        ydot = np.empty(self.n)
+        self.model.check_status(self._lib.gbrom_integrator_dense_derivative(self._handle, float(t), _ptr(ydot)))
+        return ydot
 
     def reset_jacobian(self) -> None:
         self._lib.gbrom_integrator_reset_jacobian(self._handle)

@@ -1574,15 +1574,36 @@ static int read_indicator(reader_t *rd, gbrom_model *m) {
 
 int gbrom_has_error_indicator(const gbrom_model *m) { return m->has_indicator; }
 
+/* d/dt of the dense output polynomial (StiffIntegrator.dense_derivative: same recursion, same operand order). */
+int gbrom_integrator_dense_derivative(const gbrom_integrator *it, double t, double *ydot) {
+    const int n = it->n;
+    if (!it->s.started || it->s.stats[ST_STEPS] == 0) return GBROM_BAD_INPUT;
+    const double h = it->s.h_last;
+    const double slack = 1e-12 * h + 4 * EPS * fabs(it->s.t);
+    if (t < it->s.t_old - slack || t > it->s.t + slack) return GBROM_BAD_INPUT;
+    const int k = (int)it->s.order_last;
+    double dps[MAX_ORDER + 1], p = 1.0, dp = 0.0;
+    for (int m = 0; m < k; m++) {
+        const double d = h * (m + 1.0);
+        const double q = (t - (it->s.t - h * m)) / d;
+        dp = dp * q + p / d;
+        p = p * q;
+        dps[m] = dp;
+    }
+    for (int i = 0; i < n; i++) {
+        double acc = 0.0;
+        for (int m = 0; m < k; m++) acc += dps[m] * it->D[(size_t)(m + 1) * n + i];
+        ydot[i] = acc;
+    }
+    return GBROM_OK;
+}
+
 /*
- * eta = max over bearings of |R_E| / sqrt(|sigma psi'_E|^2 + |Lambda_c d_theta psi_E|^2), R the full-order film
+ * eta from the film rows of f = M y' (m->ind_f, sigma a') and the coefficients at the nodes for y (already
+ * sampled): max over bearings of |R_E| / sqrt(|sigma psi'_E|^2 + |Lambda_c d_theta psi_E|^2), R the full-order film
  * residual of the reconstructed state at the rows E (ErrorIndicator.evaluate, same operand order).
  */
-int gbrom_error_indicator(gbrom_model *m, const double *y, double *value) {
-    *value = NAN;
-    if (!m->has_indicator) return GBROM_OK;
-    int status = gbrom_rhs(m, y, m->ind_f); /* also leaves the coefficients at the nodes for y */
-    if (status != GBROM_OK) return status;
+static double indicator_value(gbrom_model *m, const double *y) {
     double eta = 0.0;
     for (int k = 0; k < m->n_groups; k++) {
         const group_t *g = &m->group[k];
@@ -1617,6 +1638,28 @@ int gbrom_error_indicator(gbrom_model *m, const double *y, double *value) {
             if (!(rho <= eta)) eta = rho; /* NaN propagates */
         }
     }
-    *value = eta;
+    return eta;
+}
+
+int gbrom_error_indicator(gbrom_model *m, const double *y, double *value) {
+    *value = NAN;
+    if (!m->has_indicator) return GBROM_OK;
+    int status = gbrom_rhs(m, y, m->ind_f); /* sigma a' = f_film; also samples the coefficients for y */
+    if (status != GBROM_OK) return status;
+    *value = indicator_value(m, y);
+    return GBROM_OK;
+}
+
+int gbrom_error_indicator_rate(gbrom_model *m, const double *y, const double *ydot, double *value) {
+    *value = NAN;
+    if (!m->has_indicator) return GBROM_OK;
+    if (!m->has_reference) return GBROM_BAD_INPUT;
+    int status = sample_coefficients(m, y, 0);
+    if (status != GBROM_OK) return status;
+    for (int k = 0; k < m->n_groups; k++) {
+        const group_t *g = &m->group[k];
+        for (int j = 0; j < g->r; j++) m->ind_f[g->film_off + j] = m->sigma * ydot[g->film_off + j];
+    }
+    *value = indicator_value(m, y);
     return GBROM_OK;
 }

@@ -140,6 +140,13 @@ int gbrom_integrator_set_state(gbrom_integrator *integ, const void *buffer, size
  * *value is NaN for a model exported without the section; GBROM_REJECTED for a non-positive film at a node.
  */
 int gbrom_error_indicator(gbrom_model *model, const double *y, double *value);
+/*
+ * The same from a given time derivative ydot of the state (its film rows: sigma a' = sigma ydot) instead of a
+ * right-hand side: a few thousand flops (the online sessions pass the integrator's dense derivative).
+ */
+int gbrom_error_indicator_rate(gbrom_model *model, const double *y, const double *ydot, double *value);
+/* d/dt of the dense output within the last step (GBROM_BAD_INPUT before the first step or outside it). */
+int gbrom_integrator_dense_derivative(const gbrom_integrator *integ, double t, double *ydot);
 /* 1 if the model carries the error indicator's section, else 0. */
 int gbrom_has_error_indicator(const gbrom_model *model);
 
