@@ -55,6 +55,30 @@ def correlations(rows: list[dict]) -> dict:
         rho, p = spearmanr(x, err)
         rho_t, p_t = spearmanr(x, err_tail)
         out[key] = {"rho": float(rho), "p": float(p), "rho_tail": float(rho_t), "p_tail": float(p_t)}
+    # the chosen statistic: a bootstrap interval over the cases, the cases inside the box, the scale by error band
+    x = np.array([r[CHOSEN] for r in ok])
+    rng = np.random.default_rng(0)
+    boot = []
+    for _ in range(2000):
+        i = rng.integers(0, len(ok), len(ok))
+        boot.append(spearmanr(x[i], err[i])[0])
+    inside = np.array([bool(r["inside"]) for r in ok])
+    out["chosen"] = {
+        "statistic": CHOSEN,
+        "bootstrap_95": [float(np.nanpercentile(boot, 2.5)), float(np.nanpercentile(boot, 97.5))],
+        "rho_inside": float(spearmanr(x[inside], err[inside])[0]),
+        "cases_inside": int(inside.sum()),
+        "bands": {
+            label: [float(np.min(x[sel])), float(np.median(x[sel])), float(np.max(x[sel])), int(sel.sum())]
+            for label, sel in (
+                ("error < 0.5 %", err < 0.005),
+                ("0.5 % to 1 %", (err >= 0.005) & (err < 0.01)),
+                ("1 % to 2 %", (err >= 0.01) & (err < 0.02)),
+                ("error >= 2 %", err >= 0.02),
+            )
+            if sel.any()
+        },
+    }
     return out
 
 
@@ -106,8 +130,15 @@ def main(argv=None) -> int:
     corr = correlations(rows)
     print(f"{corr['cases']} cases, {time.perf_counter() - t0:.1f} s")
     for key, v in corr.items():
-        if key != "cases":
+        if key not in ("cases", "chosen"):
             print(f"  {key:9s} Spearman rho = {v['rho']:+.3f} (p {v['p']:.1e}); vs tail error {v['rho_tail']:+.3f}")
+    ch = corr["chosen"]
+    lo, hi = ch["bootstrap_95"]
+    print(f"  chosen {CHOSEN}: bootstrap 95 % interval [{lo:.2f}, {hi:.2f}]")
+    print(f"    inside the box ({ch['cases_inside']} cases) rho {ch['rho_inside']:+.3f}")
+    print(f"    {CHOSEN} by error band (min / median / max, cases):")
+    for label, (a, med, b, n) in ch["bands"].items():
+        print(f"    {label:14s} {a:.3f} / {med:.3f} / {b:.3f} ({n})")
     for r in rows:
         print(f"  {r['name']:5s} {r['kind']:8s} err {100 * max(r['e1'], r['e2']):6.2f} %  eta_mean {r['eta_mean']:.2e}")
     plot(rows, CHOSEN, corr, Path(args.figure))
