@@ -52,13 +52,18 @@ def _fmt_err(e) -> str:
 
 
 def _kept_sections(path: Path) -> str:
-    """The sections other scripts write into the report (the validation set: scripts/validate_model.py), kept."""
-    from validate_model import SECTION_BEGIN, SECTION_END
+    """The sections other scripts write into the report (the validation set: scripts/validate_model.py; the error
+    indicator: scripts/study_error_indicator.py), kept."""
+    import study_error_indicator
+    import validate_model
 
     text = path.read_text(encoding="utf-8") if path.exists() else ""
-    if SECTION_BEGIN not in text or SECTION_END not in text:
-        return ""
-    return "\n" + SECTION_BEGIN + text.split(SECTION_BEGIN, 1)[1].split(SECTION_END, 1)[0] + SECTION_END + "\n"
+    kept = ""
+    for mod in (validate_model, study_error_indicator):
+        begin, end = mod.SECTION_BEGIN, mod.SECTION_END
+        if begin in text and end in text:
+            kept += "\n" + begin + text.split(begin, 1)[1].split(end, 1)[0] + end + "\n"
+    return kept
 
 
 def main(argv=None) -> None:

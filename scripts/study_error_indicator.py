@@ -23,6 +23,8 @@ from scipy.stats import spearmanr
 
 from gbrom.parametric.validation import TAIL_REVOLUTIONS, evaluate, load_validation_set
 
+#: Markers of this study's section in docs/results.md (scripts/reproduce_paper.py keeps it).
+SECTION_BEGIN, SECTION_END = "<!-- error-indicator: begin -->", "<!-- error-indicator: end -->"
 #: The statistic of η(t) reported as the run's indicator (chosen on the measured correlations, see the docs).
 CHOSEN = "eta_mean"
 
