@@ -557,10 +557,13 @@ class HyperReducedModel(TransientModel):
             "force": forces.reshape(k, 2, 2) * rotor.groups.force_scale,
             "min_film": minimum_film_ratio(ecc, rg[:, None]) * self.params.ridge_clearance,
         }
-        if self.indicator is not None:
-            out["error_indicator"] = np.array(
-                [self.error_indicator(t, y, rotor) for t, y in zip(taus, states, strict=True)]
-            )
+        if self.indicator is not None:  # on the compiled core when available (held to NumPy by the tests)
+            from .native.driver import error_indicator_batch
+
+            eta = error_indicator_batch(self, taus, states, rotor)
+            if eta is None:
+                eta = np.array([self.error_indicator(t, y, rotor) for t, y in zip(taus, states, strict=True)])
+            out["error_indicator"] = eta
         if store_pressure:
             out["pressure"] = np.stack(
                 [self.reconstruct_pressure(t, y, rotor) for t, y in zip(taus, states, strict=True)]

@@ -90,9 +90,9 @@ def test_results_and_outputs_carry_it(shipped, run):
     taus = run.time * run.info["reference_speed"]
     assert run.error_indicator.shape == run.time.shape
     expect = [shipped.error_indicator(t, y, rotor) for t, y in zip(taus[::10], run.states[::10], strict=True)]
-    np.testing.assert_allclose(run.error_indicator[::10], expect, rtol=1e-12)
+    np.testing.assert_allclose(run.error_indicator[::10], expect, rtol=1e-9)  # the batch runs on the C core
     out = shipped.outputs(taus[5], run.states[5], rotor)
-    assert out["error_indicator"] == pytest.approx(run.error_indicator[5], rel=1e-12)
+    assert out["error_indicator"] == pytest.approx(run.error_indicator[5], rel=1e-9)
 
 
 def test_a_model_without_its_bases_has_none(shipped, run):

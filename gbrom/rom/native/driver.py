@@ -66,6 +66,29 @@ def native_model_for(model) -> NativeModel:
     return native
 
 
+_INDICATOR_MODELS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def error_indicator_batch(model, taus, states, rotor) -> np.ndarray | None:
+    """The error indicator at many output states on the compiled core (one right-hand side each, as
+    :meth:`HyperReducedModel.error_indicator` without ``ydot``), or None when the core is not available.
+
+    A C model of its own (not the one the integrators and sessions drive, whose inputs may follow a schedule)."""
+    if not native_available():
+        return None
+    native = _INDICATOR_MODELS.get(model)
+    if native is None:
+        native = NativeModel(model)
+        _INDICATOR_MODELS[model] = native
+    out = np.empty(len(taus))
+    held = rotor.operating_point.is_constant  # loads do not enter the indicator, ω and Λ do
+    for k, (tau, y) in enumerate(zip(taus, states, strict=True)):
+        if k == 0 or not held:
+            native.set_rotor(rotor, float(tau))
+        out[k] = native.error_indicator(y)
+    return out
+
+
 def simulate_native(
     model,
     operating_point: OperatingPoint,
