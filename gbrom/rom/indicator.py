@@ -38,10 +38,13 @@ import numpy as np
 from ..discretization.film import LINEAR_CS_TERMS, LINEAR_TERM, QUADRATIC_TERMS, STENCILS
 from ..errors import ParameterError
 
-__all__ = ["ROWS_PER_BEARING", "ErrorIndicator", "IndicatorRows", "stencil_tables"]
+__all__ = ["NORMALISATION_FLOOR", "ROWS_PER_BEARING", "ErrorIndicator", "IndicatorRows", "stencil_tables"]
 
 #: Interior grid rows per bearing at which the film residual is evaluated.
 ROWS_PER_BEARING = 24
+#: Floor of the normalisation (a film without transport at the rows, e.g. a zero state, gives η = 0, not NaN;
+#: gbrom_core.c mirrors it as INDICATOR_FLOOR).
+NORMALISATION_FLOOR = 1e-300
 
 
 def stencil_tables() -> tuple[int, tuple[int, ...], tuple[tuple[int, int], ...]]:
@@ -166,5 +169,5 @@ class ErrorIndicator:
                 sel = rows.bearing == b
                 num = np.dot(R[sel], R[sel])
                 den = np.dot(lhs[sel], lhs[sel]) + np.dot(couette[sel], couette[sel])
-                eta[int(b)] = float(np.sqrt(num / den))
+                eta[int(b)] = float(np.sqrt(num / max(den, NORMALISATION_FLOOR)))
         return max(eta.values())

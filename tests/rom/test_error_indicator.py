@@ -140,3 +140,17 @@ def test_c_core_without_the_section_gives_nan(shipped, run):
     native = NativeModel(bare)
     native.set_rotor(bare.rotor_model(OP), 0.0)
     assert np.isnan(native.error_indicator(run.states[0]))
+
+
+def test_a_film_without_transport_gives_zero_not_nan(shipped, run):
+    """Zero film and mid-plane coordinates and no motion: R and the normalisation vanish, η = 0 (NumPy and C)."""
+    rotor = shipped.rotor_model(OP)
+    y = run.states[0].copy()
+    y[shipped.layout.films] = 0.0
+    y[shipped.layout.gammas] = 0.0
+    ydot = np.zeros_like(y)
+    assert shipped.error_indicator(0.0, y, rotor, ydot=ydot) == 0.0
+    if native_available():
+        native = NativeModel(shipped)
+        native.set_rotor(rotor, 0.0)
+        assert native.error_indicator(y, ydot) == 0.0

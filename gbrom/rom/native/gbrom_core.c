@@ -1574,6 +1574,9 @@ static int read_indicator(reader_t *rd, gbrom_model *m) {
 
 int gbrom_has_error_indicator(const gbrom_model *m) { return m->has_indicator; }
 
+/* Floor of the indicator's normalisation (gbrom.rom.indicator.NORMALISATION_FLOOR). */
+static const double INDICATOR_FLOOR = 1e-300;
+
 /* d/dt of the dense output polynomial (StiffIntegrator.dense_derivative: same recursion, same operand order). */
 int gbrom_integrator_dense_derivative(const gbrom_integrator *it, double t, double *ydot) {
     const int n = it->n;
@@ -1634,7 +1637,7 @@ static double indicator_value(gbrom_model *m, const double *y) {
                 num += R * R;
                 den += lhs * lhs + couette * couette;
             }
-            const double rho = sqrt(num / den);
+            const double rho = sqrt(num / (den > INDICATOR_FLOOR ? den : INDICATOR_FLOOR));
             if (!(rho <= eta)) eta = rho; /* NaN propagates */
         }
     }
