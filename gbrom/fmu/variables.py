@@ -25,6 +25,7 @@ __all__ = [
     "INPUT_NAMES",
     "OUTPUT_NAMES",
     "PARAMETER_NAMES",
+    "POSITIVE_MIN",
     "START_VALUES",
     "VARIABLES",
     "FmuVariable",
@@ -32,6 +33,7 @@ __all__ = [
     "check_parameters",
     "coerce",
     "describe_variable",
+    "error_indicator_problem",
     "extend_model_description",
     "outputs_from_quantities",
     "quantities_from_outputs",
@@ -45,6 +47,11 @@ FRAME = (
     "bearing 1 at z = -l1, bearing 2 at z = +l2 from the centre of mass."
 )
 
+#: The ``min`` declared for a variable whose bound is "> 0": the smallest positive double (4.9e-324). FMI's ``min``
+#: is inclusive, and for IEEE doubles ``x > 0`` holds exactly when ``x >= POSITIVE_MIN``, so the declared range and
+#: the refusal are the same set (declaring ``min="0"`` would announce a value that is refused).
+POSITIVE_MIN = math.ulp(0.0)
+
 #: <DefaultExperiment>: start, stop, communication step [s].
 DEFAULT_EXPERIMENT = (0.0, 0.02, 2.0e-5)
 
@@ -53,8 +60,9 @@ DEFAULT_EXPERIMENT = (0.0, 0.02, 2.0e-5)
 class FmuVariable:
     """One FMU variable.
 
-    ``bound`` is the refusal rule the slave enforces on a set value ("> 0" or ">= 0"; ``min``/``max`` are only
-    declared in the model description). ``quantity`` = (result field, index, scale) says where an output comes
+    ``bound`` is the refusal rule the slave enforces on a set value ("> 0" or ">= 0"); ``min`` declares the same
+    set in the model description (inclusive: :data:`POSITIVE_MIN` for "> 0", 0 for ">= 0"), and ``max`` is only
+    declared. ``quantity`` = (result field, index, scale) says where an output comes
     from: the value is ``field[index]`` of the model's outputs times the scale ("1", "c" = clearance or "c/R" =
     clearance / rotor radius); the runner inverts it.
     """
@@ -113,13 +121,13 @@ VARIABLES: tuple[FmuVariable, ...] = (
         "rotor.speed", "rad/s",
         "Rotor spin speed omega about +z (the rotor surface moves from +x towards +y), > 0; held over each "
         "communication step (run-up and coast-down allowed).",
-        start=100_000.0 * unit("rad/s").display("rpm").size, display="rpm", min=0.0, bound="> 0",
+        start=100_000.0 * unit("rad/s").display("rpm").size, display="rpm", min=POSITIVE_MIN, bound="> 0",
     ),
     _input(
         "bearing.Lambda", "1",
         "Compressibility (bearing) number Lambda = 6 mu omega R^2 / (p_a c^2) of both bearings, > 0; together "
         "with rotor.speed it sets the ambient pressure (ambient.pressure).",
-        start=25.0, min=0.0, bound="> 0",
+        start=25.0, min=POSITIVE_MIN, bound="> 0",
     ),
     _input(
         "load.Fx", "N",
@@ -200,10 +208,17 @@ VARIABLES: tuple[FmuVariable, ...] = (
         start=False,
     ),
     _parameter(
+        "rom.error_threshold", "Real", "1",
+        "Largest accepted rom.error_indicator in strict mode (rom.strict = true), >= 0; 0 = no check. A step "
+        "that ends with the indicator above it is discarded (logged reason; the state stays at the last good "
+        "time), so the host can shorten the step, change the inputs or switch to a full-order model.",
+        start=0.0, min=0.0, bound=">= 0",
+    ),
+    _parameter(
         "solver.max_step", "Real", "s",
         "Largest internal sub-step of the stiff integrator, > 0; each communication step is integrated with "
         "sub-steps no longer than this.",
-        start=1.0e-5, min=0.0, bound="> 0",
+        start=1.0e-5, min=POSITIVE_MIN, bound="> 0",
     ),
     # outputs (values at the current communication point)
     _output("bearing1.Fx", "N", "Aerodynamic force of bearing 1 (z = -l1) on the rotor, x component (x downward).",
@@ -259,6 +274,16 @@ VARIABLES: tuple[FmuVariable, ...] = (
         "Ambient (lubricant) pressure implied by rotor.speed and bearing.Lambda of the last step: "
         "p_a = 6 mu omega R^2 / (Lambda c^2).",
         quantity=("ambient_pressure", (), "1"), display="bar", min=0.0,
+    ),
+    _output(
+        "rom.error_indicator", "1",
+        "A-posteriori error indicator eta >= 0 at the communication point: the full-order film residual of the "
+        "reduced state at 24 extra grid rows per bearing, relative to the film's transport terms there (max over "
+        "the bearings; 0 = the reduced basis reproduces the film). Its mean over a run ranks the runs' orbit "
+        "errors (shipped model, validation set: Spearman 0.87): run means of 0.03 to 0.1 where the orbit error "
+        "stays below 0.5 %, about 0.1 to 0.5 at 0.5 to 2 %, 0.5 to 1.1 above 2 %. Short peaks (up to about 1) "
+        "follow starts and input jumps. Not time-filtered; docs/error_indicator.md.",
+        quantity=("error_indicator", (), "1"), min=0.0,
     ),
     _output(
         "rom.in_domain", None,
@@ -333,6 +358,16 @@ def check_inputs(values: dict[str, Any]) -> str | None:
 def check_parameters(values: dict[str, Any]) -> str | None:
     """The first problem of the Real parameters (not finite, or refused by the variable's bound), or None."""
     return _check(PARAMETER_NAMES, values, "parameter")
+
+
+def error_indicator_problem(values: dict[str, Any], outputs: dict[str, Any]) -> str | None:
+    """In strict mode with ``rom.error_threshold`` > 0: the reason to discard a step whose ``rom.error_indicator``
+    exceeds the threshold, else None (the native FMU applies the same rule in fmi2_gbrom.c)."""
+    threshold = float(values["rom.error_threshold"])
+    eta = float(outputs["rom.error_indicator"])
+    if values["rom.strict"] and threshold > 0.0 and eta > threshold:
+        return f"rom.error_indicator = {eta:.6g} exceeds rom.error_threshold = {threshold:.6g} (strict mode)"
+    return None
 
 
 def read_outputs(backend) -> tuple[dict[str, Any], str | None]:

@@ -44,6 +44,7 @@ from ..physics.rotor import RotorModel
 from ..state import StateLayout
 from .bases import FAMILIES
 from .error_budget import HROM_ATOL, HROM_RTOL
+from .indicator import ErrorIndicator
 from .terms import (
     ReducedCouetteTerm,
     ReducedEdgeLifting,
@@ -162,6 +163,7 @@ class _Sampler:
                 _, b, i = g.samples[name]
                 keys.append((b - 1) * m + i)
         keys = np.unique(np.concatenate(keys))
+        self.keys, self.m = keys, m
         self.bearing = keys // m  # 0-based
         node = keys % m
         self.theta = node * (2.0 * math.pi / m)
@@ -288,8 +290,56 @@ class HyperReducedModel(TransientModel):
         self._sampler = _Sampler(self.groups, self.n_theta - 1)
         self._E = bearing_eccentricity_jacobian(*self.arms)
         self._batches = self._make_batches()
+        self.indicator: ErrorIndicator | None = None
+        self._indicator_nodes: list | None = None
+        rec = self.reconstruction or {}
+        if all(k in rec for k in ("operators", "film", "gamma")):
+            self.set_error_indicator(
+                ErrorIndicator.from_bases(rec["operators"], self.groups, rec["film"], rec["gamma"])
+            )
 
     # ---------------------------------------------------------------------------------------------
+    def set_error_indicator(self, indicator: ErrorIndicator | None) -> None:
+        """Attach an a-posteriori error indicator (:mod:`gbrom.rom.indicator`; None: none). A model built with its
+        bases (``reconstruction``) gets one at construction."""
+        self.indicator = indicator
+        self._indicator_nodes = None
+        if indicator is None:
+            return
+        if len(indicator.groups) != len(self.groups):
+            raise ParameterError(f"the indicator has {len(indicator.groups)} groups, the model {len(self.groups)}")
+        s = self._sampler
+        nodes = []
+        for rows in indicator.groups:
+            keys = (rows.bearing - 1) * s.m + rows.node
+            pos = np.minimum(np.searchsorted(s.keys, keys), s.keys.size - 1)
+            if np.any(s.keys[pos] != keys):
+                raise ParameterError("indicator rows lie at nodes the DEIM samples do not visit")
+            nodes.append(pos)
+        self._indicator_nodes = nodes
+
+    def error_indicator(self, tau: float, y: np.ndarray, rotor: RotorModel, ydot: np.ndarray | None = None) -> float:
+        """The a-posteriori error indicator η [-] at one state (:mod:`gbrom.rom.indicator`; NaN without one): the
+        full-order film residual of the reconstructed state at the extra rows, relative to the transport terms.
+
+        ψ̇ = V ȧ comes from the reduced right-hand side (σ ȧ = f_r), or from ``ydot`` (dy/dτ, e.g. an integrator's
+        dense derivative: no right-hand side, the online sessions' way).
+        """
+        if self.indicator is None:
+            return math.nan
+        cond = rotor.conditions(tau)
+        if ydot is None:
+            f = self.rhs(tau, y, rotor)
+            rhs_film = [f[fs] for fs in self._film_slices]
+        else:
+            sigma = rotor.groups.squeeze_number
+            rhs_film = [sigma * np.asarray(ydot)[fs] for fs in self._film_slices]
+        co = self._sample(y[StateLayout.position], cond, False)
+        ab = [np.concatenate([y[fs], y[gs]]) for fs, gs in zip(self._film_slices, self._gamma_slices, strict=True)]
+        u = [co.u[:, pos] for pos in self._indicator_nodes]
+        v = [co.v[:, pos] for pos in self._indicator_nodes]
+        return self.indicator.evaluate(ab, rhs_film, u, v, cond)
+
     def online_shapes(self) -> dict[str, tuple[int, ...]]:
         """Shapes of every array used online (grid-independent by construction)."""
         out = {}
@@ -469,8 +519,9 @@ class HyperReducedModel(TransientModel):
             raise ParameterError("no initial state for the reduced steady state")
         return np.array(self.info["concentric_state"], dtype=float)
 
-    def outputs(self, tau, y, rotor, store_pressure=False) -> dict:
-        """Physical outputs at one state: eccentricities, forces [N], minimum films [m] (and pressure [Pa])."""
+    def outputs(self, tau, y, rotor, store_pressure=False, ydot=None) -> dict:
+        """Physical outputs at one state: eccentricities, forces [N], minimum films [m] (and pressure [Pa]), the
+        error indicator (its ψ̇ from ``ydot`` when given, see :meth:`error_indicator`)."""
         cond = rotor.conditions(tau)
         forces = self.bearing_forces(tau, y, rotor)
         ecc = self.bearing_eccentricities(y[StateLayout.position])
@@ -479,6 +530,8 @@ class HyperReducedModel(TransientModel):
             "force": forces.reshape(2, 2) * rotor.groups.force_scale,
             "min_film": minimum_film_ratio(ecc, cond.growth_ratio) * self.params.ridge_clearance,
         }
+        if self.indicator is not None:
+            out["error_indicator"] = self.error_indicator(tau, y, rotor, ydot)
         if store_pressure:
             out["pressure"] = self.reconstruct_pressure(tau, y, rotor) * rotor.groups.reference_pressure
         return out
@@ -504,6 +557,13 @@ class HyperReducedModel(TransientModel):
             "force": forces.reshape(k, 2, 2) * rotor.groups.force_scale,
             "min_film": minimum_film_ratio(ecc, rg[:, None]) * self.params.ridge_clearance,
         }
+        if self.indicator is not None:  # on the compiled core when available (held to NumPy by the tests)
+            from .native.driver import error_indicator_batch
+
+            eta = error_indicator_batch(self, taus, states, rotor)
+            if eta is None:
+                eta = np.array([self.error_indicator(t, y, rotor) for t, y in zip(taus, states, strict=True)])
+            out["error_indicator"] = eta
         if store_pressure:
             out["pressure"] = np.stack(
                 [self.reconstruct_pressure(t, y, rotor) for t, y in zip(taus, states, strict=True)]

@@ -606,7 +606,7 @@ def test_info_fmu(python_fmu_file):
     for needle in (
         "FMI version         2.0",
         "GasBearingRotor",
-        "PythonFMU",
+        "gbrom 0.1.0 (python runtime)",
         "rotor.speed",
         "input",
         "rad/s",

@@ -20,7 +20,7 @@
 extern "C" {
 #endif
 
-#define GBROM_FORMAT_VERSION 2
+#define GBROM_FORMAT_VERSION 3
 
 enum gbrom_status {
     GBROM_OK = 0,
@@ -132,6 +132,23 @@ void gbrom_integrator_reset_jacobian(gbrom_integrator *integ);
 size_t gbrom_integrator_state_size(const gbrom_integrator *integ);
 int gbrom_integrator_get_state(const gbrom_integrator *integ, void *buffer, size_t size);
 int gbrom_integrator_set_state(gbrom_integrator *integ, const void *buffer, size_t size);
+
+/*
+ * The a-posteriori error indicator eta [-] at state y with the inputs in force (gbrom.rom.indicator): the
+ * full-order film residual of the reconstructed state at the rows of the exported indicator section, relative to
+ * the transport terms there (0: the bases reproduce the film). Costs one gbrom_rhs plus a few thousand flops.
+ * *value is NaN for a model exported without the section; GBROM_REJECTED for a non-positive film at a node.
+ */
+int gbrom_error_indicator(gbrom_model *model, const double *y, double *value);
+/*
+ * The same from a given time derivative ydot of the state (its film rows: sigma a' = sigma ydot) instead of a
+ * right-hand side: a few thousand flops (the online sessions pass the integrator's dense derivative).
+ */
+int gbrom_error_indicator_rate(gbrom_model *model, const double *y, const double *ydot, double *value);
+/* d/dt of the dense output within the last step (GBROM_BAD_INPUT before the first step or outside it). */
+int gbrom_integrator_dense_derivative(const gbrom_integrator *integ, double t, double *ydot);
+/* 1 if the model carries the error indicator's section, else 0. */
+int gbrom_has_error_indicator(const gbrom_model *model);
 
 #ifdef __cplusplus
 }

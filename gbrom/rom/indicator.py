@@ -1,0 +1,173 @@
+"""A-posteriori error indicator of the h-ROM: the full-order film residual at a few extra grid rows.
+
+The reduced state y = (rotor, a, b) reconstructs the film ψ = V a and the mid-plane ψ_Γ = V_Γ b of each bearing,
+and the reduced right-hand side gives ψ̇ = V ȧ with σ ȧ = f_r (the film rows of the reduced system). Put into the
+full-order film equation (eq. 5, :mod:`gbrom.discretization.terms`) at a grid row, the reconstruction leaves the
+residual
+
+    R = σ ψ̇ − ( −Λ_c ∂_θψ̄  +  c_s Σ_i u_i (C_i ψ̄)  +  Σ_k v_k (D_k ψ̄)(E_k ψ̄) )
+
+(zero for the FOM's own solution). The Galerkin projection makes Vᵀ R vanish only when the DEIM is exact; R itself
+vanishes only where the film lies in span V. It is evaluated at a fixed set E of n_E interior rows per bearing
+(:data:`ROWS_PER_BEARING`, spread over the bearing length and over the circumferential nodes that the DEIM samples
+already visit, so the coefficient functions u, v there are exact and come free with the right-hand side; rows next
+to the edge are left out so the edge values are never needed). Normalised by the two transport terms of the same
+rows,
+
+    η_b = ‖R_E‖₂ / sqrt(‖σ ψ̇_E‖₂² + ‖Λ_c ∂_θ ψ̄_E‖₂²),      η = max_b η_b        [-]
+
+η is dimensionless and 0 for a state whose film the bases reproduce; about 1e-2 at training-like states of the
+shipped model, growing with the distance from the training data (docs/error_indicator.md relates it to the orbit
+error: its mean over a run is the statistic that ranks the runs' errors).
+
+Offline, each row keeps the stencil rows applied to the bases, W_S = (Op_S [V; V_Γ])[row] for the six stencils of
+:data:`~gbrom.discretization.film.STENCILS`, and the row V[row] of the film basis: online cost n_E × 6 × (r + r_Γ)
+multiply-adds per bearing plus one reduced right-hand side, independent of the grid.
+
+The NumPy reference is :meth:`HyperReducedModel.error_indicator <gbrom.rom.reduced_model.HyperReducedModel>`
+(through :meth:`ErrorIndicator.evaluate`); the C core computes the same (``gbrom_error_indicator`` in
+gbrom_core.c, its arrays in the trailing section written by :mod:`gbrom.rom.native.export`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..discretization.film import LINEAR_CS_TERMS, LINEAR_TERM, QUADRATIC_TERMS, STENCILS
+from ..errors import ParameterError
+
+__all__ = ["NORMALISATION_FLOOR", "ROWS_PER_BEARING", "ErrorIndicator", "IndicatorRows", "stencil_tables"]
+
+#: Interior grid rows per bearing at which the film residual is evaluated.
+ROWS_PER_BEARING = 24
+#: Floor of the normalisation (a film without transport at the rows, e.g. a zero state, gives η = 0, not NaN;
+#: gbrom_core.c mirrors it as INDICATOR_FLOOR).
+NORMALISATION_FLOOR = 1e-300
+
+
+def stencil_tables() -> tuple[int, tuple[int, ...], tuple[tuple[int, int], ...]]:
+    """Positions in :data:`STENCILS` of the Couette stencil, the three groove-pumping stencils and the nine
+    quadratic pairs (exported to C with the indicator, so the term structure lives in one place)."""
+    idx = {name: k for k, name in enumerate(STENCILS)}
+    return idx[LINEAR_TERM], tuple(idx[n] for n in LINEAR_CS_TERMS), tuple((idx[a], idx[b]) for a, b in QUADRATIC_TERMS)
+
+
+@dataclass(frozen=True)
+class IndicatorRows:
+    """The extra rows of one group.
+
+    Attributes
+    ----------
+    bearing : ndarray of int (n_E,)
+        Bearing (1 or 2) of each row.
+    node : ndarray of int (n_E,)
+        Circumferential node of each row (one the DEIM samples visit).
+    row : ndarray of int (n_E,)
+        Flattened interior row (j − 1)·m + node of the bearing's film equation.
+    stencil : ndarray (n_E, len(STENCILS), r + r_Γ)
+        W_S: the stencil rows applied to the group's film and mid-plane bases ([a; b] coordinates).
+    film : ndarray (n_E, r)
+        V[row]: ψ at the row from the film coordinates (for ψ̇ = V ȧ).
+    """
+
+    bearing: np.ndarray
+    node: np.ndarray
+    row: np.ndarray
+    stencil: np.ndarray
+    film: np.ndarray
+
+
+@dataclass(frozen=True)
+class ErrorIndicator:
+    """The rows of every group (``groups[k]``), see the module docstring."""
+
+    groups: tuple[IndicatorRows, ...]
+
+    @classmethod
+    def from_bases(cls, ops, reduced_groups, film, gamma, n_rows: int = ROWS_PER_BEARING) -> ErrorIndicator:
+        """Choose the rows and precompute their stencil rows.
+
+        Parameters
+        ----------
+        ops : FilmOperators
+            Grid operators of the training grid.
+        reduced_groups : list of ReducedGroup
+            The model's groups (their DEIM samples give the circumferential nodes of the rows).
+        film, gamma : list of ndarray
+            Film bases V ((len(bearings)·n, r)) and mid-plane bases V_Γ ((len(bearings)·m, r_Γ)) of the groups.
+        n_rows : int
+            Rows per bearing (>= 1).
+        """
+        if not isinstance(n_rows, (int, np.integer)) or n_rows < 1:
+            raise ParameterError(f"n_rows must be an integer >= 1, got {n_rows!r}")
+        m, nz, n = ops.m, ops.nz, ops.n
+        if nz < 4:
+            raise ParameterError(f"the grid needs n_z >= 4 for interior rows away from the edge, got {nz}")
+        out = []
+        for g, V, VG in zip(reduced_groups, film, gamma, strict=True):
+            r, rg = V.shape[1], VG.shape[1]
+            rows = {"bearing": [], "node": [], "row": [], "stencil": [], "film": []}
+            for pos, b in enumerate(g.bearings):
+                nodes = np.unique(
+                    np.concatenate([np.asarray(i)[np.asarray(bb) == b] for _, bb, i in g.samples.values()])
+                )
+                if nodes.size == 0:
+                    raise ParameterError(f"bearing {b} has no sampled nodes")
+                k = np.arange(n_rows)
+                j = 1 + np.rint(k * (nz - 4) / max(n_rows - 1, 1)).astype(np.int64)  # interior rows 1 .. n_z − 3
+                node = nodes[(7 * k) % nodes.size]
+                row = j * m + node
+                trial = np.zeros((ops.n_full, r + rg))
+                trial[ops.interior, :r] = V[pos * n : (pos + 1) * n]
+                trial[ops.gamma, r:] = VG[pos * m : (pos + 1) * m]
+                W = np.empty((n_rows, len(STENCILS), r + rg))
+                for s, name in enumerate(STENCILS):
+                    sub = ops.operators[name][row]
+                    if sub[:, ops.edge].count_nonzero():
+                        raise ParameterError("an indicator row reads the edge row")
+                    W[:, s] = sub @ trial
+                rows["bearing"].append(np.full(n_rows, b, dtype=np.int64))
+                rows["node"].append(node.astype(np.int64))
+                rows["row"].append(row.astype(np.int64))
+                rows["stencil"].append(W)
+                rows["film"].append(np.asarray(V[pos * n + row], dtype=float))
+            out.append(IndicatorRows(**{key: np.concatenate(v) for key, v in rows.items()}))
+        return cls(tuple(out))
+
+    def evaluate(self, groups_state, rhs_film, u, v, cond) -> float:
+        """η from the reduced state and right-hand side.
+
+        Parameters
+        ----------
+        groups_state : list of ndarray
+            Per group, its [a; b] coordinates (r + r_Γ,).
+        rhs_film : list of ndarray
+            Per group, the film rows of the reduced right-hand side f_r (= σ ȧ), (r,).
+        u, v : list of ndarray
+            Per group, the exact coefficients at the rows' nodes, (3, n_E) and (9, n_E).
+        cond : FilmConditions or InstantConditions
+            Λ_c (``couette``) and c_s (``cs``).
+        """
+        lin, cs_idx, quad = stencil_tables()
+        eta = {}
+        for rows, ab, f, uu, vv in zip(self.groups, groups_state, rhs_film, u, v, strict=True):
+            F = rows.stencil @ ab  # (n_E, n_stencils)
+            lhs = rows.film @ f  # σ ψ̇ = V σ ȧ
+            couette = -cond.couette * F[:, lin]
+            groove = None
+            for i, s in enumerate(cs_idx):
+                t = (cond.cs * uu[i]) * F[:, s]
+                groove = t if groove is None else groove + t
+            quadratic = None
+            for k, (a, b) in enumerate(quad):
+                t = vv[k] * (F[:, a] * F[:, b])
+                quadratic = t if quadratic is None else quadratic + t
+            R = lhs - (couette + groove + quadratic)
+            for b in np.unique(rows.bearing):
+                sel = rows.bearing == b
+                num = np.dot(R[sel], R[sel])
+                den = np.dot(lhs[sel], lhs[sel]) + np.dot(couette[sel], couette[sel])
+                eta[int(b)] = float(np.sqrt(num / max(den, NORMALISATION_FLOOR)))
+        return max(eta.values())
