@@ -46,8 +46,8 @@ def _info_model(path: Path) -> None:
         (
             "training runs",
             f"{plan.get('revolutions'):g} revolutions × {plan.get('outputs_per_revolution')} "
-            f"snapshots/rev, imbalance {'on' if plan.get('imbalance') else 'off'}, "
-            f"ε₀ = {plan.get('initial_positions')}",
+            f"snapshots/rev; grid runs: imbalance {'on' if plan.get('imbalance') else 'off'}, "
+            f"ε₀ = {plan.get('initial_positions')}; {_run_summary(meta)}",
         ),
         (
             "training points",
@@ -68,6 +68,42 @@ def _info_model(path: Path) -> None:
     click.echo(f"gbrom parametric model {path}")
     for k, v in rows:
         click.echo(f"  {k:<16} {v}")
+    for line in _run_lines(meta):
+        click.echo(f"    {line}")
+
+
+def _run_summary(meta: dict) -> str:
+    """Counts of the plan's runs by kind, and of runs that ended in contact."""
+    from collections import Counter
+
+    runs = meta.get("runs")
+    if not runs:
+        n = len(meta.get("plan", {}).get("extra_runs", []))
+        return f"{n} extra runs" if n else "no extra runs (format < 3 or the paper's plan)"
+    kinds = Counter(r["kind"] for r in runs)
+    contact = sum(str(r.get("outcome", "")).startswith("contact") for r in runs)
+    return f"{len(runs)} runs (" + ", ".join(f"{v} {k}" for k, v in kinds.items()) + f"), {contact} ended in contact"
+
+
+def _run_lines(meta: dict) -> list[str]:
+    """One line per extra run of the plan (its parameters and seed, its outcome) and the enrichment log."""
+    from ..parametric.pointdata import TrainingPlan
+
+    try:
+        plan = TrainingPlan.from_dict(meta["plan"])
+    except (KeyError, TypeError, ValueError):
+        return []
+    lines = []
+    if plan.extra_runs:
+        outcomes = meta.get("runs") or []
+        n_grid = len(plan.grid_runs())
+        lines.append(f"extra runs ({len(plan.extra_runs)}):")
+        for k, r in enumerate(plan.extra_runs):
+            o = outcomes[n_grid + k].get("outcome", "?") if n_grid + k < len(outcomes) else "?"
+            lines.append(f"  {r.describe(plan)}" + ("" if o == "ok" else f" [{str(o).splitlines()[0][:80]}]"))
+    for e in meta.get("enrichment") or []:
+        lines.append(f"enrichment: {e.get('message', e)}")
+    return lines
 
 
 def _offline_rows(path: Path, meta: dict) -> list[tuple[str, str]]:

@@ -16,7 +16,14 @@ Layout of a model file (format version :data:`FORMAT_VERSION`):
   computed with in float64. On load the quadratic operator G_r keeps that dtype (the compiled core streams it as
   stored); the other operators are widened to float64.
 
+Since version 3 the ``plan`` holds every snapshot run beyond the grid runs (``extra_runs``: off-centre starts, loads,
+ramps, enrichment; each with its seed and parameters, :class:`~gbrom.parametric.pointdata.SnapshotRun`) and the
+metadata's ``runs`` lists the outcome of every run of the plan (kind, point, seed, outcome, wall time) and
+``enrichment`` the log of a greedy enrichment (what was added and why), when there was one. The arrays are laid out
+as in version 2.
+
 Version 1 files (no offline operators) still load; their default method stays the online one they were saved with.
+Version 2 files (no extra runs) load as plans of grid runs only.
 
 Bases are stored in float32 (compressed) and re-orthonormalised on load by the closest orthonormal matrix
 U (UᵀU)^{-1/2}, which moves them by O(1e-7): far below the reduced model's error. Singular values stay float64.
@@ -43,9 +50,10 @@ from .pointdata import OfflineModel, PointBases, TrainingPlan
 __all__ = ["FORMAT", "FORMAT_VERSION", "load_model", "read_metadata", "save_model"]
 
 FORMAT = "gbrom-parametric-model"
-FORMAT_VERSION = 2
-#: Versions this gbrom reads (1: bases only, online adaptation; 2: plus offline operators).
-READABLE_VERSIONS = (1, 2)
+FORMAT_VERSION = 3
+#: Versions this gbrom reads (1: bases only, online adaptation; 2: plus offline operators; 3: plus the plan's extra
+#: snapshot runs and their outcomes).
+READABLE_VERSIONS = (1, 2, 3)
 #: Offline operators stored in ``operator_dtype`` (the others always in float64).
 _LARGE_OPERATORS = ("quadratic", "cs")
 _RELATIVE_SV_CUTOFF = 1e-10
@@ -133,6 +141,8 @@ def save_model(model, path: str | Path, *, compress: bool = True, operator_dtype
         "n_groups": len(model.points[0].film),
         "training_time_s": model.info.get("training_time"),
         "offline": {"operator_dtype": operator_dtype, "models": offline},
+        "runs": _run_outcomes(model),
+        "enrichment": model.info.get("enrichment"),
         "checksum": _checksum(arrays),
     }
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -143,6 +153,32 @@ def save_model(model, path: str | Path, *, compress: bool = True, operator_dtype
     tmp.write_bytes(buf.getvalue())
     tmp.replace(path)
     return path
+
+
+def _run_outcomes(model) -> list[dict]:
+    """Per run of the plan (in :meth:`TrainingPlan.runs` order): kind, point, seed, outcome, FOM wall time [s]."""
+    runs = model.plan.runs()
+    per_point = [p.get("runs", []) for p in model.info.get("point_stats", [])]
+    if not per_point and model.info.get("runs") and len(model.info["runs"]) == len(runs):
+        return list(model.info["runs"])  # a loaded model saved again keeps its recorded outcomes
+    out = []
+    seen = [0] * len(model.plan.points)
+    for r in runs:
+        stats = {}
+        if r.point < len(per_point) and seen[r.point] < len(per_point[r.point]):
+            stats = per_point[r.point][seen[r.point]]
+        seen[r.point] += 1
+        t = stats.get("total_time")
+        out.append(
+            {
+                "kind": r.kind,
+                "point": r.point,
+                "seed": r.seed,
+                "outcome": stats.get("outcome", "ok" if stats else "unknown"),
+                "wall_time_s": None if t is None else round(float(t), 3),
+            }
+        )
+    return out
 
 
 def read_metadata(path: str | Path) -> dict:
@@ -254,6 +290,8 @@ def _model(path, meta, file_params, plan, ranks, points, offline):
             "path": str(path),
             "gbrom_version": meta.get("gbrom_version"),
             "format_version": meta.get("format_version"),
+            "runs": meta.get("runs"),
+            "enrichment": meta.get("enrichment"),
         },
         offline=offline,
     )

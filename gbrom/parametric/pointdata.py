@@ -8,14 +8,187 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
 from ..errors import ParameterError
-from ..parameters import Grid, krpm
+from ..parameters import ExternalLoad, Grid, OperatingPoint, PiecewiseLinear, krpm, to_rpm
 
-__all__ = ["OfflineModel", "PointBases", "TrainingPlan"]
+__all__ = ["RUN_KINDS", "OfflineModel", "PointBases", "SnapshotRun", "TrainingPlan"]
+
+#: Kinds of snapshot run (labels of what a run exercises; the parameters of :class:`SnapshotRun` say how).
+RUN_KINDS = ("centred", "start", "step", "shock", "ramp", "candidate")
+
+#: Rise and fall time of a step or shock load [revolutions at the run's start speed]: the load is piecewise linear,
+#: so the integrator sees a continuous input and cannot step over a short shock.
+LOAD_RISE_REVOLUTIONS = 0.05
+
+
+def _opt_float(name: str, value) -> float | None:
+    if value is None:
+        return None
+    v = float(value)
+    if not (math.isfinite(v) and v > 0):
+        raise ParameterError(f"{name} must be a positive finite number or None, got {value!r}")
+    return v
+
+
+def run_operating_point(
+    speed: float,
+    compressibility_number: float,
+    speed_end: float,
+    compressibility_number_end: float,
+    load_force: tuple[float, float],
+    load_start: float,
+    load_duration: float | None,
+    revolutions: float,
+) -> OperatingPoint:
+    """Operating point of a snapshot run: ω and Λ linear from their start [rad/s, -] to their end values over
+    ``revolutions`` (at the start speed), and a force (F_x, F_y) [N] rising at ``load_start`` [revolutions] within
+    :data:`LOAD_RISE_REVOLUTIONS`, held to the end (``load_duration`` None) or for ``load_duration`` revolutions."""
+    t_rev = 2.0 * math.pi / speed
+    t_end = revolutions * t_rev
+
+    def ramp(a: float, b: float):
+        return a if b == a else PiecewiseLinear((0.0, t_end), (a, b))
+
+    load = ExternalLoad()
+    if tuple(load_force) != (0.0, 0.0):
+        rise = LOAD_RISE_REVOLUTIONS * t_rev
+        t0 = load_start * t_rev
+        if load_duration is None:
+            times, shape = (t0, t0 + rise), (0.0, 1.0)
+        else:
+            t1 = t0 + max(load_duration * t_rev, 2 * rise)
+            times, shape = (t0, t0 + rise, t1 - rise, t1), (0.0, 1.0, 1.0, 0.0)
+        comps = [PiecewiseLinear(times, tuple(f * v for v in shape)).value if f else 0.0 for f in load_force]
+        load = ExternalLoad(force_x=comps[0], force_y=comps[1])
+    return OperatingPoint(ramp(speed, speed_end), ramp(compressibility_number, compressibility_number_end), load)
+
+
+@dataclass(frozen=True)
+class SnapshotRun:
+    """One FOM snapshot run of a training plan, as data (SI units; times in revolutions at the start speed).
+
+    Attributes
+    ----------
+    point : int
+        Index (in :attr:`TrainingPlan.points`) of the training point whose bases the run's snapshots feed. A run
+        starts at that point (or at ``speed``/``compressibility_number`` when given) and its ramp stays within half a
+        grid spacing of it, so every state of the run lies nearer to that point than to any other in (ω, Λ); for a
+        global basis all snapshots feed one basis anyway.
+    kind : str
+        One of :data:`RUN_KINDS` (a label: "centred" the paper's run, "start" off-centre/tilted start, "step" and
+        "shock" loads, "ramp" speed and Λ ramps, "candidate" a run added by greedy enrichment).
+    initial_position : 4-tuple
+        ε₀ = (ε_x, ε_y, ζ̄, φ̄), nondimensional.
+    imbalance : bool
+        Imbalance forces on.
+    load_force : (float, float)
+        External force (F_x, F_y) [N] (x downward, the gravity direction) applied from ``load_start``.
+    load_start : float
+        Time the load rises [revolutions], rise time :data:`LOAD_RISE_REVOLUTIONS`.
+    load_duration : float or None
+        Duration of a shock [revolutions]; None: a step held to the end of the run.
+    speed, compressibility_number : float or None
+        Start (ω [rad/s], Λ) when not the training point's own.
+    speed_end, compressibility_number_end : float or None
+        Values reached linearly at the end of the run (a ramp); None: constant.
+    seed : int or None
+        Seed of the random draw that produced the run (None: not drawn).
+    """
+
+    point: int
+    kind: str = "centred"
+    initial_position: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    imbalance: bool = True
+    load_force: tuple[float, float] = (0.0, 0.0)
+    load_start: float = 0.0
+    load_duration: float | None = None
+    speed: float | None = None
+    compressibility_number: float | None = None
+    speed_end: float | None = None
+    compressibility_number_end: float | None = None
+    seed: int | None = None
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.point, int) and self.point >= 0):
+            raise ParameterError(f"point must be a training point index >= 0, got {self.point!r}")
+        if self.kind not in RUN_KINDS:
+            raise ParameterError(f"kind must be one of {RUN_KINDS}, got {self.kind!r}")
+        ip = tuple(float(v) for v in self.initial_position)
+        if len(ip) != 4 or not all(math.isfinite(v) for v in ip):
+            raise ParameterError("initial_position must be 4 finite numbers (ε_x, ε_y, ζ̄, φ̄)")
+        object.__setattr__(self, "initial_position", ip)
+        f = tuple(float(v) for v in self.load_force)
+        if len(f) != 2 or not all(math.isfinite(v) for v in f):
+            raise ParameterError("load_force must be 2 finite numbers (F_x, F_y) [N]")
+        object.__setattr__(self, "load_force", f)
+        if not (math.isfinite(float(self.load_start)) and float(self.load_start) >= 0):
+            raise ParameterError(f"load_start must be >= 0 revolutions, got {self.load_start!r}")
+        object.__setattr__(self, "load_start", float(self.load_start))
+        object.__setattr__(self, "imbalance", bool(self.imbalance))
+        for name in ("load_duration", "speed", "compressibility_number", "speed_end", "compressibility_number_end"):
+            object.__setattr__(self, name, _opt_float(name, getattr(self, name)))
+        if self.seed is not None:
+            object.__setattr__(self, "seed", int(self.seed))
+
+    def start(self, plan: TrainingPlan) -> tuple[float, float]:
+        """(ω [rad/s], Λ) at t = 0."""
+        w, lam = plan.points[self.point]
+        return (
+            w if self.speed is None else self.speed,
+            lam if self.compressibility_number is None else self.compressibility_number,
+        )
+
+    def end(self, plan: TrainingPlan) -> tuple[float, float]:
+        """(ω [rad/s], Λ) at the end of the run."""
+        w, lam = self.start(plan)
+        return (
+            w if self.speed_end is None else self.speed_end,
+            lam if self.compressibility_number_end is None else self.compressibility_number_end,
+        )
+
+    def operating_point(self, plan: TrainingPlan) -> OperatingPoint:
+        """The run's operating point (ramps and load as piecewise-linear schedules) over ``plan.revolutions``."""
+        (w0, l0), (w1, l1) = self.start(plan), self.end(plan)
+        return run_operating_point(
+            w0, l0, w1, l1, self.load_force, self.load_start, self.load_duration, plan.revolutions
+        )
+
+    @property
+    def has_load(self) -> bool:
+        return self.load_force != (0.0, 0.0)
+
+    def describe(self, plan: TrainingPlan) -> str:
+        """One line: kind, point, start, ramp, ε₀, load, imbalance, seed."""
+        w, lam = self.start(plan)
+        parts = [f"{self.kind:<9} p{self.point} {to_rpm(w) / 1e3:.4g} krpm Λ={lam:.4g}"]
+        if self.speed_end is not None or self.compressibility_number_end is not None:
+            w1, l1 = self.end(plan)
+            parts.append(f"-> {to_rpm(w1) / 1e3:.4g} krpm Λ={l1:.4g}")
+        if any(self.initial_position):
+            parts.append("ε₀=(" + ", ".join(f"{v:.3g}" for v in self.initial_position) + ")")
+        if self.has_load:
+            what = "step" if self.load_duration is None else f"shock {self.load_duration:.3g} rev"
+            parts.append(
+                f"{what} F=({self.load_force[0]:.3g}, {self.load_force[1]:.3g}) N at {self.load_start:.3g} rev"
+            )
+        parts.append("imbalance " + ("on" if self.imbalance else "off"))
+        if self.seed is not None:
+            parts.append(f"seed {self.seed}")
+        return ", ".join(parts)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> SnapshotRun:
+        d = dict(d)
+        d["initial_position"] = tuple(d["initial_position"])
+        d["load_force"] = tuple(d.get("load_force", (0.0, 0.0)))
+        return cls(**d)
 
 
 @dataclass(frozen=True)
@@ -44,6 +217,9 @@ class TrainingPlan:
     stored_rank : int
         Number of POD modes kept per training point in the model file (>= the online ranks; the extra modes
         serve the union-of-neighbours basis).
+    extra_runs : tuple of SnapshotRun
+        Further snapshot runs beyond the grid runs (off-centre starts, loads, ramps, enrichment), each tied to the
+        training point whose bases its snapshots feed. :meth:`runs` lists every run of the plan.
     """
 
     speeds: tuple[float, ...] = (krpm(50), krpm(100), krpm(150))
@@ -56,6 +232,7 @@ class TrainingPlan:
     rtol: float = 1e-6
     atol: float = 1e-8
     stored_rank: int = 40
+    extra_runs: tuple[SnapshotRun, ...] = ()
 
     def __post_init__(self) -> None:
         for name in ("speeds", "compressibility_numbers"):
@@ -71,15 +248,38 @@ class TrainingPlan:
         object.__setattr__(self, "initial_positions", ips)
         if not (isinstance(self.stored_rank, int) and self.stored_rank >= 1):
             raise ParameterError(f"stored_rank must be an integer >= 1, got {self.stored_rank!r}")
+        extra = tuple(r if isinstance(r, SnapshotRun) else SnapshotRun.from_dict(r) for r in self.extra_runs)
+        n = len(self.speeds) * len(self.compressibility_numbers)
+        for r in extra:
+            if r.point >= n:
+                raise ParameterError(f"extra run of point {r.point}: the plan has {n} training points (0..{n - 1})")
+        object.__setattr__(self, "extra_runs", extra)
 
     @property
     def points(self) -> list[tuple[float, float]]:
         """Training points (ω [rad/s], Λ), speed-major."""
         return [(w, lam) for w in self.speeds for lam in self.compressibility_numbers]
 
+    def grid_runs(self) -> list[SnapshotRun]:
+        """The runs at every training point from each of :attr:`initial_positions` (the paper's: one centred)."""
+        return [
+            SnapshotRun(i, "centred" if not any(ip) else "start", ip, self.imbalance)
+            for i in range(len(self.points))
+            for ip in self.initial_positions
+        ]
+
+    def runs(self) -> list[SnapshotRun]:
+        """Every snapshot run of the plan: the grid runs, then the extra runs."""
+        return self.grid_runs() + list(self.extra_runs)
+
+    def with_runs(self, runs) -> TrainingPlan:
+        """This plan with ``runs`` appended to its extra runs."""
+        return replace(self, extra_runs=self.extra_runs + tuple(runs))
+
     def to_dict(self) -> dict:
         d = asdict(self)
         d["grid"] = {"n_theta": self.grid.n_theta, "n_z": self.grid.n_z}
+        d["extra_runs"] = [r.to_dict() for r in self.extra_runs]
         return d
 
     @classmethod
@@ -89,6 +289,7 @@ class TrainingPlan:
         d["speeds"] = tuple(d["speeds"])
         d["compressibility_numbers"] = tuple(d["compressibility_numbers"])
         d["initial_positions"] = tuple(tuple(ip) for ip in d["initial_positions"])
+        d["extra_runs"] = tuple(SnapshotRun.from_dict(r) for r in d.get("extra_runs", ()))
         return cls(**d)
 
 

@@ -24,23 +24,29 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
+from ..errors import ParameterError, RotorContactError, SolverError
 from ..model.fom import FullOrderModel
 from ..parameters import Grid, OperatingPoint, RotorBearingParameters, to_rpm
 from ..reduction import pod
 from ..rom.bases import FAMILIES, ReductionRanks
 from ..rom.snapshots import FilmSnapshots
 from .parametric_model import ParametricModel
-from .pointdata import PointBases, TrainingPlan
+from .pointdata import PointBases, SnapshotRun, TrainingPlan, run_operating_point
 
 __all__ = [
+    "DRAWN_KINDS",
     "SNAPSHOT_MODULES",
     "PointBases",
+    "SnapshotRun",
     "SnapshotTask",
     "TrainingPlan",
     "code_version",
     "compute_point",
+    "draw_run",
+    "draw_runs",
     "run_snapshot_task",
     "snapshot_sources",
+    "static_bearing_load",
     "train_parametric_model",
     "train_points",
 ]
@@ -71,6 +77,131 @@ def global_ranks(ranks: ReductionRanks) -> ReductionRanks:
 
 #: Ranks of the shipped model's global basis (from the recommended per-bearing ranks).
 GLOBAL_RANKS = global_ranks(ReductionRanks.recommended())
+
+
+#: Kinds of drawn runs (:func:`draw_runs`), in the order their per-run seeds are numbered.
+DRAWN_KINDS = ("start", "step", "shock", "ramp")
+
+
+def static_bearing_load(params: RotorBearingParameters) -> float:
+    """The static load of one bearing, m g / 2 [N]."""
+    return 0.5 * params.rotor_mass * params.gravity
+
+
+def _position_from_bearings(params: RotorBearingParameters, e1, e2) -> tuple[float, float, float, float]:
+    """ε₀ = (ε_x, ε_y, ζ̄, φ̄) that puts the rotor axis at eccentricity ratios e1, e2 in bearings 1, 2."""
+    from ..physics.clearance import bearing_eccentricity_jacobian
+
+    J = bearing_eccentricity_jacobian(params.bearing1_distance / params.rotor_radius,
+                                      params.bearing2_distance / params.rotor_radius)  # fmt: skip
+    q = np.linalg.solve(J, np.array([e1[0], e1[1], e2[0], e2[1]], dtype=float))
+    return tuple(float(v) for v in q)
+
+
+def _random_start(rng, params, max_eccentricity: float) -> tuple[float, float, float, float]:
+    """A start with one bearing at eccentricity in [0.3, 1] × max and the other anywhere up to max (tilted axis)."""
+    mags = [rng.uniform(0.3, 1.0) * max_eccentricity, rng.uniform(0.0, 1.0) * max_eccentricity]
+    rng.shuffle(mags)
+    angles = rng.uniform(0.0, 2 * np.pi, 2)
+    e = [(m * np.cos(a), m * np.sin(a)) for m, a in zip(mags, angles, strict=True)]
+    return _position_from_bearings(params, *e)
+
+
+def draw_run(
+    plan: TrainingPlan,
+    params: RotorBearingParameters,
+    point: int,
+    kind: str,
+    seed: int,
+    *,
+    max_eccentricity: float = 0.6,
+    max_load_factor: float = 3.0,
+    start: tuple[float, float] | None = None,
+    run_kind: str | None = None,
+) -> SnapshotRun:
+    """One random run of ``kind`` (:data:`DRAWN_KINDS`) at training point ``point``, reproducible from ``seed``.
+
+    "start": off-centre and tilted start (a bearing at eccentricity up to ``max_eccentricity``), imbalance on or
+    off; "step": from a random start up to half that, a force of 0.5–``max_load_factor`` × m g/2 in a random
+    direction (down, up or sideways) from 20–50 % of the run to its end; "shock": the same with 1–``max_load_factor``
+    × m g/2 for 0.2–1 revolution from 20–60 % of the run; "ramp": ω and Λ linear from the point to a random end within
+    half a grid spacing (inside the box, so the run stays nearest to its point), from a random start up to half the
+    eccentricity. ``start`` (ω [rad/s], Λ) replaces the training point as the run's start (enrichment candidates:
+    ramps then stay in the box); ``run_kind`` overrides the recorded kind.
+    """
+    if kind not in DRAWN_KINDS:
+        raise ParameterError(f"kind must be one of {DRAWN_KINDS}, got {kind!r}")
+    rng = np.random.default_rng(seed)
+    f_static = static_bearing_load(params)
+    revs = plan.revolutions
+    imbalance = bool(rng.integers(2))
+    w0, l0 = plan.points[point] if start is None else start
+    extra = {} if start is None else {"speed": float(w0), "compressibility_number": float(l0)}
+    common = {"point": point, "kind": run_kind or kind, "imbalance": imbalance, "seed": int(seed), **extra}
+    if kind == "start":
+        return SnapshotRun(initial_position=_random_start(rng, params, max_eccentricity), **common)
+    ip = _random_start(rng, params, 0.5 * max_eccentricity)
+    if kind in ("step", "shock"):
+        lo = 0.5 if kind == "step" else 1.0
+        mag = rng.uniform(lo, max_load_factor) * f_static
+        a = rng.uniform(0.0, 2 * np.pi)
+        force = (float(mag * np.cos(a)), float(mag * np.sin(a)))
+        if kind == "step":
+            return SnapshotRun(
+                initial_position=ip, load_force=force, load_start=float(rng.uniform(0.2, 0.5) * revs), **common
+            )
+        return SnapshotRun(
+            initial_position=ip,
+            load_force=force,
+            load_start=float(rng.uniform(0.2, 0.6) * revs),
+            load_duration=float(rng.uniform(0.2, 1.0)),
+            **common,
+        )
+    s, lam = np.asarray(plan.speeds), np.asarray(plan.compressibility_numbers)
+
+    def end(axis: np.ndarray, x0: float) -> float:
+        if axis.size < 2:
+            return x0
+        half = 0.5 * float(np.min(np.diff(axis)))
+        return float(np.clip(x0 + rng.uniform(-half, half), axis[0], axis[-1]))
+
+    return SnapshotRun(initial_position=ip, speed_end=end(s, w0), compressibility_number_end=end(lam, l0), **common)
+
+
+def draw_runs(
+    plan: TrainingPlan,
+    params: RotorBearingParameters,
+    *,
+    seed: int,
+    kinds: tuple[str, ...] = DRAWN_KINDS,
+    per_kind: int = 1,
+    max_eccentricity: float = 0.6,
+    max_load_factor: float = 3.0,
+) -> tuple[SnapshotRun, ...]:
+    """``per_kind`` random runs of each of ``kinds`` at every training point of ``plan``.
+
+    The run of kind k (index in :data:`DRAWN_KINDS`), repetition r at point i has the seed
+    ``seed * 100000 + 1000 * i + 10 * k + r`` (recorded in the run), so each run is reproducible alone.
+    """
+    if per_kind > 10:
+        raise ParameterError(f"per_kind must be <= 10, got {per_kind}")
+    out = []
+    for i in range(len(plan.points)):
+        for kind in kinds:
+            k = DRAWN_KINDS.index(kind) if kind in DRAWN_KINDS else -1
+            for r in range(per_kind):
+                out.append(
+                    draw_run(
+                        plan,
+                        params,
+                        i,
+                        kind,
+                        seed * 100000 + 1000 * i + 10 * k + r,
+                        max_eccentricity=max_eccentricity,
+                        max_load_factor=max_load_factor,
+                    )
+                )
+    return tuple(out)
 
 
 def snapshot_sources(package_dir: str | Path | None = None) -> dict[str, Path]:
@@ -120,6 +251,50 @@ class SnapshotTask:
     rtol: float
     atol: float
     cache_dir: str | None = None
+    speed_end: float | None = None
+    compressibility_number_end: float | None = None
+    load_force: tuple[float, float] = (0.0, 0.0)
+    load_start: float = 0.0
+    load_duration: float | None = None
+
+    @classmethod
+    def from_run(
+        cls, run: SnapshotRun, plan: TrainingPlan, params: RotorBearingParameters, cache_dir=None
+    ) -> SnapshotTask:
+        """The task of one run of a plan."""
+        (w0, l0), (w1, l1) = run.start(plan), run.end(plan)
+        return cls(
+            params.to_dict(),
+            plan.grid.n_theta,
+            plan.grid.n_z,
+            w0,
+            l0,
+            plan.revolutions,
+            plan.outputs_per_revolution,
+            run.imbalance,
+            run.initial_position,
+            plan.rtol,
+            plan.atol,
+            None if cache_dir is None else str(cache_dir),
+            None if w1 == w0 else w1,
+            None if l1 == l0 else l1,
+            run.load_force,
+            run.load_start,
+            run.load_duration,
+        )
+
+    def operating_point(self) -> OperatingPoint:
+        """The run's operating point (ramps, load)."""
+        return run_operating_point(
+            self.speed,
+            self.compressibility_number,
+            self.speed if self.speed_end is None else self.speed_end,
+            self.compressibility_number if self.compressibility_number_end is None else self.compressibility_number_end,
+            self.load_force,
+            self.load_start,
+            self.load_duration,
+            self.revolutions,
+        )
 
     def key(self) -> str:
         d = asdict(self)
@@ -144,43 +319,67 @@ def _snapshots_from_arrays(a) -> FilmSnapshots:
     )
 
 
-def run_snapshot_task(task: SnapshotTask) -> tuple[FilmSnapshots, dict]:
-    """Run (or load from the cache) one snapshot simulation; returns the snapshots and run statistics."""
+def run_snapshot_task(task: SnapshotTask, *, orbit: bool = False):
+    """Run (or load from the cache) one snapshot simulation.
+
+    A run that ends in rotor-bush contact is a real outcome, not a failure of the training: it gives no snapshots
+    (None) and its stats say ``"outcome": "contact: ..."`` (cached like any run).
+
+    Parameters
+    ----------
+    orbit : bool
+        Also return the FOM orbit (time [s] (k,), eccentricity ratios (k, 2, 2)), None after contact.
+
+    Returns
+    -------
+    (FilmSnapshots or None, dict) or (FilmSnapshots or None, dict, orbit)
+        The snapshots and the run statistics (``cached``, ``total_time`` [s], ``outcome``).
+    """
     path = None
     if task.cache_dir is not None:
         path = Path(task.cache_dir) / f"snapshots-{task.key()}.npz"
         if path.exists():
             try:
                 with np.load(path, allow_pickle=False) as data:
-                    snaps = _snapshots_from_arrays(data)
                     stats = json.loads(str(data["stats_json"]))
+                    contact = stats.get("outcome", "ok") != "ok"
+                    snaps = None if contact else _snapshots_from_arrays(data)
+                    orb = None if contact else (np.asarray(data["orbit_time"]), np.asarray(data["orbit_ecc"]))
                 stats["cached"] = True
-                return snaps, stats
+                return (snaps, stats, orb) if orbit else (snaps, stats)
             except (OSError, ValueError, KeyError):
-                path.unlink(missing_ok=True)  # corrupted cache entry: recompute
+                path.unlink(missing_ok=True)  # corrupted (or pre-orbit) cache entry: recompute
     params = RotorBearingParameters.from_dict(task.params)
     fom = FullOrderModel(params, Grid(task.n_theta, task.n_z))
-    op = OperatingPoint(task.speed, task.compressibility_number)
+    op = task.operating_point()
     t0 = _time.perf_counter()
-    res = fom.simulate(
-        op,
-        revolutions=task.revolutions,
-        outputs_per_revolution=task.outputs_per_revolution,
-        initial_position=task.initial_position,
-        imbalance=task.imbalance,
-        rtol=task.rtol,
-        atol=task.atol,
-    )
-    snaps = FilmSnapshots.from_result(fom, res, params)
-    stats = {k: v for k, v in res.stats.items()}
+    try:
+        res = fom.simulate(
+            op,
+            revolutions=task.revolutions,
+            outputs_per_revolution=task.outputs_per_revolution,
+            initial_position=task.initial_position,
+            imbalance=task.imbalance,
+            rtol=task.rtol,
+            atol=task.atol,
+        )
+    except RotorContactError as exc:
+        snaps, orb, arrays = None, None, {}
+        stats = {"outcome": f"contact: {exc}"}
+    else:
+        snaps = FilmSnapshots.from_result(fom, res, params)
+        orb = (np.asarray(res.time), np.asarray(res.eccentricity))
+        arrays = {**_snapshot_arrays(snaps), "orbit_time": orb[0], "orbit_ecc": orb[1]}
+        stats = {k: v for k, v in res.stats.items()}
+        stats["outcome"] = "ok"
     stats["total_time"] = _time.perf_counter() - t0
     stats["cached"] = False
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(".tmp.npz")
-        np.savez(tmp, **_snapshot_arrays(snaps), stats_json=np.array(json.dumps(stats)))
+        np.savez(tmp, **arrays, stats_json=np.array(json.dumps(stats)))
         tmp.replace(path)  # atomic: an interrupted write never leaves a half file under the final name
-    return snaps, stats
+    return (snaps, stats, orb) if orbit else (snaps, stats)
 
 
 def _pod_keep(X: np.ndarray, rank: int) -> tuple[np.ndarray, np.ndarray]:
@@ -208,13 +407,23 @@ def compute_point(
 
 
 def _train_task(args):
-    tasks, groups, ranks, stored_rank = args
-    snaps, stats = None, []
+    (w, lam), tasks, groups, ranks, stored_rank = args
+    parts, stats = [], []
     for task in tasks:
         s, st = run_snapshot_task(task)
-        snaps = s if snaps is None else snaps.concatenate(s)
+        if s is not None:
+            parts.append(s)
         stats.append(st)
-    pb = compute_point(snaps, tasks[0].speed, tasks[0].compressibility_number, groups, ranks, stored_rank)
+    if not parts:
+        raise SolverError(
+            f"every snapshot run of the training point ({to_rpm(w) / 1e3:.4g} krpm, Λ={lam:.4g}) "
+            "ended in contact: no snapshots"
+        )
+    snaps = parts[0]
+    for s in parts[1:]:
+        snaps = snaps.concatenate(s)
+    del parts
+    pb = compute_point(snaps, w, lam, groups, ranks, stored_rank)
     pb.stats = {"runs": stats}
     return pb
 
@@ -241,26 +450,11 @@ def train_points(
     from ..execution.executors import map_tasks
 
     groups = [(1, 2)] if coupling == "joint" else [(1,), (2,)]
+    runs = plan.runs()
     items = []
-    for w, lam in plan.points:
-        tasks = [
-            SnapshotTask(
-                params.to_dict(),
-                plan.grid.n_theta,
-                plan.grid.n_z,
-                w,
-                lam,
-                plan.revolutions,
-                plan.outputs_per_revolution,
-                plan.imbalance,
-                ip,
-                plan.rtol,
-                plan.atol,
-                None if cache_dir is None else str(cache_dir),
-            )
-            for ip in plan.initial_positions
-        ]
-        items.append((tasks, groups, ranks, plan.stored_rank))
+    for i, pt in enumerate(plan.points):
+        tasks = [SnapshotTask.from_run(r, plan, params, cache_dir) for r in runs if r.point == i]
+        items.append((pt, tasks, groups, ranks, plan.stored_rank))
     return map_tasks(
         _train_task,
         items,
@@ -269,7 +463,7 @@ def train_points(
         scheduler=scheduler,
         progress=progress,
         description="training points",
-        label=lambda it: it[0][0].label(),
+        label=lambda it: f"{to_rpm(it[0][0]) / 1e3:.4g} krpm, Λ={it[0][1]:.4g} ({len(it[1])} runs)",
     )
 
 

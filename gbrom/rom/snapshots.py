@@ -35,7 +35,7 @@ class FilmSnapshots:
 
     @classmethod
     def from_states(cls, fom, states: np.ndarray, growth_ratio: float) -> FilmSnapshots:
-        """Snapshots from FOM states (rows of ``states``) at a constant radial growth r̄_g."""
+        """Snapshots from FOM states (rows of ``states``) at a radial growth r̄_g: one value, or one per state."""
         L, ops = fom.layout, fom.ops
         m = ops.m
         states = np.atleast_2d(states)
@@ -46,7 +46,10 @@ class FilmSnapshots:
         theta = np.tile(ops.theta, 2 * k)
         ex = np.repeat(ecc[:, 0, :].T.ravel(), m)  # order: snapshot, bearing, node
         ey = np.repeat(ecc[:, 1, :].T.ravel(), m)
-        co = film_coefficients(theta, ex, ey, growth_ratio, fom.geometry)
+        rg = np.asarray(growth_ratio, dtype=float)
+        if rg.ndim:  # one value per snapshot -> per (snapshot, bearing, node)
+            rg = np.repeat(rg, 2 * m)
+        co = film_coefficients(theta, ex, ey, rg, fom.geometry)
 
         def shape(a, nf):
             return a.reshape(nf, k, 2, m).transpose(0, 2, 3, 1)
@@ -62,10 +65,16 @@ class FilmSnapshots:
 
     @classmethod
     def from_result(cls, fom, result: SimulationResult, params: RotorBearingParameters) -> FilmSnapshots:
-        """Snapshots from a FOM :class:`SimulationResult` at constant speed."""
+        """Snapshots from a FOM :class:`SimulationResult` (at constant or varying speed: the radial growth of each
+        sample at its own speed)."""
         if result.states is None:
             raise ParameterError("the simulation result carries no states")
-        rg = params.radial_growth_at(float(result.speed[0])) / params.ridge_clearance
+        speed = np.asarray(result.speed, dtype=float)
+        if np.all(speed == speed[0]):
+            return cls.from_states(
+                fom, result.states, params.radial_growth_at(float(speed[0])) / params.ridge_clearance
+            )
+        rg = np.array([params.radial_growth_at(float(w)) for w in speed]) / params.ridge_clearance
         return cls.from_states(fom, result.states, rg)
 
     @property

@@ -560,7 +560,8 @@ def test_info_model(model_file):
     assert result.exit_code == 0, result.output
     out = result.output
     for needle in (
-        "version 2",  # model file format (offline operators since 2)
+        "version 3",  # model file format (offline operators since 2, extra runs since 3)
+        "9 runs (9 centred), 0 ended in contact",
         "gbrom version",
         "created",
         "21x11",

@@ -164,7 +164,7 @@ def test_old_format_loads_with_online_adaptation(shipped_kind, tmp_path, coarse_
 
 
 def test_format_errors_name_what_is_wrong(tmp_path, coarse_model_file):
-    assert read_metadata(coarse_model_file)["format_version"] == FORMAT_VERSION == 2
+    assert read_metadata(coarse_model_file)["format_version"] == FORMAT_VERSION == 3
     with np.load(coarse_model_file) as data:
         arrays = {k: np.asarray(data[k]) for k in data.files}
     meta = json.loads(str(arrays["metadata"]))
@@ -174,7 +174,7 @@ def test_format_errors_name_what_is_wrong(tmp_path, coarse_model_file):
         np.savez(tmp_path / name, **arrs)
         return tmp_path / name
 
-    with pytest.raises(ModelFileError, match=r"format version 0.*reads versions 1, 2"):
+    with pytest.raises(ModelFileError, match=r"format version 0.*reads versions 1, 2, 3"):
         load_model(write("v0.npz", arrays, {**meta, "format_version": 0}))
     corrupt = dict(arrays)
     corrupt["o0.g0.quadratic"] = corrupt["o0.g0.quadratic"] * np.float32(1.0001)
