@@ -91,6 +91,38 @@ from .options import GRID, LAMBDAS, RANKS, REVOLUTIONS, SPEEDS, _fmt_s, _size
 )
 @click.option("--no-cache", is_flag=True, help="Do not read or write the snapshot cache.")
 @click.option(
+    "--runs-per-kind",
+    type=click.IntRange(0, 10),
+    default=0,
+    show_default=True,
+    help="Extra snapshot runs per training point of each kind (off-centre start, step load, shock load, ramp), "
+    "drawn with --run-seed (0: the paper's centred runs only).",
+)
+@click.option("--run-seed", type=click.IntRange(0), default=1, show_default=True, help="Seed of the extra runs.")
+@click.option(
+    "--target-error",
+    type=click.FloatRange(0, 1, min_open=True),
+    default=0.01,
+    show_default=True,
+    help="Greedy enrichment target: the worst bearing's orbit error over the candidate pool (fraction).",
+)
+@click.option(
+    "--budget",
+    type=click.IntRange(0),
+    default=0,
+    show_default=True,
+    help="Greedy enrichment: add at most this many candidate runs (0: no enrichment).",
+)
+@click.option(
+    "--pool-size", type=click.IntRange(1), default=24, show_default=True, help="Candidate runs of the enrichment."
+)
+@click.option(
+    "--pool-seed",
+    type=click.IntRange(0),
+    default=None,
+    help="Seed of the candidate pool [default: gbrom.parametric.enrichment.DEFAULT_POOL_SEED].",
+)
+@click.option(
     "--output",
     type=click.Path(dir_okay=False, path_type=Path),
     default=None,
@@ -110,13 +142,25 @@ def train(
     scheduler,
     cache,
     no_cache,
+    runs_per_kind,
+    run_seed,
+    target_error,
+    budget,
+    pool_size,
+    pool_seed,
     output,
 ):
     """Train a parametric h-ROM: FOM snapshot runs at every (speed, Λ) of the tensor grid, POD and DEIM bases.
 
+    With --runs-per-kind, every point gets extra runs (off-centre and tilted starts, step and shock loads, speed
+    and Λ ramps, imbalance on or off); with --budget, greedy enrichment then adds the worst-reproduced runs of a
+    seeded candidate pool until --target-error is met or the budget is spent (the log says what was added and why).
+
     \b
-    Example (the shipped model):
-      gbrom train --grid 40 --speeds 50,100,150 --lambdas 10,25,50 --output models/default-40x40.npz
+    Example (the paper's training):
+      gbrom train --grid 40 --speeds 50,100,150 --lambdas 10,25,50 --output models/paper-40x40.npz
+    Example (richer runs and enrichment, as scripts/train_default_model.py):
+      gbrom train --grid 40 --runs-per-kind 1 --budget 6 --target-error 0.01 --workers 2
     """
     from ..execution.executors import ExecutorSpec
     from ..parametric.modelfile import load_model, save_model
@@ -140,6 +184,11 @@ def train(
         outputs_per_revolution=int(opr),
         stored_rank=int(stored_rank),
     )
+    if runs_per_kind:
+        from ..parameters import RotorBearingParameters
+        from ..parametric.training import draw_runs
+
+        plan = plan.with_runs(draw_runs(plan, RotorBearingParameters(), seed=run_seed, per_kind=runs_per_kind))
     output = output or Path("models") / f"model-{grid.label()}.npz"
     if output.suffix != ".npz":
         raise click.BadParameter(f"{output} must end in .npz", param_hint="'--output'")
@@ -147,7 +196,8 @@ def train(
     click.echo(
         f"training on grid {grid.label()}: {len(speeds)} speeds "
         f"[{', '.join(f'{to_krpm(w):.4g}' for w in speeds)}] krpm "
-        f"× {len(lambdas)} Λ [{', '.join(f'{x:.4g}' for x in lambdas)}] = {n} FOM runs of {revolutions:g} revolutions"
+        f"× {len(lambdas)} Λ [{', '.join(f'{x:.4g}' for x in lambdas)}] = {n} points, {len(plan.runs())} FOM runs "
+        f"of {revolutions:g} revolutions"
     )
     click.echo(
         f"  {coupling}, ranks {', '.join(f'{k}={v}' for k, v in online.to_dict().items())}, stored rank {stored_rank}, "
@@ -156,15 +206,43 @@ def train(
     )
     t0 = time.perf_counter()
     try:
-        model = train_parametric_model(
-            plan,
-            ranks=online,
-            coupling=coupling,
-            method=adapt_method,
-            executor=spec,
-            cache_dir=None if no_cache else cache,
-            progress=True,
-        )
+        if budget:
+            from ..parameters import RotorBearingParameters
+            from ..parametric.enrichment import DEFAULT_POOL_SEED, candidate_pool, enrich
+
+            pool = candidate_pool(
+                plan,
+                RotorBearingParameters(),
+                size=pool_size,
+                seed=DEFAULT_POOL_SEED if pool_seed is None else pool_seed,
+            )
+            click.echo(
+                f"  greedy enrichment: pool of {pool_size} candidates, target {100 * target_error:.3g} %, "
+                f"budget {budget} runs"
+            )
+            model = enrich(
+                plan,
+                pool=pool,
+                target_error=target_error,
+                budget=budget,
+                cache_dir=None if no_cache else cache,
+                executor=spec,
+                progress=True,
+                log=lambda msg: click.echo(f"  {msg}"),
+                ranks=online,
+                coupling=coupling,
+                method=adapt_method,
+            ).model
+        else:
+            model = train_parametric_model(
+                plan,
+                ranks=online,
+                coupling=coupling,
+                method=adapt_method,
+                executor=spec,
+                cache_dir=None if no_cache else cache,
+                progress=True,
+            )
     except ImportError as exc:
         if spec.kind != "dask":
             raise
@@ -174,5 +252,5 @@ def train(
     cached = sum(bool(r.get("cached")) for p in model.info.get("point_stats", []) for r in p.get("runs", []))
     click.echo(
         f"wrote {path} ({_size(path)}) in {_fmt_s(time.perf_counter() - t0)}"
-        + (f"; {cached} of {n} snapshot runs from the cache" if cached else "")
+        + (f"; {cached} of {len(model.plan.runs())} snapshot runs from the cache" if cached else "")
     )
