@@ -4,11 +4,13 @@ Starting from a base plan, a pool of candidate runs (random operating points in 
 starts, loads and ramps: :func:`candidate_pool`, seeded apart from the training's own draws and from the validation
 set) is evaluated against the FOM: each candidate's FOM run is a snapshot task of the plan's settings (cached like
 any snapshot run, so the run that serves as the reference is the one added to the plan, and a resumed enrichment
-reruns nothing), its h-ROM run the model's :meth:`~gbrom.parametric.parametric_model.ParametricModel.simulate` over
-the same times. The error of a candidate is the worst bearing's orbit error (the paper's metric,
-:func:`gbrom.analysis.metrics.orbit_error`). While the worst error over the pool exceeds the target and the budget
-allows, the worst candidate not yet in the plan is added to the plan's extra runs and the model retrained; every
-step is logged (what was added, its error before and after, the pool's worst and median before and after).
+reruns nothing), its h-ROM run as the product runs it (as :func:`gbrom.parametric.validation.rom_result`: constant
+(ω, Λ) ``model.adapt(ω, Λ).simulate``, varying ω or Λ :func:`gbrom.online.session.simulate_varying`, a lazy import
+from the stage above) over the same times. The error of a candidate is the worst bearing's orbit error (the
+paper's metric, :func:`gbrom.analysis.metrics.orbit_error`). While the worst error over the pool exceeds the
+target and the budget allows, the worst candidate not yet in the plan is added to the plan's extra runs and the
+model retrained; every step is logged (what was added, its error before and after, the pool's worst and median
+before and after).
 
 The validation set (``models/validation-set.json``) takes no part in this: it stays an independent test.
 
@@ -136,14 +138,20 @@ def candidate_errors(model, plan: TrainingPlan, runs, orbits) -> list[CandidateE
         if orbit is None:
             out.append(CandidateError((math.nan, math.nan), stats.get("outcome", "contact")))
             continue
+        op = run.operating_point(plan)
+        kw = {
+            "revolutions": plan.revolutions,
+            "outputs_per_revolution": plan.outputs_per_revolution,
+            "initial_position": run.initial_position,
+            "imbalance": run.imbalance,
+        }
         try:
-            res = model.simulate(
-                run.operating_point(plan),
-                revolutions=plan.revolutions,
-                outputs_per_revolution=plan.outputs_per_revolution,
-                initial_position=run.initial_position,
-                imbalance=run.imbalance,
-            )
+            if op.is_constant:
+                res = model.adapt(op.speed_at(0.0), op.compressibility_number_at(0.0)).simulate(op, **kw)
+            else:  # as the product runs varying inputs (the online session; the seam of parametric.validation)
+                from ..online.session import simulate_varying
+
+                res = simulate_varying(model, op, **kw)
         except GbromError as exc:  # h-ROM contact or solver failure where the FOM ran: the worst candidate
             out.append(CandidateError((math.inf, math.inf), f"h-ROM failed: {exc}"))
             continue

@@ -9,6 +9,7 @@ from gbrom.analysis.metrics import orbit_error
 from gbrom.cli import cli
 from gbrom.errors import GbromError, ParameterError
 from gbrom.model.fom import FullOrderModel
+from gbrom.online.session import simulate_varying
 from gbrom.parameters import Grid, RotorBearingParameters, krpm
 from gbrom.parametric.enrichment import candidate_pool, enrich, nearest_point
 from gbrom.parametric.modelfile import read_metadata, save_model
@@ -48,7 +49,10 @@ def _independent_errors(model, params, plan, pool):
         }
         ref = fom.simulate(op, rtol=plan.rtol, atol=plan.atol, **kw)
         try:
-            rom = model.simulate(op, **kw)
+            if op.is_constant:
+                rom = model.adapt(op.speed_at(0.0), op.compressibility_number_at(0.0)).simulate(op, **kw)
+            else:  # varying inputs: the online session, as the product runs them
+                rom = simulate_varying(model, op, **kw)
         except GbromError:  # h-ROM contact where the FOM ran: the worst candidate
             out.append(np.inf)
             continue
