@@ -52,8 +52,11 @@ def paper_errors(model, refs) -> tuple[dict, float]:
         rom = model.adapt(krpm(w), lam)
         res = rom.simulate(OperatingPoint(krpm(w), lam), revolutions=20, initial_position=e0, imbalance=True)
         errs[key] = float(np.max(orbit_error(res, refs[key])))
-        if key == "#1":
+        if key == "#1":  # online cost: best of 3 runs (the machine may be shared)
             us = 1e6 * res.stats["wall_time"] / max(1, res.stats["n_steps"])
+            for _ in range(2):
+                again = rom.simulate(OperatingPoint(krpm(w), lam), revolutions=20, initial_position=e0, imbalance=True)
+                us = min(us, 1e6 * again.stats["wall_time"] / max(1, again.stats["n_steps"]))
     return errs, us
 
 

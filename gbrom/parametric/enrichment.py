@@ -262,8 +262,12 @@ def enrich(
     say = log or (lambda _msg: None)
     seam = {"executor": executor, "workers": workers, "scheduler": scheduler}
 
+    point_cache: dict = {}  # a step retrains only the point that got the run
+
     def train(p):
-        return train_parametric_model(p, params, cache_dir=cache_dir, progress=progress, **seam, **train_kwargs)
+        return train_parametric_model(
+            p, params, cache_dir=cache_dir, progress=progress, point_cache=point_cache, **seam, **train_kwargs
+        )
 
     orbits = fom_orbits(plan, params, pool, cache_dir=cache_dir, progress=progress, **seam)
     usable = [o[1] is not None for o in orbits]

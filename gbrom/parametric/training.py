@@ -439,8 +439,15 @@ def train_points(
     scheduler=None,
     cache_dir: str | Path | None = None,
     progress: bool = True,
+    point_cache: dict | None = None,
 ) -> list[PointBases]:
     """Snapshot runs and bases at every training point, through the executor seam.
+
+    Parameters
+    ----------
+    point_cache : dict, optional
+        In-memory cache of point bases, keyed by the point's snapshot tasks, ranks and stored rank: a retraining
+        after runs were added to some points (greedy enrichment) recomputes only those points.
 
     Returns
     -------
@@ -451,13 +458,15 @@ def train_points(
 
     groups = [(1, 2)] if coupling == "joint" else [(1,), (2,)]
     runs = plan.runs()
-    items = []
+    items, keys = [], []
     for i, pt in enumerate(plan.points):
         tasks = [SnapshotTask.from_run(r, plan, params, cache_dir) for r in runs if r.point == i]
         items.append((pt, tasks, groups, ranks, plan.stored_rank))
-    return map_tasks(
+        keys.append((tuple(t.key() for t in tasks), tuple(groups), repr(ranks), plan.stored_rank))
+    todo = [k for k in range(len(items)) if point_cache is None or keys[k] not in point_cache]
+    done = map_tasks(
         _train_task,
-        items,
+        [items[k] for k in todo],
         executor=executor,
         workers=workers,
         scheduler=scheduler,
@@ -465,6 +474,11 @@ def train_points(
         description="training points",
         label=lambda it: f"{to_rpm(it[0][0]) / 1e3:.4g} krpm, Λ={it[0][1]:.4g} ({len(it[1])} runs)",
     )
+    if point_cache is None:
+        return done
+    for k, pb in zip(todo, done, strict=True):
+        point_cache[keys[k]] = pb
+    return [point_cache[key] for key in keys]
 
 
 def train_parametric_model(
@@ -482,6 +496,7 @@ def train_parametric_model(
     scheduler=None,
     cache_dir=None,
     progress: bool = True,
+    point_cache: dict | None = None,
 ) -> ParametricModel:
     """Train a parametric model over the plan's tensor grid (FOM snapshots, POD and DEIM bases per point), then
     assemble its offline operators.
@@ -496,6 +511,8 @@ def train_parametric_model(
         validation points (scripts/compare_offline_operators.py; ranks from scripts/study_global_ranks.py).
     offline_ranks : ReductionRanks, optional
         Ranks of the offline bases (default ``ranks``; :func:`global_ranks` of them for a global basis).
+    point_cache : dict, optional
+        Point bases computed before (see :func:`train_points`).
     """
     params = params or RotorBearingParameters()
     if ranks is None:
@@ -511,6 +528,7 @@ def train_parametric_model(
         scheduler=scheduler,
         cache_dir=cache_dir,
         progress=progress,
+        point_cache=point_cache,
     )
     info = {
         "training_time": _time.perf_counter() - t0,

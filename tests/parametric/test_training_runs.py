@@ -179,3 +179,21 @@ def test_a_version_2_file_still_loads(tmp_path, coarse_model_file):
     assert old.plan.extra_runs == () and len(old.plan.runs()) == 9
     out = CliRunner().invoke(cli, ["info", str(tmp_path / "v2.npz")])
     assert out.exit_code == 0 and "version 2" in out.output and "no extra runs" in out.output
+
+
+def test_point_cache_recomputes_only_the_point_that_got_a_run(tmp_path):
+    from gbrom.parametric.training import train_points
+
+    params = RotorBearingParameters()
+    plan = TrainingPlan(
+        speeds=(krpm(80), krpm(120)), compressibility_numbers=(20.0, 30.0), grid=TINY, revolutions=1, stored_rank=8
+    )
+    memo: dict = {}
+    kw = {"ranks": TINY_RANKS, "coupling": "per-bearing", "cache_dir": tmp_path, "progress": False}
+    first = train_points(plan, params, point_cache=memo, **kw)
+    more = plan.with_runs([SnapshotRun(2, "start", initial_position=(0.3, 0.0, 0.0, 0.0))])
+    second = train_points(more, params, point_cache=memo, **kw)
+    assert [a is b for a, b in zip(first, second, strict=True)] == [True, True, False, True]
+    assert len(second[2].stats["runs"]) == 2
+    fresh = train_points(more, params, **kw)[2]
+    assert np.allclose(np.abs(fresh.film[0][0]), np.abs(second[2].film[0][0]), atol=1e-10)
