@@ -160,9 +160,15 @@ def describe_training(plan) -> str:
     """What the model was trained on, in words (from its training plan)."""
     starts = plan.initial_positions
     kind = "centred starts" if all(not any(q) for q in starts) else f"{len(starts)} starts per point"
+    extra = ""
+    if getattr(plan, "extra_runs", ()):
+        from collections import Counter
+
+        kinds = Counter(r.kind for r in plan.extra_runs)
+        extra = f", plus {len(plan.extra_runs)} extra runs (" + ", ".join(f"{v} {k}" for k, v in kinds.items()) + ")"
     return (
         f"trained at {len(plan.points)} grid points, {kind}, imbalance {'on' if plan.imbalance else 'off'}, "
-        f"{plan.revolutions:g} revolutions"
+        f"{plan.revolutions:g} revolutions{extra}"
     )
 
 

@@ -8,9 +8,9 @@ reruns nothing), its h-ROM run as the product runs it (as :func:`gbrom.parametri
 (ω, Λ) ``model.adapt(ω, Λ).simulate``, varying ω or Λ :func:`gbrom.online.session.simulate_varying`, a lazy import
 from the stage above) over the same times. The error of a candidate is the worst bearing's orbit error (the
 paper's metric, :func:`gbrom.analysis.metrics.orbit_error`). While the worst error over the pool exceeds the
-target and the budget allows, the worst candidate not yet in the plan is added to the plan's extra runs and the
-model retrained; every step is logged (what was added, its error before and after, the pool's worst and median
-before and after).
+target and the budget allows, the worst candidate not yet tried is added to the plan's extra runs and the
+model retrained; the run is kept only if the pool's worst error fell (``reject_worse``). Every step is logged
+(what was tried, its error before and after, the pool's worst and median before and after, kept or not).
 
 The validation set (``models/validation-set.json``) takes no part in this: it stays an independent test.
 
@@ -165,8 +165,8 @@ def candidate_errors(model, plan: TrainingPlan, runs, orbits) -> list[CandidateE
 
 @dataclass
 class EnrichmentStep:
-    """One greedy step: the run added, its error before and after, the pool's worst and median before and after
-    (fractions), the wall time of the step [s]."""
+    """One greedy step: the run tried, its error before and after, the pool's worst and median before and after
+    (fractions), the wall time of the step [s], and whether the run was kept."""
 
     iteration: int
     candidate: int
@@ -178,13 +178,16 @@ class EnrichmentStep:
     pool_median_before: float
     pool_median_after: float
     wall_time: float
+    accepted: bool = True
 
     def message(self, plan: TrainingPlan) -> str:
         return (
-            f"step {self.iteration}: added candidate {self.candidate} ({self.run.describe(plan)}): the worst of the "
-            f"pool at {100 * self.error_before:.3g} % -> {100 * self.error_after:.3g} %; pool worst "
+            f"step {self.iteration}: {'added' if self.accepted else 'rejected'} candidate {self.candidate} "
+            f"({self.run.describe(plan)}): the worst of the pool at {100 * self.error_before:.3g} % -> "
+            f"{100 * self.error_after:.3g} %; pool worst "
             f"{100 * self.pool_max_before:.3g} % -> {100 * self.pool_max_after:.3g} %, median "
             f"{100 * self.pool_median_before:.3g} % -> {100 * self.pool_median_after:.3g} %"
+            + ("" if self.accepted else " (the pool's worst did not fall: run not kept)")
         )
 
     def to_dict(self, plan: TrainingPlan) -> dict:
@@ -199,6 +202,7 @@ class EnrichmentStep:
             "pool_median_before": self.pool_median_before,
             "pool_median_after": self.pool_median_after,
             "wall_time_s": round(self.wall_time, 2),
+            "accepted": self.accepted,
             "message": self.message(plan),
         }
 
@@ -234,6 +238,7 @@ def enrich(
     scheduler=None,
     progress: bool = False,
     log: Callable[[str], None] | None = print,
+    reject_worse: bool = True,
     **train_kwargs,
 ) -> EnrichmentResult:
     """Greedy enrichment of ``plan`` from the candidate ``pool`` (see the module docstring).
@@ -243,7 +248,11 @@ def enrich(
     target_error : float
         Stop when the worst bearing's orbit error of every usable candidate is at most this (fraction, 0.01 = 1 %).
     budget : int
-        At most this many runs are added.
+        At most this many runs are tried (each try is one retraining).
+    reject_worse : bool
+        Keep a tried run only if the pool's worst error fell (at fixed ranks a run that fixes its own candidate can
+        spread the basis and make another worse: measured on the 40 × 40 model, docs/results.md); a rejected run is
+        logged and not tried again. False: keep every run tried (the plain greedy loop).
     train_kwargs
         Passed to :func:`~gbrom.parametric.training.train_parametric_model` (ranks, coupling, offline ranks ...).
 
@@ -295,23 +304,40 @@ def enrich(
             reason = "every usable candidate is in the plan"
             break
         before = errors[pick].worst
-        plan = plan.with_runs([pool[pick]])
-        added.add(pick)
-        model = train(plan)
-        errors = candidate_errors(model, plan, pool, orbits)
-        amax, amed = _stats(errors)
+        trial_plan = plan.with_runs([pool[pick]])
+        added.add(pick)  # tried: never picked again, kept or not
+        trial = train(trial_plan)
+        trial_errors = candidate_errors(trial, trial_plan, pool, orbits)
+        amax, amed = _stats(trial_errors)
+        accepted = not reject_worse or amax < pmax
         step = EnrichmentStep(
-            it, pick, pool[pick], before, errors[pick].worst, pmax, amax, pmed, amed, _time.perf_counter() - t0
+            it,
+            pick,
+            pool[pick],
+            before,
+            trial_errors[pick].worst,
+            pmax,
+            amax,
+            pmed,
+            amed,
+            _time.perf_counter() - t0,
+            accepted,
         )
         steps.append(step)
-        say(step.message(plan))
+        say(step.message(trial_plan))
+        if accepted:
+            plan, model, errors = trial_plan, trial, trial_errors
     else:
         pmax, _ = _stats(errors)
         if pmax <= target_error:
             reason = f"target met (pool worst {100 * pmax:.3g} % <= {100 * target_error:.3g} %)"
-    say(f"stopped: {reason}; {len(steps)} runs added")
+    kept = sum(st.accepted for st in steps)
+    say(f"stopped: {reason}; {kept} of {len(steps)} tried runs added")
     model.info["enrichment"] = [s.to_dict(plan) for s in steps] + [
-        {"message": f"stopped: {reason}; pool of {len(pool)} candidates (seeds {pool[0].seed}..{pool[-1].seed})"}
+        {
+            "message": f"stopped: {reason}; {kept} of {len(steps)} tried runs added; pool of {len(pool)} candidates "
+            f"(seeds {pool[0].seed}..{pool[-1].seed})"
+        }
     ]
     return EnrichmentResult(model, plan, steps, reason, errors)
 

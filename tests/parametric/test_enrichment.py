@@ -80,7 +80,15 @@ def test_enrichment_adds_the_worst_candidate_and_stops_at_the_budget(setup, tmp_
     worst = int(np.argmax(errors))
     lines = []
     res = enrich(
-        plan, params, pool=pool, target_error=1e-6, budget=2, cache_dir=tmp_path, log=lines.append, ranks=RANKS
+        plan,
+        params,
+        pool=pool,
+        target_error=1e-6,
+        budget=2,
+        cache_dir=tmp_path,
+        log=lines.append,
+        ranks=RANKS,
+        reject_worse=False,
     )
     assert len(res.steps) == 2 and res.stop_reason == "budget spent"
     first = res.steps[0]
@@ -90,6 +98,7 @@ def test_enrichment_adds_the_worst_candidate_and_stops_at_the_budget(setup, tmp_
     assert res.steps[1].candidate != worst
     assert res.plan.extra_runs == (pool[worst], pool[res.steps[1].candidate])
     assert any(f"added candidate {worst}" in ln for ln in lines)
+    assert all(st.accepted for st in res.steps)
     assert lines[-1].startswith("stopped: budget spent")
     # the final model (after both steps) reproduces the first added run better than the base model did
     again = _independent_errors(res.model, params, res.plan, [pool[worst]])[0]
@@ -122,6 +131,24 @@ def test_cli_train_with_richer_runs_and_enrichment(tmp_path):
     res = CliRunner().invoke(cli, args)
     assert res.exit_code == 0, res.output
     assert "4 points, 20 FOM runs" in res.output
-    assert "step 1: added candidate" in res.output and "stopped: budget spent" in res.output
+    kept = "step 1: added candidate" in res.output
+    assert kept or "step 1: rejected candidate" in res.output
+    assert f"stopped: budget spent; {int(kept)} of 1 tried runs added" in res.output
     info = CliRunner().invoke(cli, ["info", str(out_file)])
-    assert info.exit_code == 0 and "21 runs" in info.output and "enrichment: step 1" in info.output
+    assert info.exit_code == 0 and f"{20 + kept} runs" in info.output and "enrichment: step 1" in info.output
+
+
+def test_a_run_that_does_not_lower_the_pools_worst_is_not_kept(setup, tmp_path):
+    params, plan, pool = setup
+    res = enrich(plan, params, pool=pool, target_error=1e-6, budget=3, cache_dir=tmp_path, log=None, ranks=RANKS)
+    assert len(res.steps) == 3 and len({st.candidate for st in res.steps}) == 3  # each candidate tried once
+    worst_so_far = res.steps[0].pool_max_before
+    kept = []
+    for st in res.steps:
+        assert st.pool_max_before == pytest.approx(worst_so_far, rel=1e-12)  # measured on the last kept model
+        assert st.accepted == (st.pool_max_after < worst_so_far)
+        if st.accepted:
+            kept.append(pool[st.candidate])
+            worst_so_far = st.pool_max_after
+    assert res.plan.extra_runs == tuple(kept)
+    assert max(e.worst for e in res.errors) == pytest.approx(worst_so_far, rel=1e-12)
