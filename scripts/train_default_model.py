@@ -1,42 +1,29 @@
 """Regenerate the shipped default model ``models/default-40x40.npz``.
 
-The paper's training grid (§5.2): FOM runs at {50, 100, 150} krpm × Λ ∈ {10, 25, 50} on a 40 × 40 grid, 20
-revolutions, 50 snapshots per revolution; at every point the paper's centred run with imbalance plus (issue 12) one
-drawn run of each kind — an off-centre and tilted start (a bearing at eccentricity up to 0.6), a step load and a
-shock load (0.5–3 and 1–3 × m g/2 in a random direction), a slow ω and Λ ramp within half a grid spacing —
-with imbalance on or off (seed ``--run-seed``); then greedy enrichment (gbrom.parametric.enrichment) adds the runs of
-a seeded candidate pool the model reproduces worst until the pool's worst error is ``--target-error`` or
-``--budget`` runs were added. gbrom's defaults: per-bearing bases with the recommended ranks, and offline operators
-of one global basis at the ranks ``GLOBAL_RANKS`` below (chosen by scripts/study_training.py: errors at the paper's
-four points and on the candidate pool against the online cost), so that online a model is selected, never
-assembled. ``--paper`` trains the paper's plan alone (centred runs; the model shipped before issue 12).
+The paper's training grid and runs (§5.2): FOM runs at {50, 100, 150} krpm × Λ ∈ {10, 25, 50} on a 40 × 40 grid,
+ε₀ = 0, 20 revolutions, 50 snapshots per revolution, imbalance on; per-bearing bases with the recommended ranks and
+offline operators of one global basis at ``gbrom.parametric.training.global_ranks`` (film 28 since issue 12), so
+that online a model is selected, never assembled. Then greedy enrichment (gbrom.parametric.enrichment): the seeded
+candidate pool (random points in the box with off-centre/tilted starts up to eccentricity 0.6, step and shock loads
+up to 3 m g/2 in any direction, slow ω/Λ ramps, imbalance on or off) is run by the FOM and the model, and while the
+pool's worst error exceeds ``--target-error`` the worst candidate is tried as an extra run, kept only if the pool's
+worst error falls, for at most ``--budget`` tries. ``--runs-per-kind K`` adds K drawn runs of each kind at every
+training point to the base plan (measured in docs/results.md "Validation set": at equal ranks they made every error
+larger, so the shipped model has none). ``--paper`` trains the paper's plan without enrichment.
 
     python scripts/train_default_model.py [--workers 2] [--cache .cache/snapshots] [--output models/default-40x40.npz]
-        [--budget 6] [--target-error 0.01] [--paper]
+        [--budget 6] [--target-error 0.01] [--runs-per-kind 0] [--paper]
 """
 
 from __future__ import annotations
 
 import argparse
 import time
-from dataclasses import replace
 
 from gbrom.parameters import Grid, RotorBearingParameters
 from gbrom.parametric.enrichment import DEFAULT_POOL_SEED, candidate_pool, enrich
 from gbrom.parametric.modelfile import save_model
-from gbrom.parametric.training import TrainingPlan, draw_runs, global_ranks, train_parametric_model
-from gbrom.rom.bases import ReductionRanks
-
-#: Global-basis ranks of the shipped model with the richer training (film, quadratic DEIM s_v); the other ranks as
-#: gbrom.parametric.training.global_ranks. None: global_ranks unchanged.
-GLOBAL_FILM_RANK, GLOBAL_V_RANK = None, None
-
-
-def shipped_offline_ranks() -> ReductionRanks:
-    ranks = global_ranks(ReductionRanks.recommended())
-    if GLOBAL_FILM_RANK is not None:
-        ranks = replace(ranks, film=GLOBAL_FILM_RANK, v=GLOBAL_V_RANK)
-    return ranks
+from gbrom.parametric.training import TrainingPlan, draw_runs, train_parametric_model
 
 
 def main(argv=None) -> None:
@@ -47,6 +34,7 @@ def main(argv=None) -> None:
     ap.add_argument("--grid", type=int, default=40)
     ap.add_argument("--paper", action="store_true", help="the paper's plan only (centred runs, no enrichment)")
     ap.add_argument("--run-seed", type=int, default=1, help="seed of the drawn runs at the training points")
+    ap.add_argument("--runs-per-kind", type=int, default=0, help="drawn runs per training point and kind")
     ap.add_argument("--budget", type=int, default=6, help="greedy enrichment: at most this many added runs")
     ap.add_argument("--target-error", type=float, default=0.01, help="greedy enrichment target (fraction)")
     ap.add_argument("--pool-size", type=int, default=24, help="candidate runs of the enrichment")
@@ -62,7 +50,8 @@ def main(argv=None) -> None:
     if args.paper:
         model = train_parametric_model(plan, cache_dir=args.cache, **seam)
     else:
-        plan = plan.with_runs(draw_runs(plan, params, seed=args.run_seed))
+        if args.runs_per_kind:
+            plan = plan.with_runs(draw_runs(plan, params, seed=args.run_seed, per_kind=args.runs_per_kind))
         pool = candidate_pool(plan, params, size=args.pool_size, seed=args.pool_seed)
         model = enrich(
             plan,
@@ -72,7 +61,6 @@ def main(argv=None) -> None:
             budget=args.budget,
             cache_dir=args.cache,
             progress=True,
-            offline_ranks=shipped_offline_ranks(),
             **seam,
         ).model
     path = save_model(model, args.output)

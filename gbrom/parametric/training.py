@@ -55,13 +55,14 @@ __all__ = [
 #: closure, so that any change of the model, the integrator or the physics invalidates cached snapshots.
 SNAPSHOT_MODULES = ("model.fom", "model.transient", "rom.snapshots")
 
-#: Ranks of a global offline basis relative to the one-point ranks (it serves the whole training box): film × 1.1,
-#: quadratic DEIM rank s_v × 0.8, the others unchanged (raising the mid-plane rank 10 -> 11 changed nothing).
-#: Measured by scripts/study_global_ranks.py (docs/global_basis.md): the film rank sets the error, s_v hardly matters
-#: (20 -> 16 changes it by < 0.1 percentage point); at 40 × 40 this gives 22/10/3/10/16/10/6, ≤ 0.63 % at the
-#: paper's four points and ≤ 1.56 % at the validation points V1-V5, with a 3.55 MB (float64) quadratic operator
-#: instead of 17.6 MB at the former 1.5 × all ranks.
-GLOBAL_FILM_RANK_FACTOR = 1.1
+#: Ranks of a global offline basis relative to the one-point ranks (it serves the whole training box): film × 1.4,
+#: quadratic DEIM rank s_v × 0.8, the others unchanged. The film rank sets the error (scripts/study_global_ranks.py,
+#: docs/global_basis.md; s_v hardly matters). Issue 12 (scripts/study_training.py, docs/results.md "Validation
+#: set"): at 40 × 40, film 22 (× 1.1, before) gave ≤ 0.62 % at the paper's four points but 2.46 % at worst on the
+#: validation set and 1.92 % on the enrichment pool; film 28 (× 1.4): ≤ 0.34 % at the four points, ≤ 0.91 % on the
+#: pool, 0.49 % on the validation set, for a quadratic operator 1.74 × larger (the online cost per step follows it);
+#: film 26 left the pool at 1.22 %, film 30 gains little more (0.52 % pool) for 2.05 ×.
+GLOBAL_FILM_RANK_FACTOR = 1.4
 GLOBAL_QUADRATIC_DEIM_RANK_FACTOR = 0.8
 
 

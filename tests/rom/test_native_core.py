@@ -216,7 +216,10 @@ def test_float32_operator_exports_in_half_the_bytes(shipped):
     as64 = shipped.with_quadratic_storage("float64")
     data32, data64 = export_bytes(as32), export_bytes(as64)
     entries = sum(np.asarray(g.quadratic).size for g in shipped.groups)
-    assert entries == 2 * 22 * 16 * (22 + 10 + 3) * (22 + 10 + 3 + 1) // 2  # the shipped ranks (r 22, s_v 16, nb 35)
+    # the shipped global ranks as loaded (r film, s_v quadratic DEIM, nb = f_v + r + gamma)
+    rk = shipped.describe()["ranks"][0]
+    r, s_v, nb = rk["film"], rk["v"], rk["f_v"] + rk["film"] + rk["gamma"]
+    assert entries == 2 * r * s_v * nb * (nb + 1) // 2
     assert len(data64) - len(data32) == 4 * entries
     assert _quadratic_widths(data32, as32) == [4, 4] and _quadratic_widths(data64, as64) == [8, 8]
     assert len(data32) % 8 == 0
