@@ -61,7 +61,7 @@ def test_training_ships_a_global_offline_basis(shipped_kind):
     assert [om.kind for om in shipped_kind.offline] == ["global"]
     assert shipped_kind.offline[0].corners == tuple(range(9))
     g = shipped_kind.offline[0].groups[0]
-    assert (g.r, g.r_gamma) == (17, 8)  # film ⌊1.1 × 16⌋, mid-plane as online
+    assert (g.r, g.r_gamma) == (22, 8)  # film ⌊1.4 × 16⌋, mid-plane as online
     assert g.quadratic.shape[1] == 12  # quadratic DEIM rank ⌊0.8 × 16⌋
 
 
