@@ -63,8 +63,12 @@ def candidate_pool(
     kinds: tuple[str, ...] = DRAWN_KINDS,
     max_eccentricity: float = 0.6,
     max_load_factor: float = 3.0,
+    margin: float = 0.0,
 ) -> list[SnapshotRun]:
     """``size`` random candidate runs: (ω, Λ) uniform in the training box, kinds in turn from ``kinds``.
+
+    ``margin`` > 0 widens the box by that fraction of its span on every side (candidates just outside, where the
+    model extrapolates: a normalised distance up to ``margin`` × √2).
 
     Candidate j has the seed ``seed * 100000 + j``; its start (ω, Λ) and its run (:func:`draw_run`) come from that
     seed, and it is tied to the training point nearest to its start (its snapshots feed that point's bases; a ramp
@@ -72,13 +76,16 @@ def candidate_pool(
     """
     if not (isinstance(size, int) and size >= 1):
         raise ParameterError(f"size must be an integer >= 1, got {size!r}")
+    if not (math.isfinite(margin) and 0.0 <= margin <= 0.25):
+        raise ParameterError(f"margin must be in [0, 0.25] (fraction of the box span), got {margin!r}")
     s, lam = plan.speeds, plan.compressibility_numbers
+    ds, dl = margin * (s[-1] - s[0]), margin * (lam[-1] - lam[0])
     out = []
     for j in range(size):
         run_seed = seed * 100000 + j
         rng = np.random.default_rng([run_seed, 1])
-        w = float(rng.uniform(s[0], s[-1]))
-        lm = float(rng.uniform(lam[0], lam[-1]))
+        w = float(rng.uniform(s[0] - ds, s[-1] + ds))
+        lm = float(rng.uniform(max(lam[0] - dl, 0.5 * lam[0]), lam[-1] + dl))
         out.append(
             draw_run(
                 plan,

@@ -152,3 +152,16 @@ def test_a_run_that_does_not_lower_the_pools_worst_is_not_kept(setup, tmp_path):
             worst_so_far = st.pool_max_after
     assert res.plan.extra_runs == tuple(kept)
     assert max(e.worst for e in res.errors) == pytest.approx(worst_so_far, rel=1e-12)
+
+
+def test_pool_margin_reaches_just_outside_the_box(setup):
+    params, plan, _ = setup
+    wide = candidate_pool(plan, params, size=40, seed=3, margin=0.1)
+    starts = np.array([r.start(plan) for r in wide])
+    lo_w, hi_w = krpm(80) - 0.1 * krpm(40), krpm(120) + 0.1 * krpm(40)
+    assert np.all((starts[:, 0] >= lo_w) & (starts[:, 0] <= hi_w))
+    assert np.all((starts[:, 1] >= 19.0) & (starts[:, 1] <= 31.0))
+    outside = (starts[:, 0] < krpm(80)) | (starts[:, 0] > krpm(120)) | (starts[:, 1] < 20) | (starts[:, 1] > 30)
+    assert outside.any() and not outside.all()
+    with pytest.raises(ParameterError, match="margin"):
+        candidate_pool(plan, params, size=2, margin=0.5)
