@@ -12,7 +12,7 @@ training point to the base plan (measured in docs/results.md "Validation set": a
 larger, so the shipped model has none). ``--paper`` trains the paper's plan without enrichment.
 
     python scripts/train_default_model.py [--workers 2] [--cache .cache/snapshots] [--output models/default-40x40.npz]
-        [--budget 6] [--target-error 0.01] [--runs-per-kind 0] [--paper]
+        [--budget 4] [--target-error 0.005] [--runs-per-kind 0] [--paper]
 """
 
 from __future__ import annotations
@@ -35,8 +35,8 @@ def main(argv=None) -> None:
     ap.add_argument("--paper", action="store_true", help="the paper's plan only (centred runs, no enrichment)")
     ap.add_argument("--run-seed", type=int, default=1, help="seed of the drawn runs at the training points")
     ap.add_argument("--runs-per-kind", type=int, default=0, help="drawn runs per training point and kind")
-    ap.add_argument("--budget", type=int, default=6, help="greedy enrichment: at most this many added runs")
-    ap.add_argument("--target-error", type=float, default=0.01, help="greedy enrichment target (fraction)")
+    ap.add_argument("--budget", type=int, default=4, help="greedy enrichment: at most this many tried runs")
+    ap.add_argument("--target-error", type=float, default=0.005, help="greedy enrichment target (fraction)")
     ap.add_argument("--pool-size", type=int, default=24, help="candidate runs of the enrichment")
     ap.add_argument("--pool-seed", type=int, default=DEFAULT_POOL_SEED)
     args = ap.parse_args(argv)
