@@ -1,13 +1,18 @@
 """Regenerate the shipped default model ``models/default-40x40.npz``.
 
-The paper's training protocol (§5.2): FOM runs at {50, 100, 150} krpm × Λ ∈ {10, 25, 50} on a 40 × 40 grid,
-ε₀ = 0, 20 revolutions, 50 snapshots per revolution, imbalance on. gbrom's defaults: per-bearing bases with the
-recommended ranks, and offline operators of one global basis (the union of the nine training points' bases at the
-ranks of ``gbrom.parametric.training.global_ranks``, chosen by scripts/study_global_ranks.py;
-scripts/compare_offline_operators.py compares it with per-cell bases and online adaptation), so that
-online a model is selected, never assembled.
+The paper's training grid and runs (§5.2): FOM runs at {50, 100, 150} krpm × Λ ∈ {10, 25, 50} on a 40 × 40 grid,
+ε₀ = 0, 20 revolutions, 50 snapshots per revolution, imbalance on; per-bearing bases with the recommended ranks and
+offline operators of one global basis at ``gbrom.parametric.training.global_ranks`` (film 28 since issue 12), so
+that online a model is selected, never assembled. Then greedy enrichment (gbrom.parametric.enrichment): the seeded
+candidate pool (random points in the box with off-centre/tilted starts up to eccentricity 0.6, step and shock loads
+up to 3 m g/2 in any direction, slow ω/Λ ramps, imbalance on or off) is run by the FOM and the model, and while the
+pool's worst error exceeds ``--target-error`` the worst candidate is tried as an extra run, kept only if the pool's
+worst error falls, for at most ``--budget`` tries. ``--runs-per-kind K`` adds K drawn runs of each kind at every
+training point to the base plan (measured in docs/results.md "Validation set": at equal ranks they made every error
+larger, so the shipped model has none). ``--paper`` trains the paper's plan without enrichment.
 
     python scripts/train_default_model.py [--workers 2] [--cache .cache/snapshots] [--output models/default-40x40.npz]
+        [--budget 4] [--target-error 0.005] [--runs-per-kind 0] [--paper]
 """
 
 from __future__ import annotations
@@ -15,9 +20,10 @@ from __future__ import annotations
 import argparse
 import time
 
-from gbrom.parameters import Grid
+from gbrom.parameters import Grid, RotorBearingParameters
+from gbrom.parametric.enrichment import DEFAULT_POOL_SEED, candidate_pool, enrich
 from gbrom.parametric.modelfile import save_model
-from gbrom.parametric.training import TrainingPlan, train_parametric_model
+from gbrom.parametric.training import TrainingPlan, draw_runs, train_parametric_model
 
 
 def main(argv=None) -> None:
@@ -26,15 +32,37 @@ def main(argv=None) -> None:
     ap.add_argument("--cache", default=".cache/snapshots", help="snapshot cache directory")
     ap.add_argument("--output", default="models/default-40x40.npz")
     ap.add_argument("--grid", type=int, default=40)
+    ap.add_argument("--paper", action="store_true", help="the paper's plan only (centred runs, no enrichment)")
+    ap.add_argument("--run-seed", type=int, default=1, help="seed of the drawn runs at the training points")
+    ap.add_argument("--runs-per-kind", type=int, default=0, help="drawn runs per training point and kind")
+    ap.add_argument("--budget", type=int, default=4, help="greedy enrichment: at most this many tried runs")
+    ap.add_argument("--target-error", type=float, default=0.005, help="greedy enrichment target (fraction)")
+    ap.add_argument("--pool-size", type=int, default=24, help="candidate runs of the enrichment")
+    ap.add_argument("--pool-seed", type=int, default=DEFAULT_POOL_SEED)
     args = ap.parse_args(argv)
+    params = RotorBearingParameters()
     plan = TrainingPlan(grid=Grid(args.grid, args.grid), stored_rank=40)
+    seam = {
+        "executor": "process" if args.workers > 1 else "serial",
+        "workers": args.workers if args.workers > 1 else None,
+    }
     t0 = time.perf_counter()
-    model = train_parametric_model(
-        plan,
-        executor="process" if args.workers > 1 else "serial",
-        workers=args.workers if args.workers > 1 else None,
-        cache_dir=args.cache,
-    )
+    if args.paper:
+        model = train_parametric_model(plan, cache_dir=args.cache, **seam)
+    else:
+        if args.runs_per_kind:
+            plan = plan.with_runs(draw_runs(plan, params, seed=args.run_seed, per_kind=args.runs_per_kind))
+        pool = candidate_pool(plan, params, size=args.pool_size, seed=args.pool_seed)
+        model = enrich(
+            plan,
+            params,
+            pool=pool,
+            target_error=args.target_error,
+            budget=args.budget,
+            cache_dir=args.cache,
+            progress=True,
+            **seam,
+        ).model
     path = save_model(model, args.output)
     print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB) in {time.perf_counter() - t0:.1f} s")
 
