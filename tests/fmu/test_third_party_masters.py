@@ -63,6 +63,19 @@ MASTERS = {  # name: (module to import, script body: ROWS = outputs NAMES after 
     ),
 }
 
+#: ecospy's libecosc.so needs oneTBB (libtbb.so.12). Where the system has none, the ``tbb`` wheel of the test extras
+#: provides it in ``<prefix>/lib``, outside the loader's search path: load it globally first, so that the soname is
+#: already there when ecospy's library is loaded.
+TBB_PRELOAD = """
+import ctypes, ctypes.util, os, sys
+if ctypes.util.find_library("tbb") is None:
+    for _d in dict.fromkeys((sys.prefix, sys.base_prefix, sys.exec_prefix)):
+        _p = os.path.join(_d, "lib", "libtbb.so.12")
+        if os.path.exists(_p):
+            ctypes.CDLL(_p, mode=ctypes.RTLD_GLOBAL)
+            break
+"""
+
 FMPY = """
 res = simulate_fmu(FMU, stop_time=STEPS * STEP, output_interval=STEP, output=NAMES, logger=logger)
 ROWS = [[float(res[n][k]) for n in NAMES] for k in range(1, len(res))]
@@ -80,7 +93,8 @@ def _import_problem(module: str) -> str | None:
     """Why ``module`` cannot be imported (in a fresh process: its native library may be what is missing)."""
     if not _have(module):
         return "not installed"
-    proc = subprocess.run([sys.executable, "-c", f"import {module}"], capture_output=True, text=True, check=False)
+    code = TBB_PRELOAD + f"import {module}\n"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
     if proc.returncode != 0:
         return (proc.stderr.strip().splitlines() or [f"exit code {proc.returncode}"])[-1]
     return None
@@ -120,7 +134,7 @@ def test_master_runs_the_fmu_like_fmpy(master, runtime_fmu, fmpy_rows, tmp_path)
         pytest.skip(f"{module} cannot be imported here ({problem}); the test extras list it")
     import textwrap
 
-    r = _run(textwrap.dedent(body), runtime_fmu[1], tmp_path)
+    r = _run(TBB_PRELOAD + textwrap.dedent(body), runtime_fmu[1], tmp_path)
     rows = np.array(r["rows"])
     assert fmpy_rows.shape == (STEPS, len(NAMES)) and rows.shape == fmpy_rows.shape, (rows.shape, fmpy_rows.shape)
     assert np.all(np.isfinite(rows))
