@@ -154,6 +154,8 @@ def test_dense_derivative_matches_numpy(shipped):
         ref.step()
         integ.step()
     assert integ.t == pytest.approx(ref.t, rel=1e-12)
-    for t in (integ.t, 0.5 * (integ.t + ref.t_old)):
+    # the two last steps end within round-off of each other (the C kernels sum in another order): evaluate inside both
+    t_end = min(integ.t, ref.t)
+    for t in (t_end, 0.5 * (t_end + ref.t_old)):
         a, b = integ.dense_derivative(t), ref.dense_derivative(t)
         assert np.max(np.abs(a - b)) <= 1e-8 * np.max(np.abs(b))
