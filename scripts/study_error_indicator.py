@@ -26,24 +26,92 @@ from gbrom.parametric.validation import TAIL_REVOLUTIONS, evaluate, load_validat
 #: Markers of this study's section in docs/results.md (scripts/reproduce_paper.py keeps it).
 SECTION_BEGIN, SECTION_END = "<!-- error-indicator: begin -->", "<!-- error-indicator: end -->"
 #: The statistic of η(t) reported as the run's indicator (chosen on the measured correlations, see the docs).
-CHOSEN = "eta_mean"
+CHOSEN = "eta_p99_after1"
+
+
+#: Candidate run statistics of η(t) (:func:`run_statistics`), compared on the candidate pool
+#: (scripts/study_indicator_pool.py) before one was chosen for the validation set.
+TIME_STATISTICS = (
+    "eta_mean",
+    "eta_rms",
+    "eta_max",
+    "eta_p90",
+    "eta_tail",
+    "eta_median",
+    "eta_mean_after1",
+    "eta_mean_after2",
+    "eta_p90_after1",
+    "eta_max_after1",
+    "eta_median_after1",
+    "eta_p95",
+    "eta_p99",
+    "eta_p95_after1",
+    "eta_p99_after1",
+    "eta_mean_first3",
+)
+#: Combinations of the mean after the first revolution (m₁) with the normalised box distance d (0 inside):
+#: m₁ + d, m₁ (1 + 10 d), max(m₁, d).
+DISTANCE_STATISTICS = ("eta1_plus_d", "eta1_times_1p10d", "eta1_max_d")
+STATISTICS = TIME_STATISTICS + DISTANCE_STATISTICS
+#: Axis labels of the plotted statistic.
+LABELS = {
+    "eta_mean": "error indicator η, mean over the run [-]",
+    "eta_p99_after1": "error indicator η, 99th percentile after the first revolution [-]",
+}
+
+
+def run_statistics(eta, outputs_per_revolution: int, distance: float | None = None) -> dict:
+    """Candidate run statistics of the indicator η(t) at the outputs of a run (``outputs_per_revolution`` per
+    revolution, the first at t = 0): over the whole run, over the last revolutions, after the first one or two
+    revolutions (which skips the start transient, where η ≈ 1 in every run); with ``distance`` (the run's largest
+    normalised (ω, Λ) distance to the training box, 0 inside) also :data:`DISTANCE_STATISTICS`."""
+    eta = np.asarray(eta, dtype=float)
+    if eta.size == 0:
+        out = dict.fromkeys(TIME_STATISTICS, math.nan)
+    else:
+        n = outputs_per_revolution
+        after1 = eta[n:] if eta.size > n else eta
+        after2 = eta[2 * n :] if eta.size > 2 * n else after1
+        tail = eta[-(TAIL_REVOLUTIONS * n + 1) :]
+        out = {
+            "eta_mean": float(np.mean(eta)),
+            "eta_rms": float(np.sqrt(np.mean(eta**2))),
+            "eta_max": float(np.max(eta)),
+            "eta_p90": float(np.percentile(eta, 90)),
+            "eta_tail": float(np.mean(tail)),
+            "eta_median": float(np.median(eta)),
+            "eta_mean_after1": float(np.mean(after1)),
+            "eta_mean_after2": float(np.mean(after2)),
+            "eta_p90_after1": float(np.percentile(after1, 90)),
+            "eta_max_after1": float(np.max(after1)),
+            "eta_median_after1": float(np.median(after1)),
+            "eta_p95": float(np.percentile(eta, 95)),
+            "eta_p99": float(np.percentile(eta, 99)),
+            "eta_p95_after1": float(np.percentile(after1, 95)),
+            "eta_p99_after1": float(np.percentile(after1, 99)),
+            "eta_mean_first3": float(np.mean(eta[1 : 3 * n])),
+        }
+    if distance is not None:
+        out.update(distance_statistics(out["eta_mean_after1"], distance))
+    return out
+
+
+def distance_statistics(m1: float, distance: float) -> dict:
+    """:data:`DISTANCE_STATISTICS` from the mean of η after the first revolution and the box distance [-]."""
+    return {
+        "eta1_plus_d": m1 + distance,
+        "eta1_times_1p10d": m1 * (1.0 + 10.0 * distance),
+        "eta1_max_d": max(m1, distance),
+    }
 
 
 def indicator_columns(case, rom_run, ref_run) -> dict:
-    """Statistics of the run's indicator η(t): mean, RMS, maximum, 90th percentile, mean over the last revolutions."""
+    """:func:`run_statistics` of the run's indicator η(t) (the distance combinations are added from the rows)."""
     res = rom_run.result
     eta = None if res is None else res.error_indicator
     if eta is None or np.size(eta) == 0:
-        return {k: math.nan for k in ("eta_mean", "eta_rms", "eta_max", "eta_p90", "eta_tail")}
-    eta = np.asarray(eta, dtype=float)
-    tail = eta[-(TAIL_REVOLUTIONS * case.outputs_per_revolution + 1) :]
-    return {
-        "eta_mean": float(np.mean(eta)),
-        "eta_rms": float(np.sqrt(np.mean(eta**2))),
-        "eta_max": float(np.max(eta)),
-        "eta_p90": float(np.percentile(eta, 90)),
-        "eta_tail": float(np.mean(tail)),
-    }
+        return dict.fromkeys(TIME_STATISTICS, math.nan)
+    return run_statistics(eta, case.outputs_per_revolution)
 
 
 def correlations(rows: list[dict]) -> dict:
@@ -52,7 +120,7 @@ def correlations(rows: list[dict]) -> dict:
     err = np.array([max(r["e1"], r["e2"]) for r in ok])
     err_tail = np.array([max(r["e1_tail"], r["e2_tail"]) for r in ok])
     out = {"cases": len(ok)}
-    for key in ("eta_mean", "eta_rms", "eta_max", "eta_p90", "eta_tail"):
+    for key in STATISTICS:
         x = np.array([r[key] for r in ok])
         rho, p = spearmanr(x, err)
         rho_t, p_t = spearmanr(x, err_tail)
@@ -100,7 +168,7 @@ def plot(rows: list[dict], key: str, corr: dict, path: Path) -> None:
             )
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.set_xlabel(f"error indicator η, {key.replace('eta_', '')} over the run [-]")
+    ax.set_xlabel(LABELS.get(key, key))
     ax.set_ylabel("orbit error, worse bearing [%]")
     ax.set_title(f"validation set: Spearman ρ = {corr[key]['rho']:.2f} ({corr['cases']} cases)")
     ax.grid(True, which="both", alpha=0.3)
@@ -129,6 +197,8 @@ def main(argv=None) -> int:
         cache_dir=args.cache or None,
         extra=indicator_columns,
     )
+    for r in rows:  # the distance combinations, from the distance evaluate() measured along the run
+        r.update(distance_statistics(r["eta_mean_after1"], r["distance"]))
     corr = correlations(rows)
     print(f"{corr['cases']} cases, {time.perf_counter() - t0:.1f} s")
     for key, v in corr.items():
@@ -142,15 +212,15 @@ def main(argv=None) -> int:
     for label, (a, med, b, n) in ch["bands"].items():
         print(f"    {label:14s} {a:.3f} / {med:.3f} / {b:.3f} ({n})")
     for r in rows:
-        print(f"  {r['name']:5s} {r['kind']:8s} err {100 * max(r['e1'], r['e2']):6.2f} %  eta_mean {r['eta_mean']:.2e}")
+        print(f"  {r['name']:5s} {r['kind']:8s} err {100 * max(r['e1'], r['e2']):6.2f} %  {CHOSEN} {r[CHOSEN]:.2e}")
     plot(rows, CHOSEN, corr, Path(args.figure))
-    keep = ("name", "kind", "inside", "e1", "e2", "e1_tail", "e2_tail", "eta_mean", "eta_rms", "eta_max", "eta_p90")
+    keep = ("name", "kind", "inside", "distance", "e1", "e2", "e1_tail", "e2_tail", *STATISTICS)
     payload = {
         "model": args.model,
         "set": args.set,
         "chosen": CHOSEN,
         "correlation": corr,
-        "rows": [{k: r[k] for k in (*keep, "eta_tail")} for r in rows],
+        "rows": [{k: r[k] for k in keep} for r in rows],
     }
     Path(args.json).write_text(json.dumps(payload, indent=1) + "\n", encoding="utf-8")
     return 0
