@@ -152,27 +152,48 @@ def correlations(rows: list[dict]) -> dict:
     return out
 
 
-def plot(rows: list[dict], key: str, corr: dict, path: Path) -> None:
+def plot(rows: list[dict], key: str, corr: dict, path: Path, pool: dict | None = None) -> None:
+    """Scatter of ``key`` against the worse bearing's orbit error: the validation set, and with ``pool`` (the JSON
+    of scripts/study_indicator_pool.py) the candidate pool the statistic was chosen on, in a panel to the left."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import NullFormatter
 
     colours = {"start": "C0", "step": "C1", "shock": "C3", "ramp": "C2", "outside": "C7"}
-    fig, ax = plt.subplots(figsize=(6.0, 4.5))
-    for kind, c in colours.items():
-        sel = [r for r in rows if r["kind"] == kind and math.isfinite(r[key]) and math.isfinite(r["e1"])]
-        if sel:
-            ax.scatter(
-                [r[key] for r in sel], [100 * max(r["e1"], r["e2"]) for r in sel], c=c, label=kind, s=28, alpha=0.85
-            )
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_xlabel(LABELS.get(key, key))
-    ax.set_ylabel("orbit error, worse bearing [%]")
-    ax.set_title(f"validation set: Spearman ρ = {corr[key]['rho']:.2f} ({corr['cases']} cases)")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
+    fig, axes = plt.subplots(1, 2 if pool else 1, figsize=(11.0 if pool else 6.0, 4.5), squeeze=False)
+    panels = []
+    if pool:
+        prow = [r for r in pool["rows"] if math.isfinite(r.get(key, math.nan))]
+        pts = [
+            (kind if g == "inside" else "outside", [r for r in prow if r["kind"] == kind and r["group"] == g])
+            for g in ("inside", "outside")
+            for kind in ("start", "step", "shock", "ramp")
+        ]
+        rho = pool["correlation"]["all"][key]
+        panels.append((f"candidate pool (chosen here): ρ = {rho:.2f} ({len(prow)} runs)", pts, "error"))
+    pts = [(kind, [r for r in rows if r["kind"] == kind]) for kind in colours]
+    panels.append((f"validation set: Spearman ρ = {corr[key]['rho']:.2f} ({corr['cases']} cases)", pts, None))
+    for ax, (title, groups, err_key) in zip(axes[0], panels, strict=True):
+        seen = set()
+        for kind, sel in groups:
+            sel = [r for r in sel if math.isfinite(r[key])]
+            if not sel:
+                continue
+            ys = [r[err_key] if err_key else max(r["e1"], r["e2"]) for r in sel]
+            label = None if kind in seen else kind
+            seen.add(kind)
+            ax.scatter([r[key] for r in sel], [100 * y for y in ys], c=colours[kind], label=label, s=28, alpha=0.85)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        for axis in (ax.xaxis, ax.yaxis):
+            axis.set_minor_formatter(NullFormatter())
+        ax.set_xlabel(LABELS.get(key, key))
+        ax.set_ylabel("orbit error, worse bearing [%]")
+        ax.set_title(title, fontsize=10)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
@@ -186,6 +207,9 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--figure", default="docs/figures/error_indicator.png")
     ap.add_argument("--json", default="docs/figures/error_indicator.json")
+    ap.add_argument(
+        "--pool", default="docs/figures/error_indicator_pool.json", help="pool study JSON, left panel ('' = none)"
+    )
     args = ap.parse_args(argv)
     cases = load_validation_set(args.set)
     t0 = time.perf_counter()
@@ -213,7 +237,8 @@ def main(argv=None) -> int:
         print(f"    {label:14s} {a:.3f} / {med:.3f} / {b:.3f} ({n})")
     for r in rows:
         print(f"  {r['name']:5s} {r['kind']:8s} err {100 * max(r['e1'], r['e2']):6.2f} %  {CHOSEN} {r[CHOSEN]:.2e}")
-    plot(rows, CHOSEN, corr, Path(args.figure))
+    pool = json.loads(Path(args.pool).read_text(encoding="utf-8")) if args.pool else None
+    plot(rows, CHOSEN, corr, Path(args.figure), pool)
     keep = ("name", "kind", "inside", "distance", "e1", "e2", "e1_tail", "e2_tail", *STATISTICS)
     payload = {
         "model": args.model,
