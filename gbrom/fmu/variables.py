@@ -279,10 +279,11 @@ VARIABLES: tuple[FmuVariable, ...] = (
         "rom.error_indicator", "1",
         "A-posteriori error indicator eta >= 0 at the communication point: the full-order film residual of the "
         "reduced state at 24 extra grid rows per bearing, relative to the film's transport terms there (max over "
-        "the bearings; 0 = the reduced basis reproduces the film). Its mean over a run ranks the runs' orbit "
-        "errors (shipped model, validation set: Spearman 0.87): run means of 0.03 to 0.1 where the orbit error "
-        "stays below 0.5 %, about 0.1 to 0.5 at 0.5 to 2 %, 0.5 to 1.1 above 2 %. Short peaks (up to about 1) "
-        "follow starts and input jumps. Not time-filtered; docs/error_indicator.md.",
+        "the bearings; 0 = the reduced basis reproduces the film). Not time-filtered: to rank a run, take the "
+        "99th percentile of the values at the communication points from one revolution (2*pi/rotor.speed) after "
+        "the start or the last input jump (shipped model: Spearman 0.76 with the orbit error on the validation "
+        "set, 0.83 inside the training box; values 0.03 to 0.54 for errors of 0.05 to 0.49 %; not a calibrated "
+        "error). Peaks up to about 1 follow starts and input jumps. docs/error_indicator.md.",
         quantity=("error_indicator", (), "1"), min=0.0,
     ),
     _output(
