@@ -4,7 +4,8 @@ Every case of ``models/validation-set.json`` is run by the model as the product 
 references, gbrom.parametric.validation); ``evaluate(..., extra=indicator_columns)`` adds statistics of the run's
 indicator η(t) (:mod:`gbrom.rom.indicator`). The Spearman rank correlation (``scipy.stats.spearmanr``) of each
 statistic with the true error (the worse bearing, whole run) is printed and written as JSON; the scatter plot of the
-chosen statistic goes to ``docs/figures/error_indicator.png``.
+chosen statistic (:data:`CHOSEN`, picked on the candidate pool by scripts/study_indicator_pool.py, whose JSON gives
+the figure's left panel) goes to ``docs/figures/error_indicator.png``.
 
     python scripts/study_error_indicator.py --model models/default-40x40.npz [--workers 2]
         [--cache .cache/validation] [--json docs/figures/error_indicator.json]
@@ -25,7 +26,8 @@ from gbrom.parametric.validation import TAIL_REVOLUTIONS, evaluate, load_validat
 
 #: Markers of this study's section in docs/results.md (scripts/reproduce_paper.py keeps it).
 SECTION_BEGIN, SECTION_END = "<!-- error-indicator: begin -->", "<!-- error-indicator: end -->"
-#: The statistic of η(t) reported as the run's indicator (chosen on the measured correlations, see the docs).
+#: The statistic of η(t) reported as the run's indicator: the best Spearman ρ on the enrichment candidate pool
+#: (scripts/study_indicator_pool.py, 2026-12-16), chosen there before the validation set was run with it.
 CHOSEN = "eta_p99_after1"
 
 
