@@ -53,16 +53,23 @@ def _fmt_err(e) -> str:
 
 def _kept_sections(path: Path) -> str:
     """The sections other scripts write into the report (the validation set: scripts/validate_model.py; the error
-    indicator: scripts/study_error_indicator.py), kept."""
+    indicator: scripts/study_error_indicator.py) and the hand-written studies between ``<!-- kept: NAME begin -->``
+    and ``<!-- kept: NAME end -->`` (the training study, the FMU benchmark), kept in their order."""
+    import re
+
     import study_error_indicator
     import validate_model
 
     text = path.read_text(encoding="utf-8") if path.exists() else ""
+    pairs = [(mod.SECTION_BEGIN, mod.SECTION_END) for mod in (validate_model, study_error_indicator)]
+    pairs += [
+        (m.group(0), m.group(0).replace(" begin -->", " end -->"))
+        for m in re.finditer(r"<!-- kept: [\w-]+ begin -->", text)
+    ]
+    found = sorted((text.index(b), b, e) for b, e in pairs if b in text and e in text)
     kept = ""
-    for mod in (validate_model, study_error_indicator):
-        begin, end = mod.SECTION_BEGIN, mod.SECTION_END
-        if begin in text and end in text:
-            kept += "\n" + begin + text.split(begin, 1)[1].split(end, 1)[0] + end + "\n"
+    for _, begin, end in found:
+        kept += "\n" + begin + text.split(begin, 1)[1].split(end, 1)[0] + end + "\n"
     return kept
 
 
