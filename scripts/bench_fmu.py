@@ -52,6 +52,52 @@ sys.stdout.flush()
 os._exit(0)
 """
 
+#: The native FMU in the third-party masters of tests/fmu/test_third_party_masters.py (each in a fresh process,
+#: steps timed after set-up; oneTBB for ecos from the tbb wheel where the system has none, as in the test).
+MASTER_SCRIPT = r"""
+import ctypes, ctypes.util, json, os, sys, time
+if ctypes.util.find_library("tbb") is None:
+    for d in dict.fromkeys((sys.prefix, sys.base_prefix)):
+        p = os.path.join(d, "lib", "libtbb.so.12")
+        if os.path.exists(p):
+            ctypes.CDLL(p, mode=ctypes.RTLD_GLOBAL)
+            break
+master, fmu, h, n, out = sys.argv[1], sys.argv[2], float(sys.argv[3]), int(sys.argv[4]), sys.argv[5]
+t0 = time.perf_counter()
+if master == "libcosim":
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+    from libcosimpy.CosimSlave import CosimLocalSlave
+    log_output_level(CosimLogLevel.WARNING)
+    ex = CosimExecution.from_step_size(step_size=round(h * 1e9))
+    idx = ex.add_local_slave(local_slave=CosimLocalSlave(fmu_path=fmu, instance_name="rotor"))
+    obs = CosimObserver.create_last_value()
+    ex.add_observer(observer=obs)
+    refs = {v.name.decode(): v.reference for v in ex.slave_variables(idx)}
+    vr = [refs["bearing2.eps_y"]]
+    ex.step()
+    t1 = time.perf_counter()
+    for _ in range(n - 1):
+        ex.step()
+        obs.last_real_values(slave_index=idx, variable_references=vr)
+else:
+    from ecospy import EcosSimulation, EcosSimulationStructure
+    st = EcosSimulationStructure()
+    st.add_model("rotor", fmu)
+    sim = EcosSimulation(structure=st, step_size=h)
+    sim.init()
+    sim.step()
+    t1 = time.perf_counter()
+    for _ in range(n - 1):
+        sim.step()
+        sim.get_real("rotor::bearing2.eps_y")
+t2 = time.perf_counter()
+json.dump({"setup_s": t1 - t0, "steps_s": t2 - t1}, open(out, "w"))
+sys.stdout.flush()
+os._exit(0)
+"""
+
 SPEED_RPM = 100_000.0
 LAMBDA = 25.0
 
@@ -81,6 +127,17 @@ def _session_run(model_path: str, stem: Path, n_steps: int, h: float, speed: flo
         ecc.append(s.outputs()["eccentricity"])
     wall = time.perf_counter() - t0
     return wall, np.asarray(ecc, dtype=float).reshape(len(ecc), 4)
+
+
+def _master_run(master: str, fmu: Path, h: float, n_steps: int, tmp: Path) -> float | None:
+    """Seconds for steps 2..n of the native FMU in a third-party master (None when the master is missing)."""
+    import importlib.util
+
+    if importlib.util.find_spec({"libcosim": "libcosimpy", "ecos": "ecospy"}[master]) is None:
+        return None
+    out = tmp / f"{master}.json"
+    subprocess.run([sys.executable, "-c", MASTER_SCRIPT, master, str(fmu), repr(h), str(n_steps), str(out)], check=True)
+    return json.loads(out.read_text())["steps_s"]
 
 
 def _compile_c_host(tmp: Path) -> Path:
@@ -169,7 +226,7 @@ def main(argv=None) -> None:
             walls: dict[str, list[float]] = {
                 k: [] for k in ("native", "python", "session", "core", "numpy", "c_fmu", "c_session")
             }
-            steps_only: dict[str, list[float]] = {"c_fmu": [], "c_session": []}
+            steps_only: dict[str, list[float]] = {"c_fmu": [], "c_session": [], "libcosim": [], "ecos": []}
             orbits = {}
             for r in range(args.repeats):  # interleaved, so load changes on the machine hit every variant
                 w, orbits["native"] = _fmu_run(native, stop, h, speed, tmp, f"native{r}")
@@ -185,6 +242,10 @@ def main(argv=None) -> None:
                 for key, r_c in (("c_fmu", r_fmu), ("c_session", r_ses)):
                     walls[key].append(r_c["setup_s"] + r_c["steps_s"])
                     steps_only[key].append(r_c["steps_s"])
+                for master in ("libcosim", "ecos"):
+                    steps = _master_run(master, native, h, n_steps, tmp)
+                    if steps is not None:
+                        steps_only[master].append(steps)
             med = {k: statistics.median(v) for k, v in walls.items()}
             dev = {k: _relative(orbits[k], orbits["session"]) for k in ("native", "python")}
             physics = stop
@@ -207,7 +268,7 @@ def main(argv=None) -> None:
                     f"  {label:31s} {med[k] * 1e3:8.1f} ms  ({min(v) * 1e3:.1f}-{max(v) * 1e3:.1f})  "
                     f"real-time factor {physics / med[k]:.3f}"
                 )
-            st = {k: statistics.median(v) for k, v in steps_only.items()}
+            st = {k: statistics.median(v) for k, v in steps_only.items() if v}
             pct = {
                 k: 100 * (a / b - 1)
                 for k, (a, b) in {
@@ -220,6 +281,14 @@ def main(argv=None) -> None:
                 f"{st['c_session'] * 1e3:.1f} ms: FMU layer overhead {pct['layer']:+.1f} % (goal <= 20 %)"
             )
             print(f"  native FMU (fmpy) overhead over the bare C session: {pct['fmpy']:+.1f} %")
+            for master in ("libcosim", "ecos"):
+                if master in st:  # steps 2..n (the first step is set-up in these masters)
+                    per = st[master] / (n_steps - 1)
+                    ref = st["c_session"] / n_steps
+                    print(
+                        f"  native FMU in {master}, steps only: {st[master] * 1e3:.1f} ms ({per * 1e6:.0f} µs/step, "
+                        f"{100 * (per / ref - 1):+.1f} % over the bare C session from a C host)"
+                    )
             print(f"  native FMU overhead over the bare core run:    {100 * (med['native'] / med['core'] - 1):+.1f} %")
             print(f"  python FMU / native FMU:                       ×{med['python'] / med['native']:.2f}")
             print(f"  python FMU overhead over the bare NumPy h-ROM: {100 * (med['python'] / med['numpy'] - 1):+.1f} %")
