@@ -269,8 +269,9 @@ class RotorBearingSystem(ABC):
         """Physical outputs at one state (eccentricity, force [N], min_film [m], optionally pressure [Pa])."""
 
     @abstractmethod
-    def outputs_batch(self, taus, states, rotor: RotorModel, store_pressure: bool = False) -> dict:
-        """Vectorised :meth:`outputs` for many states (rows of ``states``)."""
+    def outputs_batch(self, taus, states, rotor: RotorModel, store_pressure: bool = False, rates=None) -> dict:
+        """Vectorised :meth:`outputs` for many states (rows of ``states``); ``rates`` (dy/dτ per row, NaN rows where
+        unknown) may serve outputs that need the time derivative (the h-ROM's error indicator)."""
 
     @abstractmethod
     def tolerances(self, rtol: float, atol: float):

@@ -501,8 +501,9 @@ class FullOrderModel(TransientModel):
             )
         return out
 
-    def outputs_batch(self, taus, states, rotor: RotorModel, store_pressure: bool = False) -> dict:
-        """Vectorised :meth:`outputs` for many states (rows of ``states``) at times ``taus``."""
+    def outputs_batch(self, taus, states, rotor: RotorModel, store_pressure: bool = False, rates=None) -> dict:
+        """Vectorised :meth:`outputs` for many states (rows of ``states``) at times ``taus`` (``rates`` unused: the
+        FOM has no error indicator)."""
         taus = np.asarray(taus, dtype=float)
         k = taus.size
         conds = [rotor.conditions(t) for t in taus]

@@ -206,6 +206,9 @@ def _run_transient(model, rotor, y0, t_eval, revolutions, store_pressure, rtol, 
     )
     states = np.empty((t_eval.size, y0.size))
     states[0] = y0
+    # the dense derivative at the outputs for a model with an error indicator (no right-hand side there; NaN at the
+    # start, before any interpolation polynomial)
+    rates = np.full((t_eval.size, y0.size), np.nan) if getattr(model, "indicator", None) is not None else None
     k = 1
     try:
         while k < t_eval.size:
@@ -216,6 +219,8 @@ def _run_transient(model, rotor, y0, t_eval, revolutions, store_pressure, rtol, 
                 j += 1
             if j > k:
                 states[k:j] = integ.dense(t_eval[k:j])
+                if rates is not None:
+                    rates[k:j] = [integ.dense_derivative(t) for t in t_eval[k:j]]
                 k = j
     except IntegrationError as exc:
         h, _, _ = model.min_film_ratio(integ.t, integ.y, rotor)
@@ -227,7 +232,9 @@ def _run_transient(model, rotor, y0, t_eval, revolutions, store_pressure, rtol, 
     wall = _time.perf_counter() - t0
     st = integ.stats
     counts = {k: getattr(st, k) for k in RUN_COUNTERS}
-    return finish_run(model, rotor, t_eval, states, integ.t, counts, wall, setup_time, revolutions, store_pressure)
+    return finish_run(
+        model, rotor, t_eval, states, integ.t, counts, wall, setup_time, revolutions, store_pressure, rates=rates
+    )
 
 
 #: Integrator counters every engine reports in ``SimulationResult.stats``.
@@ -246,16 +253,18 @@ def finish_run(
     revolutions: float,
     store_pressure: bool,
     extra_stats: dict | None = None,
+    rates: np.ndarray | None = None,
 ) -> SimulationResult:
     """Check the sampled states, evaluate the outputs and package a run (shared by every engine).
 
     ``t_eval`` are the nondimensional sample times, ``tau_reached`` the integrator's last time (for the error
-    message), ``counts`` the integrator counters of :data:`RUN_COUNTERS`, ``wall`` and ``setup_time`` [s].
+    message), ``counts`` the integrator counters of :data:`RUN_COUNTERS`, ``wall`` and ``setup_time`` [s];
+    ``rates`` the dense derivatives dy/dτ at the samples (NaN rows where there are none) for the error indicator.
     """
     if not np.all(np.isfinite(states)):
         raise SolverError("non-finite state in the solution", time=tau_reached * rotor.groups.time_scale)
     t1 = _time.perf_counter()
-    outs = model.outputs_batch(t_eval, states, rotor, store_pressure)
+    outs = model.outputs_batch(t_eval, states, rotor, store_pressure, rates=rates)
     output_time = _time.perf_counter() - t1
     g = rotor.groups
     return SimulationResult.from_outputs(

@@ -536,8 +536,9 @@ class HyperReducedModel(TransientModel):
             out["pressure"] = self.reconstruct_pressure(tau, y, rotor) * rotor.groups.reference_pressure
         return out
 
-    def outputs_batch(self, taus, states, rotor, store_pressure=False) -> dict:
-        """Vectorised :meth:`outputs` for many reduced states (rows of ``states``)."""
+    def outputs_batch(self, taus, states, rotor, store_pressure=False, rates=None) -> dict:
+        """Vectorised :meth:`outputs` for many reduced states (rows of ``states``); the error indicator from the
+        rows of ``rates`` (dy/dτ, e.g. the integrator's dense derivative) where finite, else from a right-hand side."""
         taus = np.asarray(taus, dtype=float)
         k = taus.size
         conds = [rotor.conditions(t) for t in taus]
@@ -560,9 +561,15 @@ class HyperReducedModel(TransientModel):
         if self.indicator is not None:  # on the compiled core when available (held to NumPy by the tests)
             from .native.driver import error_indicator_batch
 
-            eta = error_indicator_batch(self, taus, states, rotor)
+            eta = error_indicator_batch(self, taus, states, rotor, rates)
             if eta is None:
-                eta = np.array([self.error_indicator(t, y, rotor) for t, y in zip(taus, states, strict=True)])
+                if rates is None:
+                    ydots = [None] * len(taus)
+                else:
+                    ydots = [r if np.all(np.isfinite(r)) else None for r in rates]
+                eta = np.array(
+                    [self.error_indicator(t, y, rotor, yd) for t, y, yd in zip(taus, states, ydots, strict=True)]
+                )
             out["error_indicator"] = eta
         if store_pressure:
             out["pressure"] = np.stack(

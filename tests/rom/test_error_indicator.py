@@ -90,9 +90,14 @@ def test_results_and_outputs_carry_it(shipped, run):
     taus = run.time * run.info["reference_speed"]
     assert run.error_indicator.shape == run.time.shape
     expect = [shipped.error_indicator(t, y, rotor) for t, y in zip(taus[::10], run.states[::10], strict=True)]
-    np.testing.assert_allclose(run.error_indicator[::10], expect, rtol=1e-9)  # the batch runs on the C core
+    # the run's first output has no dense derivative yet: a right-hand side, as the single-state call (1e-9); the
+    # others take psi' from the integrator's dense derivative (no right-hand side), which differs from the
+    # right-hand side's by the time-stepping error: within 0.2 %
+    assert run.error_indicator[0] == pytest.approx(expect[0], rel=1e-9)
+    np.testing.assert_allclose(run.error_indicator[::10], expect, rtol=2e-3)
+    assert not np.allclose(run.error_indicator[10::10], expect[1:], rtol=1e-9, atol=0)  # not the rhs form
     out = shipped.outputs(taus[5], run.states[5], rotor)
-    assert out["error_indicator"] == pytest.approx(run.error_indicator[5], rel=1e-9)
+    assert out["error_indicator"] == pytest.approx(run.error_indicator[5], rel=2e-3)
 
 
 def test_a_model_without_its_bases_has_none(shipped, run):

@@ -236,6 +236,7 @@ def _declare(lib: ctypes.CDLL) -> ctypes.CDLL:
         "gbrom_integrator_step": (ctypes.c_int, [_P, _D]),
         "gbrom_integrator_advance": (ctypes.c_int, [_P, _D]),
         "gbrom_integrator_solve": (ctypes.c_int, [_P, _P, ctypes.c_int, _P, _P]),
+        "gbrom_integrator_solve_rates": (ctypes.c_int, [_P, _P, ctypes.c_int, _P, _P, _P]),
         "gbrom_integrator_dense": (ctypes.c_int, [_P, _D, _P]),
         "gbrom_integrator_dense_derivative": (ctypes.c_int, [_P, _D, _P]),
         "gbrom_error_indicator_rate": (ctypes.c_int, [_P, _P, _P, _P]),
@@ -582,6 +583,19 @@ class NativeIntegrator:
         st = self._lib.gbrom_integrator_solve(self._handle, _ptr(te), te.size, _ptr(out), ctypes.addressof(done))
         contact = self._status(st)
         return out[: done.value], contact
+
+    def solve_with_rates(self, t_eval) -> tuple[np.ndarray, np.ndarray, bool]:
+        """:meth:`solve` that also returns the time derivatives of the dense output at ``t_eval`` (NaN rows at or
+        before the start): what the error indicator at the outputs needs without a right-hand side each."""
+        te = np.ascontiguousarray(t_eval, dtype=float)
+        out = np.empty((te.size, self.n))
+        rates = np.empty((te.size, self.n))
+        done = ctypes.c_int()
+        st = self._lib.gbrom_integrator_solve_rates(
+            self._handle, _ptr(te), te.size, _ptr(out), _ptr(rates), ctypes.addressof(done)
+        )
+        contact = self._status(st)
+        return out[: done.value], rates[: done.value], contact
 
     def dense(self, t: float) -> np.ndarray:
         y = np.empty(self.n)

@@ -69,9 +69,10 @@ def native_model_for(model) -> NativeModel:
 _INDICATOR_MODELS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
-def error_indicator_batch(model, taus, states, rotor) -> np.ndarray | None:
-    """The error indicator at many output states on the compiled core (one right-hand side each, as
-    :meth:`HyperReducedModel.error_indicator` without ``ydot``), or None when the core is not available.
+def error_indicator_batch(model, taus, states, rotor, rates=None) -> np.ndarray | None:
+    """The error indicator at many output states on the compiled core, or None when the core is not available:
+    from the rows of ``rates`` (dy/dτ at the outputs, e.g. the integrator's dense derivative) where they are finite,
+    else from one right-hand side each (as :meth:`HyperReducedModel.error_indicator` with and without ``ydot``).
 
     A C model of its own (not the one the integrators and sessions drive, whose inputs may follow a schedule)."""
     if not native_available():
@@ -85,7 +86,8 @@ def error_indicator_batch(model, taus, states, rotor) -> np.ndarray | None:
     for k, (tau, y) in enumerate(zip(taus, states, strict=True)):
         if k == 0 or not held:
             native.set_rotor(rotor, float(tau))
-        out[k] = native.error_indicator(y)
+        ydot = None if rates is None or not np.all(np.isfinite(rates[k])) else rates[k]
+        out[k] = native.error_indicator(y, ydot)
     return out
 
 
@@ -119,7 +121,8 @@ def simulate_native(
         native.set_rotor(rotor, follow=True)
         try:
             integ = NativeIntegrator(native, y0, tolerances=model.tolerances(rtol, atol), max_step=max_h)
-            states, contact = integ.solve(t_eval)
+            # with the dense derivative at each output: the error indicator there needs no right-hand side
+            states, rates, contact = integ.solve_with_rates(t_eval)
         finally:
             native.follow_schedule(None)  # drop the callback (it holds the rotor)
         wall = _time.perf_counter() - t0
@@ -128,5 +131,5 @@ def simulate_native(
         counts = {k: integ.stats[k] for k in RUN_COUNTERS}
         return finish_run(
             model, rotor, t_eval, states, integ.t, counts, wall, setup_time, revolutions, store_pressure,
-            extra_stats={"engine": "native"},
+            extra_stats={"engine": "native"}, rates=rates,
         )  # fmt: skip

@@ -1516,11 +1516,18 @@ int gbrom_integrator_dense(const gbrom_integrator *it, double t, double *y) {
 }
 
 int gbrom_integrator_solve(gbrom_integrator *it, const double *t_eval, int count, double *out, int *done) {
+    return gbrom_integrator_solve_rates(it, t_eval, count, out, NULL, done);
+}
+
+int gbrom_integrator_solve_rates(gbrom_integrator *it, const double *t_eval, int count, double *out, double *rates,
+                                 int *done) {
     const int n = it->n;
     int k = 0;
     *done = 0;
     while (k < count && t_eval[k] <= it->s.t) { /* times at or before the start: the current solution */
         memcpy(out + (size_t)k * n, it->y, sizeof(double) * n);
+        if (rates) /* no interpolation polynomial before the first step */
+            for (int i = 0; i < n; i++) rates[(size_t)k * n + i] = NAN;
         *done = ++k;
     }
     while (k < count) {
@@ -1528,6 +1535,7 @@ int gbrom_integrator_solve(gbrom_integrator *it, const double *t_eval, int count
         if (st != GBROM_OK && st != GBROM_CONTACT) return st;
         while (k < count && t_eval[k] <= it->s.t) {
             gbrom_integrator_dense(it, t_eval[k], out + (size_t)k * n);
+            if (rates) gbrom_integrator_dense_derivative(it, t_eval[k], rates + (size_t)k * n);
             *done = ++k;
         }
         if (st == GBROM_CONTACT) return st;

@@ -121,6 +121,12 @@ int gbrom_integrator_advance(gbrom_integrator *integ, double t_end);
  * out (count x n, row-major), as gbrom's transient driver does. *done receives the number of rows written.
  */
 int gbrom_integrator_solve(gbrom_integrator *integ, const double *t_eval, int count, double *out, int *done);
+/*
+ * gbrom_integrator_solve that also writes the time derivative of the dense output at each t_eval to rates (count x n;
+ * NaN rows for times at or before the start, where there is no interpolation polynomial yet); rates may be NULL.
+ */
+int gbrom_integrator_solve_rates(gbrom_integrator *integ, const double *t_eval, int count, double *out, double *rates,
+                                 int *done);
 /* Dense output within the last step [t_old, t]. */
 int gbrom_integrator_dense(const gbrom_integrator *integ, double t, double *y);
 double gbrom_integrator_time(const gbrom_integrator *integ);
