@@ -26,7 +26,6 @@ import json
 import logging
 import math
 import os
-import shlex
 import shutil
 import subprocess
 import sys
@@ -38,6 +37,7 @@ from typing import Any
 
 from .. import __version__
 from ..errors import ParameterError
+from ..execution.compiler import CompilerNotFoundError, find_c_compiler
 from .build import FmuBuildError
 from .documentation import documentation_html
 from .identity import content_guid, generation_tool
@@ -260,19 +260,12 @@ def find_compiler(compiler: str | None = None) -> list[str]:
     FmuBuildError
         None found (the message names what was tried).
     """
-    given = (compiler or os.environ.get("CC", "")).strip()
-    if given:
-        cmd = shlex.split(given)
-        if shutil.which(cmd[0]) is None:
-            raise FmuBuildError(f"the C compiler {given!r} was not found: the native FMU needs one (or set CC)")
-        return cmd
-    for name in ("cc", "gcc", "clang"):
-        if shutil.which(name):
-            return [name]
-    raise FmuBuildError(
-        "no C compiler found (tried $CC, cc, gcc, clang on the PATH): the native FMU compiles its binary at build "
-        "time; install one or pass --runtime python"
-    )
+    try:
+        return find_c_compiler(compiler)
+    except CompilerNotFoundError as exc:
+        raise FmuBuildError(
+            f"{exc}: the native FMU compiles its binary at build time; install one, set CC or pass --runtime python"
+        ) from None
 
 
 def compile_binary(source_dir: Path, target: Path, compiler: str | None = None) -> None:

@@ -12,13 +12,14 @@ Build time only: needs a C compiler (``cc`` or ``$CC``); the FMI 2.0 headers are
 
 from __future__ import annotations
 
-import os
 import shutil
 import subprocess
 import sysconfig
 import tempfile
 import zipfile
 from pathlib import Path
+
+from ..execution.compiler import CompilerNotFoundError, find_c_compiler
 
 __all__ = ["INNER_SUFFIX", "SHIM_SOURCE", "ShimBuildError", "compile_shim", "rewrite_fmu"]
 
@@ -54,12 +55,13 @@ def compile_shim(output: str | Path, source: str | Path = SHIM_SOURCE) -> Path:
     source, output = Path(source), Path(output)
     if not source.is_file():
         raise FileNotFoundError(f"shim source {source} not found")
-    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
-    if not cc:
-        raise ShimBuildError("no C compiler (cc, gcc or $CC) to build the FMU's linux64 binary")
+    try:
+        cc, *cc_args = find_c_compiler()
+    except CompilerNotFoundError as exc:
+        raise ShimBuildError(f"cannot run the C compiler to build the FMU's linux64 binary: {exc}") from None
     soname = sysconfig.get_config_var("INSTSONAME") or ""  # the libpython a C host needs (e.g. libpython3.11.so.1.0)
     define = f'-DGBROM_LIBPYTHON="{soname}"' if soname.startswith("libpython") else '-DGBROM_LIBPYTHON=""'
-    cmd = [cc, *CFLAGS, "-Werror", define, f"-I{_fmi2_headers()}", "-o", str(output), str(source), "-ldl"]
+    cmd = [cc, *cc_args, *CFLAGS, "-Werror", define, f"-I{_fmi2_headers()}", "-o", str(output), str(source), "-ldl"]
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
     except OSError as exc:

@@ -19,8 +19,6 @@ import hashlib
 import math
 import os
 import platform
-import shlex
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -30,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from ...errors import ParameterError, SolverError
+from ...execution.compiler import CompilerNotFoundError, find_c_compiler
 from ...numerics.integrate import StepRejected
 from ...physics.rotor import RotorModel
 from ..error_budget import HROM_ATOL, HROM_RTOL
@@ -135,16 +134,10 @@ def library_path(sources=None, name: str = LIBRARY_NAME) -> Path:
 
 
 def _compiler() -> list[str]:
-    cc = os.environ.get("CC", "").strip()
-    if cc:
-        cmd = shlex.split(cc)
-        if shutil.which(cmd[0]) is None:
-            raise NativeBuildError(f"the C compiler CC={cc!r} was not found")
-        return cmd
-    for name in ("cc", "gcc", "clang"):
-        if shutil.which(name):
-            return [name]
-    raise NativeBuildError("no C compiler found (cc, gcc or clang on the PATH, or CC)")
+    try:
+        return find_c_compiler()
+    except CompilerNotFoundError as exc:
+        raise NativeBuildError(str(exc)) from None
 
 
 def _build(target: Path, sources=None) -> None:
