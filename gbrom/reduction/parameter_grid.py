@@ -144,6 +144,14 @@ def axis_scales(axes: Sequence[np.ndarray]) -> np.ndarray:
     return np.where(span > 0.0, span, single)
 
 
+def _scaled_norm(v: np.ndarray) -> float:
+    """Euclidean norm of ``v`` without overflow in the squares (points far outside a box of huge coordinates)."""
+    big = float(np.max(np.abs(v))) if v.size else 0.0
+    if big == 0.0 or not np.isfinite(big):
+        return big
+    return big * float(np.linalg.norm(v / big))
+
+
 def normalized_distance(
     axes: Sequence[np.ndarray], a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray
 ) -> float:
@@ -161,7 +169,7 @@ def normalized_distance(
     """
     ax, xa = _check_axes_point(axes, a)
     _, xb = _check_axes_point(ax, b)
-    return float(np.linalg.norm((xa - xb) / axis_scales(ax)))
+    return _scaled_norm((xa - xb) / axis_scales(ax))
 
 
 def normalized_distance_outside(axes: Sequence[np.ndarray], point: Sequence[float] | np.ndarray) -> float:
@@ -185,4 +193,4 @@ def normalized_distance_outside(axes: Sequence[np.ndarray], point: Sequence[floa
     lo = np.array([a[0] for a in ax])
     hi = np.array([a[-1] for a in ax])
     excess = np.maximum(np.maximum(lo - x, x - hi), 0.0) / axis_scales(ax)
-    return float(np.linalg.norm(excess))
+    return _scaled_norm(excess)

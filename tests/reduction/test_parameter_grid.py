@@ -194,3 +194,11 @@ def test_grid_errors() -> None:
         tensor_grid_weights(axes, (np.nan, 1.5))
     with pytest.raises(ValueError, match="sequence of 1-D arrays"):
         tensor_grid_weights(np.array([0.0, 1.0]), (0.5,))
+
+
+def test_distance_far_outside_does_not_overflow() -> None:
+    # squares of 1e200 overflow float64: the distance must still be the exact norm, finite
+    axes = [np.array([0.0, 1.0]), np.array([0.0, 1.0])]
+    dist = normalized_distance_outside(axes, (3e200, 1.0 + 4e200))
+    assert np.isfinite(dist)
+    assert dist == pytest.approx(5e200, rel=1e-12)
