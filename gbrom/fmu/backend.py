@@ -110,10 +110,11 @@ class Backend:
         if self.session is None:
             raise ParameterError("the backend has not been started")
         inputs = (float(speed), float(compressibility_number), tuple(float(x) for x in load))
-        if inputs != self._inputs:
-            w, lam, (fx, fy, mx, my) = inputs
-            self.session.set_inputs(OperatingPoint(w, lam, ExternalLoad(fx, fy, mx, my)))
-            self._inputs = inputs
+        # every step's sample goes to the session, changed or not: under the linear hold an unchanged sample after
+        # a ramp ends the line there (the session itself ignores repeated constants)
+        w, lam, (fx, fy, mx, my) = inputs
+        self.session.set_inputs(OperatingPoint(w, lam, ExternalLoad(fx, fy, mx, my)))
+        self._inputs = inputs
         self.session.advance(float(t_end))
 
     def outputs(self) -> dict[str, float]:

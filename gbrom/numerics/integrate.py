@@ -67,8 +67,11 @@ OLD_RATE_TOL_FACTOR = 0.1
 RATE_MEMORY_MAX = 1e-3
 #: Relative slack allowed to stretch a step so that it lands exactly on a stop time.
 STRETCH_TOL = 1e-6
-#: Near a stop time, the remaining interval is split into equal steps if it needs at most this many.
-SPREAD_STEPS = 4
+#: Near a stop time, the remaining interval is split into equal steps if it needs at most this many.  At least
+#: max order + 1: step size and order change only after k + 1 equal steps, so with 4 a co-simulation interval of
+#: 6 steps (2 free, 4 spread) never had 5 equal ones and the step size froze for the whole run (a run-up fed every
+#: T/50 took 6 steps per interval where the prescribed run took 0.6).  With 8, equal intervals get equal steps.
+SPREAD_STEPS = 8
 #: Relative step-size differences below this are treated as round-off: the step size of the last
 #: step is kept for the formula (the step still ends exactly on the stop time).
 SNAP_TOL = 1e-10

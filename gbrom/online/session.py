@@ -51,23 +51,35 @@ COMPRESSIBILITY_JUMP = 0.02
 LOAD_JUMP = 0.1
 #: How a new constant input value continues until the next one (``OnlineSession(input_hold=...)``).
 INPUT_HOLDS = ("linear", "constant")
+#: The linear hold continues a sample along the line through the previous one for this many sample intervals, then
+#: holds. While the line is predicted right the integrator coasts (its steps are not cut at communication points)
+#: but never steps past the hold, so it may run this many intervals less one ahead of the current time: 4 leaves
+#: natural steps of up to three sample intervals uncut (T/50 sampling at 100 krpm: steps up to T/17).
+LINEAR_HOLD_INTERVALS = 4
+#: A new sample continues the line in force when both lines agree to this relative difference at the sample and at
+#: the end of the new sample interval (exact ramps agree to round-off): the integrator then keeps coasting.
+SAME_LINE_TOL = 1e-9
 
 
 @dataclass(frozen=True)
 class _Ramp(Schedule):
-    """The line from (t0, v0) to (t1, v1), held beyond t1; its slope holds on the closed interval (a step that
-    lands on t1 sees the same ω̇ as the steps before it)."""
+    """The line through (t0, v0) and (t1, v1), continued to t0 + LINEAR_HOLD_INTERVALS (t1 − t0) and held beyond;
+    its slope holds on the closed interval (a step that lands on its end sees the same ω̇ as the steps before)."""
 
     t0: float
     t1: float
     v0: float
     v1: float
 
+    @property
+    def t_hold(self) -> float:
+        return self.t0 + LINEAR_HOLD_INTERVALS * (self.t1 - self.t0)
+
     def value(self, t: float) -> float:
-        return self.v0 + (self.v1 - self.v0) * ((min(max(t, self.t0), self.t1) - self.t0) / (self.t1 - self.t0))
+        return self.v0 + (self.v1 - self.v0) * ((min(max(t, self.t0), self.t_hold) - self.t0) / (self.t1 - self.t0))
 
     def derivative(self, t: float) -> float:
-        return (self.v1 - self.v0) / (self.t1 - self.t0) if self.t0 <= t <= self.t1 else 0.0
+        return (self.v1 - self.v0) / (self.t1 - self.t0) if self.t0 <= t <= self.t_hold else 0.0
 
 
 @dataclass(frozen=True)
@@ -224,8 +236,9 @@ class OnlineSession:
         reference; both take the same steps.
     input_hold : {"linear", "constant"}
         How a constant ω, Λ given to :meth:`set_inputs` continues until the next call: along the line through the
-        previous sample (first-order hold by extrapolation, for one sample interval; exact for ramps and
-        without kinks, so a run-up fed sample by sample costs about a prescribed-schedule run) or held
+        previous sample (first-order hold by extrapolation, for :data:`LINEAR_HOLD_INTERVALS` sample intervals,
+        then held; exact for ramps and without kinks, and a sample that continues the line in force lets the
+        integrator coast on, so a run-up fed sample by sample costs about a prescribed-schedule run) or held
         (zero-order hold: each change is a kink the integrator pays for with rejected steps). Loads are held.
     """
 
@@ -324,8 +337,9 @@ class OnlineSession:
     def _continued(self, op: OperatingPoint, t: float, jump: bool = False) -> OperatingPoint:
         """The input the integrator sees from time ``t`` [s] on for a new ``op`` (``input_hold``).
 
-        ``"linear"``: a constant ω, Λ continues along the line through the previous sample and this one for one
-        sample interval (then holds): a first-order hold by extrapolation, exact for ramps, so a run-up fed sample
+        ``"linear"``: a constant ω, Λ continues along the line through the previous sample and this one for
+        :data:`LINEAR_HOLD_INTERVALS` sample intervals (then holds): a first-order hold by extrapolation, exact for
+        ramps, so a run-up fed sample
         by sample has no kinks in its right-hand side (held samples of a ramp give one kink per sample, which costs
         the variable-step integrator about three rejected steps each). Loads are held. ``"constant"``, a schedule,
         or a ``jump`` beyond the restart thresholds (a step, not a ramp): ``op`` as it is.
@@ -471,6 +485,29 @@ class OnlineSession:
         dl = np.abs(new.load.at(t) - old.load.at(t))
         return bool(np.any(dl[:2] > LOAD_JUMP * weight) or np.any(dl[2:] > LOAD_JUMP * weight * arm))
 
+    def _continues_line(self, old_segment, old_op: OperatingPoint, new_op: OperatingPoint) -> bool:
+        """True when the linear hold's new segment continues the old one (:data:`SAME_LINE_TOL`) over everything the
+        integrator has computed with the old one (up to its time), and the loads are the same."""
+        new = self._segment
+        if old_segment is None or new is None or not _constant_loads_equal(old_op.load, new_op.load):
+            return False
+        if self.integ.t > self._tau_hold(old_segment):
+            return False  # the integrator has seen the old input held
+        old_w, old_l = _Ramp(*old_segment[0:2], *old_segment[2:4]), _Ramp(*old_segment[0:2], *old_segment[4:6])
+        t0, t1 = new[0], new[1]
+        for line, v0, v1 in ((old_w, new[2], new[3]), (old_l, new[4], new[5])):
+            for t, v in ((t0, v0), (t1, v1)):
+                u = line.v0 + (line.v1 - line.v0) * ((t - line.t0) / (line.t1 - line.t0))
+                if not abs(u - v) <= SAME_LINE_TOL * max(abs(u), abs(v)):
+                    return False
+        return True
+
+    def _tau_hold(self, segment) -> float:
+        """τ of the time the linear hold's ``segment`` stops following its line (∞ without a segment)."""
+        if segment is None:
+            return math.inf
+        return self._tau(_Ramp(segment[0], segment[1], 0.0, 0.0).t_hold)
+
     def set_inputs(self, operating_point: OperatingPoint) -> None:
         """New inputs (schedules or constants) from the current time on; re-adapts if they moved far.
 
@@ -478,7 +515,9 @@ class OnlineSession:
         current time on), unless the inputs jump beyond :data:`SPEED_JUMP`, :data:`COMPRESSIBILITY_JUMP` or
         :data:`LOAD_JUMP`: then it restarts from the state at the current time. If it has already stepped past the
         current time with the old inputs (coasting), that step is taken back and redone to land on the current
-        time first. From now on :meth:`advance` lands on its end times (the inputs are changing).
+        time first. From now on :meth:`advance` lands on its end times (the inputs are changing) — except when the
+        linear hold's new sample continues the line in force (:data:`SAME_LINE_TOL`, a ramp fed sample by sample):
+        then the integrator keeps coasting.
         """
         if not self.started:
             raise ParameterError("start() the session first")
@@ -488,7 +527,19 @@ class OnlineSession:
         p = (operating_point.speed_at(t), operating_point.compressibility_number_at(t))
         self.model.check_domain(*p, allow_extrapolation=self.allow_extrapolation, strict=self.strict)
         jump = self._is_jump(self.op, operating_point, t)
+        old_segment, old_op = self._segment, self.op
         continued = self._continued(operating_point, t, jump)
+        if self._continues_line(old_segment, old_op, continued):
+            # the new sample lies on the line in force, as far as the integrator has gone: nothing it computed
+            # changes, so it keeps its steps (no landing, no retraction)
+            self.op = continued
+            self.rotor = self._rotor(continued, self.imbalance)
+            self.integ.set_rotor(self.rotor)
+            self._landing = False
+            if self._moved_away(p):
+                with single_threaded_blas():
+                    self._readapt()
+            return
         with single_threaded_blas():
             if self.integ.t > self.tau_now and not jump and self._before_step is not None:
                 self.integ.set_state(self._before_step)  # take the step past the current time back ...
@@ -628,6 +679,15 @@ class OnlineSession:
         self.n_retractions = int(state.get("n_retractions", 0))
         self._retired = {k: int(v) for k, v in state.get("retired_counts", {}).items()}
         self.started = True
+
+
+def _constant_loads_equal(a: ExternalLoad, b: ExternalLoad) -> bool:
+    """Both loads constant and equal (component by component)."""
+    ca = (a.force_x, a.force_y, a.moment_x, a.moment_y)
+    cb = (b.force_x, b.force_y, b.moment_x, b.moment_y)
+    if any(callable(x) for x in (*ca, *cb)):
+        return False
+    return ca == cb
 
 
 def _copy_tree(state):

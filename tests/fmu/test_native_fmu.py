@@ -484,8 +484,8 @@ def test_higher_order_input_derivatives_are_refused(native_fmu, unzipped):
 def test_a_ramp_fed_with_derivatives_follows_the_prescribed_ramp_closer(native_fmu, unzipped, model):
     """60 -> 140 krpm over two revolutions fed per step: with derivatives the FMU follows the NumPy run with the
     ramp prescribed as a schedule closer than without (then the first step holds the start value and the angle lags
-    by rate h^2 / 2 for good). With derivatives the difference is the integrators' (error-budget tolerances, other
-    steps: ~7e-4 of the orbit amplitude for this violent ramp), without it is ~5e-3."""
+    by rate h^2 / 2 for good). With steps of at most h/4 in both, the difference with derivatives is the
+    integrators' (other steps), without it is the sample-and-hold lag."""
     from gbrom.online.session import OnlineSession
     from gbrom.parameters import OperatingPoint, PiecewiseLinear, krpm
 
@@ -494,7 +494,10 @@ def test_a_ramp_fed_with_derivatives_follows_the_prescribed_ramp_closer(native_f
     rate = (w1 - w0) / (n * h)
     times = [k * h for k in range(n + 1)]
 
-    imbalance, max_step = _settings(native_fmu)
+    imbalance, _ = _settings(native_fmu)
+    # steps of at most a quarter interval in both: the time-stepping error (error-budget tolerances, ~2e-3 of the
+    # orbit for this violent ramp at the FMU's default) must not hide what the input treatment does
+    max_step = h / 4
     ref = OnlineSession(model, engine="numpy", max_step=max_step, imbalance=imbalance, allow_extrapolation=True)
     ref.start(speed=w0, compressibility_number=LAMBDA)
     ref.set_inputs(OperatingPoint(PiecewiseLinear((0.0, times[-1]), (w0, w1)), LAMBDA))
@@ -508,7 +511,7 @@ def test_a_ramp_fed_with_derivatives_follows_the_prescribed_ramp_closer(native_f
 
     def fed(with_derivatives: bool) -> np.ndarray:
         inst = Instance(native_fmu, unzipped, name=f"ramp{int(with_derivatives)}")
-        inst.init({"rotor.speed": w0})
+        inst.init({"rotor.speed": w0, "solver.max_step": max_step})
         rows = []
         for k in range(n):
             inst.set({"rotor.speed": w0 + rate * times[k]})

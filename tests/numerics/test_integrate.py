@@ -884,7 +884,8 @@ def test_sliver_stop_times_do_not_destroy_the_history():
     y_s = integ.advance(t_s)
     assert integ.stats.n_fev == n_fev
     dt_s = t_s - 100.0 - 3e-12
-    np.testing.assert_allclose(y_s, y_s0 + dt_s * f(100.0, y_s0), rtol=1e-7, atol=1e-12)
+    # first-order Taylor over 5e-4 of the last step: its remainder (~1e-6 relative here) sets the tolerance
+    np.testing.assert_allclose(y_s, y_s0 + dt_s * f(100.0, y_s0), rtol=1e-5, atol=1e-12)
     assert not np.allclose(y_s, y_s0, rtol=1e-12, atol=0.0)
     y3 = integ.advance(300.0)
     np.testing.assert_allclose(y3, ref.advance(300.0), rtol=1e-4, atol=1e-6)

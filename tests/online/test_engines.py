@@ -186,10 +186,9 @@ def test_a_run_up_fed_sample_by_sample_costs_about_the_schedule_run(shipped_mode
     restart, and its error against the tuned FOM within the schedule run's error plus 0.5 %.
 
     Steps: restarting at every sample (the session before inputs kept the history) took about 9 × the schedule
-    run's steps; now 518 against 184 on the shipped global basis (652 against 366 on the previous per-point
-    model). What is left is the integrator landing on every communication point: the shortened last step of each
-    interval resets the equal-step count, so the order cannot rise (docs/native_core.md, "Changing inputs"). The
-    bound 3 × holds that gain and fails on a return to restarts."""
+    run's steps; landing on every communication point with a frozen step size about 2.8 × (518 against 184); with
+    equal landing steps and coasting along the linear hold's line (docs/native_core.md, "Ramps fed sample by
+    sample") about the schedule's. The bound 1.2 × fails on a return to landing at every sample."""
     from gbrom.analysis.metrics import orbit_error
     from gbrom.model.fom import FullOrderModel, SolverSettings
     from gbrom.online.session import simulate_varying
@@ -212,7 +211,7 @@ def test_a_run_up_fed_sample_by_sample_costs_about_the_schedule_run(shipped_mode
         ecc.append(s.outputs()["eccentricity"])
     fed, sched = s.stats, schedule.stats
     assert fed["n_restarts"] == 0
-    assert fed["n_steps"] <= 3.0 * sched["n_steps"]
+    assert fed["n_steps"] <= 1.2 * sched["n_steps"]
     err_fed = float(np.max(orbit_error(np.array(ecc), ref.eccentricity)))
     err_schedule = float(np.max(orbit_error(schedule, ref)))
     assert err_fed <= err_schedule + 0.005

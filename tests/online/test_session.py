@@ -1,6 +1,7 @@
 """Online session of a parametric h-ROM: stepping, rollback, changing inputs, contact, bad inputs, schedules."""
 
 import dataclasses
+import itertools
 import math
 
 import numpy as np
@@ -8,7 +9,7 @@ import pytest
 
 from gbrom.errors import ParameterError, RotorContactError
 from gbrom.online.session import OnlineSession, simulate_varying
-from gbrom.parameters import ExternalLoad, OperatingPoint, krpm
+from gbrom.parameters import ExternalLoad, OperatingPoint, PiecewiseLinear, krpm
 from gbrom.parametric.modelfile import load_model
 
 SPEED, LAM = krpm(95), 30.0
@@ -165,3 +166,45 @@ def test_outputs_carry_the_error_indicator_of_the_state(model):
     assert out["error_indicator"] == s.rom.error_indicator(s.tau_now, s.state, s.rotor, ydot=ydot)
     assert out["error_indicator"] == pytest.approx(s.rom.error_indicator(s.tau_now, s.state, s.rotor), rel=1e-2)
     assert 0.0 < out["error_indicator"] < 10.0
+
+
+@pytest.mark.parametrize("engine", ["numpy", "native"])
+def test_ramp_fed_sample_by_sample_costs_what_the_schedule_costs(model, engine):
+    """A run-up fed at T/50 under the linear hold continues the line in force at every sample: the integrator
+    coasts (no landing on each communication point, no retraction), so it takes about the steps of the same ramp
+    given as a schedule, and ends on the same orbit to the integration tolerance. Before, every sample landed the
+    integrator: at least one step per interval."""
+    period = 2 * math.pi / SPEED
+    n = 250  # five revolutions at T/50, from a centred start (no start transient)
+    times = period / 50 * np.arange(n + 1)
+    ramp = PiecewiseLinear((0.0, times[-1]), (SPEED, 1.04 * SPEED))
+    scheduled = OnlineSession(model, engine=engine)
+    fed = OnlineSession(model, engine=engine)
+    for s in (scheduled, fed):
+        s.start(speed=SPEED, compressibility_number=LAM)
+    scheduled.set_inputs(OperatingPoint(ramp, LAM))
+    for a, b in itertools.pairwise(times):
+        fed.set_inputs(OperatingPoint(float(ramp.value(a)), LAM))
+        fed.advance(float(b))
+        scheduled.advance(float(b))
+    st_fed, st_sched = fed.stats, scheduled.stats
+    assert st_sched["n_steps"] < 0.9 * n  # the schedule's natural steps are longer than the interval ...
+    assert st_fed["n_steps"] <= st_sched["n_steps"] + 5  # ... and so are the fed run's
+    assert st_fed["n_retractions"] <= 1 and st_fed["n_restarts"] == 0
+    q_fed, q_sched = fed.outputs()["rotor_position"], scheduled.outputs()["rotor_position"]
+    assert np.max(np.abs(q_fed - q_sched)) < 1e-3 * np.max(np.abs(q_sched))
+
+
+def test_a_held_sample_ends_the_linear_hold(model):
+    """After a ramp, the same sample again means the input holds from that sample on (not the line continued)."""
+    period = 2 * math.pi / SPEED
+    dt = period / 50
+    s = _started(model)
+    for k in range(10):
+        s.set_inputs(OperatingPoint(SPEED * (1 + 0.001 * k), LAM))
+        s.advance((k + 1) * dt)
+    held = SPEED * (1 + 0.001 * 9)
+    for k in range(10, 14):
+        s.set_inputs(OperatingPoint(held, LAM))
+        s.advance((k + 1) * dt)
+    assert s.outputs()["speed"] == held

@@ -29,7 +29,7 @@ from ...reduction.parameter_grid import axis_scales
 from ...rom.error_budget import HROM_ATOL, HROM_RTOL
 from ...rom.native.export import export_bytes
 from ...rom.reduced_model import HyperReducedModel
-from ..session import COMPRESSIBILITY_JUMP, LOAD_JUMP, SPEED_JUMP
+from ..session import COMPRESSIBILITY_JUMP, LINEAR_HOLD_INTERVALS, LOAD_JUMP, SAME_LINE_TOL, SPEED_JUMP
 
 __all__ = ["SESSION_FORMAT", "export_session", "session_text", "single_model"]
 
@@ -122,6 +122,8 @@ def session_text(model, *, box=None, max_extrapolation: float | None = None) -> 
         line("speed_jump", SPEED_JUMP),
         line("compressibility_jump", COMPRESSIBILITY_JUMP),
         line("load_jump", LOAD_JUMP),
+        line("linear_hold_intervals", LINEAR_HOLD_INTERVALS),
+        line("same_line_tol", SAME_LINE_TOL),
         line("rotor_weight", rom.params.rotor_mass * rom.params.gravity),
         line("moment_arm", max(rom.params.bearing1_distance, rom.params.bearing2_distance)),
         line("clearance", rom.params.ridge_clearance),

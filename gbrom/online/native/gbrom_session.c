@@ -43,6 +43,7 @@ struct gbrom_session {
     /* session file */
     double box_speed[2], box_lambda[2], axis_scale[2], edge_tolerance, max_extrapolation;
     double rtol_default, atol_default, speed_jump, lambda_jump, load_jump, weight, arm, clearance, radius;
+    double linear_hold_intervals, same_line_tol; /* OnlineSession.LINEAR_HOLD_INTERVALS, SAME_LINE_TOL */
     double steady_tol;
     int steady_max_iterations;
     double *guess;
@@ -111,6 +112,32 @@ static int dense_solve(int n, double *A, double *b, int *piv) {
 /* ------------------------------------------------------------------------------------------------ inputs */
 static double clamp(double t, double a, double b) { return fmin(fmax(t, a), b); }
 
+/* _Ramp.t_hold: the linear hold follows the line through (t0, v0), (t1, v1) up to this time [s], then holds. */
+static double hold_time(const gbrom_session *s, double t0, double t1) {
+    return t0 + s->linear_hold_intervals * (t1 - t0);
+}
+
+/* OnlineSession._continues_line: the new kind-0 segment (t0, t1, v0[2], v1[2]) continues the one in force as far as
+   the integrator has gone, with the same loads: the integrator keeps its steps. */
+static int continues_line(const gbrom_session *s, const double t0, const double t1, const double v0[2],
+                          const double v1[2], const double load[4]) {
+    const core_t *c = &s->c;
+    if (!c->has_segment || c->segment_kind != 0) return 0;
+    for (int i = 0; i < 4; i++)
+        if (load[i] != c->in[2 + i]) return 0;
+    const double tau_hold = (hold_time(s, c->seg_t[0], c->seg_t[1]) - c->time0) * c->w_ref;
+    if (gbrom_integrator_time(s->integ) > tau_hold) return 0; /* the integrator has seen the old input held */
+    const double ts[2] = {t0, t1};
+    for (int k = 0; k < 2; k++)
+        for (int j = 0; j < 2; j++) {
+            const double v = j == 0 ? v0[k] : v1[k];
+            const double a = c->seg_v0[k], b = c->seg_v1[k];
+            const double u = a + (b - a) * ((ts[j] - c->seg_t[0]) / (c->seg_t[1] - c->seg_t[0]));
+            if (!(fabs(u - v) <= s->same_line_tol * fmax(fabs(u), fabs(v)))) return 0;
+        }
+    return 1;
+}
+
 /* The inputs at physical time t [s]: out[7] = speed, Lambda, d speed/dt, Fx, Fy, Mx, My (as rotor.conditions). */
 static void inputs_at(const gbrom_session *s, double t, double out[7]) {
     const core_t *c = &s->c;
@@ -119,11 +146,12 @@ static void inputs_at(const gbrom_session *s, double t, double out[7]) {
     if (!c->has_segment) return;
     const double t0 = c->seg_t[0], t1 = c->seg_t[1];
     const int inside = t0 <= t && t <= t1;
-    if (c->segment_kind == 0) { /* _Ramp of speed and Lambda, loads held */
-        const double x = (clamp(t, t0, t1) - t0) / (t1 - t0);
+    if (c->segment_kind == 0) { /* _Ramp of speed and Lambda (the line to its hold time), loads held */
+        const double t_hold = hold_time(s, t0, t1);
+        const double x = (clamp(t, t0, t_hold) - t0) / (t1 - t0);
         out[0] = c->seg_v0[0] + (c->seg_v1[0] - c->seg_v0[0]) * x;
         out[1] = c->seg_v0[1] + (c->seg_v1[1] - c->seg_v0[1]) * x;
-        out[2] = inside ? (c->seg_v1[0] - c->seg_v0[0]) / (t1 - t0) : 0.0;
+        out[2] = (t0 <= t && t <= t_hold) ? (c->seg_v1[0] - c->seg_v0[0]) / (t1 - t0) : 0.0;
     } else { /* input derivatives: u0 + rate (t - t0) on [t0, t1], held beyond */
         const double dt = clamp(t, t0, t1) - t0;
         for (int i = 0; i < 6; i++) out[i < 2 ? i : i + 1] = c->seg_v0[i] + c->rates[i] * dt;
@@ -188,6 +216,7 @@ static int parse_session(gbrom_session *s, const char *text, size_t size, char *
         {"compressibility_jump", &s->lambda_jump, 1, 0}, {"load_jump", &s->load_jump, 1, 0},
         {"rotor_weight", &s->weight, 1, 0}, {"moment_arm", &s->arm, 1, 0}, {"clearance", &s->clearance, 1, 0},
         {"rotor_radius", &s->radius, 1, 0}, {"steady_tol", &s->steady_tol, 1, 0},
+        {"linear_hold_intervals", &s->linear_hold_intervals, 1, 0}, {"same_line_tol", &s->same_line_tol, 1, 0},
         {"steady_guess", s->guess, s->n, 0},
     };
     const int n_keys = (int)(sizeof keys / sizeof keys[0]);
@@ -677,8 +706,11 @@ int gbrom_session_set_inputs(gbrom_session *s, double speed, double lam, const d
     } else {
         has_last = 0;
     }
-    st = land_on_now(s, jump);
-    if (st != GBROM_OK) return st;
+    const int coast = has_segment && continues_line(s, seg_t[0], seg_t[1], v0, v1, load);
+    if (!coast) {
+        st = land_on_now(s, jump);
+        if (st != GBROM_OK) return st;
+    }
     memcpy(c->in, in, sizeof in);
     c->has_segment = has_segment;
     c->segment_kind = 0;
@@ -688,6 +720,10 @@ int gbrom_session_set_inputs(gbrom_session *s, double speed, double lam, const d
     for (int i = 0; i < 6; i++) c->seg_v0[i] = c->seg_v1[i] = in[i];
     for (int i = 0; i < 2; i++) { c->seg_v0[i] = v0[i]; c->seg_v1[i] = v1[i]; }
     if (!has_segment) for (int i = 0; i < 6; i++) c->seg_v0[i] = c->seg_v1[i] = 0.0;
+    if (coast) { /* the new sample continues the line: no landing, no retraction (the integrator coasts on) */
+        c->landing = 0;
+        return GBROM_OK;
+    }
     c->landing = 1;
     return restart_if_needed(s, jump);
 }

@@ -940,7 +940,7 @@ int gbrom_min_film_ratio(const gbrom_model *m, const double *y, double *ratio, i
 static const double MIN_FACTOR = 0.2, MAX_FACTOR = 10.0, NEWTON_FAIL_FACTOR = 0.3, INCREASE_THRESHOLD = 1.2;
 static const double OLD_RATE_TOL_FACTOR = 0.1, RATE_MEMORY_MAX = 1e-3, STRETCH_TOL = 1e-6, SNAP_TOL = 1e-10;
 static const double SLIVER_FRAC = 1e-3, SAFETY = 0.9, NEWTON_TOL = 0.1, EPS = 2.220446049250313e-16;
-static const int SPREAD_STEPS = 4, MAX_FAILURES = 40;
+static const int SPREAD_STEPS = 8, MAX_FAILURES = 40; /* as integrate.py: >= MAX_ORDER + 1 */
 static const double KAPPA[MAX_ORDER + 1] = {0.0, -0.1850, -1.0 / 9.0, -0.0823, -0.0415, 0.0};
 
 /* Everything that defines the numerical state; copied as plain bytes by get/set_state. */
