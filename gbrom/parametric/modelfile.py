@@ -22,6 +22,11 @@ metadata's ``runs`` lists the outcome of every run of the plan (kind, point, see
 ``enrichment`` the log of a greedy enrichment (what was added and why), when there was one. The arrays are laid out
 as in version 2.
 
+Since version 4 an offline group may hold a sampled (ECSW) quadratic term instead of G_r (:mod:`gbrom.rom.ecsw`):
+no ``….quadratic``, but ``….ecsw_test`` (r, n_S), ``….ecsw_stencil`` (n_S, 6, nb), ``….ecsw_weights`` (n_S,) in
+float64 and ``….ecsw_slot`` (n_S,), ``….ecsw_nodes`` (n_S, 3) in int64, its ``samples_v`` listing every
+(k, bearing, θ-node) of the sampled nodes. A version-4 file with assembled groups only is laid out as version 3.
+
 Version 1 files (no offline operators) still load; their default method stays the online one they were saved with.
 Version 2 files (no extra runs) load as plans of grid runs only.
 
@@ -50,10 +55,12 @@ from .pointdata import OfflineModel, PointBases, TrainingPlan
 __all__ = ["FORMAT", "FORMAT_VERSION", "load_model", "read_metadata", "save_model"]
 
 FORMAT = "gbrom-parametric-model"
-FORMAT_VERSION = 3
+FORMAT_VERSION = 4
 #: Versions this gbrom reads (1: bases only, online adaptation; 2: plus offline operators; 3: plus the plan's extra
-#: snapshot runs and their outcomes).
-READABLE_VERSIONS = (1, 2, 3)
+#: snapshot runs and their outcomes; 4: an offline group may hold a sampled (ECSW) quadratic term).
+READABLE_VERSIONS = (1, 2, 3, 4)
+#: Integer arrays of an offline group (the others are float).
+_INTEGER_ARRAYS = ("ecsw_slot", "ecsw_nodes")
 #: Offline operators stored in ``operator_dtype`` (the others always in float64).
 _LARGE_OPERATORS = ("quadratic", "cs")
 _RELATIVE_SV_CUTOFF = 1e-10
@@ -110,7 +117,8 @@ def save_model(model, path: str | Path, *, compress: bool = True, operator_dtype
                 if name in _LARGE_OPERATORS:
                     dtype = operator_dtype
                 else:
-                    dtype = np.int64 if name.startswith("samples") else np.float64
+                    integer = name.startswith("samples") or name in _INTEGER_ARRAYS
+                    dtype = np.int64 if integer else np.float64
                 arrays[pre + name] = np.asarray(a, dtype=dtype)
             arrays[pre + "basis.film"] = om.film[k].astype(np.float32)
             arrays[pre + "basis.gamma"] = om.gamma[k].astype(np.float32)
@@ -323,11 +331,18 @@ def _read_offline(arrays, meta) -> list[OfflineModel]:
         groups, film, gamma = [], [], []
         for k, bearings in enumerate(entry["bearings"]):
             pre = f"o{c}.g{k}."
-            names = ("edge", "linear", "cs", "quadratic", "interface", "interface_source", "force", "psi_scale")
+            names = ("edge", "linear", "cs", "interface", "interface_source", "force", "psi_scale")
             group = {name: np.asarray(arrays[pre + name], dtype=np.float64) for name in names}
-            # G_r keeps its storage dtype (float32 or float64): the reduced term evaluates it widened to float64
-            # either way, and the compiled core then streams half the bytes (docs/native_core.md)
-            group["quadratic"] = quadratic_storage(arrays[pre + "quadratic"], arrays[pre + "quadratic"].dtype)
+            if pre + "quadratic" in arrays:
+                # G_r keeps its storage dtype (float32 or float64): the reduced term evaluates it widened to float64
+                # either way, and the compiled core then streams half the bytes (docs/native_core.md)
+                group["quadratic"] = quadratic_storage(arrays[pre + "quadratic"], arrays[pre + "quadratic"].dtype)
+            else:  # a sampled (ECSW) quadratic term (version 4)
+                for name in ReducedGroup.SAMPLED_QUADRATIC_ARRAYS:
+                    key = pre + "ecsw_" + name
+                    if key not in arrays:
+                        raise ModelFileError(f"offline model {c} group {k} has neither quadratic nor {key}")
+                    group["ecsw_" + name] = np.asarray(arrays[key])
             group.update({f"samples_{f}": arrays[pre + f"samples_{f}"] for f in FAMILIES})
             groups.append(ReducedGroup.from_arrays(bearings, group))
             film.append(_orthonormalize(arrays[pre + "basis.film"]))

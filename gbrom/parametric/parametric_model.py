@@ -36,7 +36,7 @@ import copy
 import math
 import time as _time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -483,6 +483,43 @@ class ParametricModel:
         self.offline = models
         self.check_offline()
         return models
+
+    def offline_bases(self, index: int) -> list[GroupBases]:
+        """The POD and DEIM bases of offline model ``index``, recomputed from the training points' bases as
+        :meth:`build_offline` combined them (a model file stores the film and mid-plane bases and the online arrays,
+        not the DEIM bases; the sampled quadratic term of :mod:`gbrom.rom.ecsw` needs the f_v basis).
+
+        The ranks are read from the offline groups' shapes. The training points' bases are stored in float32, so the
+        recomputed bases agree with the stored ones in their spans, not mode by mode (POD modes of a degenerate pair,
+        e.g. cos θ / sin θ, may come out rotated, and the DEIM then samples other nodes); callers align them to the
+        stored samples (:func:`gbrom.rom.ecsw.aligned_edge_basis`).
+        """
+        if not 0 <= index < len(self.offline):
+            raise ParameterError(f"index must be in [0, {len(self.offline)}), got {index}")
+        om = self.offline[index]
+        wts = {c: 1.0 / len(om.corners) for c in om.corners}
+        out = []
+        for k, (gb, g) in enumerate(zip(self.groups, om.groups, strict=True)):
+            over = self.ranks.oversampling
+
+            def rank(name, g=g, over=over):
+                return max(1, int(g.samples[name][0].size) - over)
+
+            v = int(g.quadratic.shape[1]) - over if g.quadratic is not None else self.ranks.v
+            ranks = replace(
+                self.ranks,
+                film=g.r,
+                gamma=g.r_gamma,
+                f_v=g.m_fv,
+                u=rank("u"),
+                v=max(1, v),
+                w=rank("w"),
+                g=rank("g"),
+            )
+            centre = (0.5 * sum(om.speed_range), 0.5 * sum(om.compressibility_range))
+            b, _ = self._adapt_group(k, gb, wts, "union", ranks, *centre)
+            out.append(b)
+        return out
 
     def _offline_hrom(self, index: int) -> HyperReducedModel:
         """The reduced model of ``self.offline[index]`` (built once: no assembly, only the online set-up)."""

@@ -34,6 +34,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from ..discretization.film import QUADRATIC_TERMS
 from ..errors import ParameterError
 from ..model.transient import TransientModel
 from ..numerics.integrate import StepRejected
@@ -52,6 +53,7 @@ from .terms import (
     ReducedGroovePumpingTerm,
     ReducedInterfaceTerm,
     ReducedQuadraticTerm,
+    ReducedSampledQuadraticTerm,
     quadratic_storage,
 )
 
@@ -75,8 +77,9 @@ class ReducedGroup:
         A_r = Vᵀ A V̄ (nb = m_fv + r + r_Γ).
     cs : ndarray (r, s_u, nb)
         F_r with the DEIM pseudo-inverse of u folded in.
-    quadratic : ndarray (r, s_v, n_pairs)
-        G_r on the symmetric pairs of ψ̄_r (off-diagonal pairs carry both orderings).
+    quadratic : ndarray (r, s_v, n_pairs) or None
+        G_r on the symmetric pairs of ψ̄_r (off-diagonal pairs carry both orderings); None for a group whose
+        quadratic term is sampled (``sampled_quadratic``).
     interface : ndarray (r_Γ, s_w, nb)
         K_r.
     interface_source : ndarray (r_Γ, s_w)
@@ -84,7 +87,13 @@ class ReducedGroup:
     force : ndarray (2·len(bearings), s_g, nb)
         Q_r: (F̄_x, F̄_y) of each bearing of the group.
     samples : dict[str, tuple[ndarray, ndarray, ndarray]]
-        Per family: (function index, bearing, circumferential node) of each DEIM sample.
+        Per family: (function index, bearing, circumferential node) of each DEIM sample (for a sampled quadratic
+        term, ``samples["v"]`` lists every (k, bearing, node) of the sampled nodes' θ-nodes, function-major).
+    sampled_quadratic : dict or None
+        The ECSW form of the quadratic term (:class:`~gbrom.rom.terms.ReducedSampledQuadraticTerm`) instead of
+        ``quadratic``: ``test`` (r, n_S) = ξ_n V[n, :]ᵀ, ``stencil`` (n_S, 6, nb) = W_S[n], ``slot`` (n_S,) the
+        node slot of each node in ``samples["v"]``, ``nodes`` (n_S, 3) its (bearing, interior row, θ-node) and
+        ``weights`` (n_S,) ξ_n (padding nodes of a batch have weight 0). Built by :mod:`gbrom.rom.ecsw`.
     """
 
     bearings: tuple[int, ...]
@@ -94,16 +103,42 @@ class ReducedGroup:
     edge: np.ndarray
     linear: np.ndarray
     cs: np.ndarray
-    quadratic: np.ndarray
+    quadratic: np.ndarray | None
     interface: np.ndarray
     interface_source: np.ndarray
     force: np.ndarray
     samples: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]
     psi_scale: float = 1.0
+    sampled_quadratic: dict[str, np.ndarray] | None = None
+
+    #: Array names of the sampled quadratic term (``arrays()`` prefixes them with "ecsw_").
+    SAMPLED_QUADRATIC_ARRAYS = ("test", "stencil", "slot", "nodes", "weights")
+
+    def __post_init__(self):
+        if (self.quadratic is None) == (self.sampled_quadratic is None):
+            raise ParameterError("a reduced group needs exactly one of quadratic and sampled_quadratic")
+        if self.sampled_quadratic is not None:
+            missing = set(self.SAMPLED_QUADRATIC_ARRAYS) - set(self.sampled_quadratic)
+            if missing:
+                raise ParameterError(f"sampled_quadratic lacks {sorted(missing)}")
+            nf = len(QUADRATIC_TERMS)
+            if self.samples["v"][0].size % nf:
+                raise ParameterError(f"a sampled quadratic term needs {nf} v-samples per node")
 
     @property
     def nb(self) -> int:
         return self.m_fv + self.r + self.r_gamma
+
+    @property
+    def sampled(self) -> bool:
+        """True when the quadratic term is sampled (ECSW) rather than assembled."""
+        return self.sampled_quadratic is not None
+
+    def quadratic_term_bytes(self) -> int:
+        """Bytes of the quadratic term's online arrays (G_r, or the sampled term's test and stencil rows)."""
+        if self.sampled_quadratic is None:
+            return int(np.asarray(self.quadratic).nbytes)
+        return int(sum(np.asarray(self.sampled_quadratic[k]).nbytes for k in ("test", "stencil", "slot")))
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The online arrays by name (for saving and for shape checks)."""
@@ -111,12 +146,15 @@ class ReducedGroup:
             "edge": self.edge,
             "linear": self.linear,
             "cs": self.cs,
-            "quadratic": self.quadratic,
             "interface": self.interface,
             "interface_source": self.interface_source,
             "force": self.force,
             "psi_scale": np.array(self.psi_scale),
         }
+        if self.sampled_quadratic is None:
+            out["quadratic"] = self.quadratic
+        else:
+            out.update({f"ecsw_{k}": self.sampled_quadratic[k] for k in self.SAMPLED_QUADRATIC_ARRAYS})
         for k, (f, b, i) in self.samples.items():
             out[f"samples_{k}"] = np.stack([f, b, i])
         return out
@@ -129,6 +167,11 @@ class ReducedGroup:
         samples = {k: tuple(np.asarray(arrays[f"samples_{k}"], dtype=np.int64)) for k in FAMILIES}
         r = linear.shape[0]
         r_gamma = interface.shape[0]
+        sampled = None
+        if "quadratic" not in arrays:
+            sampled = {k: np.asarray(arrays[f"ecsw_{k}"]) for k in cls.SAMPLED_QUADRATIC_ARRAYS}
+            sampled["slot"] = sampled["slot"].astype(np.int64)
+            sampled["nodes"] = sampled["nodes"].astype(np.int64)
         return cls(
             tuple(int(b) for b in bearings),
             r,
@@ -137,12 +180,13 @@ class ReducedGroup:
             edge,
             linear,
             np.asarray(arrays["cs"]),
-            np.asarray(arrays["quadratic"]),
+            None if sampled is not None else np.asarray(arrays["quadratic"]),
             interface,
             np.asarray(arrays["interface_source"]),
             np.asarray(arrays["force"]),
             samples,
             float(arrays.get("psi_scale", 1.0)),
+            sampled,
         )
 
 
@@ -205,7 +249,16 @@ class _Batch:
             return np.stack([getattr(g, name) for g in groups])
 
         self.edge = ReducedEdgeLifting(stack("edge"))
-        quadratic = ReducedQuadraticTerm(stack("quadratic"), pair_indices(self.nb))
+        if g0.sampled:
+            sq = [g.sampled_quadratic for g in groups]
+            quadratic = ReducedSampledQuadraticTerm(
+                np.stack([q["test"] for q in sq]),
+                np.stack([q["stencil"] for q in sq]),
+                np.stack([q["slot"] for q in sq]),
+                g0.samples["v"][0].size // len(QUADRATIC_TERMS),
+            )
+        else:
+            quadratic = ReducedQuadraticTerm(stack("quadratic"), pair_indices(self.nb))
         # summed in this order: quadratic, groove pumping, Couette
         self.film_terms = (quadratic, ReducedGroovePumpingTerm(stack("cs")), ReducedCouetteTerm(stack("linear")))
         self.interface = ReducedInterfaceTerm(stack("interface"), stack("interface_source"))
@@ -360,7 +413,7 @@ class HyperReducedModel(TransientModel):
         or the NumPy reference (``engine="numpy"``); :mod:`gbrom.rom.native.driver`."""
         from .native.driver import resolve_engine, simulate_native
 
-        if resolve_engine(engine) == "native":
+        if resolve_engine(engine, self) == "native":
             return simulate_native(self, operating_point, **options)
         return super().simulate(operating_point, **options)
 
@@ -632,7 +685,9 @@ class HyperReducedModel(TransientModel):
         """The same model with its quadratic operators G_r stored in ``dtype`` ("float64" or "float32"; evaluated
         in float64 either way, see :class:`~gbrom.rom.terms.ReducedQuadraticTerm` and docs/nonlinear_term.md)."""
         other = copy.copy(self)
-        other.replace_groups([replace(g, quadratic=quadratic_storage(g.quadratic, dtype)) for g in self.groups])
+        other.replace_groups(
+            [g if g.sampled else replace(g, quadratic=quadratic_storage(g.quadratic, dtype)) for g in self.groups]
+        )
         return other
 
     def replace_groups(self, groups: list[ReducedGroup]) -> None:

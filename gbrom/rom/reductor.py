@@ -20,6 +20,7 @@ from ..errors import ParameterError
 from ..numerics.blas import single_threaded_blas
 from ..parameters import OperatingPoint, RotorBearingParameters
 from ..physics.film_coefficients import NGTGeometry
+from ..physics.rotor import RotorModel
 from .bases import FAMILIES, GroupBases, ReductionRanks
 from .reduced_model import HyperReducedModel, ReducedGroup, pair_indices
 from .snapshots import FilmSnapshots
@@ -119,6 +120,27 @@ def reconstruction_data(ops: FilmOperators, bases: list[GroupBases]) -> dict:
     }
 
 
+def _sampled_quadratic(operators, params, snapshots, operating_point, groups, bases, rtol, diag):
+    from .ecsw import ECSWTraining, sampled_quadratic_groups
+
+    if snapshots is None or operating_point is None:
+        raise ParameterError("ecsw_rtol needs the training snapshots and the operating point they were computed at")
+    if not operating_point.is_constant:
+        raise ParameterError("ecsw_rtol needs a constant operating point (one edge pressure for the snapshots)")
+    rotor = RotorModel(params, operating_point)
+    training = ECSWTraining([snapshots], [rotor.conditions(0.0).edge_pressure])
+    return sampled_quadratic_groups(
+        operators,
+        groups,
+        [b.film for b in bases],
+        [b.gamma for b in bases],
+        [b.deim["f_v"].basis for b in bases],
+        training,
+        rtol=rtol,
+        info=diag,
+    )
+
+
 def build_hrom(
     operators: FilmOperators,
     params: RotorBearingParameters,
@@ -129,6 +151,7 @@ def build_hrom(
     operating_point: OperatingPoint | None = None,
     bases: list[GroupBases] | None = None,
     info: dict | None = None,
+    ecsw_rtol: float | None = None,
 ) -> HyperReducedModel:
     """Build a hyper-reduced model from full-order snapshots.
 
@@ -148,6 +171,10 @@ def build_hrom(
         Training point; its concentric state seeds the reduced steady-state Newton.
     bases : list of GroupBases, optional
         Use these bases (e.g. interpolated ones) instead of computing them from the snapshots.
+    ecsw_rtol : float, optional
+        Replace the assembled quadratic term by the sampled (ECSW) one trained on ``snapshots`` to this relative
+        NNLS tolerance (:mod:`gbrom.rom.ecsw`; needs ``snapshots`` and a constant ``operating_point`` for the
+        edge pressure). Default None: the assembled G_r.
     """
     if not isinstance(operators, FilmOperators):
         raise ParameterError("operators must be the FilmOperators of the training grid")
@@ -163,6 +190,8 @@ def build_hrom(
             bases = [GroupBases.from_snapshots(snapshots, gb, ranks, diag) for gb in group_bearings]
         t1 = _time.perf_counter()
         groups = [assemble_group(operators, gb) for gb in bases]
+        if ecsw_rtol is not None:
+            groups = _sampled_quadratic(operators, params, snapshots, operating_point, groups, bases, ecsw_rtol, diag)
     t2 = _time.perf_counter()
     diag.update(
         {

@@ -5,7 +5,7 @@ the pseudo-inverse (PᵀU)⁺ folded in offline) to an object here that acts on 
 ψ̄_r = [P_edge c_fv ; a ; b] (shape (G, nb)) and on the coefficient values sampled at the DEIM nodes (shape
 (G, s)):
 
-    film rows   −Λ_c A_r ψ̄_r,   c_s (F_r ψ̄_r) u_s,   (G_r (ψ̄_r ⊗ ψ̄_r)) v_s
+    film rows   −Λ_c A_r ψ̄_r,   c_s (F_r ψ̄_r) u_s,   (G_r (ψ̄_r ⊗ ψ̄_r)) v_s   (or its ECSW form, below)
     mid-plane   (K_r ψ̄_r) w_s − c_s S_r w_s
     force       (Q_r ψ̄_r) g_s
 
@@ -14,12 +14,17 @@ sampled coefficients, and a finite-difference check (:meth:`~ReducedTerm.verify`
 that each evaluation is two small batched matrix products, ψ̄_r first, then the sampled coefficients: no outer
 product of operators and coefficients is formed online. The quadratic operator acts on the symmetric pairs
 (i <= j) of ψ̄_r.
+
+The quadratic term has a second, sampled form (:class:`ReducedSampledQuadraticTerm`, ECSW: energy-conserving
+sampling and weighting): the full-order term evaluated at a few weighted grid nodes from offline stencil rows,
+with the coefficients v_k exact at those nodes (no DEIM of v, no assembled G_r); see docs/nonlinear_term.md.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from ..discretization.film import QUADRATIC_TERMS, STENCILS
 from ..errors import ParameterError
 
 __all__ = [
@@ -30,6 +35,7 @@ __all__ = [
     "ReducedGroovePumpingTerm",
     "ReducedInterfaceTerm",
     "ReducedQuadraticTerm",
+    "ReducedSampledQuadraticTerm",
     "ReducedTerm",
     "quadratic_storage",
 ]
@@ -267,6 +273,94 @@ class ReducedQuadraticTerm(ReducedTerm):
 
     def sizes(self):
         return self.quadratic.shape[0], self._nb, self._s
+
+
+def quadratic_stencil_pairs() -> tuple[np.ndarray, np.ndarray]:
+    """Positions in :data:`~gbrom.discretization.film.STENCILS` of the operators (D_k, E_k) of the nine quadratic
+    terms, k = 1..9 (the sampled quadratic term reads its stencil rows in this order)."""
+    idx = {name: k for k, name in enumerate(STENCILS)}
+    return (
+        np.array([idx[a] for a, _ in QUADRATIC_TERMS], dtype=np.int64),
+        np.array([idx[b] for _, b in QUADRATIC_TERMS], dtype=np.int64),
+    )
+
+
+class ReducedSampledQuadraticTerm(ReducedTerm):
+    """The quadratic film term by ECSW: Σ_{n∈S} ξ_n V[n, :]ᵀ q_n with the full-order term at the sampled nodes,
+
+        q_n = Σ_k v_k(θ_n) (W_Dk[n] · ψ̄_r)(W_Ek[n] · ψ̄_r),   W_S[n] = (Op_S V̄)[n, :],
+
+    the six stencil rows of node n applied offline to the extended trial basis V̄ (edge | film | mid-plane
+    columns). The coefficients v_k are *exact* at the θ-nodes of S: the group's ``samples["v"]`` lists every
+    (k, bearing, node) pair, function-major (position k·n_nodes + j for node slot j), so the sampled values ``c``
+    are v_k at the nodes, not DEIM coefficients. Cost per node: 6·nb + 9 + r multiply-adds.
+
+    Parameters
+    ----------
+    test : ndarray (G, r, n_S)
+        ξ_n V[n, a]: the weighted film test rows of the sampled nodes.
+    stencil : ndarray (G, n_S, len(STENCILS), nb)
+        W_S[n].
+    slot : ndarray of int (G, n_S)
+        Node slot j of each sampled node in the coefficient samples (0 <= j < n_nodes).
+    n_nodes : int
+        Distinct (bearing, θ-node) pairs of the group's coefficient samples.
+    """
+
+    family = "v"
+
+    def __init__(self, test: np.ndarray, stencil: np.ndarray, slot: np.ndarray, n_nodes: int):
+        test = np.asarray(test, dtype=np.float64)
+        stencil = np.asarray(stencil, dtype=np.float64)
+        slot = np.asarray(slot, dtype=np.int64)
+        G, r, ns = test.shape
+        if stencil.shape[:3] != (G, ns, len(STENCILS)) or slot.shape != (G, ns):
+            raise ParameterError(
+                f"sampled quadratic arrays disagree: test {test.shape}, stencil {stencil.shape}, slot {slot.shape}"
+            )
+        if ns and (slot.min() < 0 or slot.max() >= n_nodes):
+            raise ParameterError(f"node slots must lie in [0, {n_nodes}), got [{slot.min()}, {slot.max()}]")
+        self.test, self.stencil, self.slot = test, stencil, slot
+        self.rows, self._ns, self._nodes, self._nb = r, ns, int(n_nodes), stencil.shape[3]
+        self._nf = len(QUADRATIC_TERMS)
+        self._flat = np.ascontiguousarray(stencil.reshape(G, ns * len(STENCILS), self._nb))
+        self._d, self._e = quadratic_stencil_pairs()
+        self._select = np.zeros((G, ns, self._nodes))  # one-hot node slots
+        self._select[np.arange(G)[:, None], np.arange(ns)[None, :], slot] = 1.0
+        self.storage_bytes = int(test.nbytes + stencil.nbytes + slot.nbytes)
+
+    def _fields(self, pb):
+        return _mv(self._flat, pb).reshape(pb.shape[0], self._ns, len(STENCILS))  # (G, n_S, 6)
+
+    def _coefficients(self, c):
+        v = c.reshape(c.shape[0], self._nf, self._nodes)
+        return np.take_along_axis(v, self.slot[:, None, :], axis=2)  # (G, 9, n_S)
+
+    def _products(self, F):
+        return F[:, :, self._d] * F[:, :, self._e]  # (G, n_S, 9)
+
+    def apply(self, pb, c, cond, out=None):
+        q = np.einsum("gkn,gnk->gn", self._coefficients(c), self._products(self._fields(pb)))
+        term = _mv(self.test, q)
+        return term if out is None else out + term
+
+    def psi_jacobian(self, pb, c, cond):
+        F = self._fields(pb)
+        v = self._coefficients(c)
+        A = np.zeros_like(F)
+        for k in range(self._nf):
+            A[:, :, self._d[k]] += v[:, k] * F[:, :, self._e[k]]
+            A[:, :, self._e[k]] += v[:, k] * F[:, :, self._d[k]]
+        dq = np.einsum("gns,gnsj->gnj", A, self.stencil)  # (G, n_S, nb)
+        return np.matmul(self.test, dq)
+
+    def coefficient_jacobian(self, pb, cond):
+        P = self._products(self._fields(pb))  # (G, n_S, 9)
+        out = np.einsum("gan,gnk,gnj->gakj", self.test, P, self._select)
+        return out.reshape(pb.shape[0], self.rows, self._nf * self._nodes)
+
+    def sizes(self):
+        return self.test.shape[0], self._nb, self._nf * self._nodes
 
 
 class ReducedInterfaceTerm(ReducedTerm):

@@ -148,6 +148,11 @@ def export_bytes(model: HyperReducedModel) -> bytes:
     for g in model.groups:
         if len(g.bearings) not in (1, 2):
             raise ParameterError(f"a group must hold one or two bearings, got {g.bearings}")
+        if g.sampled:
+            raise ParameterError(
+                "the C core's export format holds an assembled quadratic term only, not a sampled (ECSW) one: "
+                "run this model with engine='numpy'"
+            )
         sizes = {name: int(g.samples[name][0].size) for name in FAMILIES}
         quadratic_dtype = np.asarray(g.quadratic).dtype
         if quadratic_dtype not in QUADRATIC_STORAGE:

@@ -1,0 +1,159 @@
+"""The sampled (ECSW) quadratic term: Jacobians, equality with the full-order term at complete sampling, training
+on snapshots, the h-ROM built with it (rhs, Jacobian, indicator rows, engines) and its storage."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from gbrom.discretization.film import STENCILS
+from gbrom.discretization.terms import FilmConditions, QuadraticTerm
+from gbrom.errors import ParameterError, SolverError
+from gbrom.model.fom import FullOrderModel
+from gbrom.parameters import Grid, OperatingPoint, krpm
+from gbrom.rom.bases import ReductionRanks
+from gbrom.rom.native.driver import resolve_engine
+from gbrom.rom.native.export import export_bytes
+from gbrom.rom.reduced_model import HyperReducedModel, ReducedGroup
+from gbrom.rom.reductor import build_hrom
+from gbrom.rom.snapshots import FilmSnapshots
+from gbrom.rom.terms import ReducedSampledQuadraticTerm
+
+RNG = np.random.default_rng(5)
+G, R, NS, NB, NODES = 2, 4, 7, 9, 3
+
+
+def random_term():
+    return ReducedSampledQuadraticTerm(
+        RNG.standard_normal((G, R, NS)),
+        RNG.standard_normal((G, NS, len(STENCILS), NB)),
+        RNG.integers(0, NODES, (G, NS)),
+        NODES,
+    )
+
+
+def test_sampled_quadratic_jacobians_match_finite_differences():
+    assert random_term().verify(seed=3) < 1e-7
+
+
+def test_sampled_quadratic_verify_detects_a_wrong_coefficient_jacobian():
+    class Wrong(ReducedSampledQuadraticTerm):
+        def coefficient_jacobian(self, pb, cond):
+            return super().coefficient_jacobian(pb, cond)[:, :, ::-1]
+
+    t = random_term()
+    assert Wrong(t.test, t.stencil, t.slot, NODES).verify() > 0.1
+
+
+def test_sampled_quadratic_rejects_inconsistent_arrays():
+    t = random_term()
+    with pytest.raises(ParameterError, match="disagree"):
+        ReducedSampledQuadraticTerm(t.test, t.stencil[:, :-1], t.slot, NODES)
+    with pytest.raises(ParameterError, match="slots"):
+        ReducedSampledQuadraticTerm(t.test, t.stencil, t.slot + NODES, NODES)
+
+
+def test_every_node_with_unit_weights_is_the_full_order_term():
+    """Identity bases, S = every interior node, ξ = 1: the sampled term is the FOM's quadratic term row by row."""
+    ops = FullOrderModel(grid=Grid(9, 5)).ops
+    n, m = ops.n, ops.m
+    W = np.stack([ops.operators[s].toarray() for s in STENCILS], axis=1)  # V̄ = I: (n, 6, n_full)
+    term = ReducedSampledQuadraticTerm(np.eye(n)[None], W[None], (np.arange(n) % m)[None], m)
+    psi = 2.0 + RNG.random(ops.n_full)
+    v = 0.5 + RNG.random((9, m))
+    cond = FilmConditions(couette=25.0, cs=-25.0)
+    expected = QuadraticTerm(ops).apply(ops.fields(psi), v, cond).ravel()
+    got = term.apply(psi[None], v.reshape(1, -1), cond)[0]
+    np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12 * np.max(np.abs(expected)))
+
+
+@pytest.fixture(scope="module")
+def trained(coarse_fom):
+    op = OperatingPoint(krpm(100), 25)
+    res = coarse_fom.simulate(op, revolutions=8, outputs_per_revolution=40, initial_position=(0.2, -0.1, 0.01, 0.0))
+    snaps = FilmSnapshots.from_result(coarse_fom, res, coarse_fom.params)
+    ranks = ReductionRanks(film=12, gamma=6, f_v=3, u=6, v=10, w=6, g=4)
+    kw = {"ranks": ranks, "coupling": "per-bearing", "operating_point": op}
+    assembled = build_hrom(coarse_fom.ops, coarse_fom.params, snaps, **kw)
+    sampled = build_hrom(coarse_fom.ops, coarse_fom.params, snaps, bases=assembled.reconstruction["bases"],
+                         ecsw_rtol=1e-3, **kw)  # fmt: skip
+    return op, res, assembled, sampled
+
+
+def test_training_reaches_the_tolerance_with_few_nodes(trained):
+    _, _, _, sampled = trained
+    for d in sampled.info["ecsw"]["groups"]:
+        assert d["converged"] and d["residual"] <= 1e-3
+        assert 0 < d["nodes"] < d["candidates"] // 2
+    for g in sampled.groups:
+        assert g.sampled and g.quadratic is None
+        assert np.all(g.sampled_quadratic["weights"] >= 0)
+
+
+def test_sampled_film_rhs_matches_the_assembled_one_at_training_states(trained):
+    op, res, assembled, sampled = trained
+    rotor = assembled.rotor_model(op)
+    film = assembled.layout.films
+    errs = []
+    for k in range(5, len(res.time), 37):
+        y = assembled.project_state(res.states[k])
+        fa = assembled.rhs(0.0, y, rotor)[film]
+        fs = sampled.rhs(0.0, y, rotor)[film]
+        errs.append(np.linalg.norm(fs - fa) / np.linalg.norm(fa))
+    # two approximations of the same Galerkin term (DEIM of v vs ECSW): close, far from O(1)
+    assert max(errs) < 2e-2
+
+
+def test_sampled_model_jacobian_matches_finite_differences(trained):
+    op, res, _, sampled = trained
+    rotor = sampled.rotor_model(op)
+    y = sampled.project_state(res.states[len(res.time) // 2])
+    J = sampled.jacobian(0.3, y, rotor)
+    fd = np.empty_like(J)
+    for i in range(y.size):
+        h = 1e-6 * max(1.0, abs(y[i]))
+        e = np.zeros_like(y)
+        e[i] = h
+        fd[:, i] = (sampled.rhs(0.3, y + e, rotor) - sampled.rhs(0.3, y - e, rotor)) / (2 * h)
+    assert np.max(np.abs(J - fd)) / np.max(np.abs(J)) < 1e-6
+
+
+def test_indicator_rows_stay_out_of_the_sampled_nodes(trained):
+    _, _, _, sampled = trained
+    assert sampled.indicator is not None
+    for g, rows in zip(sampled.groups, sampled.indicator.groups, strict=True):
+        nodes = g.sampled_quadratic["nodes"]  # (bearing, grid row j, θ-node)
+        m = sampled.n_theta - 1
+        s = {(int(b), int((j - 1) * m + i)) for b, j, i in nodes}
+        ind = set(zip(rows.bearing.tolist(), rows.row.tolist(), strict=True))
+        assert not s & ind
+
+
+def test_sampled_model_orbit_stays_close_to_the_assembled_one(trained):
+    op, _, assembled, sampled = trained
+    kw = {"revolutions": 4, "outputs_per_revolution": 20, "initial_position": (0.2, -0.1, 0.01, 0.0)}
+    a = assembled.simulate(op, engine="numpy", **kw)
+    b = sampled.simulate(op, engine="numpy", **kw)
+    rel = np.max(np.abs(a.eccentricity - b.eccentricity)) / np.max(np.abs(a.eccentricity))
+    assert rel < 2e-2
+
+
+def test_sampled_model_runs_on_numpy_and_the_c_export_refuses_it(trained):
+    _, _, _, sampled = trained
+    assert resolve_engine("auto", sampled) == "numpy"
+    with pytest.raises(SolverError, match="ECSW"):
+        resolve_engine("native", sampled)
+    with pytest.raises(ParameterError, match="ECSW"):
+        export_bytes(sampled)
+
+
+def test_group_arrays_round_trip(trained):
+    op, res, _, sampled = trained
+    groups = [ReducedGroup.from_arrays(g.bearings, g.arrays()) for g in sampled.groups]
+    assert "quadratic" not in sampled.groups[0].arrays()
+    other = HyperReducedModel(sampled.params, sampled.n_theta, groups, sampled.info, sampled.reconstruction)
+    rotor = sampled.rotor_model(op)
+    y = sampled.project_state(res.states[-1])
+    np.testing.assert_array_equal(other.rhs(0.1, y, rotor), sampled.rhs(0.1, y, rotor))
+    with pytest.raises(ParameterError, match="exactly one"):
+        replace(groups[0], quadratic=np.zeros((1, 1, 1)))
