@@ -413,7 +413,7 @@ class HyperReducedModel(TransientModel):
         or the NumPy reference (``engine="numpy"``); :mod:`gbrom.rom.native.driver`."""
         from .native.driver import resolve_engine, simulate_native
 
-        if resolve_engine(engine, self) == "native":
+        if resolve_engine(engine) == "native":
             return simulate_native(self, operating_point, **options)
         return super().simulate(operating_point, **options)
 

@@ -351,13 +351,14 @@ class ReducedSampledQuadraticTerm(ReducedTerm):
         for k in range(self._nf):
             A[:, :, self._d[k]] += v[:, k] * F[:, :, self._e[k]]
             A[:, :, self._e[k]] += v[:, k] * F[:, :, self._d[k]]
-        dq = np.einsum("gns,gnsj->gnj", A, self.stencil)  # (G, n_S, nb)
+        dq = np.matmul(A[:, :, None, :], self.stencil)[:, :, 0, :]  # (G, n_S, nb)
         return np.matmul(self.test, dq)
 
     def coefficient_jacobian(self, pb, cond):
         P = self._products(self._fields(pb))  # (G, n_S, 9)
-        out = np.einsum("gan,gnk,gnj->gakj", self.test, P, self._select)
-        return out.reshape(pb.shape[0], self.rows, self._nf * self._nodes)
+        G = pb.shape[0]
+        M = (self.test[:, :, None, :] * P.transpose(0, 2, 1)[:, None, :, :]).reshape(G, self.rows * self._nf, -1)
+        return np.matmul(M, self._select).reshape(G, self.rows, self._nf * self._nodes)  # Σ over nodes per slot
 
     def sizes(self):
         return self.test.shape[0], self._nb, self._nf * self._nodes

@@ -1,6 +1,7 @@
 """The sampled (ECSW) quadratic term: Jacobians, equality with the full-order term at complete sampling, training
 on snapshots, the h-ROM built with it (rhs, Jacobian, indicator rows, engines) and its storage."""
 
+import struct
 from dataclasses import replace
 
 import numpy as np
@@ -8,16 +9,21 @@ import pytest
 
 from gbrom.discretization.film import STENCILS
 from gbrom.discretization.terms import FilmConditions, QuadraticTerm
-from gbrom.errors import ParameterError, SolverError
+from gbrom.errors import ParameterError
 from gbrom.model.fom import FullOrderModel
-from gbrom.parameters import Grid, OperatingPoint, krpm
+from gbrom.parameters import ExternalLoad, Grid, OperatingPoint, PiecewiseLinear, krpm
 from gbrom.rom.bases import ReductionRanks
-from gbrom.rom.native.driver import resolve_engine
-from gbrom.rom.native.export import export_bytes
+from gbrom.rom.native.binding import NativeModel, native_available, native_unavailable_reason
+from gbrom.rom.native.export import FORMAT_VERSION, GROUP_HEADER, export_bytes
 from gbrom.rom.reduced_model import HyperReducedModel, ReducedGroup
 from gbrom.rom.reductor import build_hrom
 from gbrom.rom.snapshots import FilmSnapshots
 from gbrom.rom.terms import ReducedSampledQuadraticTerm
+from gbrom.state import StateLayout
+
+needs_native = pytest.mark.skipif(
+    not native_available(), reason=f"no compiled core on this machine: {native_unavailable_reason()}"
+)
 
 RNG = np.random.default_rng(5)
 G, R, NS, NB, NODES = 2, 4, 7, 9, 3
@@ -138,13 +144,62 @@ def test_sampled_model_orbit_stays_close_to_the_assembled_one(trained):
     assert rel < 2e-2
 
 
-def test_sampled_model_runs_on_numpy_and_the_c_export_refuses_it(trained):
-    _, _, _, sampled = trained
-    assert resolve_engine("auto", sampled) == "numpy"
-    with pytest.raises(SolverError, match="ECSW"):
-        resolve_engine("native", sampled)
-    with pytest.raises(ParameterError, match="ECSW"):
-        export_bytes(sampled)
+def _row_relative(actual, expected):
+    expected, actual = np.atleast_2d(expected), np.atleast_2d(actual)
+    scale = np.max(np.abs(expected), axis=1, keepdims=True)
+    return float(np.max(np.abs(actual - expected) / np.where(scale > 0, scale, 1.0)))
+
+
+@needs_native
+def test_c_core_matches_numpy_on_the_sampled_term(trained):
+    """rhs and Jacobian of the C core against the NumPy reference at perturbed states, with a speed ramp and loads."""
+    op, res, _, sampled = trained
+    load = ExternalLoad(lambda t: 0.4 + 30 * t, lambda t: -0.3 * np.cos(900 * t), 2e-3, lambda t: -1e-3 + 0.1 * t)
+    ramp = OperatingPoint(PiecewiseLinear((0.0, 0.02), (krpm(90), krpm(110))), 25.0, load)
+    native = NativeModel(sampled)
+    rng = np.random.default_rng(7)
+    L = sampled.layout
+    for rotor, tau in ((sampled.rotor_model(op), 3.0), (sampled.rotor_model(ramp), 120.0)):
+        for k in (len(res.time) // 3, len(res.time) - 1):
+            y = sampled.project_state(res.states[k])
+            y[StateLayout.velocity] += rng.normal(0.0, 0.02, 4)
+            y[L.films.start :] *= 1.0 + 0.01 * rng.standard_normal(y.size - L.films.start)
+            native.set_rotor(rotor, tau)
+            f, fc = sampled.rhs(tau, y, rotor), native.rhs(y)
+            for sl in (StateLayout.position, StateLayout.velocity, L.films, L.gammas):
+                assert _row_relative(fc[sl][None], f[sl][None]) < 1e-12
+            assert _row_relative(native.jacobian(y), sampled.jacobian(tau, y, rotor)) < 1e-12
+            eta = sampled.error_indicator(tau, y, rotor)
+            assert native.error_indicator(y, None) == pytest.approx(eta, rel=1e-10)
+
+
+@needs_native
+def test_c_core_orbit_matches_numpy_on_the_sampled_term(trained):
+    op, _, _, sampled = trained
+    kw = {"revolutions": 3, "outputs_per_revolution": 20, "initial_position": (0.2, -0.1, 0.01, 0.0)}
+    a = sampled.simulate(op, engine="numpy", **kw)
+    b = sampled.simulate(op, engine="native", **kw)
+    assert b.stats["engine"] == "native" and b.stats["n_steps"] == a.stats["n_steps"]
+    err = np.max(np.abs(a.eccentricity - b.eccentricity), axis=(1, 2)) / np.max(np.abs(a.eccentricity))
+    # Round-off (sum order, LU) grows along the orbit: this NumPy run itself moves by 9e-9 over the 3 revolutions
+    # when its film coordinates are perturbed by 1e-15 relative. Over the first revolution it stays below 1e-9.
+    assert np.max(err[:21]) < 1e-9
+    assert np.max(err) < 5e-8
+
+
+def test_export_header_marks_the_sampled_term(trained):
+    _, _, assembled, sampled = trained
+    for model, kind in ((assembled, 0), (sampled, 1)):
+        data = export_bytes(model)
+        (version,) = struct.unpack_from("<q", data, 8)
+        assert version == FORMAT_VERSION == 4
+        # the first group header follows magic, 6 header fields, the parameters and the node table
+        n_nodes, n_params = struct.unpack_from("<2q", data, 8 + 3 * 8)
+        off = 8 + 6 * 8 + 8 * n_params + 3 * 8 * n_nodes
+        header = dict(zip(GROUP_HEADER, struct.unpack_from(f"<{len(GROUP_HEADER)}q", data, off), strict=True))
+        assert header["quadratic_kind"] == kind
+        assert header["n_sampled"] == (sampled.groups[0].sampled_quadratic["weights"].size if kind else 0)
+        assert header["quadratic_width"] == (0 if kind else np.asarray(assembled.groups[0].quadratic).itemsize)
 
 
 def test_group_arrays_round_trip(trained):

@@ -24,7 +24,7 @@ from ...numerics.blas import single_threaded_blas
 from ...parameters import ExternalLoad, OperatingPoint
 from .binding import NativeIntegrator, NativeModel, native_available, native_unavailable_reason
 
-__all__ = ["ENGINES", "native_model_for", "native_supports", "resolve_engine", "simulate_native"]
+__all__ = ["ENGINES", "native_model_for", "resolve_engine", "simulate_native"]
 
 #: Accepted values of ``engine``: the compiled core when it is built ("auto"), always it ("native"), the NumPy
 #: reference ("numpy").
@@ -33,14 +33,7 @@ ENGINES = ("auto", "native", "numpy")
 _NATIVE_MODELS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
-def native_supports(model) -> bool:
-    """Whether the compiled core can run ``model``: not yet a model whose quadratic term is sampled (ECSW,
-    :mod:`gbrom.rom.ecsw`; the NumPy reference runs it)."""
-    groups = getattr(model, "groups", None) or []
-    return not any(getattr(g, "sampled", False) for g in groups)
-
-
-def resolve_engine(engine: str, model=None) -> str:
+def resolve_engine(engine: str) -> str:
     """ "native" or "numpy" for an ``engine`` of :data:`ENGINES`.
 
     "auto" is "native" when the compiled core is available and "numpy" otherwise (the binding then issues its one
@@ -56,10 +49,6 @@ def resolve_engine(engine: str, model=None) -> str:
     if engine not in ENGINES:
         raise ParameterError(f"engine must be one of {', '.join(map(repr, ENGINES))}, got {engine!r}")
     if engine == "numpy":
-        return "numpy"
-    if model is not None and not native_supports(model):
-        if engine == "native":
-            raise SolverError("engine='native': the compiled core does not run a sampled (ECSW) quadratic term yet")
         return "numpy"
     if native_available():
         return "native"
@@ -86,7 +75,7 @@ def error_indicator_batch(model, taus, states, rotor, rates=None) -> np.ndarray 
     else from one right-hand side each (as :meth:`HyperReducedModel.error_indicator` with and without ``ydot``).
 
     A C model of its own (not the one the integrators and sessions drive, whose inputs may follow a schedule)."""
-    if not native_available() or not native_supports(model):
+    if not native_available():
         return None
     native = _INDICATOR_MODELS.get(model)
     if native is None:

@@ -8,7 +8,8 @@ and is padded to a multiple of 8 bytes):
     params    : float64[n_params] (physical parameters, order :data:`PARAMETER_NAMES`)
     nodes     : int64 bearing[n_nodes] (0-based), float64 cos θ[n_nodes], float64 sin θ[n_nodes]
     per group : int64 group header (:data:`GROUP_HEADER`), int64 sample tables, float64 operators (G_r: float32
-                or float64, the width in the header's ``quadratic_width``)
+                or float64, the width in the header's ``quadratic_width``; or, for ``quadratic_kind`` 1, the
+                sampled (ECSW) term: stencil pairs, node slots, test rows, stencil rows)
     indicator : optional (a model with :attr:`~gbrom.rom.reduced_model.HyperReducedModel.indicator`,
                 :mod:`gbrom.rom.indicator`): int64 n_stencils, Couette stencil, 3 groove-pumping stencils, 9
                 quadratic stencil pairs (:func:`~gbrom.rom.indicator.stencil_tables`); per group int64 n_E, int64
@@ -34,6 +35,7 @@ from ...state import ROTOR_SIZE
 from ..bases import FAMILIES
 from ..indicator import stencil_tables
 from ..reduced_model import HyperReducedModel
+from ..terms import quadratic_stencil_pairs
 
 __all__ = [
     "FORMAT_VERSION",
@@ -46,9 +48,10 @@ __all__ = [
 ]
 
 MAGIC = b"GBROMCR\0"
-#: 3: plus the optional error-indicator section at the end; 2: G_r stored in the model's dtype (float32 or
-#: float64), its width in the group header; 1: all float64.
-FORMAT_VERSION = 3
+#: 4: a group's quadratic term is assembled (G_r) or sampled (ECSW), two more group-header fields; 3: plus the
+#: optional error-indicator section at the end; 2: G_r stored in the model's dtype (float32 or float64), its width
+#: in the group header; 1: all float64.
+FORMAT_VERSION = 4
 
 #: Physical parameters in the order of the ``params`` block (SI units, derived ratios nondimensional).
 PARAMETER_NAMES = (
@@ -90,8 +93,12 @@ GROUP_HEADER = (
     "s_g",
     "film_offset",  # first film coordinate of the group in the state vector
     "gamma_offset",  # first mid-plane coordinate of the group in the state vector
-    "quadratic_width",  # bytes per stored G_r entry: 4 (float32) or 8 (float64)
+    "quadratic_width",  # bytes per stored G_r entry: 4 (float32) or 8 (float64); 0 for a sampled term
+    "quadratic_kind",  # 0: assembled G_r; 1: sampled (ECSW, gbrom.rom.ecsw)
+    "n_sampled",  # sampled nodes n_S of the ECSW term (0 for G_r)
 )
+#: quadratic_kind values.
+QUADRATIC_ASSEMBLED, QUADRATIC_SAMPLED = 0, 1
 
 #: Little-endian storage of G_r for each dtype a model may hold it in (``gbrom.rom.terms.quadratic_storage``).
 QUADRATIC_STORAGE = {np.dtype(np.float32): "<f4", np.dtype(np.float64): "<f8"}
@@ -121,6 +128,28 @@ def _node_keys(model: HyperReducedModel) -> np.ndarray:
     return np.unique(np.concatenate(keys))
 
 
+def _sampled_quadratic_blocks(g, s_v: int) -> list[bytes]:
+    """The sampled (ECSW) quadratic term of a group, in place of G_r: int64 n_stencils, int64 × 18 stencil pairs
+    (D_k, E_k), int64 slot[n_S], float64 test (r, n_S), float64 stencil rows (n_S, n_stencils, nb)."""
+    sq = g.sampled_quadratic
+    ns, nst = sq["weights"].size, len(STENCILS)
+    d, e = quadratic_stencil_pairs()
+    nf = d.size
+    f = np.asarray(g.samples["v"][0])
+    if s_v % nf or not np.array_equal(f, np.repeat(np.arange(nf), s_v // nf)):
+        raise ParameterError("a sampled quadratic term needs its v samples function-major, 9 per node slot")
+    for name, shape in (("test", (g.r, ns)), ("stencil", (ns, nst, g.nb)), ("slot", (ns,))):
+        if np.shape(sq[name]) != shape:
+            raise ParameterError(f"sampled quadratic {name} has shape {np.shape(sq[name])}, expected {shape}")
+    return [
+        np.array([nst], dtype="<i8").tobytes(),
+        np.stack([d, e], axis=1).astype("<i8").tobytes(),
+        np.asarray(sq["slot"], dtype="<i8").tobytes(),
+        np.ascontiguousarray(sq["test"], dtype="<f8").tobytes(),
+        np.ascontiguousarray(sq["stencil"], dtype="<f8").tobytes(),
+    ]
+
+
 def export_bytes(model: HyperReducedModel) -> bytes:
     """The reduced model in the C core's binary layout (see ``docs/native_core.md``).
 
@@ -148,16 +177,14 @@ def export_bytes(model: HyperReducedModel) -> bytes:
     for g in model.groups:
         if len(g.bearings) not in (1, 2):
             raise ParameterError(f"a group must hold one or two bearings, got {g.bearings}")
-        if g.sampled:
-            raise ParameterError(
-                "the C core's export format holds an assembled quadratic term only, not a sampled (ECSW) one: "
-                "run this model with engine='numpy'"
-            )
         sizes = {name: int(g.samples[name][0].size) for name in FAMILIES}
-        quadratic_dtype = np.asarray(g.quadratic).dtype
-        if quadratic_dtype not in QUADRATIC_STORAGE:
-            raise ParameterError(f"group operator quadratic must be float32 or float64, got {quadratic_dtype}")
-        quadratic_format = QUADRATIC_STORAGE[quadratic_dtype]
+        if g.sampled:
+            quadratic_format, n_sampled = None, int(g.sampled_quadratic["weights"].size)
+        else:
+            quadratic_dtype = np.asarray(g.quadratic).dtype
+            if quadratic_dtype not in QUADRATIC_STORAGE:
+                raise ParameterError(f"group operator quadratic must be float32 or float64, got {quadratic_dtype}")
+            quadratic_format, n_sampled = QUADRATIC_STORAGE[quadratic_dtype], 0
         header = [
             len(g.bearings),
             g.bearings[0],
@@ -172,7 +199,9 @@ def export_bytes(model: HyperReducedModel) -> bytes:
             sizes["g"],
             film0,
             gamma0,
-            np.dtype(quadratic_format).itemsize,
+            0 if g.sampled else np.dtype(quadratic_format).itemsize,
+            QUADRATIC_SAMPLED if g.sampled else QUADRATIC_ASSEMBLED,
+            n_sampled,
         ]
         out.append(np.asarray(header, dtype="<i8").tobytes())
         for name in FAMILIES:  # function index, then position in the node list, per sample
@@ -184,12 +213,15 @@ def export_bytes(model: HyperReducedModel) -> bytes:
             "edge": (g.m_fv, sizes["f_v"]),
             "linear": (g.r, nb),
             "cs": (g.r, sizes["u"], nb),
-            "quadratic": (g.r, sizes["v"], npairs),
+            "quadratic": None if g.sampled else (g.r, sizes["v"], npairs),
             "interface": (g.r_gamma, sizes["w"], nb),
             "interface_source": (g.r_gamma, sizes["w"]),
             "force": (2 * len(g.bearings), sizes["g"], nb),
         }
         for name, shape in expected.items():
+            if shape is None:
+                out += _sampled_quadratic_blocks(g, sizes["v"])
+                continue
             arr = np.asarray(getattr(g, name))
             if arr.shape != shape:
                 raise ParameterError(f"group operator {name} has shape {arr.shape}, expected {shape}")

@@ -35,11 +35,17 @@ typedef struct {
     /* G_r in its stored width (one of the two is set): float32 is widened to double as it is loaded */
     const double *quad64;
     const float *quad32;
+    /* or the sampled (ECSW) quadratic term (sampled = 1): n_S nodes, their stencil rows W (n_S x n_st x nb), the
+     * weighted test rows (r x n_S), the node slot of each node in the v samples (v_k at slot j is sample k nn + j) */
+    int sampled, ns, nst, nn, qd[9], qe[9];
+    const int64_t *slot;
+    const double *test, *wst;
     double psi_scale;
     int force_rows[4];
     /* workspace */
     double *pb, *pairs, *val[N_FAMILIES], *dval[N_FAMILIES]; /* sampled values and d/dq (s x 4) */
     double *Gv, *Msp, *cu, *qp, *ck, *cf, *Jpsi, *Kw, *Qg, *de_dq;
+    double *qn, *dq, *pd; /* sampled term: q_n (n_S), dq_n/dψ̄ (n_S x nb), Σ_k (D_k ψ̄)(E_k ψ̄) dv_k/dq (n_S x 4) */
 } group_t;
 
 /* Error indicator rows of one group (the optional trailing section, gbrom.rom.indicator). */
@@ -130,6 +136,7 @@ static void group_free(group_t *g) {
     for (int k = 0; k < N_FAMILIES; k++) { free(g->val[k]); free(g->dval[k]); }
     free(g->Gv); free(g->Msp); free(g->cu); free(g->qp); free(g->ck); free(g->cf);
     free(g->Jpsi); free(g->Kw); free(g->Qg); free(g->de_dq);
+    free(g->qn); free(g->dq); free(g->pd);
 }
 
 void gbrom_model_free(gbrom_model *m) {
@@ -142,9 +149,11 @@ void gbrom_model_free(gbrom_model *m) {
     free(m);
 }
 
+enum { GROUP_HEADER_FIELDS = 16, QUAD_TERMS = 9 };
+
 static int read_group(reader_t *rd, gbrom_model *m, group_t *g) {
-    int64_t h[14];
-    for (int k = 0; k < 14; k++) h[k] = take_int(rd);
+    int64_t h[GROUP_HEADER_FIELDS];
+    for (int k = 0; k < GROUP_HEADER_FIELDS; k++) h[k] = take_int(rd);
     if (!rd->ok) return 0;
     g->n_bearings = (int)h[0];
     g->bearing[0] = (int)h[1];
@@ -152,8 +161,14 @@ static int read_group(reader_t *rd, gbrom_model *m, group_t *g) {
     g->r = (int)h[3]; g->rg = (int)h[4]; g->m_fv = (int)h[5];
     for (int k = 0; k < N_FAMILIES; k++) g->s[k] = (int)h[6 + k];
     g->film_off = (int)h[11]; g->gamma_off = (int)h[12];
-    const int64_t quad_width = h[13]; /* bytes per stored G_r entry: 4 (float32) or 8 (float64) */
-    if (quad_width != 4 && quad_width != 8) return 0;
+    const int64_t quad_width = h[13]; /* bytes per stored G_r entry: 4 (float32) or 8 (float64); 0 when sampled */
+    g->sampled = (int)h[14];          /* quadratic kind: 0 assembled G_r, 1 sampled (ECSW) */
+    g->ns = (int)h[15];               /* sampled nodes n_S (0 when assembled) */
+    if (g->sampled == 0) {
+        if ((quad_width != 4 && quad_width != 8) || g->ns != 0) return 0;
+    } else if (g->sampled != 1 || quad_width != 0 || g->ns < 1 || g->ns > 1000000) {
+        return 0;
+    }
     if (g->n_bearings < 1 || g->n_bearings > 2 || g->r < 1 || g->rg < 1 || g->m_fv < 1) return 0;
     for (int b = 0; b < g->n_bearings; b++)
         if (g->bearing[b] != 1 && g->bearing[b] != 2) return 0;
@@ -178,9 +193,33 @@ static int read_group(reader_t *rd, gbrom_model *m, group_t *g) {
     g->edge = take(rd, (size_t)g->m_fv * g->s[FAM_FV]);
     g->linear = take(rd, (size_t)g->r * nb);
     g->cs = take(rd, (size_t)g->r * g->s[FAM_U] * nb);
-    const void *quad = take_items(rd, (size_t)g->r * g->s[FAM_V] * g->npairs, (size_t)quad_width);
-    g->quad64 = quad_width == 8 ? quad : NULL;
-    g->quad32 = quad_width == 4 ? quad : NULL;
+    if (g->sampled) {
+        /* n_stencils, the stencil pairs (D_k, E_k), node slots, test rows, stencil rows */
+        g->nst = (int)take_int(rd);
+        if (!rd->ok || g->nst < 1 || g->nst > 64 || g->s[FAM_V] % QUAD_TERMS != 0) return 0;
+        g->nn = g->s[FAM_V] / QUAD_TERMS;
+        const int64_t *pairs = take(rd, 2 * QUAD_TERMS);
+        g->slot = take(rd, (size_t)g->ns);
+        g->test = take(rd, (size_t)g->r * g->ns);
+        g->wst = take(rd, (size_t)g->ns * g->nst * nb);
+        if (!rd->ok) return 0;
+        for (int k = 0; k < QUAD_TERMS; k++) {
+            g->qd[k] = (int)pairs[2 * k];
+            g->qe[k] = (int)pairs[2 * k + 1];
+            if (g->qd[k] < 0 || g->qd[k] >= g->nst || g->qe[k] < 0 || g->qe[k] >= g->nst) return 0;
+        }
+        for (int n = 0; n < g->ns; n++)
+            if (g->slot[n] < 0 || g->slot[n] >= g->nn) return 0;
+        /* v samples of a sampled group: function k at slot j is sample k nn + j */
+        for (int j = 0; j < g->s[FAM_V]; j++)
+            if (g->fam_f[FAM_V][j] != j / g->nn) return 0;
+        g->quad64 = NULL;
+        g->quad32 = NULL;
+    } else {
+        const void *quad = take_items(rd, (size_t)g->r * g->s[FAM_V] * g->npairs, (size_t)quad_width);
+        g->quad64 = quad_width == 8 ? quad : NULL;
+        g->quad32 = quad_width == 4 ? quad : NULL;
+    }
     g->iface = take(rd, (size_t)g->rg * g->s[FAM_W] * nb);
     g->isrc = take(rd, (size_t)g->rg * g->s[FAM_W]);
     g->force = take(rd, (size_t)nf * g->s[FAM_G] * nb);
@@ -208,6 +247,9 @@ static int read_group(reader_t *rd, gbrom_model *m, group_t *g) {
     g->Kw = alloc(nb, &ok);
     g->Qg = alloc((size_t)nf * nb, &ok);
     g->de_dq = alloc(4 * (size_t)g->m_fv, &ok);
+    g->qn = alloc((size_t)g->ns, &ok);
+    g->dq = alloc((size_t)g->ns * nb, &ok);
+    g->pd = alloc(4 * (size_t)g->ns, &ok);
     return ok ? 1 : -1;
 }
 
@@ -667,18 +709,58 @@ static void group_psi_bar(const gbrom_model *m, group_t *g, const double *y) {
         g->pb[i] = m->pe * dot(g->edge + (size_t)i * g->s[FAM_FV], g->val[FAM_FV], g->s[FAM_FV]);
     for (int i = 0; i < g->r; i++) g->pb[g->m_fv + i] = y[g->film_off + i];
     for (int i = 0; i < g->rg; i++) g->pb[g->m_fv + g->r + i] = y[g->gamma_off + i];
+    if (g->sampled) return;
     int p = 0;
     for (int i = 0; i < g->nb; i++)
         for (int j = i; j < g->nb; j++) g->pairs[p++] = g->pb[i] * g->pb[j];
 }
 
+/*
+ * The sampled (ECSW) quadratic term at its nodes (ReducedSampledQuadraticTerm): the stencil fields
+ * F_s = W_s[n] · ψ̄ and q_n = Σ_k v_k (F_Dk F_Ek), into g->qn; the film row a is then test[a] · q. With
+ * derivatives, also the pieces of the Jacobian: dq_n/dψ̄ = Σ_s A_s W_s[n] with A_s = Σ_k v_k (δ_s,Dk F_Ek + δ_s,Ek F_Dk)
+ * (into g->dq) and Σ_k F_Dk F_Ek dv_k/dq (into g->pd).
+ */
+static void sampled_fields(group_t *g, int derivatives) {
+    const int nb = g->nb, nst = g->nst, nn = g->nn;
+    double F[64], A[64];
+    for (int n = 0; n < g->ns; n++) {
+        const double *W = g->wst + (size_t)n * nst * nb;
+        for (int s = 0; s < nst; s++) F[s] = dot(W + (size_t)s * nb, g->pb, nb);
+        const int j = (int)g->slot[n];
+        double q = 0.0;
+        for (int k = 0; k < QUAD_TERMS; k++) q += g->val[FAM_V][k * nn + j] * (F[g->qd[k]] * F[g->qe[k]]);
+        g->qn[n] = q;
+        if (!derivatives) continue;
+        for (int s = 0; s < nst; s++) A[s] = 0.0;
+        double pd[4] = {0.0, 0.0, 0.0, 0.0};
+        for (int k = 0; k < QUAD_TERMS; k++) {
+            const double v = g->val[FAM_V][k * nn + j], prod = F[g->qd[k]] * F[g->qe[k]];
+            A[g->qd[k]] += v * F[g->qe[k]];
+            A[g->qe[k]] += v * F[g->qd[k]];
+            const double *dv = g->dval[FAM_V] + 4 * (size_t)(k * nn + j);
+            for (int c = 0; c < 4; c++) pd[c] += prod * dv[c];
+        }
+        double *dq = g->dq + (size_t)n * nb;
+        for (int i = 0; i < nb; i++) dq[i] = 0.0;
+        for (int s = 0; s < nst; s++) {
+            const double *Ws = W + (size_t)s * nb;
+            for (int i = 0; i < nb; i++) dq[i] += A[s] * Ws[i];
+        }
+        for (int c = 0; c < 4; c++) g->pd[4 * n + c] = pd[c];
+    }
+}
+
 /* Film and mid-plane rows of one group, and its bearing forces added into forces[4]. */
 static void group_rhs(const gbrom_model *m, group_t *g, double *f, double forces[4]) {
     const int nb = g->nb, sv = g->s[FAM_V], su = g->s[FAM_U], sw = g->s[FAM_W], sg = g->s[FAM_G];
+    if (g->sampled) sampled_fields(g, 0);
     for (int a = 0; a < g->r; a++) {
-        /* σ a' = −Λ_c A_r ψ̄ + c_s F_r (u_s ⊗ ψ̄) + G_r (v_s ⊗ ψ̄ ⊗ ψ̄) */
+        /* σ a' = −Λ_c A_r ψ̄ + c_s F_r (u_s ⊗ ψ̄) + G_r (v_s ⊗ ψ̄ ⊗ ψ̄)   (or the sampled term test[a] · q) */
         double film = 0.0;
-        for (int s = 0; s < sv; s++) film += quad_row_dot(g, (size_t)a * sv + s, g->pairs) * g->val[FAM_V][s];
+        if (g->sampled) film = dot(g->test + (size_t)a * g->ns, g->qn, g->ns);
+        else
+            for (int s = 0; s < sv; s++) film += quad_row_dot(g, (size_t)a * sv + s, g->pairs) * g->val[FAM_V][s];
         const double *CS = g->cs + (size_t)a * su * nb;
         double lin_cs = 0.0;
         for (int s = 0; s < su; s++) lin_cs += (m->cs * dot(CS + (size_t)s * nb, g->pb, nb)) * g->val[FAM_U][s];
@@ -782,8 +864,17 @@ static void group_jacobian(gbrom_model *m, group_t *g, double *J) {
             for (int s = 0; s < sf; s++) acc += g->edge[i * sf + s] * g->dval[FAM_FV][4 * s + q];
             g->de_dq[4 * i + q] = m->pe * acc;
         }
+    if (g->sampled) sampled_fields(g, 1);
     for (int a = 0; a < r; a++) {
         double *row = J + (size_t)(g->film_off + a) * n;
+        double jv_sampled[4] = {0.0, 0.0, 0.0, 0.0};
+        if (g->sampled) {
+            /* ∂/∂ψ̄ = Σ_n test[a,n] dq_n/dψ̄ (in Msp); ∂/∂q through v: Σ_n test[a,n] pd_n */
+            const double *ta = g->test + (size_t)a * g->ns;
+            weighted_rows(g->dq, g->ns, nb, ta, g->Msp);
+            for (int k = 0; k < g->ns; k++)
+                for (int q = 0; q < 4; q++) jv_sampled[q] += ta[k] * g->pd[4 * k + q];
+        } else {
         /* one pass over G_r[a]: Gv = Σ_s v_s G[a,s,:] (pair weights) and qp[s] = G[a,s,:]·pairs */
         memset(g->Gv, 0, sizeof(double) * np_);
         for (int s = 0; s < sv; s++) {
@@ -805,6 +896,7 @@ static void group_jacobian(gbrom_model *m, group_t *g, double *J) {
             }
             msp[i] = acc;
         }
+        }
         const double *CSa = g->cs + (size_t)a * su * nb;
         for (int s = 0; s < su; s++) g->cu[s] = dot(CSa + (size_t)s * nb, g->pb, nb);
         weighted_rows(CSa, su, nb, g->val[FAM_U], g->Jpsi); /* F_u[j] = Σ_s F_r[a, s, j] u_s, in Jpsi */
@@ -813,7 +905,9 @@ static void group_jacobian(gbrom_model *m, group_t *g, double *J) {
         for (int q = 0; q < 4; q++) {
             double ju = 0.0, jv = 0.0, je = 0.0;
             for (int s = 0; s < su; s++) ju += g->cu[s] * g->dval[FAM_U][4 * s + q];
-            for (int s = 0; s < sv; s++) jv += g->qp[s] * g->dval[FAM_V][4 * s + q];
+            if (g->sampled) jv = jv_sampled[q];
+            else
+                for (int s = 0; s < sv; s++) jv += g->qp[s] * g->dval[FAM_V][4 * s + q];
             for (int i = 0; i < mf; i++) je += g->Jpsi[i] * g->de_dq[4 * i + q];
             row[q] = m->cs * ju + jv + je;
         }

@@ -20,7 +20,7 @@
 extern "C" {
 #endif
 
-#define GBROM_FORMAT_VERSION 3
+#define GBROM_FORMAT_VERSION 4
 
 enum gbrom_status {
     GBROM_OK = 0,
