@@ -22,10 +22,29 @@ static int read_doubles(FILE *fp, double *x, int n) {
     return 1;
 }
 
+/* entries of G_r, or sampled nodes of an ECSW term (quad_ns_per_entry is then per node) */
 static double quad_entries(const gbrom_model *m) {
     double n = 0.0;
-    for (int gi = 0; gi < m->n_groups; gi++) n += (double)m->group[gi].r * m->group[gi].s[FAM_V] * m->group[gi].npairs;
+    for (int gi = 0; gi < m->n_groups; gi++) {
+        const group_t *g = &m->group[gi];
+        n += g->sampled ? (double)g->ns : (double)g->r * g->s[FAM_V] * g->npairs;
+    }
     return n;
+}
+
+/* the quadratic kernel alone: every row of G_r against the pairs, or the sampled term's fields and test rows */
+static double quad_kernel(gbrom_model *m) {
+    double sink = 0.0;
+    for (int gi = 0; gi < m->n_groups; gi++) {
+        group_t *g = &m->group[gi];
+        if (g->sampled) {
+            sampled_fields(g, 0);
+            for (int a = 0; a < g->r; a++) sink += dot(g->test + (size_t)a * g->ns, g->qn, g->ns);
+        } else {
+            for (int row = 0; row < g->r * g->s[FAM_V]; row++) sink += quad_row_dot(g, (size_t)row, g->pairs);
+        }
+    }
+    return sink;
 }
 
 int main(int argc, char **argv) {
@@ -75,10 +94,7 @@ int main(int argc, char **argv) {
         double t3 = now();
         for (int k = 0; k < 2000; k++) { memcpy(b, f, sizeof(double) * n); lu_solve(it, b); }
         double t4 = now();
-        for (int k = 0; k < 100; k++) /* the quadratic kernel alone: every row of G_r against the pairs */
-            for (int gi = 0; gi < m->n_groups; gi++)
-                for (int row = 0; row < m->group[gi].r * m->group[gi].s[FAM_V]; row++)
-                    sink += quad_row_dot(&m->group[gi], (size_t)row, m->group[gi].pairs);
+        for (int k = 0; k < 100; k++) sink += quad_kernel(m);
         t_quad = fmin(t_quad, (now() - t4) / 100);
         t_rhs = fmin(t_rhs, (t1 - t0) / 400); t_jac = fmin(t_jac, (t2 - t1) / 50);
         t_lu = fmin(t_lu, (t3 - t2) / 200); t_sol = fmin(t_sol, (t4 - t3) / 2000);

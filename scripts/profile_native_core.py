@@ -67,6 +67,11 @@ def write_run(model, key: str, folder: Path, revolutions: float = 20.0) -> Path:
 
 def quadratic_size(model) -> dict:
     hrom = model.adapt(krpm(100.0), 25.0)
+    if any(g.sampled for g in hrom.groups):  # the sampled (ECSW) term: per node 6 stencil rows, 9 products, r tests
+        nodes = [int(g.sampled_quadratic["weights"].size) for g in hrom.groups]
+        flops = sum(2 * n * (6 * g.nb + 9 + g.r) for n, g in zip(nodes, hrom.groups, strict=True))
+        return {"sampled nodes": nodes, "bytes": sum(g.quadratic_term_bytes() for g in hrom.groups),
+                "flops (stencil fields, products, test rows)": flops}  # fmt: skip
     entries = sum(int(np.asarray(g.quadratic).size) for g in hrom.groups)
     width = max(np.asarray(g.quadratic).dtype.itemsize for g in hrom.groups)
     shapes = [tuple(np.asarray(g.quadratic).shape) for g in hrom.groups]

@@ -11,7 +11,9 @@ snapshots (the FOM runs of its plan, from the snapshot cache; run when missing),
   ``models/validation-set.json`` (references from ``--validation-cache``, as ``gbrom.parametric.validation``);
 * the reduced steady-state Newton at #1–#4 (default tolerance).
 
-All reduced runs use the NumPy engine (the C core holds the assembled term only).
+The orbits use the NumPy engine (the reference; the C core agrees with it to round-off, tests/rom/test_ecsw_term.py);
+the C core's µs per right-hand side and Jacobian are measured through ctypes at #4's initial state (for the pure C
+figures and µs per step: ``scripts/profile_native_core.py --model`` on a model file written with ``--save-models``).
 
     PYTHONPATH=$PWD python scripts/study_ecsw.py [--tolerances 3e-3 1e-3 3e-4] [--points '#1' '#4']
         [--cases V01 V05] [--cache /work/cache/snapshots] [--json out/ecsw.json]
@@ -37,7 +39,7 @@ from gbrom.analysis.metrics import orbit_error
 from gbrom.errors import RotorContactError, SolverError
 from gbrom.numerics.blas import single_threaded_blas
 from gbrom.parameters import OperatingPoint, krpm
-from gbrom.parametric.modelfile import load_model
+from gbrom.parametric.modelfile import load_model, save_model
 from gbrom.parametric.training import SnapshotTask, run_snapshot_task
 from gbrom.parametric.validation import case_errors, load_validation_set, reference_result, rom_result
 from gbrom.rom.ecsw import ECSWTraining, aligned_edge_basis, sampled_quadratic_groups
@@ -111,6 +113,23 @@ def timings(rom, repeats: int) -> dict:
         }
 
 
+def native_timings(rom, repeats: int) -> dict:
+    """µs per right-hand side and Jacobian of the C core through ctypes (one call each; NaN without the core)."""
+    from gbrom.rom.native.binding import NativeModel, native_available
+
+    if not native_available():
+        return {"c_rhs_us": math.nan, "c_jacobian_us": math.nan}
+    w, lam, e0 = TEST_POINTS["#4"]
+    op = OperatingPoint(krpm(w), lam)
+    y = rom.initial_state(op, e0)
+    native = NativeModel(rom)
+    native.set_rotor(rom.rotor_model(op, imbalance=True), 0.3)
+    return {
+        "c_rhs_us": 1e6 * best_time(lambda: native.rhs(y), 2000, repeats),
+        "c_jacobian_us": 1e6 * best_time(lambda: native.jacobian(y), 500, repeats),
+    }
+
+
 def evaluate(name, pm, refs, points, cases, val_refs, repeats) -> dict:
     rom = pm.adapt(*pm.plan.points[0])
     row = {
@@ -118,6 +137,7 @@ def evaluate(name, pm, refs, points, cases, val_refs, repeats) -> dict:
         "bytes": sum(g.quadratic_term_bytes() for g in rom.groups),
         "coefficient_nodes": int(rom._sampler.keys.size),
         **timings(rom, repeats),
+        **native_timings(rom, repeats),
         "points": {},
         "cases": {},
     }
@@ -154,7 +174,8 @@ def main(argv=None) -> None:
     ap.add_argument("--validation-cache", default=".cache/validation")
     ap.add_argument("--cache", default=".cache/snapshots", help="training snapshot cache")
     ap.add_argument("--fom-cache", default=".cache/fom_test_points.npz")
-    ap.add_argument("--stride", type=int, default=5, help="every stride-th training snapshot")
+    ap.add_argument("--stride", type=int, default=1, help="every stride-th training snapshot")
+    ap.add_argument("--save-models", default=None, help="folder: write each ECSW variant as a model file")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
@@ -180,9 +201,13 @@ def main(argv=None) -> None:
             d.pop("history", None)
         row["ecsw"]["build_s"] = info["build_s"]
         rows.append(row)
+        if args.save_models:
+            Path(args.save_models).mkdir(parents=True, exist_ok=True)
+            path = save_model(pm, Path(args.save_models) / f"ecsw-{rtol:g}.npz")
+            print(f"  wrote {path}", flush=True)
     print()
     print(
-        "| variant | nodes per bearing (θ-nodes) | bytes | µs/rhs (quad) | µs/Jacobian | "
+        "| variant | nodes per bearing (θ-nodes) | bytes | NumPy µs/rhs (quad) | NumPy µs/J | C µs/rhs | C µs/J | "
         + " | ".join(args.points)
         + " | "
         + " | ".join(c.name for c in cases)
@@ -202,7 +227,10 @@ def main(argv=None) -> None:
         ]
         newton = [row["points"][k]["steady"] for k in args.points]
         nw = ", ".join(f"{s['iterations']} it {s['residual']:.1e}" if s.get("converged") else "fail" for s in newton)
-        cost = f"{row['rhs_us']:.0f} ({row['quadratic_us']:.0f}) | {row['jacobian_us']:.0f}"
+        cost = (
+            f"{row['rhs_us']:.0f} ({row['quadratic_us']:.0f}) | {row['jacobian_us']:.0f} | "
+            f"{row['c_rhs_us']:.1f} | {row['c_jacobian_us']:.1f}"
+        )
         cells = " | ".join([*pts, *cs])
         print(f"| {row['variant']} | {nodes} | {row['bytes'] / 1e6:.3f} MB | {cost} | {cells} | {nw} |")
     if args.json:
