@@ -22,12 +22,10 @@ figures and µs per step: ``scripts/profile_native_core.py --model`` on a model 
 from __future__ import annotations
 
 import argparse
-import copy
 import json
 import math
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -40,9 +38,9 @@ from gbrom.errors import RotorContactError, SolverError
 from gbrom.numerics.blas import single_threaded_blas
 from gbrom.parameters import OperatingPoint, krpm
 from gbrom.parametric.modelfile import load_model, save_model
-from gbrom.parametric.training import SnapshotTask, run_snapshot_task
+from gbrom.parametric.training import ecsw_training
 from gbrom.parametric.validation import case_errors, load_validation_set, reference_result, rom_result
-from gbrom.rom.ecsw import ECSWTraining, aligned_edge_basis, sampled_quadratic_groups
+from gbrom.rom.ecsw import ECSWTraining
 
 REVOLUTIONS = 20.0
 OUTPUTS = 50
@@ -51,34 +49,15 @@ DEFAULT_CASES = ("V01", "V05", "V10", "V18", "V25", "V32")
 
 def training_set(model, cache: str, stride: int) -> ECSWTraining:
     """The model's training snapshots (its plan's runs) with their edge pressures."""
-    rom = model.adapt(*model.plan.points[0])
-    snaps, pe = [], []
-    for run in model.plan.runs():
-        task = SnapshotTask.from_run(run, model.plan, model.params, cache)
-        s, _ = run_snapshot_task(task)
-        if s is None:
-            continue
-        if task.speed_end is not None or task.compressibility_number_end is not None:
-            raise SystemExit("a ramp run in the plan: per-snapshot edge pressures are not implemented here")
-        snaps.append(s)
-        pe.append(rom.rotor_model(task.operating_point()).conditions(0.0).edge_pressure)
-    return ECSWTraining(snaps, pe, stride=stride)
+    return ecsw_training(model, cache, stride=stride)
 
 
 def ecsw_variant(model, training: ECSWTraining, rtol: float, info: dict):
-    """A copy of the parametric model whose (global) offline operators use the ECSW quadratic term."""
-    ops = model.film_operators()
-    variants = []
-    for index, om in enumerate(model.offline):
-        bases = model.offline_bases(index)
-        edge = [aligned_edge_basis(g, b.deim["f_v"].basis, ops.m) for g, b in zip(om.groups, bases, strict=True)]
-        t0 = time.perf_counter()
-        groups = sampled_quadratic_groups(ops, om.groups, om.film, om.gamma, edge, training, rtol=rtol, info=info)
-        info["build_s"] = time.perf_counter() - t0
-        variants.append(replace(om, groups=groups))
-    other = copy.copy(model)
-    other.offline = variants
-    other.check_offline()  # resets the cache of reduced models
+    """A copy of the parametric model whose offline operators use the ECSW quadratic term."""
+    t0 = time.perf_counter()
+    other = model.with_sampled_quadratic(training, rtol)
+    info["build_s"] = time.perf_counter() - t0
+    info["ecsw"] = {"rtol": rtol, "groups": other.info["sampled_quadratic"]["models"][0]}
     return other
 
 
@@ -197,8 +176,6 @@ def main(argv=None) -> None:
         print(f"ECSW rtol {rtol:g}: {[(d['nodes'], d['theta_nodes'], d['residual']) for d in info['ecsw']['groups']]}")
         row = evaluate(f"ECSW rtol {rtol:g}", pm, refs, args.points, cases, val_refs, args.repeats)
         row["ecsw"] = {k: v for k, v in info["ecsw"].items()}
-        for d in row["ecsw"]["groups"]:
-            d.pop("history", None)
         row["ecsw"]["build_s"] = info["build_s"]
         rows.append(row)
         if args.save_models:

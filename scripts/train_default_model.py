@@ -9,10 +9,12 @@ up to 3 m g/2 in any direction, slow ω/Λ ramps, imbalance on or off) is run by
 pool's worst error exceeds ``--target-error`` the worst candidate is tried as an extra run, kept only if the pool's
 worst error falls, for at most ``--budget`` tries. ``--runs-per-kind K`` adds K drawn runs of each kind at every
 training point to the base plan (measured in docs/results.md "Validation set": at equal ranks they made every error
-larger, so the shipped model has none). ``--paper`` trains the paper's plan without enrichment.
+larger, so the shipped model has none). ``--paper`` trains the paper's plan without enrichment. ``--ecsw-rtol``
+replaces the offline quadratic term G_r by the sampled (ECSW) one trained on the plan's snapshots
+(docs/nonlinear_term.md "ECSW"; 3e-4 matched the assembled term's accuracy).
 
     python scripts/train_default_model.py [--workers 2] [--cache .cache/snapshots] [--output models/default-40x40.npz]
-        [--budget 4] [--target-error 0.005] [--runs-per-kind 0] [--paper]
+        [--budget 4] [--target-error 0.005] [--runs-per-kind 0] [--paper] [--ecsw-rtol 3e-4]
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ import time
 from gbrom.parameters import Grid, RotorBearingParameters
 from gbrom.parametric.enrichment import DEFAULT_POOL_SEED, candidate_pool, enrich
 from gbrom.parametric.modelfile import save_model
-from gbrom.parametric.training import TrainingPlan, draw_runs, train_parametric_model
+from gbrom.parametric.training import TrainingPlan, draw_runs, ecsw_training, train_parametric_model
 
 
 def main(argv=None) -> None:
@@ -39,6 +41,12 @@ def main(argv=None) -> None:
     ap.add_argument("--target-error", type=float, default=0.005, help="greedy enrichment target (fraction)")
     ap.add_argument("--pool-size", type=int, default=24, help="candidate runs of the enrichment")
     ap.add_argument("--pool-seed", type=int, default=DEFAULT_POOL_SEED)
+    ap.add_argument(
+        "--ecsw-rtol",
+        type=float,
+        default=None,
+        help="replace the offline quadratic term G_r by the sampled (ECSW) one at this NNLS tolerance (e.g. 3e-4)",
+    )
     args = ap.parse_args(argv)
     params = RotorBearingParameters()
     plan = TrainingPlan(grid=Grid(args.grid, args.grid), stored_rank=40)
@@ -63,6 +71,9 @@ def main(argv=None) -> None:
             progress=True,
             **seam,
         ).model
+    if args.ecsw_rtol is not None:
+        model = model.with_sampled_quadratic(ecsw_training(model, args.cache), args.ecsw_rtol)
+        print(f"sampled quadratic term: {model.info['sampled_quadratic']}")
     path = save_model(model, args.output)
     print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB) in {time.perf_counter() - t0:.1f} s")
 

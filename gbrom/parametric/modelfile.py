@@ -151,6 +151,7 @@ def save_model(model, path: str | Path, *, compress: bool = True, operator_dtype
         "offline": {"operator_dtype": operator_dtype, "models": offline},
         "runs": _run_outcomes(model),
         "enrichment": model.info.get("enrichment"),
+        "sampled_quadratic": model.info.get("sampled_quadratic"),
         "checksum": _checksum(arrays),
     }
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -300,6 +301,7 @@ def _model(path, meta, file_params, plan, ranks, points, offline):
             "format_version": meta.get("format_version"),
             "runs": meta.get("runs"),
             "enrichment": meta.get("enrichment"),
+            "sampled_quadratic": meta.get("sampled_quadratic"),
         },
         offline=offline,
     )

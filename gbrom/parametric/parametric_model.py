@@ -521,6 +521,43 @@ class ParametricModel:
             out.append(b)
         return out
 
+    def with_sampled_quadratic(self, training, rtol: float = 3e-4) -> ParametricModel:
+        """A copy whose offline operators use the sampled (ECSW) quadratic term instead of G_r.
+
+        The bases, the other operators and the points are shared; only the quadratic term of each offline group is
+        rebuilt (:func:`gbrom.rom.ecsw.sampled_quadratic_groups`, its f_v basis from :meth:`offline_bases`).
+
+        Parameters
+        ----------
+        training : ECSWTraining
+            Training snapshots (:func:`gbrom.parametric.training.ecsw_training`: the plan's runs).
+        rtol : float
+            Relative NNLS tolerance in (0, 1) (docs/nonlinear_term.md "ECSW": 3e-4 matches the assembled term).
+        """
+        from ..rom.ecsw import aligned_edge_basis, sampled_quadratic_groups
+
+        if not self.offline:
+            raise ParameterError("the sampled quadratic term replaces offline operators: this model has none")
+        ops = self.film_operators()
+        offline, diag = [], []
+        for index, om in enumerate(self.offline):
+            bases = self.offline_bases(index)
+            edge = [aligned_edge_basis(g, b.deim["f_v"].basis, ops.m) for g, b in zip(om.groups, bases, strict=True)]
+            info: dict = {}
+            groups = sampled_quadratic_groups(ops, om.groups, om.film, om.gamma, edge, training, rtol=rtol, info=info)
+            offline.append(replace(om, groups=groups))
+            diag.append(
+                [
+                    {k: d[k] for k in ("nodes", "theta_nodes", "residual", "training_states")}
+                    for d in info["ecsw"]["groups"]
+                ]
+            )
+        other = copy.copy(self)
+        other.offline = offline
+        other.info = {**self.info, "sampled_quadratic": {"rtol": float(rtol), "models": diag}}
+        other.check_offline()  # a fresh cache of reduced models
+        return other
+
     def _offline_hrom(self, index: int) -> HyperReducedModel:
         """The reduced model of ``self.offline[index]`` (built once: no assembly, only the online set-up)."""
         if index not in self._offline_cache:

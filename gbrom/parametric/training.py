@@ -44,6 +44,7 @@ __all__ = [
     "compute_point",
     "draw_run",
     "draw_runs",
+    "ecsw_training",
     "run_snapshot_task",
     "snapshot_sources",
     "static_bearing_load",
@@ -381,6 +382,40 @@ def run_snapshot_task(task: SnapshotTask, *, orbit: bool = False):
         np.savez(tmp, **arrays, stats_json=np.array(json.dumps(stats)))
         tmp.replace(path)  # atomic: an interrupted write never leaves a half file under the final name
     return (snaps, stats, orb) if orbit else (snaps, stats)
+
+
+def ecsw_training(model, cache_dir: str | Path | None, *, stride: int = 1):
+    """The training snapshots of the sampled (ECSW) quadratic term: every run of the model's plan (from the snapshot
+    cache, run when missing), with the edge pressure P_edge of each snapshot (at its own speed and Λ on a ramp).
+
+    Parameters
+    ----------
+    model : ParametricModel
+    cache_dir : str or Path or None
+        Snapshot cache (the training's ``cache_dir``).
+    stride : int
+        Use every ``stride``-th snapshot.
+
+    Returns
+    -------
+    ECSWTraining
+    """
+    from ..physics.rotor import RotorModel
+    from ..rom.ecsw import ECSWTraining
+
+    snaps, pe = [], []
+    for run in model.plan.runs():
+        task = SnapshotTask.from_run(run, model.plan, model.params, cache_dir)
+        s, _ = run_snapshot_task(task)
+        if s is None:  # a run that ended in contact gave no snapshots
+            continue
+        rotor = RotorModel(model.params, task.operating_point())
+        taus = np.linspace(0.0, 2.0 * math.pi * task.revolutions, s.n_snapshots)
+        snaps.append(s)
+        pe.append(np.array([rotor.conditions(float(t)).edge_pressure for t in taus]))
+    if not snaps:
+        raise SolverError("no training run gave snapshots for the sampled quadratic term")
+    return ECSWTraining(snaps, pe, stride=stride)
 
 
 def _pod_keep(X: np.ndarray, rank: int) -> tuple[np.ndarray, np.ndarray]:
