@@ -12,6 +12,8 @@ process, one scenario after the other, best wall time of ``--repeats``:
 * ``C core``    : the same through the library on the compiled core, ``.simulate(engine="native")`` (schedules
   and load histories evaluated at every right-hand side through the core's input callback), adaptation and
   export included; skipped with a note when the core is unavailable;
+* ``C cmp``     : with ``--compare-model``, a second model file on the C core (e.g. the sampled quadratic term),
+  interleaved with the others;
 * ``C fed``     : the run-up and the load step driven sample by sample through ``OnlineSession(engine="native")``
   at T/50 communication intervals with the inputs at each interval's start (as an FMU host does), adaptation
   included: the cost of inputs that change between steps.
@@ -27,6 +29,7 @@ bearing) against the tuned FOM.
 Usage::
 
     PYTHONPATH=$PWD python scripts/bench_online.py [--quick] [--repeats 3] [--json out/bench_online.json]
+        [--compare-model out/models/ecsw-0.0003.npz]
 """
 
 from __future__ import annotations
@@ -160,6 +163,11 @@ def main(argv=None) -> None:
     ap.add_argument("--revolutions", type=float, help="revolutions per run (default 20, --quick 5)")
     ap.add_argument("--repeats", type=int, default=3, help="repetitions; the best wall time is reported")
     ap.add_argument("--json", help="write the figures to this JSON file")
+    ap.add_argument(
+        "--compare-model",
+        help="a second model file run on the C core side by side (engine 'C cmp'), e.g. one with the sampled (ECSW) "
+        "quadratic term written by scripts/study_ecsw.py --save-models",
+    )
     args = ap.parse_args(argv)
     if args.repeats < 1:
         ap.error("--repeats must be >= 1")
@@ -181,6 +189,9 @@ def main(argv=None) -> None:
     if native_available():
         engines["C core"] = lambda sc: run_hrom(model, sc, engine="native")
         engines["C fed"] = lambda sc: run_fed(model, sc) if sc["kind"] != "constant" else None
+        if args.compare_model:
+            other = load_model(args.compare_model)
+            engines["C cmp"] = lambda sc: run_hrom(other, sc, engine="native")
     else:
         c_note = f"C core skipped: {native_unavailable_reason()}"
 
@@ -189,6 +200,7 @@ def main(argv=None) -> None:
         "revolutions": revolutions,
         "repeats": args.repeats,
         "model": args.model,
+        "compare_model": args.compare_model,
         "settings": {"FOM old": SolverSettings.legacy().__dict__, "FOM tuned": SolverSettings.tuned().__dict__},
         "c_core_note": c_note,
         "scenarios": {},
@@ -199,6 +211,8 @@ def main(argv=None) -> None:
     )
     if c_note:
         print(c_note)
+    if args.compare_model:
+        print(f"C cmp: {args.compare_model} on the C core")
     header = (
         f"{'scenario':15s} {'engine':9s} {'steps':>6s} {'f':>6s} {'J':>5s} {'LU':>5s} {'µs/step':>8s} "
         f"{'wall [ms]':>10s} {'÷tuned':>7s} {'÷old':>7s} {'RTF':>7s} {'err [%]':>8s}"
@@ -215,7 +229,7 @@ def main(argv=None) -> None:
                   f"{1e3 * physics:.2f} ms of physics")  # fmt: skip
             print(header)
             print("-" * len(header))
-            for engine in ENGINES:
+            for engine in (*ENGINES, "C cmp"):
                 if engine not in best:
                     continue
                 b = best[engine]
