@@ -36,7 +36,7 @@ import copy
 import math
 import time as _time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -483,6 +483,80 @@ class ParametricModel:
         self.offline = models
         self.check_offline()
         return models
+
+    def offline_bases(self, index: int) -> list[GroupBases]:
+        """The POD and DEIM bases of offline model ``index``, recomputed from the training points' bases as
+        :meth:`build_offline` combined them (a model file stores the film and mid-plane bases and the online arrays,
+        not the DEIM bases; the sampled quadratic term of :mod:`gbrom.rom.ecsw` needs the f_v basis).
+
+        The ranks are read from the offline groups' shapes. The training points' bases are stored in float32, so the
+        recomputed bases agree with the stored ones in their spans, not mode by mode (POD modes of a degenerate pair,
+        e.g. cos θ / sin θ, may come out rotated, and the DEIM then samples other nodes); callers align them to the
+        stored samples (:func:`gbrom.rom.ecsw.aligned_edge_basis`).
+        """
+        if not 0 <= index < len(self.offline):
+            raise ParameterError(f"index must be in [0, {len(self.offline)}), got {index}")
+        om = self.offline[index]
+        wts = {c: 1.0 / len(om.corners) for c in om.corners}
+        out = []
+        for k, (gb, g) in enumerate(zip(self.groups, om.groups, strict=True)):
+            over = self.ranks.oversampling
+
+            def rank(name, g=g, over=over):
+                return max(1, int(g.samples[name][0].size) - over)
+
+            v = int(g.quadratic.shape[1]) - over if g.quadratic is not None else self.ranks.v
+            ranks = replace(
+                self.ranks,
+                film=g.r,
+                gamma=g.r_gamma,
+                f_v=g.m_fv,
+                u=rank("u"),
+                v=max(1, v),
+                w=rank("w"),
+                g=rank("g"),
+            )
+            centre = (0.5 * sum(om.speed_range), 0.5 * sum(om.compressibility_range))
+            b, _ = self._adapt_group(k, gb, wts, "union", ranks, *centre)
+            out.append(b)
+        return out
+
+    def with_sampled_quadratic(self, training, rtol: float = 3e-4) -> ParametricModel:
+        """A copy whose offline operators use the sampled (ECSW) quadratic term instead of G_r.
+
+        The bases, the other operators and the points are shared; only the quadratic term of each offline group is
+        rebuilt (:func:`gbrom.rom.ecsw.sampled_quadratic_groups`, its f_v basis from :meth:`offline_bases`).
+
+        Parameters
+        ----------
+        training : ECSWTraining
+            Training snapshots (:func:`gbrom.parametric.training.ecsw_training`: the plan's runs).
+        rtol : float
+            Relative NNLS tolerance in (0, 1) (docs/nonlinear_term.md "ECSW": 3e-4 matches the assembled term).
+        """
+        from ..rom.ecsw import aligned_edge_basis, sampled_quadratic_groups
+
+        if not self.offline:
+            raise ParameterError("the sampled quadratic term replaces offline operators: this model has none")
+        ops = self.film_operators()
+        offline, diag = [], []
+        for index, om in enumerate(self.offline):
+            bases = self.offline_bases(index)
+            edge = [aligned_edge_basis(g, b.deim["f_v"].basis, ops.m) for g, b in zip(om.groups, bases, strict=True)]
+            info: dict = {}
+            groups = sampled_quadratic_groups(ops, om.groups, om.film, om.gamma, edge, training, rtol=rtol, info=info)
+            offline.append(replace(om, groups=groups))
+            diag.append(
+                [
+                    {k: d[k] for k in ("nodes", "theta_nodes", "residual", "training_states")}
+                    for d in info["ecsw"]["groups"]
+                ]
+            )
+        other = copy.copy(self)
+        other.offline = offline
+        other.info = {**self.info, "sampled_quadratic": {"rtol": float(rtol), "models": diag}}
+        other.check_offline()  # a fresh cache of reduced models
+        return other
 
     def _offline_hrom(self, index: int) -> HyperReducedModel:
         """The reduced model of ``self.offline[index]`` (built once: no assembly, only the online set-up)."""
