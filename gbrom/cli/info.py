@@ -119,13 +119,26 @@ def _offline_rows(path: Path, meta: dict) -> list[tuple[str, str]]:
     first = models[0]
     rom = model.adapt(first["speed_range"][0], first["compressibility_range"][0], method="offline")
     group_ranks = rom.describe()["ranks"][0]
-    return [
+    sampled = meta.get("sampled_quadratic")
+    if sampled:
+        group_ranks = {k: v for k, v in group_ranks.items() if k != "v"}  # v is sampled exactly, not DEIM'd
+    rows = [
         (
             "offline models",
             f"{len(models)} × {'/'.join(kinds)}, operators stored in {offline.get('operator_dtype')}, ranks per "
             "bearing " + ", ".join(f"{k}={v}" for k, v in group_ranks.items()),
         )
     ]
+    if sampled:
+        nodes = " / ".join(str(g["nodes"]) for m in sampled["models"] for g in m)
+        rows.append(
+            (
+                "quadratic term",
+                f"sampled (ECSW) at {nodes} grid nodes per bearing (of the grid's interior), NNLS rtol "
+                f"{sampled['rtol']:g}; exact coefficients there",
+            )
+        )
+    return rows
 
 
 def _info_native(names: list[str]) -> None:

@@ -59,3 +59,17 @@ def test_sampled_model_orbit_stays_close_to_the_assembled_one(models):
     rb = sampled.adapt(krpm(87), 38.0).simulate(op, **kw)
     rel = np.max(np.abs(ra.eccentricity - rb.eccentricity)) / np.max(np.abs(ra.eccentricity))
     assert rel < 2e-2
+
+
+def test_info_names_the_sampled_term(models, tmp_path):
+    from click.testing import CliRunner
+
+    from gbrom.cli import cli
+
+    _, sampled = models
+    path = save_model(sampled, tmp_path / "ecsw-info.npz")
+    nodes = [d["nodes"] for d in read_metadata(path)["sampled_quadratic"]["models"][0]]
+    result = CliRunner().invoke(cli, ["info", str(path)])
+    assert result.exit_code == 0, result.output
+    assert "quadratic term   sampled (ECSW) at " + " / ".join(map(str, nodes)) in result.output
+    assert ", v=" not in result.output.split("offline models", 1)[1].split("\n", 1)[0]
