@@ -150,8 +150,20 @@ class ErrorIndicator:
         cond : FilmConditions or InstantConditions
             Λ_c (``couette``) and c_s (``cs``).
         """
-        lin, cs_idx, quad = stencil_tables()
         eta = {}
+        for rows, R, lhs, couette in self.residuals(groups_state, rhs_film, u, v, cond):
+            for b in np.unique(rows.bearing):
+                sel = rows.bearing == b
+                num = np.dot(R[sel], R[sel])
+                den = np.dot(lhs[sel], lhs[sel]) + np.dot(couette[sel], couette[sel])
+                eta[int(b)] = float(np.sqrt(num / max(den, NORMALISATION_FLOOR)))
+        return max(eta.values())
+
+    def residuals(self, groups_state, rhs_film, u, v, cond) -> list[tuple]:
+        """Per group (its rows, R, σψ̇, Couette term) at the rows, each (n_E,) [-] (arguments as :meth:`evaluate`;
+        for studies of other normalisations, scripts/study_indicator_pool.py)."""
+        lin, cs_idx, quad = stencil_tables()
+        out = []
         for rows, ab, f, uu, vv in zip(self.groups, groups_state, rhs_film, u, v, strict=True):
             F = rows.stencil @ ab  # (n_E, n_stencils)
             lhs = rows.film @ f  # σ ψ̇ = V σ ȧ
@@ -164,10 +176,5 @@ class ErrorIndicator:
             for k, (a, b) in enumerate(quad):
                 t = vv[k] * (F[:, a] * F[:, b])
                 quadratic = t if quadratic is None else quadratic + t
-            R = lhs - (couette + groove + quadratic)
-            for b in np.unique(rows.bearing):
-                sel = rows.bearing == b
-                num = np.dot(R[sel], R[sel])
-                den = np.dot(lhs[sel], lhs[sel]) + np.dot(couette[sel], couette[sel])
-                eta[int(b)] = float(np.sqrt(num / max(den, NORMALISATION_FLOOR)))
-        return max(eta.values())
+            out.append((rows, lhs - (couette + groove + quadratic), lhs, couette))
+        return out

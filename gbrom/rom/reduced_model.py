@@ -327,6 +327,11 @@ class HyperReducedModel(TransientModel):
         """
         if self.indicator is None:
             return math.nan
+        return self.indicator.evaluate(*self.indicator_inputs(tau, y, rotor, ydot))
+
+    def indicator_inputs(self, tau: float, y: np.ndarray, rotor: RotorModel, ydot: np.ndarray | None = None) -> tuple:
+        """The arguments of :meth:`ErrorIndicator.evaluate <gbrom.rom.indicator.ErrorIndicator.evaluate>` (and of
+        its ``residuals``) at one state, as :meth:`error_indicator` computes them."""
         cond = rotor.conditions(tau)
         if ydot is None:
             f = self.rhs(tau, y, rotor)
@@ -338,7 +343,7 @@ class HyperReducedModel(TransientModel):
         ab = [np.concatenate([y[fs], y[gs]]) for fs, gs in zip(self._film_slices, self._gamma_slices, strict=True)]
         u = [co.u[:, pos] for pos in self._indicator_nodes]
         v = [co.v[:, pos] for pos in self._indicator_nodes]
-        return self.indicator.evaluate(ab, rhs_film, u, v, cond)
+        return ab, rhs_film, u, v, cond
 
     def online_shapes(self) -> dict[str, tuple[int, ...]]:
         """Shapes of every array used online (grid-independent by construction)."""
