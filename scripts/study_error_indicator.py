@@ -169,10 +169,9 @@ def plot(rows: list[dict], key: str, corr: dict, path: Path, pool: dict | None =
     if pool:
         prow = [r for r in pool["rows"] if math.isfinite(r.get(key, math.nan))]
         pts = [
-            (kind if g == "inside" else "outside", [r for r in prow if r["kind"] == kind and r["group"] == g])
-            for g in ("inside", "outside")
+            (kind, [r for r in prow if r["kind"] == kind and r["distance"] == 0.0])
             for kind in ("start", "step", "shock", "ramp")
-        ]
+        ] + [("outside", [r for r in prow if r["distance"] > 0.0])]  # outside: beyond the box somewhere in the run
         rho = pool["correlation"]["all"][key]
         panels.append((f"candidate pool (chosen here): ρ = {rho:.2f} ({len(prow)} runs)", pts, "error"))
     pts = [(kind, [r for r in rows if r["kind"] == kind]) for kind in colours]

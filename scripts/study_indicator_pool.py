@@ -1,15 +1,22 @@
-"""Choose the run statistic of the error indicator on the enrichment candidate pool, not on the validation set.
+"""Choose the error indicator's normalisation and run statistic on the enrichment candidate pool, not on the
+validation set.
 
 The candidate pool of :func:`gbrom.parametric.enrichment.candidate_pool` (seeded random runs: starts, steps, shocks,
-ramps; ``--inside`` runs in the training box with seed 9176 and ``--outside`` runs just outside it, seed 4242,
-margin 0.07, as the training helper drew them) is run by the FOM (through the snapshot cache of
-scripts/train_default_model.py, ``.cache/snapshots``) and by the shipped model as :func:`candidate_errors` runs it,
-keeping the model's indicator η(t). The Spearman ρ of every candidate statistic of η (and of the combinations with
-the normalised (ω, Λ) distance to the training box) with the worse bearing's whole-run orbit error is printed and
-written as JSON; docs/error_indicator.md records the choice made from it.
+ramps in turn) has three parts: ``--inside`` runs in the training box (seed 9176, the training's default pool),
+``--outside`` runs in the box widened by 7 % of its span (seed 4242, margin 0.07, as the training helper drew them;
+few actually outside) and ``--wide`` runs in the box widened by 15 % (seed 7315, margin 0.15: runs outside the box at
+distances up to ~0.2, as the validation set has them). They are run by the FOM (through the snapshot cache,
+``--cache``, /work/cache/pool) and by the shipped model as :func:`candidate_errors` runs them (varying inputs through
+the online session), keeping per output η, the per-bearing η_b with other normalisations and the model's orbit
+(:func:`bearing_series`; saved with ``--series``, reanalysed with ``--from-series``). The Spearman ρ of every
+candidate (:data:`~study_error_indicator.STATISTICS`, the earlier run statistics of η, and :data:`CANDIDATES`, the
+normalisations × time windows of :func:`candidate_statistics`) with the worse bearing's whole-run orbit error is
+printed (all runs, each part, in and out of the box), with a bootstrap interval over the runs for the candidates,
+and written as JSON; the candidate with the highest ρ over all runs is the choice (docs/error_indicator.md).
 
     python scripts/study_indicator_pool.py --model models/default-40x40.npz [--workers 2]
-        [--inside 24] [--outside 24] [--cache .cache/snapshots] [--json docs/figures/error_indicator_pool.json]
+        [--inside 24] [--outside 24] [--wide 24] [--cache /work/cache/pool] [--series PATH | --from-series PATH]
+        [--json docs/figures/error_indicator_pool.json]
 """
 
 from __future__ import annotations
@@ -104,17 +111,20 @@ def bearing_series(hrom, rotor, res, states) -> dict:
     * ``eta_b`` (k, 2): η_b of the indicator (η = max_b η_b);
     * ``eta_h_b`` (k, 2): the same with the rows weighted by (H_min/H_r)³ at their nodes (the film's pressure
       sensitivity to the thickness: the residual where the film is thinnest, which carries the force, counts most);
+    * ``eta_all_b`` (k, 2): η_b normalised by all four terms, sqrt(‖σψ̇‖² + ‖Couette‖² + ‖groove‖² + ‖quadratic‖²)
+      (the transport normalisation alone shrinks where ψ̇ ≈ 0 and Λ is small: a settled, imbalance-free run at low Λ);
     * ``ecc`` (k, 2, 2): the model's orbit (what the host reads), for amplitude normalisations.
     """
     m = hrom.n_theta - 1
     tau = np.asarray(res.time) / rotor.groups.time_scale
     eta_b = np.full((tau.size, 2), np.nan)
     eta_h = np.full((tau.size, 2), np.nan)
+    eta_all = np.full((tau.size, 2), np.nan)
     ecc = np.asarray(res.eccentricity, dtype=float)
     for k in range(tau.size):
         args = hrom.indicator_inputs(float(tau[k]), states[k], rotor)
         rg = args[-1].growth_ratio
-        for rows, R, lhs, couette in hrom.indicator.residuals(*args):
+        for rows, R, lhs, couette, groove, quadratic in hrom.indicator.residuals(*args):
             theta = rows.node * (2.0 * np.pi / m)
             for b in np.unique(rows.bearing):
                 sel = rows.bearing == b
@@ -124,7 +134,9 @@ def bearing_series(hrom, rotor, res, states) -> dict:
                 den = lhs[sel] ** 2 + couette[sel] ** 2
                 eta_b[k, b - 1] = np.sqrt(np.sum(R[sel] ** 2) / max(np.sum(den), 1e-300))
                 eta_h[k, b - 1] = np.sqrt(np.sum(w * R[sel] ** 2) / max(np.sum(w * den), 1e-300))
-    return {"eta_b": eta_b, "eta_h_b": eta_h, "ecc": ecc}
+                den_all = np.sum(den + groove[sel] ** 2 + quadratic[sel] ** 2)
+                eta_all[k, b - 1] = np.sqrt(np.sum(R[sel] ** 2) / max(den_all, 1e-300))
+    return {"eta_b": eta_b, "eta_h_b": eta_h, "eta_all_b": eta_all, "ecc": ecc}
 
 
 def main(argv=None) -> int:
@@ -136,7 +148,7 @@ def main(argv=None) -> int:
     ap.add_argument("--cache", default="/work/cache/pool")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--json", default="docs/figures/error_indicator_pool.json")
-    ap.add_argument("--series", default="/work/cache/pool/series.npz", help="save the runs' series (.npz)")
+    ap.add_argument("--series", default="/work/cache/pool/series2.npz", help="save the runs' series (.npz)")
     ap.add_argument("--from-series", default=None, help="analyse the series saved by --series (no runs)")
     ap.add_argument("--fom-only", action="store_true", help="only fill the FOM cache")
     args = ap.parse_args(argv)
@@ -224,12 +236,20 @@ def main(argv=None) -> int:
         line = " ".join(f"{c[g][key]:+.2f}" for g, _ in groups)
         bs = out["bootstrap_95"].get(key)
         print(f"  {key:24s} {line}" + (f"  [{bs[0]:.2f}, {bs[1]:.2f}]" if bs else ""))
+    best = max(CANDIDATES, key=lambda k: c["all"][k])
+    out["choice"] = {"statistic": best, "rho": c["all"][best], "bootstrap_95": out["bootstrap_95"][best]}
+    out["pool"] = {
+        "inside": {"size": args.inside, "seed": DEFAULT_POOL_SEED, "margin": 0.0},
+        "outside": {"size": args.outside, "seed": OUTSIDE_SEED, "margin": OUTSIDE_MARGIN},
+        "wide": {"size": args.wide, "seed": WIDE_SEED, "margin": WIDE_MARGIN},
+    }
+    print(f"  highest pool rho: {best} {c['all'][best]:+.3f}")
     Path(args.json).write_text(json.dumps(out, indent=1) + "\n", encoding="utf-8")
     return 0
 
 
 #: Per-output series of a pool run kept by ``--series`` (see :func:`bearing_series`).
-SERIES = ("eta", "eta_b", "eta_h_b", "ecc")
+SERIES = ("eta", "eta_b", "eta_h_b", "eta_all_b", "ecc")
 
 
 def save_series(path, rows, series) -> None:
@@ -247,7 +267,7 @@ def load_series(path):
 WINDOWS = {"p99a1": lambda x, n: np.percentile(x[n:], 99), "p95a1": lambda x, n: np.percentile(x[n:], 95),
            "mean_a1": lambda x, n: np.mean(x[n:]), "max_a1": lambda x, n: np.max(x[n:])}  # fmt: skip
 #: Normalisations of the indicator compared on the pool (docs/error_indicator.md, 2026-12-16, indicator3).
-NORMALISATIONS = ("eta", "pair", "amp", "hw", "hw_amp", "amp_d")
+NORMALISATIONS = ("eta", "pair", "amp", "eta_amp", "hw", "hw_amp", "amp_d", "eta_d", "all", "excess")
 CANDIDATES = tuple(f"{nm}_{w}" for nm in NORMALISATIONS for w in WINDOWS)
 
 
@@ -260,12 +280,16 @@ def candidate_statistics(ser, n: int, distance: float) -> dict:
       worse bearing's);
     * ``amp``: max_b of stat(η_b) / ‖ε_b‖_rms, the bearing's RMS orbit radius of the model's run (the true error is
       relative to the reference orbit's norm, ‖X_b − X_b^ref‖_F / ‖X_b^ref‖_F);
+    * ``eta_amp``: stat(η) / min_b ‖ε_b‖_rms (the same from the one online value η and the orbit the host reads);
     * ``hw``: max_b of the statistic of η_b with rows weighted by the film's pressure sensitivity (H_min/H)³;
     * ``hw_amp``: ``hw`` divided by ‖ε_b‖_rms;
     * ``amp_d``: ``amp`` × (1 + d/0.1), with d the normalised box distance (0 inside): a documented extrapolation
-      penalty (one box-tenth doubles it).
+      penalty (one box-tenth doubles it);
+    * ``eta_d``: stat(η) × (1 + d/0.1), the same penalty on the shipped value;
+    * ``all``: max_b of the statistic of η_b normalised by all four terms of the film equation (``eta_all_b``);
+    * ``excess``: stat(η) − median of η after the first revolution (the transient above the run's settled level).
     """
-    eta, eb, eh, ecc = ser["eta"], ser["eta_b"], ser["eta_h_b"], ser["ecc"]
+    eta, eb, eh, ea, ecc = ser["eta"], ser["eta_b"], ser["eta_h_b"], ser["eta_all_b"], ser["ecc"]
     amp = np.sqrt(np.mean(np.sum(ecc**2, axis=2), axis=0))  # (2,) RMS orbit radius per bearing [-]
     out = {}
     for w, f in WINDOWS.items():
@@ -274,9 +298,13 @@ def candidate_statistics(ser, n: int, distance: float) -> dict:
         out[f"eta_{w}"] = float(f(eta, n))
         out[f"pair_{w}"] = float(np.max(pb))
         out[f"amp_{w}"] = float(np.max(pb / amp))
+        out[f"eta_amp_{w}"] = float(f(eta, n) / np.min(amp))
         out[f"hw_{w}"] = float(np.max(hb))
         out[f"hw_amp_{w}"] = float(np.max(hb / amp))
         out[f"amp_d_{w}"] = out[f"amp_{w}"] * (1.0 + distance / 0.1)
+        out[f"eta_d_{w}"] = out[f"eta_{w}"] * (1.0 + distance / 0.1)
+        out[f"all_{w}"] = float(max(f(ea[:, b], n) for b in (0, 1)))
+        out[f"excess_{w}"] = float(f(eta, n) - np.median(eta[n:]))
     return out
 
 

@@ -151,7 +151,7 @@ class ErrorIndicator:
             Λ_c (``couette``) and c_s (``cs``).
         """
         eta = {}
-        for rows, R, lhs, couette in self.residuals(groups_state, rhs_film, u, v, cond):
+        for rows, R, lhs, couette, _, _ in self.residuals(groups_state, rhs_film, u, v, cond):
             for b in np.unique(rows.bearing):
                 sel = rows.bearing == b
                 num = np.dot(R[sel], R[sel])
@@ -160,8 +160,8 @@ class ErrorIndicator:
         return max(eta.values())
 
     def residuals(self, groups_state, rhs_film, u, v, cond) -> list[tuple]:
-        """Per group (its rows, R, σψ̇, Couette term) at the rows, each (n_E,) [-] (arguments as :meth:`evaluate`;
-        for studies of other normalisations, scripts/study_indicator_pool.py)."""
+        """Per group (its rows, R, σψ̇, Couette, groove and quadratic terms) at the rows, each (n_E,) [-] (arguments
+        as :meth:`evaluate`; for studies of other normalisations, scripts/study_indicator_pool.py)."""
         lin, cs_idx, quad = stencil_tables()
         out = []
         for rows, ab, f, uu, vv in zip(self.groups, groups_state, rhs_film, u, v, strict=True):
@@ -176,5 +176,5 @@ class ErrorIndicator:
             for k, (a, b) in enumerate(quad):
                 t = vv[k] * (F[:, a] * F[:, b])
                 quadratic = t if quadratic is None else quadratic + t
-            out.append((rows, lhs - (couette + groove + quadratic), lhs, couette))
+            out.append((rows, lhs - (couette + groove + quadratic), lhs, couette, groove, quadratic))
         return out
