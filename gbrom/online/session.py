@@ -37,6 +37,7 @@ from ..errors import ParameterError, SolverError
 from ..numerics.blas import single_threaded_blas
 from ..numerics.integrate import IntegrationError, StiffIntegrator
 from ..parameters import ExternalLoad, OperatingPoint, Schedule, ambient_pressure
+from ..rom.indicator import RUN_WINDOW_REVOLUTIONS, RunStatistic
 from ..rom.native.driver import native_model_for, resolve_engine
 from ..state import StateLayout
 
@@ -278,6 +279,8 @@ class OnlineSession:
         self.input_hold = input_hold
         self._last_sample = None  # (t [s], ω, Λ) of the last constant input (the linear hold's previous sample)
         self._segment = None  # (t0, t1, ω0, ω1, Λ0, Λ1) of the extrapolated input in force, or None
+        self._run = RunStatistic()  # the run statistic of the error indicator (sampled at the ends of advance())
+        self._run_window = math.inf  # [s] from when on it samples
 
     # ------------------------------------------------------------------------------------------------
     def _norm_distance(self, a, b) -> float:
@@ -402,6 +405,8 @@ class OnlineSession:
         self._landing = False
         self._last_sample = (self.time0, speed, lam) if self.input_hold == "linear" else None
         self._segment = None
+        self._run = RunStatistic()
+        self._run_window = self.time0 + RUN_WINDOW_REVOLUTIONS * 2.0 * math.pi / speed
         with single_threaded_blas():
             self.rom = self._adapt(speed, lam)
             op = OperatingPoint(speed, lam, load or ExternalLoad())
@@ -528,6 +533,7 @@ class OnlineSession:
             raise ParameterError(f"t_end must be >= the current time {self.time!r} s, got {t_end!r}")
         tau_end = max(self._tau(t_end), self.tau_now)
         landing, self._landing = self._landing, False
+        t_prev = self.time
         with single_threaded_blas():
             while self.integ.t < tau_end:
                 if landing:
@@ -535,7 +541,16 @@ class OnlineSession:
                 else:
                     self._before_step = self.integ.get_state()
                     self._guarded(lambda: self.integ.step(None, self._hook))
-        self.tau_now = tau_end
+            self.tau_now = tau_end
+            self._sample_run(t_prev)
+
+    def _sample_run(self, t_prev: float) -> None:
+        """Count the error indicator at the current time for the part of (t_prev, now] after the run window's start
+        (:class:`~gbrom.rom.indicator.RunStatistic`; gbrom_session.c ``sample_run`` does the same)."""
+        weight = self.time - max(t_prev, self._run_window)
+        if weight > 0.0:
+            ydot = self.integ.dense_derivative(self.tau_now)
+            self._run.add(self.rom.error_indicator(self.tau_now, self.state, self.rotor, ydot=ydot), weight)
 
     def _guarded(self, fn):
         try:
@@ -557,6 +572,7 @@ class OnlineSession:
         out = model.outputs(tau, y, self.rotor, ydot=ydot)
         if "error_indicator" not in out:  # NaN for a model without an indicator (gbrom.rom.indicator)
             out["error_indicator"] = math.nan
+        out["error_indicator_run"] = self._run.value()  # the run so far (0 within the first revolution)
         t = self.time0 + tau / self.reference_speed
         out["rotor_position"] = y[StateLayout.position].copy()
         out["rotor_angle"] = float(y[StateLayout.angle])
@@ -590,6 +606,8 @@ class OnlineSession:
             "retired_counts": dict(self._retired),
             "last_sample": None if self._last_sample is None else list(self._last_sample),
             "segment": None if self._segment is None else list(self._segment),
+            "run_window": self._run_window,
+            "run_weights": self._run.weights.copy(),
         }
 
     def set_state(self, state: dict, operating_point: OperatingPoint | None = None) -> None:
@@ -627,6 +645,8 @@ class OnlineSession:
         self.n_restarts = int(state.get("n_restarts", 0))
         self.n_retractions = int(state.get("n_retractions", 0))
         self._retired = {k: int(v) for k, v in state.get("retired_counts", {}).items()}
+        self._run_window = float(state.get("run_window", math.inf))
+        self._run = RunStatistic(state.get("run_weights"))
         self.started = True
 
 

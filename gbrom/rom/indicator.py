@@ -31,6 +31,7 @@ gbrom_core.c, its arrays in the trailing section written by :mod:`gbrom.rom.nati
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,13 +39,34 @@ import numpy as np
 from ..discretization.film import LINEAR_CS_TERMS, LINEAR_TERM, QUADRATIC_TERMS, STENCILS
 from ..errors import ParameterError
 
-__all__ = ["NORMALISATION_FLOOR", "ROWS_PER_BEARING", "ErrorIndicator", "IndicatorRows", "stencil_tables"]
+__all__ = [
+    "NORMALISATION_FLOOR",
+    "ROWS_PER_BEARING",
+    "RUN_BINS",
+    "RUN_LOG10_RANGE",
+    "RUN_QUANTILE",
+    "RUN_WINDOW_REVOLUTIONS",
+    "ErrorIndicator",
+    "IndicatorRows",
+    "RunStatistic",
+    "stencil_tables",
+]
 
 #: Interior grid rows per bearing at which the film residual is evaluated.
 ROWS_PER_BEARING = 24
 #: Floor of the normalisation (a film without transport at the rows, e.g. a zero state, gives η = 0, not NaN;
 #: gbrom_core.c mirrors it as INDICATOR_FLOOR).
 NORMALISATION_FLOOR = 1e-300
+
+#: The run statistic of η (chosen on the candidate pool, docs/error_indicator.md): its RUN_QUANTILE quantile over
+#: time, from RUN_WINDOW_REVOLUTIONS revolutions (at the start speed) after the start on. Online it is kept as a
+#: histogram of RUN_BINS equal bins in log10 η over RUN_LOG10_RANGE (values outside go to the end bins), each
+#: communication point adding its step length; the quantile is interpolated in log10 η within its bin. These four
+#: values reach the C session through the session file (line ``indicator_run``, gbrom.online.native.export).
+RUN_QUANTILE = 0.99
+RUN_WINDOW_REVOLUTIONS = 1.0
+RUN_LOG10_RANGE = (-5.0, 1.0)
+RUN_BINS = 300
 
 
 def stencil_tables() -> tuple[int, tuple[int, ...], tuple[tuple[int, int], ...]]:
@@ -178,3 +200,51 @@ class ErrorIndicator:
                 quadratic = t if quadratic is None else quadratic + t
             out.append((rows, lhs - (couette + groove + quadratic), lhs, couette, groove, quadratic))
         return out
+
+
+class RunStatistic:
+    """The running statistic of η over a run (see :data:`RUN_QUANTILE`): time-weighted histogram in log10 η.
+
+    ``add(eta, weight)`` counts the value ``eta`` [-] for ``weight`` seconds; ``value()`` is the RUN_QUANTILE
+    quantile of what was added (0 before anything was: not yet available). The C session (gbrom_session.c,
+    ``run_add``/``run_value``) does the same arithmetic in the same order; tests hold the two to 1e-9.
+    """
+
+    def __init__(self, weights=None):
+        self.weights = np.zeros(RUN_BINS) if weights is None else np.array(weights, dtype=float)
+        if self.weights.shape != (RUN_BINS,):
+            raise ParameterError(f"weights must have shape ({RUN_BINS},), got {self.weights.shape}")
+
+    @staticmethod
+    def bin(eta: float) -> int:
+        """The histogram bin of η (η <= 10^lo, also 0, in the first; beyond the range in the last)."""
+        lo, hi = RUN_LOG10_RANGE
+        if not eta > 0.0:
+            return 0
+        k = math.floor((math.log10(eta) - lo) / ((hi - lo) / RUN_BINS))
+        return min(max(k, 0), RUN_BINS - 1)
+
+    def add(self, eta: float, weight: float) -> None:
+        """Count ``eta`` for ``weight`` [s] (> 0; a NaN η, a model without an indicator, is not counted)."""
+        if math.isnan(eta) or not weight > 0.0:
+            return
+        self.weights[self.bin(eta)] += weight
+
+    def value(self) -> float:
+        """The RUN_QUANTILE quantile of η [-] (interpolated in log10 η within its bin), 0 when nothing was added."""
+        lo, hi = RUN_LOG10_RANGE
+        width = (hi - lo) / RUN_BINS
+        total = 0.0
+        for w in self.weights:
+            total += float(w)
+        if not total > 0.0:
+            return 0.0
+        target = RUN_QUANTILE * total
+        below = 0.0
+        for k in range(RUN_BINS):
+            w = float(self.weights[k])
+            if w > 0.0 and below + w >= target:
+                frac = min(max((target - below) / w, 0.0), 1.0)
+                return 10.0 ** (lo + (k + frac) * width)
+            below += w
+        return 10.0**hi  # not reached (round-off): the top of the range

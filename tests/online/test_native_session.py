@@ -442,3 +442,37 @@ def test_imbalance_switched_off(model, native):
         b.append(ref.outputs())
     assert _rel(_orbit(a), _orbit(b)) < 1e-9
     assert _counts(native.stats) == _counts(ref.stats)
+
+
+# ---------------------------------------------------------------------------------------------------- run statistic
+def test_the_run_statistic_of_the_error_indicator_matches_the_python_session(model, native):
+    """error_indicator_run: 0 within the first revolution, then the C session's histogram quantile equals the Python
+    session's (a load step at 1.5 revolutions restarts the integrator), close to the 99th percentile of the η values
+    at the communication points (equal steps: equal weights), and a rollback redoes it bit for bit."""
+    native.start(speed=W, compressibility_number=LAM, initial_position=Q0)
+    ref = _python(model)
+    ref.start(speed=W, compressibility_number=LAM, initial_position=Q0)
+    etas, saved = [], None
+    for k in range(1, 151):
+        if k == 76:  # a load step beyond LOAD_JUMP
+            load = (3.0 * LOAD_JUMP * model.params.rotor_mass * model.params.gravity, 0.0, 0.0, 0.0)
+            native.set_inputs(W, LAM, load)
+            ref.set_inputs(OperatingPoint(W, LAM, ExternalLoad(*load)))
+        if k == 120:
+            saved = native.get_state()
+        native.advance(k * PERIOD / 50)
+        ref.advance(k * PERIOD / 50)
+        a, b = native.outputs(), ref.outputs()
+        if k <= 50:  # the window opens one revolution after the start
+            assert a["error_indicator_run"] == 0.0 and b["error_indicator_run"] == 0.0
+        else:
+            etas.append(a["error_indicator"])
+            assert a["error_indicator_run"] > 0.0
+            assert a["error_indicator_run"] == pytest.approx(b["error_indicator_run"], rel=1e-9)
+    assert native.stats["n_restarts"] == 1
+    last = a["error_indicator_run"]
+    assert last == pytest.approx(np.percentile(etas, 99), rel=0.05)  # the bins are 4.7 % wide in η
+    native.set_state(saved)
+    for k in range(120, 151):
+        native.advance(k * PERIOD / 50)
+    assert native.outputs()["error_indicator_run"] == last

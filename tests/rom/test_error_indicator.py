@@ -159,3 +159,31 @@ def test_a_film_without_transport_gives_zero_not_nan(shipped, run):
         native = NativeModel(shipped)
         native.set_rotor(rotor, 0.0)
         assert native.error_indicator(y, ydot) == 0.0
+
+
+def test_run_statistic_is_a_time_weighted_quantile_in_log_bins():
+    """RunStatistic against a weighted 99th percentile computed here: within one bin (4.7 % in η); the end bins take
+    what is outside the range; NaN and zero weights are not counted; 0 before anything is."""
+    from gbrom.rom.indicator import RUN_BINS, RUN_LOG10_RANGE, RunStatistic
+
+    stat = RunStatistic()
+    assert stat.value() == 0.0
+    stat.add(float("nan"), 1.0)
+    stat.add(0.5, 0.0)
+    assert stat.value() == 0.0
+    rng = np.random.default_rng(3)
+    eta = np.exp(rng.normal(-3.0, 1.0, 2000))
+    w = rng.uniform(0.5, 1.5, eta.size)
+    for x, dt in zip(eta, w, strict=True):
+        stat.add(float(x), float(dt))
+    order = np.argsort(eta)
+    cum = np.cumsum(w[order]) / w.sum()
+    expect = eta[order][np.searchsorted(cum, 0.99)]
+    width = 10 ** ((RUN_LOG10_RANGE[1] - RUN_LOG10_RANGE[0]) / RUN_BINS)
+    assert expect / width <= stat.value() <= expect * width
+    assert RunStatistic.bin(1e-30) == 0 and RunStatistic.bin(0.0) == 0 and RunStatistic.bin(1e9) == RUN_BINS - 1
+    high = RunStatistic()
+    high.add(1e9, 1.0)
+    assert 10 ** RUN_LOG10_RANGE[1] / width <= high.value() <= 10 ** RUN_LOG10_RANGE[1]
+    with pytest.raises(ParameterError, match="weights"):
+        RunStatistic(np.zeros(3))

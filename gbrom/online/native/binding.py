@@ -75,6 +75,7 @@ class _Outputs(ctypes.Structure):
         ("distance", _D),
         ("in_domain", ctypes.c_int),
         ("error_indicator", _D),
+        ("error_indicator_run", _D),
     ]
 
 
@@ -317,6 +318,7 @@ class NativeSession:
             "distance": o.distance,
             "in_domain": bool(o.in_domain),
             "error_indicator": o.error_indicator,
+            "error_indicator_run": o.error_indicator_run,
         }
 
     @property

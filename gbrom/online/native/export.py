@@ -8,6 +8,7 @@
   back exactly), first line ``format gbrom-session/1``: the training box and the axis scales of the one box
   distance (:meth:`~gbrom.parametric.parametric_model.ParametricModel.distance`), the allowed extrapolation, the
   steady Newton's initial guess and settings, the error budget's tolerances and the session's jump thresholds
+  and the error indicator's run statistic (:data:`gbrom.rom.indicator.RUN_QUANTILE` and its neighbours)
   (``docs/native_core.md``, "The C session", lists every key).
 
 Only a model whose reduced operators do not depend on (ω, Λ) can be exported: a bare reduced model, or a
@@ -27,6 +28,7 @@ from ...errors import ParameterError
 from ...model.contract import RotorBearingSystem
 from ...reduction.parameter_grid import axis_scales
 from ...rom.error_budget import HROM_ATOL, HROM_RTOL
+from ...rom.indicator import RUN_BINS, RUN_LOG10_RANGE, RUN_QUANTILE, RUN_WINDOW_REVOLUTIONS
 from ...rom.native.export import export_bytes
 from ...rom.reduced_model import HyperReducedModel
 from ..session import COMPRESSIBILITY_JUMP, LOAD_JUMP, SPEED_JUMP
@@ -129,6 +131,7 @@ def session_text(model, *, box=None, max_extrapolation: float | None = None) -> 
         line("steady_tol", tol),
         line("steady_max_iterations", iters),
         line("steady_guess", *(float(v) for v in guess)),
+        line("indicator_run", RUN_QUANTILE, RUN_WINDOW_REVOLUTIONS, *RUN_LOG10_RANGE, RUN_BINS),
     ]
     return "\n".join(lines) + "\n"
 

@@ -16,7 +16,8 @@
 
 #define MESSAGE_SIZE 512
 #define N_STATS 5 /* n_steps, n_rejected, n_fev, n_jev, n_lu */
-static const char STATE_TAG[8] = {'G', 'B', 'S', 'E', 'S', 'S', '0', '1'};
+static const char STATE_TAG[8] = {'G', 'B', 'S', 'E', 'S', 'S', '0', '2'};
+#define RUN_BINS_MAX 1024 /* capacity of the run statistic's histogram (the session file gives the bins in use) */
 
 /* Everything a run is (copied as plain bytes by get/set_state; int64 and double only: a fixed layout). */
 typedef struct {
@@ -31,6 +32,8 @@ typedef struct {
     double seg_v0[6];  /* ... its values at t0 ... */
     double seg_v1[6];  /* ... kind 0 (OnlineSession._Ramp of speed and Lambda): its values at t1 */
     double rates[6];   /* input derivatives (set_input_derivatives; kind 1 segment during an advance) */
+    double run_window; /* [s] from when on the run statistic samples (OnlineSession._run_window) ... */
+    double run_hist[RUN_BINS_MAX]; /* ... its histogram: seconds per bin of log10 eta (RunStatistic.weights) */
 } core_t;
 
 struct gbrom_session {
@@ -45,6 +48,8 @@ struct gbrom_session {
     double rtol_default, atol_default, speed_jump, lambda_jump, load_jump, weight, arm, clearance, radius;
     double steady_tol;
     int steady_max_iterations;
+    double run_q, run_revolutions, run_lo, run_hi; /* the run statistic (gbrom.rom.indicator.RUN_*) ... */
+    int run_bins;                                  /* ... and its bins */
     double *guess;
     /* workspace */
     double *y, *y2, *f, *J, *A, *b, *dx;
@@ -177,6 +182,7 @@ static int check_domain(gbrom_session *s, double speed, double lam, int strict) 
 /* ------------------------------------------------------------------------------------------------ open */
 static int parse_session(gbrom_session *s, const char *text, size_t size, char *msg, size_t msg_size) {
     char *buf = malloc(size + 1);
+    double run[5] = {0, 0, 0, 0, 0}; /* indicator_run: quantile, window [revolutions], log10 range, bins */
     if (!buf) return GBROM_NO_MEMORY;
     memcpy(buf, text, size);
     buf[size] = '\0';
@@ -188,7 +194,7 @@ static int parse_session(gbrom_session *s, const char *text, size_t size, char *
         {"compressibility_jump", &s->lambda_jump, 1, 0}, {"load_jump", &s->load_jump, 1, 0},
         {"rotor_weight", &s->weight, 1, 0}, {"moment_arm", &s->arm, 1, 0}, {"clearance", &s->clearance, 1, 0},
         {"rotor_radius", &s->radius, 1, 0}, {"steady_tol", &s->steady_tol, 1, 0},
-        {"steady_guess", s->guess, s->n, 0},
+        {"steady_guess", s->guess, s->n, 0}, {"indicator_run", run, 5, 0},
     };
     const int n_keys = (int)(sizeof keys / sizeof keys[0]);
     double iterations = -1, n_state = -1;
@@ -250,6 +256,17 @@ static int parse_session(gbrom_session *s, const char *text, size_t size, char *
         return GBROM_BAD_FORMAT;
     }
     s->steady_max_iterations = (int)iterations;
+    if (!(run[0] > 0 && run[0] < 1 && run[1] >= 0 && isfinite(run[1]) && isfinite(run[2]) && isfinite(run[3])
+          && run[3] > run[2] && run[4] >= 1 && run[4] <= RUN_BINS_MAX && run[4] == floor(run[4]))) {
+        snprintf(msg, msg_size, "the session file's 'indicator_run' line is invalid (quantile in (0, 1), window >= 0, "
+                 "log10 range lo < hi, 1 to %d bins)", RUN_BINS_MAX);
+        return GBROM_BAD_FORMAT;
+    }
+    s->run_q = run[0];
+    s->run_revolutions = run[1];
+    s->run_lo = run[2];
+    s->run_hi = run[3];
+    s->run_bins = (int)run[4];
     return GBROM_OK;
 }
 
@@ -534,6 +551,7 @@ int gbrom_session_start(gbrom_session *s, const gbrom_session_settings *settings
     s->c.p_ref = gbrom_ambient_pressure(s->model, speed, lam);
     s->c.time_scale = 1.0 / speed;
     s->c.time0 = t0;
+    s->c.run_window = t0 + s->run_revolutions * 2.0 * PI / speed; /* run_hist: zeroed with c */
     st = gbrom_set_reference(s->model, s->c.w_ref, s->c.p_ref);
     if (st != GBROM_OK) return fail(s, st, "the reference scales are out of range");
     /* steady state without load or imbalance at (speed, Lambda) (RotorBearingSystem.initial_state) */
@@ -712,6 +730,55 @@ int gbrom_session_set_input_derivatives(gbrom_session *s, const double rates[6])
     return GBROM_OK;
 }
 
+/* The error indicator at the current state (s->y, inputs set): psi' from the dense derivative (no right-hand side),
+ * before the first step from one (OnlineSession.outputs). */
+static int indicator_now(gbrom_session *s, double *eta) {
+    if (gbrom_integrator_dense_derivative(s->integ, s->c.tau_now, s->f) == GBROM_OK)
+        return gbrom_error_indicator_rate(s->model, s->y, s->f, eta);
+    return gbrom_error_indicator(s->model, s->y, eta);
+}
+
+/* The run statistic (gbrom.rom.indicator.RunStatistic, the same arithmetic in the same order): the bin of eta, ... */
+static int run_bin(const gbrom_session *s, double eta) {
+    if (!(eta > 0.0)) return 0;
+    double k = floor((log10(eta) - s->run_lo) / ((s->run_hi - s->run_lo) / s->run_bins));
+    if (k < 0) return 0;
+    if (k > s->run_bins - 1) return s->run_bins - 1;
+    return (int)k;
+}
+
+/* ... its quantile (0 before anything was counted), ... */
+static double run_value(const gbrom_session *s) {
+    const double *h = s->c.run_hist, width = (s->run_hi - s->run_lo) / s->run_bins;
+    double total = 0.0, below = 0.0;
+    for (int k = 0; k < s->run_bins; k++) total += h[k];
+    if (!(total > 0.0)) return 0.0;
+    const double target = s->run_q * total;
+    for (int k = 0; k < s->run_bins; k++) {
+        if (h[k] > 0.0 && below + h[k] >= target) {
+            double frac = (target - below) / h[k];
+            frac = frac < 0.0 ? 0.0 : (frac > 1.0 ? 1.0 : frac);
+            return pow(10.0, s->run_lo + (k + frac) * width);
+        }
+        below += h[k];
+    }
+    return pow(10.0, s->run_hi);
+}
+
+/* ... and its sample at the end of an advance from t_prev [s]: eta counted for the part after the window start
+ * (OnlineSession._sample_run). */
+static int sample_run(gbrom_session *s, double t_prev) {
+    const double weight = now(s) - fmax(t_prev, s->c.run_window);
+    if (!(weight > 0.0)) return GBROM_OK;
+    double eta = NAN;
+    int st = current_state(s, s->y);
+    if (st == GBROM_OK) st = set_inputs_at(s, s->c.tau_now, (int)s->c.imbalance_on);
+    if (st == GBROM_OK) st = indicator_now(s, &eta);
+    if (st != GBROM_OK) return fail(s, st, "the error indicator cannot be evaluated: %s", gbrom_status_text(st));
+    if (!isnan(eta)) s->c.run_hist[run_bin(s, eta)] += weight;
+    return GBROM_OK;
+}
+
 int gbrom_session_advance(gbrom_session *s, double t_end) {
     int st = check_running(s);
     if (st != GBROM_OK) return st;
@@ -764,7 +831,7 @@ int gbrom_session_advance(gbrom_session *s, double t_end) {
             c->last[0] = t_end; c->last[1] = c->in[0]; c->last[2] = c->in[1];
         }
     }
-    return GBROM_OK;
+    return sample_run(s, t);
 }
 
 double gbrom_session_time(const gbrom_session *s) { return s->c.started ? now(s) : NAN; }
@@ -775,12 +842,7 @@ int gbrom_session_get_outputs(gbrom_session *s, gbrom_session_outputs *out) {
     int st = current_state(s, s->y);
     if (st == GBROM_OK) st = set_inputs_at(s, s->c.tau_now, (int)s->c.imbalance_on);
     if (st == GBROM_OK) st = gbrom_outputs(s->model, s->y, out->force, out->eccentricity, out->min_film);
-    if (st == GBROM_OK) { /* psi' from the dense derivative (no right-hand side); before the first step from f */
-        if (gbrom_integrator_dense_derivative(s->integ, s->c.tau_now, s->f) == GBROM_OK)
-            st = gbrom_error_indicator_rate(s->model, s->y, s->f, &out->error_indicator);
-        else
-            st = gbrom_error_indicator(s->model, s->y, &out->error_indicator);
-    }
+    if (st == GBROM_OK) st = indicator_now(s, &out->error_indicator);
     if (st != GBROM_OK) return fail(s, st, "the outputs cannot be evaluated: %s", gbrom_status_text(st));
     const double t = now(s);
     double in[7];
@@ -793,6 +855,7 @@ int gbrom_session_get_outputs(gbrom_session *s, gbrom_session_outputs *out) {
     out->ambient_pressure = gbrom_ambient_pressure(s->model, in[0], in[1]);
     out->distance = gbrom_session_distance(s, in[0], in[1]);
     out->in_domain = out->distance == 0.0;
+    out->error_indicator_run = run_value(s);
     return GBROM_OK;
 }
 
@@ -860,7 +923,7 @@ int gbrom_session_set_state(gbrom_session *s, const void *buffer, size_t size) {
     uint64_t fp;
     int64_t n, isz;
     if (size < 32 || memcmp(p, STATE_TAG, 8) != 0)
-        return fail(s, GBROM_BAD_FORMAT, "not a gbrom session state (format tag GBSESS01 expected)");
+        return fail(s, GBROM_BAD_FORMAT, "not a gbrom session state (format tag GBSESS02 expected)");
     memcpy(&fp, p + 8, 8);
     memcpy(&n, p + 16, 8);
     memcpy(&isz, p + 24, 8);

@@ -63,6 +63,9 @@ typedef struct gbrom_session_outputs {
     double distance;          /* normalised distance of (speed, Lambda) to the training box (0 inside) */
     int in_domain;            /* distance == 0 */
     double error_indicator;   /* a-posteriori error indicator eta [-] (gbrom_error_indicator; NaN without one) */
+    double error_indicator_run; /* run statistic of eta [-]: its 99th percentile over time from one revolution after
+                                   the start, sampled at the ends of gbrom_session_advance (gbrom.rom.indicator
+                                   RunStatistic; 0 before; in the state bytes) */
 } gbrom_session_outputs;
 
 /* Open from the two files (message: NULL or a buffer of message_size bytes for the reason of a failure). */
