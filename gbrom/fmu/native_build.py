@@ -85,6 +85,7 @@ _SOURCES = {
     "rotor_angle": "ANGLE",
     "ambient_pressure": "AMBIENT_PRESSURE",
     "error_indicator": "ERROR_INDICATOR",
+    "error_indicator_run": "ERROR_INDICATOR_RUN",
 }
 _ROM_SOURCES = {"rom.in_domain": "IN_DOMAIN", "rom.distance": "DISTANCE"}  # the outputs read_outputs adds
 _SCALES = {"1": "ONE", "c": "CLEARANCE", "c/R": "CLEARANCE_OVER_RADIUS"}

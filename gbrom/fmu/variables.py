@@ -279,12 +279,22 @@ VARIABLES: tuple[FmuVariable, ...] = (
         "rom.error_indicator", "1",
         "A-posteriori error indicator eta >= 0 at the communication point: the full-order film residual of the "
         "reduced state at 24 extra grid rows per bearing, relative to the film's transport terms there (max over "
-        "the bearings; 0 = the reduced basis reproduces the film). Not time-filtered: to rank a run, take the "
-        "99th percentile of the values at the communication points from one revolution (2*pi/rotor.speed) after "
-        "the start or the last input jump (shipped model: Spearman 0.76 with the orbit error on the validation "
-        "set, 0.83 inside the training box; values 0.03 to 0.54 for errors of 0.05 to 0.49 %; not a calibrated "
-        "error). Peaks up to about 1 follow starts and input jumps. docs/error_indicator.md.",
+        "the bearings; 0 = the reduced basis reproduces the film). Not time-filtered: rom.error_indicator_run "
+        "is the run statistic that ranks runs. Peaks up to about 1 follow starts and input jumps. "
+        "docs/error_indicator.md.",
         quantity=("error_indicator", (), "1"), min=0.0,
+    ),
+    _output(
+        "rom.error_indicator_run", "1",
+        # the numbers are gbrom.rom.indicator's RUN_* constants (not importable here; a test holds them equal)
+        "Run statistic of rom.error_indicator, kept by the FMU (in its state: rollback and serialisation restore "
+        "it): the 99th percentile over time of its values at the communication points from 1 revolution "
+        "(2*pi/rotor.speed at the start) after the start on, each value counted for its communication step "
+        "(histogram of 0.02-decade bins); 0 within the first revolution. Ranks a run's orbit error (shipped "
+        "model: Spearman 0.83 on the candidate pool it was chosen on, 0.76 on the validation set, 0.83 inside the "
+        "training box; values 0.03 to 0.54 for errors of 0.05 to 0.49 %). Not a calibrated error. "
+        "docs/error_indicator.md.",
+        quantity=("error_indicator_run", (), "1"), min=0.0,
     ),
     _output(
         "rom.in_domain", None,

@@ -51,6 +51,7 @@ UNITS = {  # variable -> (unit, displayUnit)
     "ambient.pressure": ("Pa", "bar"),
     "rom.distance": ("1", None),
     "rom.error_indicator": ("1", None),
+    "rom.error_indicator_run": ("1", None),
     "rom.error_threshold": ("1", None),
 }
 
