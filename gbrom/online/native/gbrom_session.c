@@ -55,6 +55,10 @@ struct gbrom_session {
     double *y, *y2, *f, *J, *A, *b, *dx;
     int *unk, *eqs, *piv, n_unk;
     core_t c;
+    /* eta of the last sample_run at tau_now, reused by get_outputs (cleared by every call that changes the state or
+     * the inputs; a cache, not state) */
+    int eta_cached;
+    double eta_value;
     char message[MESSAGE_SIZE];
 };
 
@@ -507,6 +511,7 @@ static int steady_state(gbrom_session *s, double *y) {
 /* ------------------------------------------------------------------------------------------------ start */
 int gbrom_session_start(gbrom_session *s, const gbrom_session_settings *settings, double t0, double speed,
                         double lam, const double q0[4], const double load[4]) {
+    s->eta_cached = 0;
     s->message[0] = '\0';
     gbrom_session_settings set;
     if (settings) set = *settings;
@@ -656,6 +661,7 @@ static int restart_if_needed(gbrom_session *s, int jump) {
 }
 
 int gbrom_session_set_inputs(gbrom_session *s, double speed, double lam, const double load[4]) {
+    s->eta_cached = 0;
     int st = check_running(s);
     if (st != GBROM_OK) return st;
     st = check_values(s, speed, lam, load);
@@ -711,6 +717,7 @@ int gbrom_session_set_inputs(gbrom_session *s, double speed, double lam, const d
 }
 
 int gbrom_session_set_input_derivatives(gbrom_session *s, const double rates[6]) {
+    s->eta_cached = 0;
     int st = check_running(s);
     if (st != GBROM_OK) return st;
     int any = 0;
@@ -776,10 +783,13 @@ static int sample_run(gbrom_session *s, double t_prev) {
     if (st == GBROM_OK) st = indicator_now(s, &eta);
     if (st != GBROM_OK) return fail(s, st, "the error indicator cannot be evaluated: %s", gbrom_status_text(st));
     if (!isnan(eta)) s->c.run_hist[run_bin(s, eta)] += weight;
+    s->eta_cached = 1;
+    s->eta_value = eta;
     return GBROM_OK;
 }
 
 int gbrom_session_advance(gbrom_session *s, double t_end) {
+    s->eta_cached = 0;
     int st = check_running(s);
     if (st != GBROM_OK) return st;
     core_t *c = &s->c;
@@ -842,7 +852,12 @@ int gbrom_session_get_outputs(gbrom_session *s, gbrom_session_outputs *out) {
     int st = current_state(s, s->y);
     if (st == GBROM_OK) st = set_inputs_at(s, s->c.tau_now, (int)s->c.imbalance_on);
     if (st == GBROM_OK) st = gbrom_outputs(s->model, s->y, out->force, out->eccentricity, out->min_film);
-    if (st == GBROM_OK) st = indicator_now(s, &out->error_indicator);
+    if (st == GBROM_OK) {
+        if (s->eta_cached) /* sampled at this state by the advance that ended here */
+            out->error_indicator = s->eta_value;
+        else
+            st = indicator_now(s, &out->error_indicator);
+    }
     if (st != GBROM_OK) return fail(s, st, "the outputs cannot be evaluated: %s", gbrom_status_text(st));
     const double t = now(s);
     double in[7];
@@ -918,6 +933,7 @@ int gbrom_session_get_state(const gbrom_session *s, void *buffer, size_t size) {
 }
 
 int gbrom_session_set_state(gbrom_session *s, const void *buffer, size_t size) {
+    s->eta_cached = 0;
     const size_t total = gbrom_session_state_size(s), is = integ_size_for(s);
     const unsigned char *p = buffer;
     uint64_t fp;
