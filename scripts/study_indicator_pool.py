@@ -4,19 +4,22 @@ validation set.
 The candidate pool of :func:`gbrom.parametric.enrichment.candidate_pool` (seeded random runs: starts, steps, shocks,
 ramps in turn) has three parts: ``--inside`` runs in the training box (seed 9176, the training's default pool),
 ``--outside`` runs in the box widened by 7 % of its span (seed 4242, margin 0.07, as the training helper drew them;
-few actually outside) and ``--wide`` runs in the box widened by 15 % (seed 7315, margin 0.15: runs outside the box at
-distances up to ~0.2, as the validation set has them). They are run by the FOM (through the snapshot cache,
+few actually outside), ``--wide`` runs in the box widened by 15 % (seed 7315, margin 0.15: runs outside the box at
+distances up to ~0.2, as the validation set has them) and ``--beyond`` runs of that wider box whose start lies
+outside the training box (seed 7316). They are run by the FOM (through the snapshot cache,
 ``--cache``, /work/cache/pool) and by the shipped model as :func:`candidate_errors` runs them (varying inputs through
 the online session), keeping per output η, the per-bearing η_b with other normalisations and the model's orbit
 (:func:`bearing_series`; saved with ``--series``, reanalysed with ``--from-series``). The Spearman ρ of every
 candidate (:data:`~study_error_indicator.STATISTICS`, the earlier run statistics of η, and :data:`CANDIDATES`, the
 normalisations × time windows of :func:`candidate_statistics`) with the worse bearing's whole-run orbit error is
-printed (all runs, each part, in and out of the box), with a bootstrap interval over the runs for the candidates,
-and written as JSON; the candidate with the highest ρ over all runs is the choice (docs/error_indicator.md).
+printed (all runs, each part, in and out of the box), with a bootstrap interval over the runs for the candidates
+and a paired bootstrap interval of each one's difference to the shipped statistic, and written as JSON. The choice
+(docs/error_indicator.md): the shipped statistic unless a candidate beats it with that interval above 0 (the rule
+was set when the 95-run pool showed near-ties, 0.776 against 0.775; the highest ρ is recorded as well).
 
     python scripts/study_indicator_pool.py --model models/default-40x40.npz [--workers 2]
-        [--inside 24] [--outside 24] [--wide 24] [--cache /work/cache/pool] [--series PATH | --from-series PATH]
-        [--json docs/figures/error_indicator_pool.json]
+        [--inside 24] [--outside 24] [--wide 24] [--beyond 24] [--cache /work/cache/pool]
+        [--series PATH | --from-series PATH] [--json docs/figures/error_indicator_pool.json]
 """
 
 from __future__ import annotations
@@ -41,6 +44,9 @@ OUTSIDE_SEED, OUTSIDE_MARGIN = 4242, 0.07
 #: The wide pool (2026-12-16, indicator3): drawn so that the selection pool, like the validation set, has runs
 #: outside the box at distances up to ~0.1 and beyond (margin 0.15: distances up to 0.21).
 WIDE_SEED, WIDE_MARGIN = 7315, 0.15
+#: The beyond pool (same day, after the wide pool left only 14 runs outside the box, too few to rank there): the
+#: first ``--beyond`` candidates of seed 7316, margin 0.15, whose start lies outside the box (of the first 200 drawn).
+BEYOND_SEED, BEYOND_DRAWN = 7316, 200
 
 
 def rom_run(model, plan, run, orbit) -> dict:
@@ -145,10 +151,11 @@ def main(argv=None) -> int:
     ap.add_argument("--inside", type=int, default=24)
     ap.add_argument("--outside", type=int, default=24)
     ap.add_argument("--wide", type=int, default=24, help="runs of the wide pool (seed WIDE_SEED, margin WIDE_MARGIN)")
+    ap.add_argument("--beyond", type=int, default=24, help="runs starting outside the box (seed BEYOND_SEED)")
     ap.add_argument("--cache", default="/work/cache/pool")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--json", default="docs/figures/error_indicator_pool.json")
-    ap.add_argument("--series", default="/work/cache/pool/series2.npz", help="save the runs' series (.npz)")
+    ap.add_argument("--series", default="/work/cache/pool/series3.npz", help="save the runs' series (.npz)")
     ap.add_argument("--from-series", default=None, help="analyse the series saved by --series (no runs)")
     ap.add_argument("--fom-only", action="store_true", help="only fill the FOM cache")
     args = ap.parse_args(argv)
@@ -164,6 +171,9 @@ def main(argv=None) -> int:
         ]
     if args.wide:
         pool += [("wide", r) for r in candidate_pool(plan, params, size=args.wide, seed=WIDE_SEED, margin=WIDE_MARGIN)]
+    if args.beyond:
+        drawn = candidate_pool(plan, params, size=BEYOND_DRAWN, seed=BEYOND_SEED, margin=WIDE_MARGIN)
+        pool += [("beyond", r) for r in drawn if model.distance(*r.start(plan)) > 0.0][: args.beyond]
     runs = [r for _, r in pool]
     t0 = time.perf_counter()
     executor = "process" if args.workers > 1 else "serial"
@@ -214,6 +224,7 @@ def main(argv=None) -> int:
         ("inside", lambda r: r["group"] == "inside"),
         ("outside", lambda r: r["group"] == "outside"),
         ("wide", lambda r: r["group"] == "wide"),
+        ("beyond", lambda r: r["group"] == "beyond"),
         ("in_box", lambda r: r["distance"] == 0.0),
         ("out_of_box", lambda r: r["distance"] > 0.0),
     )
@@ -237,11 +248,31 @@ def main(argv=None) -> int:
         bs = out["bootstrap_95"].get(key)
         print(f"  {key:24s} {line}" + (f"  [{bs[0]:.2f}, {bs[1]:.2f}]" if bs else ""))
     best = max(CANDIDATES, key=lambda k: c["all"][k])
-    out["choice"] = {"statistic": best, "rho": c["all"][best], "bootstrap_95": out["bootstrap_95"][best]}
+    # against the shipped statistic: paired bootstrap of the difference in rho (same resamples for both)
+    x0 = np.array([r[SHIPPED] for r in rows])
+    rho0 = [spearmanr(x0[i], err[i])[0] for i in boot_idx]
+    out["difference_to_shipped_95"] = {}
+    for key in keys:
+        x = np.array([r[key] for r in rows])
+        d = [spearmanr(x[i], err[i])[0] - r0 for i, r0 in zip(boot_idx, rho0, strict=True)]
+        out["difference_to_shipped_95"][key] = [float(np.nanpercentile(d, 2.5)), float(np.nanpercentile(d, 97.5))]
+    better = [k for k in keys if out["difference_to_shipped_95"][k][0] > 0.0]
+    choice = max(better, key=lambda k: c["all"][k]) if better else SHIPPED
+    out["highest"] = {"statistic": best, "rho": c["all"][best], "bootstrap_95": out["bootstrap_95"][best]}
+    out["choice"] = {
+        "rule": "the shipped statistic unless one beats it with the paired-bootstrap 95 % interval of the "
+        "difference in rho above 0",
+        "statistic": choice,
+        "rho": c["all"][choice],
+        "bootstrap_95": out["bootstrap_95"].get(choice),
+        "better_than_shipped": better,
+    }
+    print(f"  significantly better than {SHIPPED}: {better or 'none'}; choice {choice}")
     out["pool"] = {
         "inside": {"size": args.inside, "seed": DEFAULT_POOL_SEED, "margin": 0.0},
         "outside": {"size": args.outside, "seed": OUTSIDE_SEED, "margin": OUTSIDE_MARGIN},
         "wide": {"size": args.wide, "seed": WIDE_SEED, "margin": WIDE_MARGIN},
+        "beyond": {"size": args.beyond, "seed": BEYOND_SEED, "margin": WIDE_MARGIN, "rule": "start outside the box"},
     }
     print(f"  highest pool rho: {best} {c['all'][best]:+.3f}")
     Path(args.json).write_text(json.dumps(out, indent=1) + "\n", encoding="utf-8")
@@ -263,6 +294,8 @@ def load_series(path):
         return rows, [{k: z[f"{k}_{j}"] for k in SERIES} for j in range(len(rows))]
 
 
+#: The shipped run statistic (docs/error_indicator.md): the 99th percentile of η after the first revolution.
+SHIPPED = "eta_p99a1"
 #: The time window/statistic of the shipped choice (99th percentile after the first revolution) and its neighbours.
 WINDOWS = {"p99a1": lambda x, n: np.percentile(x[n:], 99), "p95a1": lambda x, n: np.percentile(x[n:], 95),
            "mean_a1": lambda x, n: np.mean(x[n:]), "max_a1": lambda x, n: np.max(x[n:])}  # fmt: skip

@@ -291,7 +291,7 @@ VARIABLES: tuple[FmuVariable, ...] = (
         "it): the 99th percentile over time of its values at the communication points from 1 revolution "
         "(2*pi/rotor.speed at the start) after the start on, each value counted for its communication step "
         "(histogram of 0.02-decade bins); 0 within the first revolution. Ranks a run's orbit error (shipped "
-        "model: Spearman 0.83 on the candidate pool it was chosen on, 0.76 on the validation set, 0.83 inside the "
+        "model: Spearman 0.78 on the candidate pool it was chosen on, 0.76 on the validation set, 0.83 inside the "
         "training box; values 0.03 to 0.54 for errors of 0.05 to 0.49 %). Not a calibrated error. "
         "docs/error_indicator.md.",
         quantity=("error_indicator_run", (), "1"), min=0.0,
