@@ -281,6 +281,7 @@ class OnlineSession:
         self._segment = None  # (t0, t1, ω0, ω1, Λ0, Λ1) of the extrapolated input in force, or None
         self._run = RunStatistic()  # the run statistic of the error indicator (sampled at the ends of advance())
         self._run_window = math.inf  # [s] from when on it samples
+        self._eta_cache = None  # (τ, η) of the last sample at the current state, reused by outputs(); not state
 
     # ------------------------------------------------------------------------------------------------
     def _norm_distance(self, a, b) -> float:
@@ -407,6 +408,7 @@ class OnlineSession:
         self._segment = None
         self._run = RunStatistic()
         self._run_window = self.time0 + RUN_WINDOW_REVOLUTIONS * 2.0 * math.pi / speed
+        self._eta_cache = None
         with single_threaded_blas():
             self.rom = self._adapt(speed, lam)
             op = OperatingPoint(speed, lam, load or ExternalLoad())
@@ -489,6 +491,7 @@ class OnlineSession:
             raise ParameterError("start() the session first")
         if self._unchanged(operating_point):
             return  # the same constant inputs again (a host that sets its inputs every step): nothing changes
+        self._eta_cache = None
         t = self.time
         p = (operating_point.speed_at(t), operating_point.compressibility_number_at(t))
         self.model.check_domain(*p, allow_extrapolation=self.allow_extrapolation, strict=self.strict)
@@ -515,6 +518,7 @@ class OnlineSession:
 
     def step(self) -> None:
         """One accepted integrator step (re-adapting when the operating point has moved far)."""
+        self._eta_cache = None
         with single_threaded_blas():
             self._guarded(lambda: self.integ.step(None, self._hook))
         self.tau_now = self.integ.t
@@ -533,6 +537,7 @@ class OnlineSession:
             raise ParameterError(f"t_end must be >= the current time {self.time!r} s, got {t_end!r}")
         tau_end = max(self._tau(t_end), self.tau_now)
         landing, self._landing = self._landing, False
+        self._eta_cache = None
         t_prev = self.time
         with single_threaded_blas():
             while self.integ.t < tau_end:
@@ -550,7 +555,9 @@ class OnlineSession:
         weight = self.time - max(t_prev, self._run_window)
         if weight > 0.0:
             ydot = self.integ.dense_derivative(self.tau_now)
-            self._run.add(self.rom.error_indicator(self.tau_now, self.state, self.rotor, ydot=ydot), weight)
+            eta = self.rom.error_indicator(self.tau_now, self.state, self.rotor, ydot=ydot)
+            self._run.add(eta, weight)
+            self._eta_cache = (self.tau_now, eta)
 
     def _guarded(self, fn):
         try:
@@ -565,11 +572,14 @@ class OnlineSession:
         """Physical outputs at the current state (or at (τ, y)): forces [N], orbits, films [m], pressure [Pa], and
         the error indicator, its ψ̇ from the integrator's dense derivative (or ``ydot``): no extra right-hand side
         (before the first step, from one)."""
+        cached = None
         if y is None:
             y, tau = self.state, self.tau_now
             ydot = self.integ.dense_derivative(tau)
+            if rom is None and self._eta_cache is not None and self._eta_cache[0] == tau:
+                cached = self._eta_cache[1]  # sampled at this state by the advance that ended here
         model = rom or self.rom
-        out = model.outputs(tau, y, self.rotor, ydot=ydot)
+        out = model.outputs(tau, y, self.rotor, ydot=ydot, error_indicator=cached)
         if "error_indicator" not in out:  # NaN for a model without an indicator (gbrom.rom.indicator)
             out["error_indicator"] = math.nan
         out["error_indicator_run"] = self._run.value()  # the run so far (0 within the first revolution)
@@ -646,6 +656,7 @@ class OnlineSession:
         self.n_retractions = int(state.get("n_retractions", 0))
         self._retired = {k: int(v) for k, v in state.get("retired_counts", {}).items()}
         self._run_window = float(state.get("run_window", math.inf))
+        self._eta_cache = None
         self._run = RunStatistic(state.get("run_weights"))
         self.started = True
 

@@ -524,9 +524,10 @@ class HyperReducedModel(TransientModel):
             raise ParameterError("no initial state for the reduced steady state")
         return np.array(self.info["concentric_state"], dtype=float)
 
-    def outputs(self, tau, y, rotor, store_pressure=False, ydot=None) -> dict:
+    def outputs(self, tau, y, rotor, store_pressure=False, ydot=None, error_indicator=None) -> dict:
         """Physical outputs at one state: eccentricities, forces [N], minimum films [m] (and pressure [Pa]), the
-        error indicator (its ψ̇ from ``ydot`` when given, see :meth:`error_indicator`)."""
+        error indicator (its ψ̇ from ``ydot`` when given, see :meth:`error_indicator`; ``error_indicator``: its
+        value at this state when the caller has it already, e.g. the online session's run statistic sample)."""
         cond = rotor.conditions(tau)
         forces = self.bearing_forces(tau, y, rotor)
         ecc = self.bearing_eccentricities(y[StateLayout.position])
@@ -536,7 +537,8 @@ class HyperReducedModel(TransientModel):
             "min_film": minimum_film_ratio(ecc, cond.growth_ratio) * self.params.ridge_clearance,
         }
         if self.indicator is not None:
-            out["error_indicator"] = self.error_indicator(tau, y, rotor, ydot)
+            eta = self.error_indicator(tau, y, rotor, ydot) if error_indicator is None else float(error_indicator)
+            out["error_indicator"] = eta
         if store_pressure:
             out["pressure"] = self.reconstruct_pressure(tau, y, rotor) * rotor.groups.reference_pressure
         return out

@@ -165,3 +165,11 @@ def test_outputs_carry_the_error_indicator_of_the_state(model):
     assert out["error_indicator"] == s.rom.error_indicator(s.tau_now, s.state, s.rotor, ydot=ydot)
     assert out["error_indicator"] == pytest.approx(s.rom.error_indicator(s.tau_now, s.state, s.rotor), rel=1e-2)
     assert 0.0 < out["error_indicator"] < 10.0
+    # the advance sampled η for the run statistic (after the first revolution) and outputs() reused it; new inputs
+    # at the same time (a Λ step beyond the restart threshold) must not reuse it
+    assert out["error_indicator_run"] > 0.0
+    s.set_inputs(OperatingPoint(s.op.speed_at(0.0), 1.3 * s.op.compressibility_number_at(0.0)))
+    again = s.outputs()["error_indicator"]
+    ydot = s.integ.dense_derivative(s.tau_now)
+    assert again == s.rom.error_indicator(s.tau_now, s.state, s.rotor, ydot=ydot)
+    assert again != out["error_indicator"]
