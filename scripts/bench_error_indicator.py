@@ -33,15 +33,16 @@ SPEED, LAM = krpm(87), 38.0  # the paper's test point 4
 Q0 = (0.3, -0.1, 0.0, 0.0)
 
 
-def _session_run(files, steps: int, h: float) -> tuple[float, int]:
-    """Wall time [s] of ``steps`` communication steps of length h (outputs read after each) and internal steps."""
+def _session_run(files, steps: int, h: float) -> tuple[float, int, float]:
+    """Wall time [s] of ``steps`` communication steps of length h (outputs read after each), internal steps, and
+    the process's CPU time [s] over the same steps (less sensitive to other processes on a shared machine)."""
     s = NativeSession(*files)
     s.start(speed=SPEED, compressibility_number=LAM, initial_position=Q0)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for k in range(1, steps + 1):
         s.advance(k * h)
         s.outputs()
-    return time.perf_counter() - t0, int(s.stats["n_steps"])
+    return time.perf_counter() - t0, int(s.stats["n_steps"]), time.process_time() - c0
 
 
 def _per_call(fn, n: int) -> float:
@@ -77,6 +78,7 @@ def main(argv=None) -> int:
     best = {k: min(r[0] for r in v) for k, v in runs.items()}
     us = {k: 1e6 * v / args.steps for k, v in best.items()}
     extra = us["with"] - us["without"]
+    cpu = {k: 1e6 * min(r[2] for r in v) / args.steps for k, v in runs.items()}
 
     # the kernels: one indicator against one right-hand side of the C core, at a state of the run
     native = NativeModel(rom)
@@ -104,6 +106,8 @@ def main(argv=None) -> int:
         "us_per_communication_step": us,
         "indicator_us_per_communication_step": extra,
         "indicator_fraction_of_step": extra / us["without"],
+        "cpu_us_per_communication_step": cpu,
+        "indicator_cpu_fraction_of_step": (cpu["with"] - cpu["without"]) / cpu["without"],
         "c_us_per_call": {
             "error_indicator_from_derivative": 1e6 * c_rate,
             "error_indicator_from_rhs": 1e6 * c_eta,
@@ -118,6 +122,9 @@ def main(argv=None) -> int:
     )
     print(f"  without the indicator {us['without']:8.2f} us/step")
     print(f"  with the indicator    {us['with']:8.2f} us/step  (+{extra:.2f} us = {100 * extra / us['without']:.1f} %)")
+    dc = cpu["with"] - cpu["without"]
+    print(f"  CPU time without / with {cpu['without']:.2f} / {cpu['with']:.2f} us/step")
+    print(f"    (+{dc:.2f} us = {100 * dc / cpu['without']:.1f} %)")
     print(
         f"  C core per call: indicator from the dense derivative {1e6 * c_rate:.2f} us (the sessions' way), from a "
         f"right-hand side {1e6 * c_eta:.2f} us; one right-hand side {1e6 * c_rhs:.2f} us"
