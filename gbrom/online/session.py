@@ -37,6 +37,7 @@ from ..errors import ParameterError, SolverError
 from ..numerics.blas import single_threaded_blas
 from ..numerics.integrate import IntegrationError, StiffIntegrator
 from ..parameters import ExternalLoad, OperatingPoint, Schedule, ambient_pressure
+from ..rom.indicator import RUN_WINDOW_REVOLUTIONS, RunStatistic
 from ..rom.native.driver import native_model_for, resolve_engine
 from ..state import StateLayout
 
@@ -291,6 +292,9 @@ class OnlineSession:
         self.input_hold = input_hold
         self._last_sample = None  # (t [s], ω, Λ) of the last constant input (the linear hold's previous sample)
         self._segment = None  # (t0, t1, ω0, ω1, Λ0, Λ1) of the extrapolated input in force, or None
+        self._run = RunStatistic()  # the run statistic of the error indicator (sampled at the ends of advance())
+        self._run_window = math.inf  # [s] from when on it samples
+        self._eta_cache = None  # (τ, η) of the last sample at the current state, reused by outputs(); not state
 
     # ------------------------------------------------------------------------------------------------
     def _norm_distance(self, a, b) -> float:
@@ -416,6 +420,9 @@ class OnlineSession:
         self._landing = False
         self._last_sample = (self.time0, speed, lam) if self.input_hold == "linear" else None
         self._segment = None
+        self._run = RunStatistic()
+        self._run_window = self.time0 + RUN_WINDOW_REVOLUTIONS * 2.0 * math.pi / speed
+        self._eta_cache = None
         with single_threaded_blas():
             self.rom = self._adapt(speed, lam)
             op = OperatingPoint(speed, lam, load or ExternalLoad())
@@ -523,6 +530,7 @@ class OnlineSession:
             raise ParameterError("start() the session first")
         if self._unchanged(operating_point):
             return  # the same constant inputs again (a host that sets its inputs every step): nothing changes
+        self._eta_cache = None
         t = self.time
         p = (operating_point.speed_at(t), operating_point.compressibility_number_at(t))
         self.model.check_domain(*p, allow_extrapolation=self.allow_extrapolation, strict=self.strict)
@@ -561,6 +569,7 @@ class OnlineSession:
 
     def step(self) -> None:
         """One accepted integrator step (re-adapting when the operating point has moved far)."""
+        self._eta_cache = None
         with single_threaded_blas():
             self._guarded(lambda: self.integ.step(None, self._hook))
         self.tau_now = self.integ.t
@@ -579,6 +588,8 @@ class OnlineSession:
             raise ParameterError(f"t_end must be >= the current time {self.time!r} s, got {t_end!r}")
         tau_end = max(self._tau(t_end), self.tau_now)
         landing, self._landing = self._landing, False
+        self._eta_cache = None
+        t_prev = self.time
         with single_threaded_blas():
             while self.integ.t < tau_end:
                 if landing:
@@ -586,7 +597,18 @@ class OnlineSession:
                 else:
                     self._before_step = self.integ.get_state()
                     self._guarded(lambda: self.integ.step(None, self._hook))
-        self.tau_now = tau_end
+            self.tau_now = tau_end
+            self._sample_run(t_prev)
+
+    def _sample_run(self, t_prev: float) -> None:
+        """Count the error indicator at the current time for the part of (t_prev, now] after the run window's start
+        (:class:`~gbrom.rom.indicator.RunStatistic`; gbrom_session.c ``sample_run`` does the same)."""
+        weight = self.time - max(t_prev, self._run_window)
+        if weight > 0.0:
+            ydot = self.integ.dense_derivative(self.tau_now)
+            eta = self.rom.error_indicator(self.tau_now, self.state, self.rotor, ydot=ydot)
+            self._run.add(eta, weight)
+            self._eta_cache = (self.tau_now, eta)
 
     def _guarded(self, fn):
         try:
@@ -601,13 +623,17 @@ class OnlineSession:
         """Physical outputs at the current state (or at (τ, y)): forces [N], orbits, films [m], pressure [Pa], and
         the error indicator, its ψ̇ from the integrator's dense derivative (or ``ydot``): no extra right-hand side
         (before the first step, from one)."""
+        cached = None
         if y is None:
             y, tau = self.state, self.tau_now
             ydot = self.integ.dense_derivative(tau)
+            if rom is None and self._eta_cache is not None and self._eta_cache[0] == tau:
+                cached = self._eta_cache[1]  # sampled at this state by the advance that ended here
         model = rom or self.rom
-        out = model.outputs(tau, y, self.rotor, ydot=ydot)
+        out = model.outputs(tau, y, self.rotor, ydot=ydot, error_indicator=cached)
         if "error_indicator" not in out:  # NaN for a model without an indicator (gbrom.rom.indicator)
             out["error_indicator"] = math.nan
+        out["error_indicator_run"] = self._run.value()  # the run so far (0 within the first revolution)
         t = self.time0 + tau / self.reference_speed
         out["rotor_position"] = y[StateLayout.position].copy()
         out["rotor_angle"] = float(y[StateLayout.angle])
@@ -641,6 +667,8 @@ class OnlineSession:
             "retired_counts": dict(self._retired),
             "last_sample": None if self._last_sample is None else list(self._last_sample),
             "segment": None if self._segment is None else list(self._segment),
+            "run_window": self._run_window,
+            "run_weights": self._run.weights.copy(),
         }
 
     def set_state(self, state: dict, operating_point: OperatingPoint | None = None) -> None:
@@ -678,6 +706,9 @@ class OnlineSession:
         self.n_restarts = int(state.get("n_restarts", 0))
         self.n_retractions = int(state.get("n_retractions", 0))
         self._retired = {k: int(v) for k, v in state.get("retired_counts", {}).items()}
+        self._run_window = float(state.get("run_window", math.inf))
+        self._eta_cache = None
+        self._run = RunStatistic(state.get("run_weights"))
         self.started = True
 
 

@@ -380,6 +380,11 @@ class HyperReducedModel(TransientModel):
         """
         if self.indicator is None:
             return math.nan
+        return self.indicator.evaluate(*self.indicator_inputs(tau, y, rotor, ydot))
+
+    def indicator_inputs(self, tau: float, y: np.ndarray, rotor: RotorModel, ydot: np.ndarray | None = None) -> tuple:
+        """The arguments of :meth:`ErrorIndicator.evaluate <gbrom.rom.indicator.ErrorIndicator.evaluate>` (and of
+        its ``residuals``) at one state, as :meth:`error_indicator` computes them."""
         cond = rotor.conditions(tau)
         if ydot is None:
             f = self.rhs(tau, y, rotor)
@@ -391,7 +396,7 @@ class HyperReducedModel(TransientModel):
         ab = [np.concatenate([y[fs], y[gs]]) for fs, gs in zip(self._film_slices, self._gamma_slices, strict=True)]
         u = [co.u[:, pos] for pos in self._indicator_nodes]
         v = [co.v[:, pos] for pos in self._indicator_nodes]
-        return self.indicator.evaluate(ab, rhs_film, u, v, cond)
+        return ab, rhs_film, u, v, cond
 
     def online_shapes(self) -> dict[str, tuple[int, ...]]:
         """Shapes of every array used online (grid-independent by construction)."""
@@ -572,9 +577,10 @@ class HyperReducedModel(TransientModel):
             raise ParameterError("no initial state for the reduced steady state")
         return np.array(self.info["concentric_state"], dtype=float)
 
-    def outputs(self, tau, y, rotor, store_pressure=False, ydot=None) -> dict:
+    def outputs(self, tau, y, rotor, store_pressure=False, ydot=None, error_indicator=None) -> dict:
         """Physical outputs at one state: eccentricities, forces [N], minimum films [m] (and pressure [Pa]), the
-        error indicator (its ψ̇ from ``ydot`` when given, see :meth:`error_indicator`)."""
+        error indicator (its ψ̇ from ``ydot`` when given, see :meth:`error_indicator`; ``error_indicator``: its
+        value at this state when the caller has it already, e.g. the online session's run statistic sample)."""
         cond = rotor.conditions(tau)
         forces = self.bearing_forces(tau, y, rotor)
         ecc = self.bearing_eccentricities(y[StateLayout.position])
@@ -584,7 +590,8 @@ class HyperReducedModel(TransientModel):
             "min_film": minimum_film_ratio(ecc, cond.growth_ratio) * self.params.ridge_clearance,
         }
         if self.indicator is not None:
-            out["error_indicator"] = self.error_indicator(tau, y, rotor, ydot)
+            eta = self.error_indicator(tau, y, rotor, ydot) if error_indicator is None else float(error_indicator)
+            out["error_indicator"] = eta
         if store_pressure:
             out["pressure"] = self.reconstruct_pressure(tau, y, rotor) * rotor.groups.reference_pressure
         return out
