@@ -302,9 +302,10 @@ def test_state_of_another_model_or_format_is_refused(model, native, tmp_path):
     other.start(speed=W, compressibility_number=LAM, initial_position=Q0)
     with pytest.raises(ParameterError, match="another model"):
         other.set_state(state)
-    rom64 = model.adapt(W, LAM).with_quadratic_storage(np.float64)  # another core file (G_r in float64)
+    rom = model.adapt(W, LAM)
+    heavier = rom.with_parameters(rom.params.replace(rotor_mass=1.01 * rom.params.rotor_mass))  # another core file
     box = (model.training_box["speed"], model.training_box["compressibility_number"])
-    wide = NativeSession(*export_session(rom64, tmp_path / "float64", box=box))
+    wide = NativeSession(*export_session(heavier, tmp_path / "heavier", box=box))
     with pytest.raises(ParameterError, match="another model"):
         wide.set_state(state)
     with pytest.raises(ParameterError, match="format tag"):

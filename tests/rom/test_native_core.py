@@ -212,16 +212,16 @@ def _quadratic_widths(data, model):
     return widths
 
 
-def test_float32_operator_exports_in_half_the_bytes(shipped):
-    """G_r keeps its float32 storage in the export: smaller by 4 bytes per entry than the float64 export. The
-    shipped model holds G_r in float32 as loaded, so it exports that way."""
-    assert _quadratic_widths(export_bytes(shipped), shipped) == [4, 4]
-    as32 = shipped.with_quadratic_storage("float32")
-    as64 = shipped.with_quadratic_storage("float64")
+def test_float32_operator_exports_in_half_the_bytes(small_models):
+    """An assembled G_r keeps its float32 storage in the export: smaller by 4 bytes per entry than the float64
+    export (the shipped model samples its quadratic term instead, tests/rom/test_ecsw_term.py)."""
+    model = small_models["per-bearing"]
+    as32 = model.with_quadratic_storage("float32")
+    as64 = model.with_quadratic_storage("float64")
     data32, data64 = export_bytes(as32), export_bytes(as64)
-    entries = sum(np.asarray(g.quadratic).size for g in shipped.groups)
-    # the shipped global ranks as loaded (r film, s_v quadratic DEIM, nb = f_v + r + gamma)
-    rk = shipped.describe()["ranks"][0]
+    entries = sum(np.asarray(g.quadratic).size for g in model.groups)
+    # the ranks as built (r film, s_v quadratic DEIM, nb = f_v + r + gamma), per bearing
+    rk = model.describe()["ranks"][0]
     r, s_v, nb = rk["film"], rk["v"], rk["f_v"] + rk["film"] + rk["gamma"]
     assert entries == 2 * r * s_v * nb * (nb + 1) // 2
     assert len(data64) - len(data32) == 4 * entries
