@@ -149,7 +149,10 @@ def _training_products(ops, group: ReducedGroup, film, gamma, training: ECSWTrai
         mats = snaps.stacked(group.bearings)
         a = film.T @ mats["film"][:, sel]  # (r, T)
         bcoord = gamma.T @ mats["gamma"][:, sel]
-        pe = np.broadcast_to(np.asarray(pe, dtype=float), (snaps.n_snapshots,))[sel]
+        pe = np.asarray(pe, dtype=float)
+        if pe.ndim and pe.shape != (snaps.n_snapshots,):
+            raise ParameterError(f"edge_pressure: one value or one per snapshot ({snaps.n_snapshots}), got {pe.shape}")
+        pe = np.broadcast_to(pe, (snaps.n_snapshots,))[sel]
         psi, psig = film @ a, gamma @ bcoord
         parts = []
         for pos, b in enumerate(group.bearings):
