@@ -202,6 +202,41 @@ def test_export_header_marks_the_sampled_term(trained):
         assert header["quadratic_width"] == (0 if kind else np.asarray(assembled.groups[0].quadratic).itemsize)
 
 
+@needs_native
+def test_c_core_rejects_an_inconsistent_sampled_group(trained):
+    from gbrom.rom.native.binding import _P, load_library
+
+    _, _, _, sampled = trained
+    data = bytearray(export_bytes(sampled))
+    n_nodes, n_params = struct.unpack_from("<2q", data, 8 + 3 * 8)
+    header = 8 + 6 * 8 + 8 * n_params + 3 * 8 * n_nodes
+    g = sampled.groups[0]
+    # the sampled block follows the samples, edge, linear and cs of the first group
+    samples = sum(2 * 8 * s[0].size for s in g.samples.values())
+    block = header + 8 * len(GROUP_HEADER) + samples + 8 * (g.edge.size + g.linear.size + g.cs.size)
+    assert struct.unpack_from("<q", data, block)[0] == len(STENCILS)
+    slot0 = block + 8 * (1 + 18)
+    lib = load_library()
+    handle = _P()
+    assert lib.gbrom_model_load(bytes(data), len(data), handle) == 0
+    lib.gbrom_model_free(handle)
+
+    def field(name):
+        return header + 8 * GROUP_HEADER.index(name)
+
+    for offset, value in (
+        (field("quadratic_width"), 8),  # a sampled term has no G_r width
+        (field("quadratic_kind"), 2),
+        (field("n_sampled"), 0),
+        (block, 0),  # no stencils
+        (block + 8, 99),  # a stencil pair beyond the stencils
+        (slot0, g.samples["v"][0].size),  # a node slot beyond the v samples' nodes
+    ):
+        bad = bytearray(data)
+        struct.pack_into("<q", bad, offset, value)
+        assert lib.gbrom_model_load(bytes(bad), len(bad), handle) == 3  # GBROM_BAD_FORMAT
+
+
 def test_group_arrays_round_trip(trained):
     op, res, _, sampled = trained
     groups = [ReducedGroup.from_arrays(g.bearings, g.arrays()) for g in sampled.groups]
