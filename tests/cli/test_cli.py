@@ -560,7 +560,7 @@ def test_info_model(model_file):
     assert result.exit_code == 0, result.output
     out = result.output
     for needle in (
-        "version 3",  # model file format (offline operators since 2, extra runs since 3)
+        "version 4",  # model file format (offline operators since 2, extra runs since 3, sampled quadratic since 4)
         "9 runs (9 centred), 0 ended in contact",
         "gbrom version",
         "created",
