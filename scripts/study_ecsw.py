@@ -16,7 +16,7 @@ the C core's µs per right-hand side and Jacobian are measured through ctypes at
 figures and µs per step: ``scripts/profile_native_core.py --model`` on a model file written with ``--save-models``).
 
     PYTHONPATH=$PWD python scripts/study_ecsw.py [--tolerances 3e-3 1e-3 3e-4] [--points '#1' '#4']
-        [--cases V01 V05] [--cache /work/cache/snapshots] [--json out/ecsw.json]
+        [--cases V01 V05] [--cache .cache/snapshots] [--json out/ecsw.json]
 """
 
 from __future__ import annotations

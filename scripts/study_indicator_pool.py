@@ -7,7 +7,7 @@ ramps in turn) has three parts: ``--inside`` runs in the training box (seed 9176
 few actually outside), ``--wide`` runs in the box widened by 15 % (seed 7315, margin 0.15: runs outside the box at
 distances up to ~0.2, as the validation set has them) and ``--beyond`` runs of that wider box whose start lies
 outside the training box (seed 7316). They are run by the FOM (through the snapshot cache,
-``--cache``, /work/cache/pool) and by the shipped model as :func:`candidate_errors` runs them (varying inputs through
+``--cache``, .cache/pool) and by the shipped model as :func:`candidate_errors` runs them (varying inputs through
 the online session), keeping per output η, the per-bearing η_b with other normalisations and the model's orbit
 (:func:`bearing_series`; saved with ``--series``, reanalysed with ``--from-series``). The Spearman ρ of every
 candidate (:data:`~study_error_indicator.STATISTICS`, the earlier run statistics of η, and :data:`CANDIDATES`, the
@@ -18,7 +18,7 @@ and a paired bootstrap interval of each one's difference to the shipped statisti
 was set when the 95-run pool showed near-ties, 0.776 against 0.775; the highest ρ is recorded as well).
 
     python scripts/study_indicator_pool.py --model models/default-40x40.npz [--workers 2]
-        [--inside 24] [--outside 24] [--wide 24] [--beyond 24] [--cache /work/cache/pool]
+        [--inside 24] [--outside 24] [--wide 24] [--beyond 24] [--cache .cache/pool]
         [--series PATH | --from-series PATH] [--json docs/figures/error_indicator_pool.json]
 """
 
@@ -152,10 +152,10 @@ def main(argv=None) -> int:
     ap.add_argument("--outside", type=int, default=24)
     ap.add_argument("--wide", type=int, default=24, help="runs of the wide pool (seed WIDE_SEED, margin WIDE_MARGIN)")
     ap.add_argument("--beyond", type=int, default=24, help="runs starting outside the box (seed BEYOND_SEED)")
-    ap.add_argument("--cache", default="/work/cache/pool")
+    ap.add_argument("--cache", default=".cache/pool")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--json", default="docs/figures/error_indicator_pool.json")
-    ap.add_argument("--series", default="/work/cache/pool/series3.npz", help="save the runs' series (.npz)")
+    ap.add_argument("--series", default=".cache/pool/series3.npz", help="save the runs' series (.npz)")
     ap.add_argument("--from-series", default=None, help="analyse the series saved by --series (no runs)")
     ap.add_argument("--fom-only", action="store_true", help="only fill the FOM cache")
     args = ap.parse_args(argv)
