@@ -252,23 +252,33 @@ class ParametricModel:
     def adapt_path(
         self, speeds, compressibility_numbers, *, ranks: ReductionRanks | None = None, allow_extrapolation: bool = False
     ) -> HyperReducedModel:
-        """One model for a whole trajectory of operating points (e.g. a run-up): the union of the bases of every
-        training point the path's interpolation weights touch, weighted by their mean weight along the path.
+        """One model for a whole trajectory of operating points (e.g. a run-up).
+
+        With the default method "offline" and no ``ranks``, when one offline model serves every sample of the path
+        (always for a global basis; for per-cell models when the path stays in one cell) that model: nothing is
+        assembled. Otherwise the union of the bases of every training point the path's interpolation weights touch,
+        weighted by their mean weight along the path, assembled online.
 
         Parameters
         ----------
         speeds, compressibility_numbers : array_like
             Samples of ω [rad/s] and Λ along the path (equal lengths).
         ranks : ReductionRanks, optional
-            Online ranks; a path spanning several cells usually needs more modes than one point.
+            Online ranks (forces the online union); a path spanning several cells usually needs more modes than one
+            point.
         """
         sp = np.atleast_1d(np.asarray(speeds, dtype=float))
         la = np.atleast_1d(np.asarray(compressibility_numbers, dtype=float))
         if sp.shape != la.shape or sp.size < 1:
             raise ParameterError("speeds and compressibility_numbers must be samples of equal length >= 1")
-        total: dict[int, float] = {}
         for w, lam in zip(sp, la, strict=True):
             self.check_domain(w, lam, allow_extrapolation=allow_extrapolation)
+        if self.method == "offline" and self.offline and ranks is None:
+            indices = {self.offline_index(w, lam) for w, lam in zip(sp, la, strict=True)}
+            if len(indices) == 1:  # one offline model serves the whole path: select it, assemble nothing
+                return self._select_offline(float(np.mean(sp)), float(np.mean(la)), True, False)
+        total: dict[int, float] = {}
+        for w, lam in zip(sp, la, strict=True):
             for i, wi in self._weights(w, lam, self.weights).items():
                 total[i] = total.get(i, 0.0) + abs(wi) / sp.size
         norm = sum(total.values())
@@ -620,8 +630,9 @@ class ParametricModel:
         ----------
         operating_point : OperatingPoint
         strategy : {"path"}
-            For a time-varying point: "path" builds one model from the union of the bases of every training point
-            the trajectory touches (:meth:`adapt_path`; no restarts). Re-adapting along the way (re-adapt whenever
+            For a time-varying point: "path" builds one model for the whole trajectory (:meth:`adapt_path`: the
+            offline model when one serves the whole path, else the union of the bases of every training point it
+            touches; no restarts). Re-adapting along the way (re-adapt whenever
             the point has moved by more than a tolerance, project the state) is the online stage's job:
             :func:`gbrom.online.session.simulate_varying` (``strategy="readapt"`` raises a ParameterError saying so).
             Measured on a 60 → 140 krpm run-up (21 × 11 training grid): "path" 0.9 s with 0.45/0.64 % error,

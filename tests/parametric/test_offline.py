@@ -189,3 +189,20 @@ def test_format_errors_name_what_is_wrong(tmp_path, coarse_model_file):
     no_ops = {**meta, "checksum": _checksum(rest), "offline": {"models": []}}
     with pytest.raises(ModelFileError, match="default method 'offline' but the file carries no offline operators"):
         load_model(write("no-ops.npz", rest, no_ops))
+
+
+def test_a_path_served_by_one_offline_model_selects_it(shipped_kind, cells):
+    """adapt_path on a path one offline model serves returns that model (its stored arrays, nothing assembled): the
+    global basis for any path in the box, a cell's model for a path inside the cell; a path crossing cells, or
+    online ranks, still gets the online union of the touched points' bases."""
+    run_up = ([krpm(60), krpm(100), krpm(140)], [25.0, 25.0, 25.0])
+    rom = shipped_kind.adapt_path(*run_up)
+    assert rom.info["adapted"].method == "offline"
+    assert rom.groups[0].quadratic is shipped_kind.offline[0].groups[0].quadratic
+    inside = cells.adapt_path([krpm(60), krpm(90)], [12.0, 24.0])
+    assert inside.groups[0].quadratic is cells.offline[0].groups[0].quadratic
+    crossing = cells.adapt_path(*run_up)
+    assert crossing.info["adapted"].method == "union"
+    assert all(crossing.groups[0].quadratic is not om.groups[0].quadratic for om in cells.offline)
+    ranked = shipped_kind.adapt_path(*run_up, ranks=ReductionRanks(film=8))
+    assert ranked.info["adapted"].method == "union"
