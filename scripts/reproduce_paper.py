@@ -47,6 +47,20 @@ def machine() -> str:
     )
 
 
+def _offline_ranks(model) -> str:
+    """The offline global model's ranks per bearing, and how its quadratic term is evaluated."""
+    ranks = dict(model.adapt(krpm(100), 25.0, method="offline").describe()["ranks"][0])
+    sampled = model.info.get("sampled_quadratic")
+    if not sampled:
+        return f"{ranks} (quadratic term assembled, G_r)"
+    ranks.pop("v", None)  # v is evaluated exactly at the sampled nodes, not by DEIM
+    nodes = " / ".join(str(g["nodes"]) for m in sampled["models"] for g in m)
+    return (
+        f"{ranks}, quadratic term sampled (ECSW, NNLS rtol {sampled['rtol']:g}) at {nodes} grid nodes per bearing; "
+        'also trained with one off-centre run added by greedy enrichment (see "Validation set")'
+    )
+
+
 def _fmt_err(e) -> str:
     return f"{e[0]:.3g} % / {e[1]:.3g} %"
 
@@ -171,8 +185,7 @@ def main(argv=None) -> None:
         "",
         f"Model `{args.model}`: trained on the paper's grid {{50, 100, 150}} krpm × {{10, 25, 50}} (ε₀ = 0, 20 "
         "revolutions, 50 snapshots per revolution, imbalance on), per-bearing bases; per-point ranks "
-        f"{model.ranks.to_dict()} (union, ITSGM); the offline global basis per bearing: "
-        f"{model.adapt(krpm(100), 25.0, method='offline').describe()['ranks'][0]}.",
+        f"{model.ranks.to_dict()} (union, ITSGM); the offline global basis per bearing: {_offline_ranks(model)}.",
         "",
         "| point | adaptation | error bearing 1 / 2 (ours) | paper | speed-up incl. adaptation (ours) | paper | "
         "adaptation [s] | FOM / h-ROM total [s] |",
