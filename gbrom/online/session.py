@@ -38,7 +38,7 @@ from ..numerics.blas import single_threaded_blas
 from ..numerics.integrate import IntegrationError, StiffIntegrator
 from ..parameters import ExternalLoad, OperatingPoint, Schedule, ambient_pressure
 from ..rom.indicator import RUN_WINDOW_REVOLUTIONS, RunStatistic
-from ..rom.native.driver import native_model_for, resolve_engine
+from ..rom.native.driver import error_indicator_batch, native_model_for, resolve_engine
 from ..state import StateLayout
 
 __all__ = ["COMPRESSIBILITY_JUMP", "LOAD_JUMP", "SPEED_JUMP", "OnlineSession", "simulate_varying"]
@@ -606,9 +606,18 @@ class OnlineSession:
         weight = self.time - max(t_prev, self._run_window)
         if weight > 0.0:
             ydot = self.integ.dense_derivative(self.tau_now)
-            eta = self.rom.error_indicator(self.tau_now, self.state, self.rotor, ydot=ydot)
+            eta = self._indicator_now(ydot)
             self._run.add(eta, weight)
             self._eta_cache = (self.tau_now, eta)
+
+    def _indicator_now(self, ydot) -> float:
+        """η at the current state: on the compiled core for the native engine (one C call; NumPy costs about ten
+        times the step there), else the NumPy reference; the two agree to 1e-9 (tests/rom/test_error_indicator.py)."""
+        if self.engine == "native" and ydot is not None:
+            values = error_indicator_batch(self.rom, [self.tau_now], [self.state], self.rotor, rates=ydot[None, :])
+            if values is not None:
+                return float(values[0])
+        return self.rom.error_indicator(self.tau_now, self.state, self.rotor, ydot=ydot)
 
     def _guarded(self, fn):
         try:

@@ -163,7 +163,12 @@ def test_outputs_carry_the_error_indicator_of_the_state(model):
     s.advance(1e-3)
     out = s.outputs()
     ydot = s.integ.dense_derivative(s.tau_now)
-    assert out["error_indicator"] == s.rom.error_indicator(s.tau_now, s.state, s.rotor, ydot=ydot)
+    # sampled by the advance on the session's engine (the C core for "native": C and NumPy agree to round-off)
+    reference = s.rom.error_indicator(s.tau_now, s.state, s.rotor, ydot=ydot)
+    if s.engine == "native":
+        assert out["error_indicator"] == pytest.approx(reference, rel=1e-9)
+    else:
+        assert out["error_indicator"] == reference
     assert out["error_indicator"] == pytest.approx(s.rom.error_indicator(s.tau_now, s.state, s.rotor), rel=1e-2)
     assert 0.0 < out["error_indicator"] < 10.0
     # the advance sampled η for the run statistic (after the first revolution) and outputs() reused it; new inputs
