@@ -22,6 +22,7 @@ from ..parameters import OperatingPoint, RotorBearingParameters
 from ..physics.film_coefficients import NGTGeometry
 from ..physics.rotor import RotorModel
 from .bases import FAMILIES, GroupBases, ReductionRanks
+from .ecsw import extended_trial_basis
 from .reduced_model import HyperReducedModel, ReducedGroup, pair_indices
 from .snapshots import FilmSnapshots
 
@@ -30,17 +31,9 @@ __all__ = ["assemble_group", "build_hrom", "reconstruction_data"]
 
 def _extended_basis(ops: FilmOperators, bases: GroupBases, pos: int) -> np.ndarray:
     """V̄ of one bearing of the group (n_full × nb): rows edge | interior | mid-plane."""
-    m, n = ops.m, ops.n
-    nbear = len(bases.bearings)
     U_fv = bases.deim["f_v"].basis
-    V, VG = bases.film, bases.gamma
-    m_fv, r, rg = U_fv.shape[1], V.shape[1], VG.shape[1]
-    Vb = np.zeros((ops.n_full, m_fv + r + rg))
-    Vb[ops.edge, :m_fv] = U_fv[pos * m : (pos + 1) * m]
-    Vb[ops.interior, m_fv : m_fv + r] = V[pos * n : (pos + 1) * n]
-    Vb[ops.gamma, m_fv + r :] = VG[pos * m : (pos + 1) * m]
-    assert U_fv.shape[0] == nbear * m
-    return Vb
+    assert U_fv.shape[0] == len(bases.bearings) * ops.m
+    return extended_trial_basis(ops, U_fv, bases.film, bases.gamma, pos)
 
 
 def _family_rows(U: np.ndarray, function: int, pos: int, nbear: int, m: int) -> np.ndarray:
