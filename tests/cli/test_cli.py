@@ -499,31 +499,31 @@ def test_train_writes_loadable_model(tmp_path):
         assert "4 of 4 snapshot runs from the cache" in again.output
 
 
-def test_train_default_output_name(tmp_path):
-    with CliRunner().isolated_filesystem(temp_dir=tmp_path):
-        result = run(
-            [
-                "train",
-                "--grid",
-                "13x7",
-                "--speeds",
-                "100",
-                "--lambdas",
-                "25",
-                "--revolutions",
-                "1",
-                "--ranks",
-                "film=4,gamma=2,f_v=1,u=2,v=4,w=2,g=2",
-                "--stored-rank",
-                "4",
-                "--no-cache",
-                "--coupling",
-                "joint",
-            ]
-        )
-        assert result.exit_code == 0, result.output
-        assert Path("models/model-13x7.npz").is_file()
-        assert not Path(".cache").exists()
+def test_train_default_output_name(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # the default output and cache paths are relative to the working directory
+    result = run(
+        [
+            "train",
+            "--grid",
+            "13x7",
+            "--speeds",
+            "100",
+            "--lambdas",
+            "25",
+            "--revolutions",
+            "1",
+            "--ranks",
+            "film=4,gamma=2,f_v=1,u=2,v=4,w=2,g=2",
+            "--stored-rank",
+            "4",
+            "--no-cache",
+            "--coupling",
+            "joint",
+        ]
+    )
+    assert result.exit_code == 0, result.output
+    assert Path("models/model-13x7.npz").is_file()
+    assert not Path(".cache").exists()
 
 
 # ---------------------------------------------------------------------------------------------------------------------
