@@ -36,7 +36,7 @@ from study_error_indicator import STATISTICS, run_statistics
 
 from gbrom.analysis.metrics import orbit_error
 from gbrom.errors import GbromError
-from gbrom.parametric.enrichment import DEFAULT_POOL_SEED, candidate_pool, fom_orbits
+from gbrom.parametric.enrichment import DEFAULT_POOL_SEED, candidate_pool, fom_orbits, run_options
 from gbrom.parametric.modelfile import load_model
 
 #: The outside pool of the training helper (seed, margin as a fraction of the box span).
@@ -54,12 +54,7 @@ def rom_run(model, plan, run, orbit) -> dict:
     (whole run), η(t), the largest normalised (ω, Λ) distance to the training box along the run and the per-output
     series of :func:`bearing_series`."""
     op = run.operating_point(plan)
-    kw = {
-        "revolutions": plan.revolutions,
-        "outputs_per_revolution": plan.outputs_per_revolution,
-        "initial_position": run.initial_position,
-        "imbalance": run.imbalance,
-    }
+    kw = run_options(plan, run)
     hrom = model.adapt(op.speed_at(0.0), op.compressibility_number_at(0.0))
     if op.is_constant:
         res = hrom.simulate(op, **kw)

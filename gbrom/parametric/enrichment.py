@@ -41,6 +41,7 @@ __all__ = [
     "candidate_pool",
     "enrich",
     "nearest_point",
+    "run_options",
 ]
 
 #: Seed of the default candidate pool (the training draws use small seeds, the validation set 2026).
@@ -138,6 +139,16 @@ def fom_orbits(plan, params, runs, *, cache_dir, executor="serial", workers=None
     )
 
 
+def run_options(plan: TrainingPlan, run) -> dict:
+    """The simulate() options of a candidate run as its FOM reference ran it (revolutions, outputs, start)."""
+    return {
+        "revolutions": plan.revolutions,
+        "outputs_per_revolution": plan.outputs_per_revolution,
+        "initial_position": run.initial_position,
+        "imbalance": run.imbalance,
+    }
+
+
 def candidate_errors(model, plan: TrainingPlan, runs, orbits) -> list[CandidateError]:
     """Orbit errors of the model on ``runs`` against their FOM ``orbits`` (from :func:`fom_orbits`)."""
     out = []
@@ -146,12 +157,7 @@ def candidate_errors(model, plan: TrainingPlan, runs, orbits) -> list[CandidateE
             out.append(CandidateError((math.nan, math.nan), stats.get("outcome", "contact")))
             continue
         op = run.operating_point(plan)
-        kw = {
-            "revolutions": plan.revolutions,
-            "outputs_per_revolution": plan.outputs_per_revolution,
-            "initial_position": run.initial_position,
-            "imbalance": run.imbalance,
-        }
+        kw = run_options(plan, run)
         try:
             if op.is_constant:
                 res = model.adapt(op.speed_at(0.0), op.compressibility_number_at(0.0)).simulate(op, **kw)
