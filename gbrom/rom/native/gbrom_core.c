@@ -45,7 +45,13 @@ typedef struct {
     /* workspace */
     double *pb, *pairs, *val[N_FAMILIES], *dval[N_FAMILIES]; /* sampled values and d/dq (s x 4) */
     double *Gv, *Msp, *cu, *qp, *ck, *cf, *Jpsi, *Kw, *Qg, *de_dq;
-    double *qn, *dq, *pd; /* sampled term: q_n (n_S), dq_n/dψ̄ (n_S x nb), Σ_k (D_k ψ̄)(E_k ψ̄) dv_k/dq (n_S x 4) */
+    /* sampled term: q_n (n_S), dq_n/dψ̄ transposed (nb x n_S), Σ_k (D_k ψ̄)(E_k ψ̄) dv_k/dq (n_S x 4), a row of
+     * dq_n/dψ̄ (nb), and Σ_n test[a,n] dq_n/dψ̄ transposed (nb x PANEL test_panels) */
+    double *qn, *dq, *pd, *dq_row, *msp_t;
+    /* every operator applied to ψ̄, stacked (stencil rows W, F_r, A_r, K_r, Q_r) and packed in panels (see
+     * panel_matvec), built at load; lin holds the stacked products with the current ψ̄. off_* are row offsets. */
+    int lin_rows, lin_panels, off_w, off_cs, off_lin, off_k, off_f, test_panels;
+    double *lin_pack, *lin, *test_pack, *tq; /* test rows packed likewise (r x n_S), tq = test · q */
 } group_t;
 
 /* Error indicator rows of one group (the optional trailing section, gbrom.rom.indicator). */
@@ -131,12 +137,53 @@ static double *alloc(size_t count, int *ok) {
     return p;
 }
 
+/*
+ * Panel-packed matrices: rows in panels of PANEL; panel p holds rows PANEL p .. PANEL p + PANEL − 1 column by column,
+ * P[(p cols + j) PANEL + l] = A[PANEL p + l, j], the rows past the last zero. A matrix-vector product then keeps
+ * PANEL independent sums in registers (four vectors of four lanes with AVX, eight of two with SSE2) and reads
+ * each entry once, in order: the row-by-row dot products it replaces were one chain of dependent adds each.
+ */
+enum { PANEL = 16 };
+
+static int panels_of(int rows) { return (rows + PANEL - 1) / PANEL; }
+
+/* Copy row i of A (length cols, stride cols) into its slot of the packed P (rows past the matrix stay zero). */
+static void pack_rows(const double *A, int rows, int cols, double *P, int row0) {
+    for (int i = 0; i < rows; i++) {
+        const int pi = (row0 + i) / PANEL, l = (row0 + i) % PANEL;
+        for (int j = 0; j < cols; j++) P[((size_t)pi * cols + j) * PANEL + l] = A[(size_t)i * cols + j];
+    }
+}
+
+/* out[i] = Σ_j A[i, j] x[j] for every row of the panel-packed A (PANEL × panels rows, cols columns); each sum runs
+ * over j in order from 0.0, so it does not depend on the vector width the compiler chose. */
+static void panel_matvec(const double *restrict P, int panels, int cols, const double *restrict x,
+                         double *restrict out) {
+    for (int p = 0; p < panels; p++) {
+        const double *restrict c = P + (size_t)p * cols * PANEL;
+        /* sixteen named sums (an array would live in memory): the vectoriser packs them into registers */
+        double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0, s4 = 0.0, s5 = 0.0, s6 = 0.0, s7 = 0.0;
+        double s8 = 0.0, s9 = 0.0, s10 = 0.0, s11 = 0.0, s12 = 0.0, s13 = 0.0, s14 = 0.0, s15 = 0.0;
+        for (int j = 0; j < cols; j++, c += PANEL) {
+            const double xj = x[j];
+            s0 += c[0] * xj; s1 += c[1] * xj; s2 += c[2] * xj; s3 += c[3] * xj;
+            s4 += c[4] * xj; s5 += c[5] * xj; s6 += c[6] * xj; s7 += c[7] * xj;
+            s8 += c[8] * xj; s9 += c[9] * xj; s10 += c[10] * xj; s11 += c[11] * xj;
+            s12 += c[12] * xj; s13 += c[13] * xj; s14 += c[14] * xj; s15 += c[15] * xj;
+        }
+        double *o = out + (size_t)p * PANEL;
+        o[0] = s0; o[1] = s1; o[2] = s2; o[3] = s3; o[4] = s4; o[5] = s5; o[6] = s6; o[7] = s7;
+        o[8] = s8; o[9] = s9; o[10] = s10; o[11] = s11; o[12] = s12; o[13] = s13; o[14] = s14; o[15] = s15;
+    }
+}
+
 static void group_free(group_t *g) {
     free(g->pb); free(g->pairs);
     for (int k = 0; k < N_FAMILIES; k++) { free(g->val[k]); free(g->dval[k]); }
     free(g->Gv); free(g->Msp); free(g->cu); free(g->qp); free(g->ck); free(g->cf);
     free(g->Jpsi); free(g->Kw); free(g->Qg); free(g->de_dq);
-    free(g->qn); free(g->dq); free(g->pd);
+    free(g->qn); free(g->dq); free(g->pd); free(g->dq_row); free(g->msp_t);
+    free(g->lin_pack); free(g->lin); free(g->test_pack); free(g->tq);
 }
 
 void gbrom_model_free(gbrom_model *m) {
@@ -250,7 +297,32 @@ static int read_group(reader_t *rd, gbrom_model *m, group_t *g) {
     g->qn = alloc((size_t)g->ns, &ok);
     g->dq = alloc((size_t)g->ns * nb, &ok);
     g->pd = alloc(4 * (size_t)g->ns, &ok);
-    return ok ? 1 : -1;
+    /* the stacked operators on ψ̄, packed */
+    const int su = g->s[FAM_U], sw = g->s[FAM_W], sg = g->s[FAM_G];
+    g->off_w = 0;
+    g->off_cs = g->sampled ? g->ns * g->nst : 0;
+    g->off_lin = g->off_cs + g->r * su;
+    g->off_k = g->off_lin + g->r;
+    g->off_f = g->off_k + g->rg * sw;
+    g->lin_rows = g->off_f + nf * sg;
+    g->lin_panels = panels_of(g->lin_rows);
+    g->lin_pack = alloc((size_t)g->lin_panels * PANEL * nb, &ok);
+    g->lin = alloc((size_t)g->lin_panels * PANEL, &ok);
+    g->test_panels = g->sampled ? panels_of(g->r) : 0;
+    g->test_pack = alloc((size_t)g->test_panels * PANEL * (g->sampled ? g->ns : 0), &ok);
+    g->tq = alloc((size_t)g->test_panels * PANEL, &ok);
+    g->dq_row = alloc(nb, &ok);
+    g->msp_t = alloc((size_t)nb * g->test_panels * PANEL, &ok);
+    if (!ok) return -1;
+    if (g->sampled) {
+        pack_rows(g->wst, g->ns * g->nst, nb, g->lin_pack, g->off_w);
+        pack_rows(g->test, g->r, g->ns, g->test_pack, 0);
+    }
+    pack_rows(g->cs, g->r * su, nb, g->lin_pack, g->off_cs);
+    pack_rows(g->linear, g->r, nb, g->lin_pack, g->off_lin);
+    pack_rows(g->iface, g->rg * sw, nb, g->lin_pack, g->off_k);
+    pack_rows(g->force, nf * sg, nb, g->lin_pack, g->off_f);
+    return 1;
 }
 
 static int read_indicator(reader_t *rd, gbrom_model *m);
@@ -715,18 +787,40 @@ static void group_psi_bar(const gbrom_model *m, group_t *g, const double *y) {
         for (int j = i; j < g->nb; j++) g->pairs[p++] = g->pb[i] * g->pb[j];
 }
 
+/* Every stacked operator of the group applied to ψ̄ (into g->lin): one pass over the packed rows. */
+static void group_lin(group_t *g) { panel_matvec(g->lin_pack, g->lin_panels, g->nb, g->pb, g->lin); }
+
+/*
+ * out[j] = Σ_s A[s, j] x[s] for the rows s < rows of A (row length cols), each sum over s in order from 0.0: row by
+ * row, so the sums of neighbouring j are independent chains and the update is unrolled for the -O2 vectoriser.
+ */
+static void weighted_rows(const double *A, int rows, int cols, const double *x, double *restrict out) {
+    for (int j = 0; j < cols; j++) out[j] = 0.0;
+    for (int s = 0; s < rows; s++) {
+        const double *restrict as = A + (size_t)s * cols;
+        const double xs = x[s];
+        int j = 0;
+        for (; j + 4 <= cols; j += 4) {
+            out[j] += as[j] * xs;
+            out[j + 1] += as[j + 1] * xs;
+            out[j + 2] += as[j + 2] * xs;
+            out[j + 3] += as[j + 3] * xs;
+        }
+        for (; j < cols; j++) out[j] += as[j] * xs;
+    }
+}
+
 /*
  * The sampled (ECSW) quadratic term at its nodes (ReducedSampledQuadraticTerm): the stencil fields
  * F_s = W_s[n] · ψ̄ and q_n = Σ_k v_k (F_Dk F_Ek), into g->qn; the film row a is then test[a] · q. With
  * derivatives, also the pieces of the Jacobian: dq_n/dψ̄ = Σ_s A_s W_s[n] with A_s = Σ_k v_k (δ_s,Dk F_Ek + δ_s,Ek F_Dk)
- * (into g->dq) and Σ_k F_Dk F_Ek dv_k/dq (into g->pd).
+ * (into g->dq, transposed; its products with the test rows into g->msp_t) and Σ_k F_Dk F_Ek dv_k/dq (into g->pd).
  */
 static void sampled_fields(group_t *g, int derivatives) {
     const int nb = g->nb, nst = g->nst, nn = g->nn;
-    double F[64], A[64];
+    double A[64];
     for (int n = 0; n < g->ns; n++) {
-        const double *W = g->wst + (size_t)n * nst * nb;
-        for (int s = 0; s < nst; s++) F[s] = dot(W + (size_t)s * nb, g->pb, nb);
+        const double *F = g->lin + g->off_w + (size_t)n * nst; /* F_s = W_s[n] · ψ̄ (group_lin) */
         const int j = (int)g->slot[n];
         double q = 0.0;
         for (int k = 0; k < QUAD_TERMS; k++) q += g->val[FAM_V][k * nn + j] * (F[g->qd[k]] * F[g->qe[k]]);
@@ -741,45 +835,49 @@ static void sampled_fields(group_t *g, int derivatives) {
             const double *dv = g->dval[FAM_V] + 4 * (size_t)(k * nn + j);
             for (int c = 0; c < 4; c++) pd[c] += prod * dv[c];
         }
-        double *dq = g->dq + (size_t)n * nb;
-        for (int i = 0; i < nb; i++) dq[i] = 0.0;
-        for (int s = 0; s < nst; s++) {
-            const double *Ws = W + (size_t)s * nb;
-            for (int i = 0; i < nb; i++) dq[i] += A[s] * Ws[i];
-        }
+        weighted_rows(g->wst + (size_t)n * nst * nb, nst, nb, A, g->dq_row);
+        for (int i = 0; i < nb; i++) g->dq[(size_t)i * g->ns + n] = g->dq_row[i];
         for (int c = 0; c < 4; c++) g->pd[4 * n + c] = pd[c];
     }
+    if (!derivatives) {
+        panel_matvec(g->test_pack, g->test_panels, g->ns, g->qn, g->tq);
+        return;
+    }
+    /* Σ_n test[a,n] dq_n/dψ̄_i for every film row a: one packed product per column i */
+    const int ld = g->test_panels * PANEL;
+    for (int i = 0; i < nb; i++) panel_matvec(g->test_pack, g->test_panels, g->ns, g->dq + (size_t)i * g->ns, g->msp_t + (size_t)i * ld);
 }
 
 /* Film and mid-plane rows of one group, and its bearing forces added into forces[4]. */
 static void group_rhs(const gbrom_model *m, group_t *g, double *f, double forces[4]) {
-    const int nb = g->nb, sv = g->s[FAM_V], su = g->s[FAM_U], sw = g->s[FAM_W], sg = g->s[FAM_G];
+    const int sv = g->s[FAM_V], su = g->s[FAM_U], sw = g->s[FAM_W], sg = g->s[FAM_G];
+    group_lin(g);
     if (g->sampled) sampled_fields(g, 0);
     for (int a = 0; a < g->r; a++) {
         /* σ a' = −Λ_c A_r ψ̄ + c_s F_r (u_s ⊗ ψ̄) + G_r (v_s ⊗ ψ̄ ⊗ ψ̄)   (or the sampled term test[a] · q) */
         double film = 0.0;
-        if (g->sampled) film = dot(g->test + (size_t)a * g->ns, g->qn, g->ns);
+        if (g->sampled) film = g->tq[a];
         else
             for (int s = 0; s < sv; s++) film += quad_row_dot(g, (size_t)a * sv + s, g->pairs) * g->val[FAM_V][s];
-        const double *CS = g->cs + (size_t)a * su * nb;
+        const double *CS = g->lin + g->off_cs + (size_t)a * su;
         double lin_cs = 0.0;
-        for (int s = 0; s < su; s++) lin_cs += (m->cs * dot(CS + (size_t)s * nb, g->pb, nb)) * g->val[FAM_U][s];
+        for (int s = 0; s < su; s++) lin_cs += (m->cs * CS[s]) * g->val[FAM_U][s];
         film += lin_cs;
-        film -= m->couette * dot(g->linear + (size_t)a * nb, g->pb, nb);
+        film -= m->couette * g->lin[g->off_lin + a];
         f[g->film_off + a] = film;
     }
     for (int a = 0; a < g->rg; a++) {
         /* 0 = K_r (w_s ⊗ ψ̄) − c_s S_r w_s */
-        const double *K = g->iface + (size_t)a * sw * nb;
+        const double *K = g->lin + g->off_k + (size_t)a * sw;
         double mid = 0.0;
-        for (int s = 0; s < sw; s++) mid += dot(K + (size_t)s * nb, g->pb, nb) * g->val[FAM_W][s];
+        for (int s = 0; s < sw; s++) mid += K[s] * g->val[FAM_W][s];
         f[g->gamma_off + a] = mid - m->cs * dot(g->isrc + (size_t)a * sw, g->val[FAM_W], sw);
     }
     for (int r = 0; r < 2 * g->n_bearings; r++) {
         /* F̄ = Q_r (g_s ⊗ ψ̄) */
-        const double *Fo = g->force + (size_t)r * sg * nb;
+        const double *Fo = g->lin + g->off_f + (size_t)r * sg;
         double acc = 0.0;
-        for (int s = 0; s < sg; s++) acc += dot(Fo + (size_t)s * nb, g->pb, nb) * g->val[FAM_G][s];
+        for (int s = 0; s < sg; s++) acc += Fo[s] * g->val[FAM_G][s];
         forces[g->force_rows[r]] += acc;
     }
 }
@@ -830,26 +928,6 @@ int gbrom_rhs(gbrom_model *m, const double *y, double *f) {
     return GBROM_OK;
 }
 
-/*
- * out[j] = Σ_s A[s, j] x[s] for the rows s < rows of A (row length cols), each sum over s in order from 0.0: row by
- * row, so the sums of neighbouring j are independent chains and the update is unrolled for the -O2 vectoriser.
- */
-static void weighted_rows(const double *A, int rows, int cols, const double *x, double *restrict out) {
-    for (int j = 0; j < cols; j++) out[j] = 0.0;
-    for (int s = 0; s < rows; s++) {
-        const double *restrict as = A + (size_t)s * cols;
-        const double xs = x[s];
-        int j = 0;
-        for (; j + 4 <= cols; j += 4) {
-            out[j] += as[j] * xs;
-            out[j + 1] += as[j + 1] * xs;
-            out[j + 2] += as[j + 2] * xs;
-            out[j + 3] += as[j + 3] * xs;
-        }
-        for (; j < cols; j++) out[j] += as[j] * xs;
-    }
-}
-
 /* Column of state index for position j of ψ̄ beyond the edge block (film, then mid-plane coordinates). */
 static int group_column(const group_t *g, int j) { return j < g->r ? g->film_off + j : g->gamma_off + j - g->r; }
 
@@ -864,6 +942,7 @@ static void group_jacobian(gbrom_model *m, group_t *g, double *J) {
             for (int s = 0; s < sf; s++) acc += g->edge[i * sf + s] * g->dval[FAM_FV][4 * s + q];
             g->de_dq[4 * i + q] = m->pe * acc;
         }
+    group_lin(g);
     if (g->sampled) sampled_fields(g, 1);
     for (int a = 0; a < r; a++) {
         double *row = J + (size_t)(g->film_off + a) * n;
@@ -871,7 +950,8 @@ static void group_jacobian(gbrom_model *m, group_t *g, double *J) {
         if (g->sampled) {
             /* ∂/∂ψ̄ = Σ_n test[a,n] dq_n/dψ̄ (in Msp); ∂/∂q through v: Σ_n test[a,n] pd_n */
             const double *ta = g->test + (size_t)a * g->ns;
-            weighted_rows(g->dq, g->ns, nb, ta, g->Msp);
+            const int ld = g->test_panels * PANEL;
+            for (int j = 0; j < nb; j++) g->Msp[j] = g->msp_t[(size_t)j * ld + a];
             for (int k = 0; k < g->ns; k++)
                 for (int q = 0; q < 4; q++) jv_sampled[q] += ta[k] * g->pd[4 * k + q];
         } else {
@@ -898,7 +978,7 @@ static void group_jacobian(gbrom_model *m, group_t *g, double *J) {
         }
         }
         const double *CSa = g->cs + (size_t)a * su * nb;
-        for (int s = 0; s < su; s++) g->cu[s] = dot(CSa + (size_t)s * nb, g->pb, nb);
+        for (int s = 0; s < su; s++) g->cu[s] = g->lin[g->off_cs + (size_t)a * su + s];
         weighted_rows(CSa, su, nb, g->val[FAM_U], g->Jpsi); /* F_u[j] = Σ_s F_r[a, s, j] u_s, in Jpsi */
         for (int j = 0; j < nb; j++)
             g->Jpsi[j] = -m->couette * g->linear[(size_t)a * nb + j] + m->cs * g->Jpsi[j] + g->Msp[j];
@@ -916,7 +996,7 @@ static void group_jacobian(gbrom_model *m, group_t *g, double *J) {
     for (int a = 0; a < g->rg; a++) {
         double *row = J + (size_t)(g->gamma_off + a) * n;
         const double *Ka = g->iface + (size_t)a * sw * nb;
-        for (int s = 0; s < sw; s++) g->ck[s] = dot(Ka + (size_t)s * nb, g->pb, nb) - m->cs * g->isrc[a * sw + s];
+        for (int s = 0; s < sw; s++) g->ck[s] = g->lin[g->off_k + (size_t)a * sw + s] - m->cs * g->isrc[a * sw + s];
         weighted_rows(Ka, sw, nb, g->val[FAM_W], g->Kw);
         for (int q = 0; q < 4; q++) {
             double kq = 0.0, ke = 0.0;
@@ -930,7 +1010,7 @@ static void group_jacobian(gbrom_model *m, group_t *g, double *J) {
         double *drow = m->dF + (size_t)g->force_rows[fr] * n;
         const double *Fo = g->force + (size_t)fr * sg * nb;
         weighted_rows(Fo, sg, nb, g->val[FAM_G], g->Qg);
-        for (int s = 0; s < sg; s++) g->cf[s] = dot(Fo + (size_t)s * nb, g->pb, nb);
+        for (int s = 0; s < sg; s++) g->cf[s] = g->lin[g->off_f + (size_t)fr * sg + s];
         for (int q = 0; q < 4; q++) {
             double qq = 0.0, qe = 0.0;
             for (int s = 0; s < sg; s++) qq += g->cf[s] * g->dval[FAM_G][4 * s + q];
