@@ -3,8 +3,9 @@
  *
  * This is a line-by-line port of gbrom.rom.reduced_model.HyperReducedModel (its per-group evaluation path), of
  * gbrom.physics.film_coefficients.film_coefficients and of gbrom.physics.rotor.RotorModel. The floating-point
- * expressions follow the Python ones term by term (same operand order, pow() where Python uses **) so that
- * both sides agree to round-off; only the order of the long sums (the operator contractions) differs.
+ * expressions follow the Python ones term by term (same operand order, pow() where Python uses ** except the
+ * film cubes of the coefficients, written as products) so that both sides agree to round-off; only the order of
+ * the long sums (the operator contractions) differs.
  * Build with -ffp-contract=off: a fused multiply-add would change the rounding of those expressions.
  */
 #include "gbrom_core.h"
@@ -551,7 +552,7 @@ static void coefficients_at(gbrom_model *m, int i, double ex, double ey, int der
     const double kp = 1.0 / S;
     const double kp1 = -S1 * kp * kp;
     const double f_v = H + a * depth;
-    const double kq = a * pow(Hg, 3.0) + b * pow(H, 3.0);
+    const double kq = a * (Hg * Hg * Hg) + b * (H * H * H); /* cubes as products (≤ 1 ulp from pow): pow() was half this function's cost */
     const double kq1 = 3.0 * (a * Hg * Hg + b * H * H);
     const double f_t = kq * c2 + kp * s2;
     const double f_t1 = kq1 * c2 + kp1 * s2;
@@ -1137,6 +1138,10 @@ struct gbrom_integrator {
     double *state;                      /* y | D (MAX_ORDER+3 rows) | J | LU | pivots: the rollback payload */
     double *y, *D, *J, *LU, *piv;
     double *Dk, *y_pred, *psi_m, *inv, *inv_new, *y_new, *d, *f, *dy, *rhs, *tmp; /* workspace */
+    /* block-arrow structure of M − c J (factor): the coordinates of each group, their blocks' offsets in LU */
+    int n_blocks, blk_n[2], *blk_idx[2];
+    size_t blk_off[2], schur_off;
+    double *z; /* solve workspace (n) */
 };
 
 static size_t payload_doubles(int n) { return (size_t)n * (1 + (MAX_ORDER + 3) + 2 * (size_t)n + 1); }
@@ -1145,7 +1150,8 @@ void gbrom_integrator_free(gbrom_integrator *it) {
     if (!it) return;
     free(it->rtol); free(it->atol); free(it->mass); free(it->wsqrt); free(it->state);
     free(it->Dk); free(it->y_pred); free(it->psi_m); free(it->inv); free(it->inv_new); free(it->y_new);
-    free(it->d); free(it->f); free(it->dy); free(it->rhs); free(it->tmp);
+    free(it->d); free(it->f); free(it->dy); free(it->rhs); free(it->tmp); free(it->z);
+    for (int b = 0; b < 2; b++) free(it->blk_idx[b]);
     free(it);
 }
 
@@ -1167,7 +1173,21 @@ int gbrom_integrator_new(gbrom_model *m, double t0, const double *y0, const doub
     it->Dk = alloc((size_t)(MAX_ORDER + 1) * n, &ok);
     it->y_pred = alloc(n, &ok); it->psi_m = alloc(n, &ok); it->inv = alloc(n, &ok); it->inv_new = alloc(n, &ok);
     it->y_new = alloc(n, &ok); it->d = alloc(n, &ok); it->f = alloc(n, &ok); it->dy = alloc(n, &ok);
-    it->rhs = alloc(n, &ok); it->tmp = alloc(n, &ok);
+    it->rhs = alloc(n, &ok); it->tmp = alloc(n, &ok); it->z = alloc(n, &ok);
+    /* one diagonal block per group (its film and mid-plane coordinates), the rotor rows and columns as the border */
+    it->n_blocks = m->n_groups;
+    size_t off = 0;
+    for (int b = 0; b < m->n_groups && ok; b++) {
+        const group_t *g = &m->group[b];
+        it->blk_n[b] = g->r + g->rg;
+        it->blk_idx[b] = malloc(sizeof(int) * (size_t)it->blk_n[b]);
+        if (!it->blk_idx[b]) { ok = 0; break; }
+        for (int i = 0; i < g->r; i++) it->blk_idx[b][i] = g->film_off + i;
+        for (int i = 0; i < g->rg; i++) it->blk_idx[b][g->r + i] = g->gamma_off + i;
+        it->blk_off[b] = off;
+        off += (size_t)it->blk_n[b] * (it->blk_n[b] + 2 * ROTOR);
+    }
+    it->schur_off = off;
     if (!ok) { gbrom_integrator_free(it); return GBROM_NO_MEMORY; }
     it->y = it->state;
     it->D = it->y + n;
@@ -1253,70 +1273,121 @@ static int evaluate_jacobian(gbrom_integrator *it) {
     return GBROM_OK;
 }
 
-/* LU with partial pivoting of M − c J (row-major, like LAPACK getrf: first largest pivot); 0 if singular. */
-static int factor(gbrom_integrator *it, double c, int count) {
-    const int n = it->n;
-    double *A = it->LU;
-    if (count) it->s.stats[ST_LU]++;
-    it->s.lu_valid = 0;
-    for (int i = 0; i < n; i++) {
-        for (int j = 0; j < n; j++) A[(size_t)i * n + j] = it->J[(size_t)i * n + j] * (-c);
-        A[(size_t)i * n + i] += it->mass[i];
-    }
-    for (int k = 0; k < n; k++) {
-        int p = k;
-        double best = fabs(A[(size_t)k * n + k]);
-        for (int i = k + 1; i < n; i++)
-            if (fabs(A[(size_t)i * n + k]) > best) { best = fabs(A[(size_t)i * n + k]); p = i; }
-        it->piv[k] = p;
+/* In-place LU with partial pivoting of the k x k row-major A (like LAPACK getrf: first largest pivot, the row
+ * swapped in recorded in piv); 0 if singular. */
+static int lu_dense(double *A, int k, double *piv) {
+    for (int c = 0; c < k; c++) {
+        int p = c;
+        double best = fabs(A[(size_t)c * k + c]);
+        for (int i = c + 1; i < k; i++)
+            if (fabs(A[(size_t)i * k + c]) > best) { best = fabs(A[(size_t)i * k + c]); p = i; }
+        piv[c] = p;
         if (best == 0.0) return 0;
-        if (p != k)
-            for (int j = 0; j < n; j++) {
-                double t = A[(size_t)k * n + j];
-                A[(size_t)k * n + j] = A[(size_t)p * n + j];
-                A[(size_t)p * n + j] = t;
+        if (p != c)
+            for (int j = 0; j < k; j++) {
+                double t = A[(size_t)c * k + j];
+                A[(size_t)c * k + j] = A[(size_t)p * k + j];
+                A[(size_t)p * k + j] = t;
             }
-        const double inv_piv = 1.0 / A[(size_t)k * n + k];
-        for (int i = k + 1; i < n; i++) {
-            /* rows i and k are distinct (restrict), and the update is unrolled by four so that the compiler's -O2
+        const double inv_piv = 1.0 / A[(size_t)c * k + c];
+        for (int i = c + 1; i < k; i++) {
+            /* rows i and c are distinct (restrict), and the update is unrolled by four so that the compiler's -O2
                vectoriser, which does not vectorise loops of unknown length, packs it into vectors */
-            double *restrict ri = A + (size_t)i * n;
-            const double *restrict rk = A + (size_t)k * n;
-            const double l = ri[k] * inv_piv;
-            ri[k] = l;
+            double *restrict ri = A + (size_t)i * k;
+            const double *restrict rc = A + (size_t)c * k;
+            const double l = ri[c] * inv_piv;
+            ri[c] = l;
             if (l == 0.0) continue;
-            int j = k + 1;
-            for (; j + 4 <= n; j += 4) {
-                ri[j] -= l * rk[j];
-                ri[j + 1] -= l * rk[j + 1];
-                ri[j + 2] -= l * rk[j + 2];
-                ri[j + 3] -= l * rk[j + 3];
+            int j = c + 1;
+            for (; j + 4 <= k; j += 4) {
+                ri[j] -= l * rc[j];
+                ri[j + 1] -= l * rc[j + 1];
+                ri[j + 2] -= l * rc[j + 2];
+                ri[j + 3] -= l * rc[j + 3];
             }
-            for (; j < n; j++) ri[j] -= l * rk[j];
+            for (; j < k; j++) ri[j] -= l * rc[j];
         }
     }
+    return 1;
+}
+
+/* b := A⁻¹ b for the factors of lu_dense (the triangles as dot products of four partial sums). */
+static void lu_dense_solve(const double *A, int k, const double *piv, double *b) {
+    for (int c = 0; c < k; c++) {
+        int p = (int)piv[c];
+        if (p != c) { double t = b[c]; b[c] = b[p]; b[p] = t; }
+    }
+    for (int i = 1; i < k; i++) b[i] -= dot(A + (size_t)i * k, b, i);
+    for (int i = k - 1; i >= 0; i--) {
+        const double *ri = A + (size_t)i * k;
+        b[i] = (b[i] - dot(ri + i + 1, b + i + 1, k - 1 - i)) / ri[i];
+    }
+}
+
+/*
+ * LU of A = M − c J, 0 if singular. A is block-arrow: a group's film and mid-plane rows depend only on its own
+ * coordinates and on the rotor states (gbrom_jacobian), so with the groups' coordinates first and the rotor's last,
+ * A = [B_1 0 C_1; 0 B_2 C_2; R_1 R_2 D]. Each B_g is factored with partial pivoting, X_g = B_g⁻¹ C_g, and the
+ * Schur complement S = D − Σ R_g X_g (ROTOR x ROTOR) is factored last: at n = 85 about a third of the dense LU's
+ * multiply-adds. The blocks are stored in LU (B_g, X_gᵀ, R_g per group, then S) and their pivots in piv (each
+ * block's, then S's): both fit the dense sizes, so the rollback payload is unchanged in size.
+ */
+static int factor(gbrom_integrator *it, double c, int count) {
+    const int n = it->n;
+    const double *J = it->J;
+    if (count) it->s.stats[ST_LU]++;
+    it->s.lu_valid = 0;
+    double *S = it->LU + it->schur_off, *pv = it->piv;
+    for (int i = 0; i < ROTOR; i++)
+        for (int k = 0; k < ROTOR; k++) S[i * ROTOR + k] = J[(size_t)i * n + k] * (-c) + (i == k ? it->mass[i] : 0.0);
+    for (int b = 0; b < it->n_blocks; b++) {
+        const int nb = it->blk_n[b], *idx = it->blk_idx[b];
+        double *B = it->LU + it->blk_off[b], *X = B + (size_t)nb * nb, *R = X + (size_t)ROTOR * nb;
+        for (int i = 0; i < nb; i++) {
+            const double *Ji = J + (size_t)idx[i] * n;
+            for (int j = 0; j < nb; j++) B[(size_t)i * nb + j] = Ji[idx[j]] * (-c);
+            B[(size_t)i * nb + i] += it->mass[idx[i]];
+            for (int k = 0; k < ROTOR; k++) X[(size_t)k * nb + i] = Ji[k] * (-c); /* C_g, column k as row k */
+        }
+        for (int k = 0; k < ROTOR; k++)
+            for (int j = 0; j < nb; j++) R[(size_t)k * nb + j] = J[(size_t)k * n + idx[j]] * (-c);
+        if (!lu_dense(B, nb, pv)) return 0;
+        for (int k = 0; k < ROTOR; k++) lu_dense_solve(B, nb, pv, X + (size_t)k * nb);
+        for (int i = 0; i < ROTOR; i++)
+            for (int k = 0; k < ROTOR; k++) S[i * ROTOR + k] -= dot(R + (size_t)i * nb, X + (size_t)k * nb, nb);
+        pv += nb;
+    }
+    if (!lu_dense(S, ROTOR, pv)) return 0;
     it->s.lu_valid = 1;
     it->s.lu_c = c;
     it->s.rate = -1.0;
     return 1;
 }
 
+/* b := (M − c J)⁻¹ b with the block factors of factor(). */
 static void lu_solve(const gbrom_integrator *it, double *b) {
-    const int n = it->n;
-    const double *A = it->LU;
-    for (int k = 0; k < n; k++) {
-        int p = (int)it->piv[k];
-        if (p != k) { double t = b[k]; b[k] = b[p]; b[p] = t; }
+    const double *S = it->LU + it->schur_off, *pv = it->piv;
+    double *z = it->z;
+    for (int blk = 0; blk < it->n_blocks; blk++) { /* z_g = B_g⁻¹ b_g, b_R −= R_g z_g */
+        const int nb = it->blk_n[blk], *idx = it->blk_idx[blk];
+        const double *B = it->LU + it->blk_off[blk], *R = B + (size_t)nb * nb + (size_t)ROTOR * nb;
+        for (int i = 0; i < nb; i++) z[i] = b[idx[i]];
+        lu_dense_solve(B, nb, pv, z);
+        for (int k = 0; k < ROTOR; k++) b[k] -= dot(R + (size_t)k * nb, z, nb);
+        z += nb;
+        pv += nb;
     }
-    for (int i = 1; i < n; i++) {
-        double acc = b[i];
-        for (int j = 0; j < i; j++) acc -= A[(size_t)i * n + j] * b[j];
-        b[i] = acc;
-    }
-    for (int i = n - 1; i >= 0; i--) {
-        double acc = b[i];
-        for (int j = i + 1; j < n; j++) acc -= A[(size_t)i * n + j] * b[j];
-        b[i] = acc / A[(size_t)i * n + i];
+    lu_dense_solve(S, ROTOR, pv, b); /* the rotor unknowns: b[0 .. ROTOR) */
+    z = it->z;
+    for (int blk = 0; blk < it->n_blocks; blk++) { /* x_g = z_g − X_g x_R */
+        const int nb = it->blk_n[blk], *idx = it->blk_idx[blk];
+        const double *X = it->LU + it->blk_off[blk] + (size_t)nb * nb;
+        for (int i = 0; i < nb; i++) {
+            double acc = z[i];
+            for (int k = 0; k < ROTOR; k++) acc -= X[(size_t)k * nb + i] * b[k];
+            b[idx[i]] = acc;
+        }
+        z += nb;
     }
 }
 
