@@ -60,6 +60,9 @@ typedef struct {
     int n;                        /* rows */
     const int64_t *bearing, *pos; /* bearing (1/2) and node-list position of each row */
     const double *stencil, *film; /* W_S rows (n x n_stencils x (r + r_G)), V rows (n x r) */
+    /* both panel-packed (panel_matvec) at load, and their products with the state: F (n x n_stencils), lhs (n) */
+    int stencil_panels, film_panels;
+    double *stencil_pack, *film_pack, *F, *lhs;
 } indicator_t;
 
 struct gbrom_model {
@@ -86,7 +89,7 @@ struct gbrom_model {
     /* error indicator (optional section): term structure, rows per group, workspace */
     int has_indicator, ind_ns, ind_lin, ind_cs[3], ind_quad[9][2];
     indicator_t ind[2];
-    double *ind_f, *ind_ab, *ind_F;
+    double *ind_f, *ind_ab;
 };
 
 int gbrom_format_version(void) { return GBROM_FORMAT_VERSION; }
@@ -192,7 +195,10 @@ void gbrom_model_free(gbrom_model *m) {
     for (int k = 0; k < 2; k++) group_free(&m->group[k]);
     free(m->H); free(m->fv); free(m->g); free(m->u); free(m->v); free(m->w);
     free(m->d_fv); free(m->d_g); free(m->d_u); free(m->d_v); free(m->d_w); free(m->dF);
-    free(m->ind_f); free(m->ind_ab); free(m->ind_F);
+    free(m->ind_f); free(m->ind_ab);
+    for (int k = 0; k < 2; k++) {
+        free(m->ind[k].stencil_pack); free(m->ind[k].film_pack); free(m->ind[k].F); free(m->ind[k].lhs);
+    }
     free(m->buffer);
     free(m);
 }
@@ -1866,9 +1872,22 @@ static int read_indicator(reader_t *rd, gbrom_model *m) {
         if (g->r + g->rg > max_nab) max_nab = g->r + g->rg;
     }
     int ok = 1;
+    for (int k = 0; k < m->n_groups; k++) {
+        const group_t *g = &m->group[k];
+        indicator_t *d = &m->ind[k];
+        const int rows = d->n * m->ind_ns, nab = g->r + g->rg;
+        d->stencil_panels = panels_of(rows);
+        d->film_panels = panels_of(d->n);
+        d->stencil_pack = alloc((size_t)d->stencil_panels * PANEL * nab, &ok);
+        d->film_pack = alloc((size_t)d->film_panels * PANEL * g->r, &ok);
+        d->F = alloc((size_t)d->stencil_panels * PANEL, &ok);
+        d->lhs = alloc((size_t)d->film_panels * PANEL, &ok);
+        if (!ok) return -1;
+        pack_rows(d->stencil, rows, nab, d->stencil_pack, 0);
+        pack_rows(d->film, d->n, g->r, d->film_pack, 0);
+    }
     m->ind_f = alloc(m->n_state, &ok);
     m->ind_ab = alloc(max_nab, &ok);
-    m->ind_F = alloc(m->ind_ns, &ok);
     if (!ok) return -1;
     m->has_indicator = 1;
     return 1;
@@ -1916,15 +1935,16 @@ static double indicator_value(gbrom_model *m, const double *y) {
         const int nab = g->r + g->rg;
         for (int j = 0; j < g->r; j++) m->ind_ab[j] = y[g->film_off + j];
         for (int j = 0; j < g->rg; j++) m->ind_ab[g->r + j] = y[g->gamma_off + j];
+        /* the stencil fields and the left-hand side of every row: two packed products */
+        panel_matvec(d->stencil_pack, d->stencil_panels, nab, m->ind_ab, d->F);
+        panel_matvec(d->film_pack, d->film_panels, g->r, m->ind_f + g->film_off, d->lhs);
         for (int b = 0; b < g->n_bearings; b++) {
             double num = 0.0, den = 0.0;
             for (int i = 0; i < d->n; i++) {
                 if (d->bearing[i] != g->bearing[b]) continue;
-                double *F = m->ind_F;
-                for (int s = 0; s < m->ind_ns; s++)
-                    F[s] = dot(d->stencil + ((size_t)i * m->ind_ns + s) * nab, m->ind_ab, nab);
+                const double *F = d->F + (size_t)i * m->ind_ns;
                 const int p = (int)d->pos[i];
-                const double lhs = dot(d->film + (size_t)i * g->r, m->ind_f + g->film_off, g->r);
+                const double lhs = d->lhs[i];
                 const double couette = -m->couette * F[m->ind_lin];
                 double groove = 0.0, quadratic = 0.0;
                 for (int q = 0; q < 3; q++) {
