@@ -213,31 +213,81 @@ class _Line(Schedule):
 
 def test_input_derivatives_follow_the_prescribed_ramps(model, native):
     """Rates set before each advance give the same run as the Python session driven by the same linear schedules
-    per interval (speed, Λ and loads; dω/dt in the imbalance force)."""
+    (speed, Λ and loads; dω/dt in the imbalance force). The same rates again on the same line let the C
+    integrator coast past the communication points, as the Python session does while one schedule holds: the two
+    take the same steps."""
     rates = np.array([0.02 * W / (2 * PERIOD), -0.01 * LAM / (2 * PERIOD), 0.0, 0.5 / (2 * PERIOD), 0.0, 1e-3])
     native.start(speed=W, compressibility_number=LAM, initial_position=Q0, imbalance=((5e-8, 0.0), (5e-8, 2.0)))
     ref = _python(model, imbalance=((5e-8, 0.0), (5e-8, 2.0)))
     ref.start(speed=W, compressibility_number=LAM, initial_position=Q0)
     u = np.array([W, LAM, 0.0, 0.0, 0.0, 0.0])
-    a, b = [], []
     dt = PERIOD / 50
+    # the reference's lines go on past the last point: so does the C line, until the next inputs say otherwise
+    lines = [_Line(0.0, 200 * dt, float(u[i]), float(rates[i])) for i in range(6)]
+    ref.set_inputs(OperatingPoint(lines[0], lines[1], ExternalLoad(*(ln.value for ln in lines[2:]))))
+    a, b = [], []
     for k in range(100):
-        t0, t1 = k * dt, (k + 1) * dt
+        t1 = (k + 1) * dt
         native.set_input_derivatives(rates)
         native.advance(t1)
-        lines = [_Line(t0, t1, float(u[i]), float(rates[i])) for i in range(6)]
-        ref.set_inputs(OperatingPoint(lines[0], lines[1], ExternalLoad(*(ln.value for ln in lines[2:]))))
         ref.advance(t1)
-        u = u + rates * (t1 - t0)
+        u = u + rates * dt
         a.append(native.outputs())
         b.append(ref.outputs())
     assert native.stats["n_restarts"] == 0
+    assert native.stats["n_retractions"] == 0
     assert _counts(native.stats) == _counts(ref.stats)
     assert _rel(_orbit(a), _orbit(b)) < 1e-9
     assert a[-1]["speed"] == pytest.approx(W * 1.02, rel=1e-12)
     # after the last interval the inputs hold their end values: the same values again change nothing
     native.set_inputs(a[-1]["speed"], a[-1]["compressibility_number"], u[2:])
     assert native.stats["n_restarts"] == 0
+
+
+def test_input_derivatives_fed_per_interval_equal_the_per_interval_schedules(model, native):
+    """Rates that change at every communication point (a parabola fed by its chords' slopes): each interval is its
+    own line, so the C integrator lands on every point, as the Python session driven by the same lines."""
+    native.start(speed=W, compressibility_number=LAM, initial_position=Q0)
+    ref = _python(model)
+    ref.start(speed=W, compressibility_number=LAM, initial_position=Q0)
+    dt = PERIOD / 50
+    a, b, speed = [], [], W
+    for k in range(40):
+        t0, t1 = k * dt, (k + 1) * dt
+        rate = 0.02 * W / PERIOD * (1.0 + 0.1 * k)
+        native.set_input_derivatives([rate, 0, 0, 0, 0, 0])
+        native.advance(t1)
+        ref.set_inputs(OperatingPoint(_Line(t0, t1, speed, rate), LAM))
+        ref.advance(t1)
+        speed += rate * dt
+        a.append(native.outputs())
+        b.append(ref.outputs())
+    assert _counts(native.stats) == _counts(ref.stats)
+    assert native.stats["n_steps"] >= 40  # every point landed on
+    assert _rel(_orbit(a), _orbit(b)) < 1e-9
+
+
+def test_a_ramp_without_derivatives_for_the_next_step_holds_its_end_values(native):
+    """After an advance with derivatives, an advance without them holds the end values, whether the host sets
+    those values again (on the line: left pending, then taken) or sets nothing: both runs are the same bits."""
+    rates = [0.02 * W / PERIOD, 0, 0, 0, 0, 0]
+    runs = []
+    for set_again in (False, True):
+        native.start(speed=W, compressibility_number=LAM, initial_position=Q0)
+        for k in range(1, 6):
+            native.set_input_derivatives(rates)
+            native.advance(k * PERIOD / 50)
+        end = native.outputs()["speed"]
+        if set_again:
+            native.set_inputs(end, LAM)
+        for k in range(6, 12):
+            native.advance(k * PERIOD / 50)
+        out = native.outputs()
+        assert out["speed"] == end  # held
+        runs.append((_orbit([out]), native.stats))
+    np.testing.assert_array_equal(runs[0][0], runs[1][0])
+    assert runs[0][1] == runs[1][1]
+    assert runs[0][1]["n_retractions"] == 1  # the free step past the last ramp point, taken back
 
 
 # ---------------------------------------------------------------------------------------------------- contact, state

@@ -22,6 +22,7 @@ static const char STATE_TAG[8] = {'G', 'B', 'S', 'E', 'S', 'S', '0', '3'}; /* 03
 /* Everything a run is (copied as plain bytes by get/set_state; int64 and double only: a fixed layout). */
 typedef struct {
     int64_t started, landing, has_before, has_last, has_segment, segment_kind, has_rates, failed;
+    int64_t pending; /* set_inputs gave values on the kind 1 line in force: coast on if the same rates follow */
     int64_t strict, input_hold, imbalance_on;
     int64_t n_restarts, n_retractions, retired[N_STATS];
     double imbalance[2], phase[2], max_step, rtol, atol;
@@ -31,7 +32,8 @@ typedef struct {
     double seg_t[2];   /* the segment in force: [t0, t1] [s] ... */
     double seg_v0[6];  /* ... its values at t0 ... */
     double seg_v1[6];  /* ... kind 0 (OnlineSession._Ramp of speed and Lambda): its values at t1 */
-    double rates[6];   /* input derivatives (set_input_derivatives; kind 1 segment during an advance) */
+    double rates[6];   /* input derivatives (set_input_derivatives; the kind 1 segment's slopes) */
+    double pending_in[6]; /* the values of a pending set_inputs */
     double run_window; /* [s] from when on the run statistic samples (OnlineSession._run_window) ... */
     double run_hist[RUN_BINS_MAX]; /* ... its histogram: seconds per bin of log10 eta (RunStatistic.weights) */
 } core_t;
@@ -120,10 +122,38 @@ static int dense_solve(int n, double *A, double *b, int *piv) {
 
 /* ------------------------------------------------------------------------------------------------ inputs */
 static double clamp(double t, double a, double b) { return fmin(fmax(t, a), b); }
+static void inputs_at(const gbrom_session *s, double t, double out[7]);
 
 /* _Ramp.t_hold: the linear hold follows the line through (t0, v0), (t1, v1) up to this time [s], then holds. */
 static double hold_time(const gbrom_session *s, double t0, double t1) {
     return t0 + s->linear_hold_intervals * (t1 - t0);
+}
+
+/* The hold time of the kind 1 segment (input derivatives) in force: its line continues as far as the linear hold's
+   (hold_time), so that the integrator may coast past the end of the advance, unless speed or Lambda would not stay
+   positive on the way: then it holds from the end of the advance on. */
+static double line_hold_time(const gbrom_session *s) {
+    const core_t *c = &s->c;
+    const double t0 = c->seg_t[0], t1 = c->seg_t[1], t_hold = hold_time(s, t0, t1);
+    for (int i = 0; i < 2; i++)
+        if (!(c->seg_v0[i] + c->rates[i] * (t_hold - t0) > 0.0)) return t1;
+    return t_hold;
+}
+
+/* The kind 1 line in force still describes the inputs at t [s] as far as the integrator has gone: its values at t
+   equal in6 (when given) and its slopes equal rates (when given), both to same_line_tol. */
+static int on_derivative_line(const gbrom_session *s, double t, const double *in6, const double *rates) {
+    const core_t *c = &s->c;
+    if (!c->has_segment || c->segment_kind != 1) return 0;
+    if (gbrom_integrator_time(s->integ) > (line_hold_time(s) - c->time0) * c->w_ref) return 0;
+    double u[7];
+    inputs_at(s, t, u);
+    for (int i = 0; i < 6; i++) {
+        const double a = u[i < 2 ? i : i + 1], r = c->rates[i];
+        if (in6 && !(fabs(a - in6[i]) <= s->same_line_tol * fmax(fabs(a), fabs(in6[i])))) return 0;
+        if (rates && !(fabs(r - rates[i]) <= s->same_line_tol * fmax(fabs(r), fabs(rates[i])))) return 0;
+    }
+    return 1;
 }
 
 /* OnlineSession._continues_line: the new kind-0 segment (t0, t1, v0[2], v1[2]) continues the one in force as far as
@@ -154,17 +184,17 @@ static void inputs_at(const gbrom_session *s, double t, double out[7]) {
     for (int i = 0; i < 6; i++) out[i < 2 ? i : i + 1] = c->in[i];
     if (!c->has_segment) return;
     const double t0 = c->seg_t[0], t1 = c->seg_t[1];
-    const int inside = t0 <= t && t <= t1;
     if (c->segment_kind == 0) { /* _Ramp of speed and Lambda (the line to its hold time), loads held */
         const double t_hold = hold_time(s, t0, t1);
         const double x = (clamp(t, t0, t_hold) - t0) / (t1 - t0);
         out[0] = c->seg_v0[0] + (c->seg_v1[0] - c->seg_v0[0]) * x;
         out[1] = c->seg_v0[1] + (c->seg_v1[1] - c->seg_v0[1]) * x;
         out[2] = (t0 <= t && t <= t_hold) ? (c->seg_v1[0] - c->seg_v0[0]) / (t1 - t0) : 0.0;
-    } else { /* input derivatives: u0 + rate (t - t0) on [t0, t1], held beyond */
-        const double dt = clamp(t, t0, t1) - t0;
+    } else { /* input derivatives: u0 + rate (t - t0) on [t0, t1], continued to the hold time, held beyond */
+        const double t_hold = line_hold_time(s);
+        const double dt = clamp(t, t0, t_hold) - t0;
         for (int i = 0; i < 6; i++) out[i < 2 ? i : i + 1] = c->seg_v0[i] + c->rates[i] * dt;
-        out[2] = inside ? c->rates[0] : 0.0;
+        out[2] = (t0 <= t && t <= t_hold) ? c->rates[0] : 0.0;
     }
 }
 
@@ -689,15 +719,12 @@ static int restart_if_needed(gbrom_session *s, int jump) {
     return GBROM_OK;
 }
 
-int gbrom_session_set_inputs(gbrom_session *s, double speed, double lam, const double load[4]) {
-    s->eta_cached = 0;
-    int st = check_running(s);
-    if (st != GBROM_OK) return st;
-    st = check_values(s, speed, lam, load);
-    if (st != GBROM_OK) return st;
+/* New constant inputs from now on (the body of gbrom_session_set_inputs once the values are checked). */
+static int apply_inputs(gbrom_session *s, const double in[6]) {
     core_t *c = &s->c;
+    const double speed = in[0], lam = in[1], *load = in + 2;
+    int st;
     c->has_rates = 0;
-    const double in[6] = {speed, lam, load[0], load[1], load[2], load[3]};
     if (!c->has_segment) {
         int same = 1;
         for (int i = 0; i < 6; i++) same = same && in[i] == c->in[i];
@@ -735,7 +762,7 @@ int gbrom_session_set_inputs(gbrom_session *s, double speed, double lam, const d
         st = land_on_now(s, jump);
         if (st != GBROM_OK) return st;
     }
-    memcpy(c->in, in, sizeof in);
+    memcpy(c->in, in, sizeof c->in);
     c->has_segment = has_segment;
     c->segment_kind = 0;
     c->has_last = has_last;
@@ -752,6 +779,54 @@ int gbrom_session_set_inputs(gbrom_session *s, double speed, double lam, const d
     return restart_if_needed(s, jump);
 }
 
+/* The kind 1 segment in force is frozen at now: the inputs hold its values at now (before its slopes change). */
+static void freeze_line(gbrom_session *s) {
+    core_t *c = &s->c;
+    if (!c->has_segment || c->segment_kind != 1) return;
+    double u[7];
+    inputs_at(s, now(s), u);
+    for (int i = 0; i < 6; i++) c->in[i] = u[i < 2 ? i : i + 1];
+    c->has_segment = 0;
+    c->segment_kind = 0;
+    for (int i = 0; i < 6; i++) c->seg_v0[i] = c->seg_v1[i] = 0.0;
+}
+
+/* A set_inputs left pending (values on the line in force) that no same-slope derivatives followed takes effect: the
+   line ends at now (a free step past it is taken back) and the values hold from there, as after a ramp without
+   new inputs (the same values again then change nothing). */
+static int resolve_pending(gbrom_session *s) {
+    if (!s->c.pending) return GBROM_OK;
+    s->c.pending = 0;
+    int st = land_on_now(s, 0);
+    if (st != GBROM_OK) return st;
+    freeze_line(s);
+    double in[6];
+    memcpy(in, s->c.pending_in, sizeof in);
+    return apply_inputs(s, in);
+}
+
+int gbrom_session_set_inputs(gbrom_session *s, double speed, double lam, const double load[4]) {
+    s->eta_cached = 0;
+    int st = check_running(s);
+    if (st != GBROM_OK) return st;
+    st = check_values(s, speed, lam, load);
+    if (st != GBROM_OK) return st;
+    core_t *c = &s->c;
+    const double in[6] = {speed, lam, load[0], load[1], load[2], load[3]};
+    c->pending = 0; /* values set again: an earlier pending set replaced */
+    if (on_derivative_line(s, now(s), in, NULL)) {
+        /* on the line of the last derivatives: if the same slopes follow (set_input_derivatives) the integrator
+           coasts on; if not, these values take effect at the next set_input_derivatives or advance */
+        st = check_domain(s, speed, lam, (int)c->strict);
+        if (st != GBROM_OK) return st;
+        memcpy(c->pending_in, in, sizeof in);
+        c->pending = 1;
+        c->has_rates = 0;
+        return GBROM_OK;
+    }
+    return apply_inputs(s, in);
+}
+
 int gbrom_session_set_input_derivatives(gbrom_session *s, const double rates[6]) {
     s->eta_cached = 0;
     int st = check_running(s);
@@ -762,14 +837,26 @@ int gbrom_session_set_input_derivatives(gbrom_session *s, const double rates[6])
             return fail(s, GBROM_BAD_INPUT, "input derivative %d must be finite, got %g", i, rates[i]);
         any = any || rates[i] != 0.0;
     }
-    if (!any) { s->c.has_rates = 0; return GBROM_OK; }
+    core_t *c = &s->c;
+    if (any && on_derivative_line(s, now(s), c->pending ? c->pending_in : NULL, rates)) {
+        /* the same line goes on (a ramp fed with derivatives): nothing the integrator computed changes, it coasts */
+        if (c->pending) memcpy(c->in, c->pending_in, sizeof c->in);
+        c->pending = 0;
+        c->has_rates = 1;
+        c->landing = 0;
+        return GBROM_OK;
+    }
+    st = resolve_pending(s);
+    if (st != GBROM_OK) return st;
+    if (!any) { c->has_rates = 0; return GBROM_OK; }
     st = land_on_now(s, 0); /* the inputs change from now on: a free step past now is taken back */
     if (st != GBROM_OK) return st;
     st = restart_if_needed(s, 0);
     if (st != GBROM_OK) return st;
-    memcpy(s->c.rates, rates, sizeof s->c.rates);
-    s->c.has_rates = 1;
-    s->c.landing = 1;
+    freeze_line(s);
+    memcpy(c->rates, rates, sizeof c->rates);
+    c->has_rates = 1;
+    c->landing = 1;
     return GBROM_OK;
 }
 
@@ -834,6 +921,14 @@ int gbrom_session_advance(gbrom_session *s, double t_end) {
         return fail(s, GBROM_BAD_INPUT, "t_end must be >= the current time %.17g s, got %.17g", t, t_end);
     double tau_end = (t_end - c->time0) * c->w_ref;
     if (tau_end < c->tau_now) tau_end = c->tau_now;
+    st = resolve_pending(s);
+    if (st != GBROM_OK) return st;
+    if (c->has_segment && c->segment_kind == 1 && !c->has_rates) {
+        /* the line of the last derivatives, and none for this advance: the inputs hold from now on */
+        st = land_on_now(s, 0);
+        if (st != GBROM_OK) return st;
+        freeze_line(s);
+    }
     int landing = (int)c->landing;
     c->landing = 0;
     const int ramp = c->has_rates && t_end > t;
@@ -852,7 +947,6 @@ int gbrom_session_advance(gbrom_session *s, double t_end) {
         c->segment_kind = 1;
         c->seg_t[0] = t;
         c->seg_t[1] = t_end;
-        landing = 1;
     }
     while (gbrom_integrator_time(s->integ) < tau_end) {
         if (landing) {
@@ -865,12 +959,13 @@ int gbrom_session_advance(gbrom_session *s, double t_end) {
         if (st != GBROM_OK) return st;
     }
     c->tau_now = tau_end;
-    if (ramp) { /* after the interval the inputs hold their end values (a zero-length advance keeps the rates) */
+    if (ramp) {
+        /* the derivatives acted over this advance (a zero-length one keeps them); the segment's line stays in force
+           ahead of now, so that the same line fed on lets the integrator coast; without it the inputs hold their
+           end values from the next advance on */
         double u[7];
         inputs_at(s, t_end, u);
         for (int i = 0; i < 6; i++) c->in[i] = u[i < 2 ? i : i + 1];
-        c->has_segment = 0;
-        c->segment_kind = 0;
         c->has_rates = 0;
         if (c->input_hold == GBROM_HOLD_LINEAR) {
             c->has_last = 1;
