@@ -8,10 +8,12 @@ import pytest
 
 from gbrom.discretization.terms import film_terms
 from gbrom.errors import ParameterError
-from gbrom.parameters import OperatingPoint, krpm
+from gbrom.numerics.integrate import StepRejected
+from gbrom.parameters import ExternalLoad, OperatingPoint, PiecewiseLinear, krpm
 from gbrom.physics.film_coefficients import film_coefficients
 from gbrom.rom.indicator import ROWS_PER_BEARING, ErrorIndicator
 from gbrom.rom.native.binding import NativeModel, native_available, native_unavailable_reason
+from gbrom.rom.native.driver import error_indicator_batch
 from gbrom.rom.native.export import export_bytes
 from gbrom.state import StateLayout
 
@@ -135,6 +137,92 @@ def test_c_core_matches_numpy_from_a_given_derivative(shipped, run):
         expect = shipped.error_indicator(taus[i], y, rotor, ydot=ydot)
         assert native.error_indicator(y, ydot) == pytest.approx(expect, rel=1e-9)
         assert expect != pytest.approx(shipped.error_indicator(taus[i], y, rotor), rel=1e-6)  # ydot is used
+
+
+def _rates_with_gaps(model, taus, states, rotor):
+    """dy/dτ rows for the states (M⁻¹f perturbed by 1 %, zero on the algebraic rows) with NaN rows where the
+    integrator has none (the first) and a row with one NaN entry: both must fall back to a right-hand side."""
+    rng = np.random.default_rng(11)
+    M = model.mass_diagonal(rotor)
+    rates = np.empty_like(states)
+    for k, (t, y) in enumerate(zip(taus, states, strict=True)):
+        rates[k] = np.where(M > 0, model.rhs(t, y, rotor) / np.where(M > 0, M, 1.0), 0.0)
+    rates *= 1.0 + 0.01 * rng.standard_normal(rates.shape)
+    rates[0] = np.nan
+    rates[len(taus) // 2, -1] = np.nan
+    return rates
+
+
+def _numpy_etas(model, taus, states, rotor, rates):
+    """The NumPy reference row by row: from the rate where its row is finite, else from a right-hand side."""
+    return np.array(
+        [
+            model.error_indicator(t, y, rotor, ydot=r if np.all(np.isfinite(r)) else None)
+            for t, y, r in zip(taus, states, rates, strict=True)
+        ]
+    )
+
+
+RAMP = OperatingPoint(
+    PiecewiseLinear((0.0, 7e-4), (krpm(87), krpm(120))),
+    PiecewiseLinear((0.0, 7e-4), (38.0, 30.0)),
+    ExternalLoad(force_y=lambda t: 5.0 if t > 3e-4 else 0.0),
+)
+
+
+@needs_native
+@pytest.mark.parametrize("op", [OP, RAMP], ids=["constant", "ramp"])
+def test_c_core_batch_matches_the_per_sample_path_and_numpy(shipped, run, op):
+    """gbrom_error_indicator_many (one call for all samples) against gbrom_error_indicator(_rate) sample by sample
+    with the inputs set at each τ, and against NumPy: at a constant point and on a ramp of ω and Λ (the inputs of
+    each row from the schedule), with rows without a rate."""
+    rotor = shipped.rotor_model(op)
+    taus = run.time * run.info["reference_speed"]
+    states = run.states
+    rates = _rates_with_gaps(shipped, taus, states, rotor)
+    native = NativeModel(shipped)
+    per_sample = []
+    for t, y, r in zip(taus, states, rates, strict=True):
+        native.set_rotor(rotor, t)
+        per_sample.append(native.error_indicator(y, r if np.all(np.isfinite(r)) else None))
+    expect = _numpy_etas(shipped, taus, states, rotor, rates)
+    batches = (error_indicator_batch(shipped, taus, states, rotor, rates), _many(native, rotor, taus, states, rates))
+    for batch in batches:
+        np.testing.assert_array_equal(batch, per_sample)
+        np.testing.assert_allclose(batch, expect, rtol=1e-10, atol=0)  # η is a residual: C rounds ~3e-12 apart
+    if op is RAMP:  # the schedule matters: the inputs held at τ = 0 give other values
+        held = NativeModel(shipped)
+        held.set_rotor(rotor, 0.0)
+        assert not np.allclose(held.error_indicator_many(taus, states, rates)[1:], expect[1:], rtol=1e-6, atol=0)
+    without_rates = error_indicator_batch(shipped, taus, states, rotor)
+    np.testing.assert_allclose(without_rates, _numpy_etas(shipped, taus, states, rotor, np.full_like(states, np.nan)),
+                               rtol=1e-10, atol=0)  # fmt: skip
+
+
+def _many(native, rotor, taus, states, rates):
+    native.set_rotor(rotor, taus[0], follow=True)
+    try:
+        return native.error_indicator_many(taus, states, rates)
+    finally:
+        native.follow_schedule(None)
+
+
+@needs_native
+def test_c_core_batch_refuses_bad_shapes_and_reports_a_rejected_row(shipped, run):
+    native = NativeModel(shipped)
+    native.set_rotor(shipped.rotor_model(OP), 0.0)
+    states = run.states[:4]
+    with pytest.raises(ParameterError, match="states"):
+        native.error_indicator_many(np.zeros(4), states[:, :-1])
+    with pytest.raises(ParameterError, match="taus"):
+        native.error_indicator_many(np.zeros(3), states)
+    with pytest.raises(ParameterError, match="rates"):
+        native.error_indicator_many(np.zeros(4), states, states[:2])
+    assert native.error_indicator_many(np.zeros(0), states[:0]).shape == (0,)
+    bad = states.copy()
+    bad[2, StateLayout.position] = (2.0, 0.0, 0.0, 0.0)  # through the bush: a non-positive film
+    with pytest.raises(StepRejected):
+        native.error_indicator_many(np.zeros(4), bad)
 
 
 @needs_native

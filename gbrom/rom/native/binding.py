@@ -233,6 +233,7 @@ def _declare(lib: ctypes.CDLL) -> ctypes.CDLL:
         "gbrom_integrator_dense": (ctypes.c_int, [_P, _D, _P]),
         "gbrom_integrator_dense_derivative": (ctypes.c_int, [_P, _D, _P]),
         "gbrom_error_indicator_rate": (ctypes.c_int, [_P, _P, _P, _P]),
+        "gbrom_error_indicator_many": (ctypes.c_int, [_P, ctypes.c_int, _P, _P, _P, _P]),
         "gbrom_integrator_time": (_D, [_P]),
         "gbrom_integrator_solution": (ctypes.c_int, [_P, _P]),
         "gbrom_integrator_stats": (ctypes.c_int, [_P, _P]),
@@ -464,6 +465,30 @@ class NativeModel:
             yd = self.as_state_vector(ydot)
             self.check_status(self.lib.gbrom_error_indicator_rate(self.handle, _ptr(y), _ptr(yd), _ptr(value)))
         return float(value[0])
+
+    def error_indicator_many(self, taus, states, rates=None) -> np.ndarray:
+        """The error indicator η [-] at many states in one call (NaN for a model exported without it): row k of
+        ``states`` (k, n) from row k of ``rates`` (dy/dτ) where that row is finite, else from a right-hand side, as
+        :meth:`error_indicator` row by row. The inputs are those set last, or, while :meth:`follow_schedule` is in
+        force, those of the schedule at each nondimensional time of ``taus`` (k,)."""
+        y = np.ascontiguousarray(states, dtype=float)
+        if y.ndim != 2 or y.shape[1] != self.size:
+            raise ParameterError(f"states must have shape (k, {self.size}), got {y.shape}")
+        count = y.shape[0]
+        tau = np.ascontiguousarray(taus, dtype=float)
+        if tau.shape != (count,):
+            raise ParameterError(f"taus must have shape ({count},), got {tau.shape}")
+        yd = None
+        if rates is not None:
+            yd = np.ascontiguousarray(rates, dtype=float)
+            if yd.shape != y.shape:
+                raise ParameterError(f"rates must have the shape of states {y.shape}, got {yd.shape}")
+        out = np.empty(count)
+        status = self.lib.gbrom_error_indicator_many(
+            self.handle, count, _ptr(tau), _ptr(y), None if yd is None else _ptr(yd), _ptr(out)
+        )
+        self.check_status(status)
+        return out
 
     def min_film_ratio(self, y) -> tuple[float, int]:
         """(min over bearings of 1 − r̄_g − |ε_b|, bearing 1 or 2): contact when the ratio is <= 0."""

@@ -81,14 +81,13 @@ def error_indicator_batch(model, taus, states, rotor, rates=None) -> np.ndarray 
     if native is None:
         native = NativeModel(model)
         _INDICATOR_MODELS[model] = native
-    out = np.empty(len(taus))
-    held = rotor.operating_point.is_constant  # loads do not enter the indicator, ω and Λ do
-    for k, (tau, y) in enumerate(zip(taus, states, strict=True)):
-        if k == 0 or not held:
-            native.set_rotor(rotor, float(tau))
-        ydot = None if rates is None or not np.all(np.isfinite(rates[k])) else rates[k]
-        out[k] = native.error_indicator(y, ydot)
-    return out
+    # one C call for every sample; ω and Λ (what the indicator depends on, not the loads) of a time-varying point
+    # come from the schedule at each sample's τ through the input callback
+    native.set_rotor(rotor, float(taus[0]) if len(taus) else 0.0, follow=not rotor.operating_point.is_constant)
+    try:
+        return native.error_indicator_many(taus, states, rates)
+    finally:
+        native.follow_schedule(None)  # drop the callback (it holds the rotor)
 
 
 def simulate_native(

@@ -1817,3 +1817,26 @@ int gbrom_error_indicator_rate(gbrom_model *m, const double *y, const double *yd
     *value = indicator_value(m, y);
     return GBROM_OK;
 }
+
+/* 1 when the n entries of row are finite. */
+static int row_finite(const double *row, int n) {
+    for (int i = 0; i < n; i++)
+        if (!isfinite(row[i])) return 0;
+    return 1;
+}
+
+int gbrom_error_indicator_many(gbrom_model *m, int count, const double *tau, const double *y, const double *ydot,
+                               double *out) {
+    if (count < 0 || (count > 0 && (!y || !out)) || (m->input_fn && count > 0 && !tau)) return GBROM_BAD_INPUT;
+    const int n = m->n_state;
+    for (int k = 0; k < count; k++) out[k] = NAN;
+    for (int k = 0; k < count; k++) {
+        int status = m->input_fn ? inputs_at(m, tau[k]) : GBROM_OK; /* the schedule's inputs at tau[k] */
+        if (status != GBROM_OK) return status;
+        const double *yk = y + (size_t)k * n, *dk = ydot ? ydot + (size_t)k * n : NULL;
+        status = dk && row_finite(dk, n) ? gbrom_error_indicator_rate(m, yk, dk, out + k)
+                                         : gbrom_error_indicator(m, yk, out + k);
+        if (status != GBROM_OK) return status;
+    }
+    return GBROM_OK;
+}

@@ -151,6 +151,16 @@ int gbrom_error_indicator(gbrom_model *model, const double *y, double *value);
  * right-hand side: a few thousand flops (the online sessions pass the integrator's dense derivative).
  */
 int gbrom_error_indicator_rate(gbrom_model *model, const double *y, const double *ydot, double *value);
+/*
+ * gbrom_error_indicator(_rate) at count states y (count x n, row-major) into out[count]: row k from the row of
+ * ydot (count x n; may be NULL) when it is given and finite, else from one right-hand side (as the transient
+ * driver's outputs: the dense derivative has NaN rows at the start). With an input function set
+ * (gbrom_set_input_function) the inputs of row k are those at tau[k] (nondimensional time; tau may be NULL when the
+ * inputs are held), and they stay those of the last row. Stops at the first row that fails (its status; out holds
+ * NaN from that row on).
+ */
+int gbrom_error_indicator_many(gbrom_model *model, int count, const double *tau, const double *y, const double *ydot,
+                               double *out);
 /* d/dt of the dense output within the last step (GBROM_BAD_INPUT before the first step or outside it). */
 int gbrom_integrator_dense_derivative(const gbrom_integrator *integ, double t, double *ydot);
 /* 1 if the model carries the error indicator's section, else 0. */
