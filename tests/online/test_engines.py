@@ -64,7 +64,8 @@ CASES = {
 def test_simulate_on_the_core_takes_the_numpy_steps(rom4, case):
     """10 revolutions at #4 (rtol 1e-6): identical counters, orbits within 1e-9 of the largest position, or within
     ten times what the NumPy run itself moves under a 1e-15 perturbation of its film coordinates where round-off of
-    the long sums grows along the orbit beyond that (ramps on the global basis: 1.06e-9).
+    the long sums grows along the orbit beyond that (ramps on the global basis: 1.06e-9); the forces within 1e-8 of
+    the largest force or ten times the perturbed run's deviation.
     The step crossing a load discontinuity amplifies the round-off a hundredfold
     (1e-11 before the jump at 3 T, 1e-8 after it): 1e-9 up to the jump, 3e-8 after it."""
     op = CASES[case]
@@ -76,13 +77,19 @@ def test_simulate_on_the_core_takes_the_numpy_steps(rom4, case):
     # round-off sensitivity of the reference itself: the NumPy run from film coordinates perturbed by 1e-15
     y0 = rom4.initial_state(op, E0_4)
     y0[rom4.layout.films] *= 1.0 + 1e-15
-    noise = _orbit_deviation(rom4.simulate(op, engine="numpy", initial_state=y0, **kw).states, ref.states)
+    perturbed = rom4.simulate(op, engine="numpy", initial_state=y0, **kw)
+    noise = _orbit_deviation(perturbed.states, ref.states)
+    force_scale = np.max(abs(ref.bearing_force))
+    force_noise = float(np.max(np.abs(perturbed.bearing_force - ref.bearing_force)) / force_scale)
     if case == "load step":
         assert _orbit_deviation(res.states, ref.states, rows=3 * 50) <= 1e-9
         assert _orbit_deviation(res.states, ref.states) <= max(3e-8, 10 * noise)
     else:
         assert _orbit_deviation(res.states, ref.states) <= max(1e-9, 10 * noise)
-    np.testing.assert_allclose(res.bearing_force, ref.bearing_force, rtol=0, atol=1e-8 * np.max(abs(ref.bearing_force)))
+    # the native run also starts from the steady Newton on the core (1.4e-14 from NumPy's): the ramps carry that to
+    # 1.7e-8 in the forces (the NumPy run from the core's start: 1.2e-8; the 1e-15 perturbation: 5.6e-9)
+    atol = max(1e-8, 10 * force_noise) * force_scale
+    np.testing.assert_allclose(res.bearing_force, ref.bearing_force, rtol=0, atol=atol)
 
 
 @needs_core

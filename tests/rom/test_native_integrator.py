@@ -11,6 +11,7 @@ from gbrom.errors import ParameterError, RotorContactError
 from gbrom.numerics.integrate import StiffIntegrator
 from gbrom.parameters import ExternalLoad, OperatingPoint, krpm
 from gbrom.rom.native.binding import NativeIntegrator, NativeModel, native_available, native_unavailable_reason
+from gbrom.rom.native.driver import NativeEvaluatedModel
 
 REPO = Path(__file__).resolve().parents[2]
 POINT_4 = OperatingPoint(krpm(87), 38.0)  # scripts/reproduce_table2.py TEST_POINTS["#4"]
@@ -159,3 +160,31 @@ def test_dense_derivative_matches_numpy(shipped):
     for t in (t_end, 0.5 * (t_end + ref.t_old)):
         a, b = integ.dense_derivative(t), ref.dense_derivative(t)
         assert np.max(np.abs(a - b)) <= 1e-8 * np.max(np.abs(b))
+
+
+@pytest.mark.parametrize(
+    ("position", "load"),
+    [
+        ((0.0, 0.0, 0.0, 0.0), ExternalLoad()),
+        (E0_4, ExternalLoad()),
+        ((0.1, -0.15, 0.02, 0.01), ExternalLoad(force_x=0.2, force_y=-0.8, moment_y=1e-3)),
+    ],
+    ids=["centred", "off-centre", "loaded"],
+)
+def test_the_steady_start_on_the_core_is_the_numpy_one(shipped, position, load):
+    """NativeEvaluatedModel (rhs and Jacobian on the C core) runs the contract's steady Newton and consistent start:
+    the NumPy initial state to 1e-10 relative, and the state simulate(engine="native") starts from."""
+    op = OperatingPoint(krpm(87), 38.0, load)
+    view = NativeEvaluatedModel(shipped)
+    ref_steady, steady = shipped.steady_state(op), view.steady_state(op)
+    assert steady.iterations == ref_steady.iterations and steady.residual <= 1e-10  # NumPy: 1.8e-11 (round-off)
+    scale = np.max(np.abs(ref_steady.state))
+    np.testing.assert_allclose(steady.state, ref_steady.state, rtol=0, atol=1e-10 * scale)
+    if load.force_y != 0.0:  # the load moves the equilibrium: the C inputs carry it
+        assert np.max(np.abs(steady.position - shipped.steady_state(OperatingPoint(krpm(87), 38.0)).position)) > 1e-3
+    ref, y0 = shipped.initial_state(op, position), view.initial_state(op, position)
+    np.testing.assert_allclose(y0, ref, rtol=0, atol=1e-10 * np.max(np.abs(ref)))
+    gammas = shipped.layout.gammas
+    assert np.max(np.abs(view.rhs(0.0, y0, shipped.rotor_model(op, imbalance=False))[gammas])) <= 1e-10
+    run = shipped.simulate(op, revolutions=0.02, initial_position=position, engine="native")
+    np.testing.assert_array_equal(run.states[0], y0)

@@ -22,9 +22,11 @@ from ...model.results import SimulationResult
 from ...model.transient import RUN_COUNTERS, finish_run, prepare_run
 from ...numerics.blas import single_threaded_blas
 from ...parameters import ExternalLoad, OperatingPoint
+from ...physics.rotor import RotorModel
+from ..reduced_model import HyperReducedModel
 from .binding import NativeIntegrator, NativeModel, native_available, native_unavailable_reason
 
-__all__ = ["ENGINES", "native_model_for", "resolve_engine", "simulate_native"]
+__all__ = ["ENGINES", "NativeEvaluatedModel", "native_model_for", "resolve_engine", "simulate_native"]
 
 #: Accepted values of ``engine``: the compiled core when it is built ("auto"), always it ("native"), the NumPy
 #: reference ("numpy").
@@ -64,6 +66,35 @@ def native_model_for(model) -> NativeModel:
         native = NativeModel(model)
         _NATIVE_MODELS[model] = native
     return native
+
+
+class NativeEvaluatedModel(HyperReducedModel):
+    """``model`` with its right-hand side and Jacobian on the compiled core: every other method and every array is
+    the NumPy model's (shared, not copied), so the contract's steady Newton and consistent start
+    (:meth:`~gbrom.model.contract.RotorBearingSystem.initial_state`, :meth:`steady_state`, :meth:`consistent_gamma`)
+    run unchanged on the C functions and give the NumPy results to round-off (what :func:`simulate_native` starts
+    from). The C model's inputs are set from ``rotor`` at τ at every call.
+
+    Parameters
+    ----------
+    model : HyperReducedModel
+    native : NativeModel, optional
+        The loaded C model of ``model`` (default :func:`native_model_for`).
+    """
+
+    def __init__(self, model: HyperReducedModel, native: NativeModel | None = None):
+        vars(self).update(vars(model))  # a view: the attributes of model, as copy.copy would share them
+        self.native = native_model_for(model) if native is None else native
+
+    def rhs(self, tau: float, y: np.ndarray, rotor: RotorModel) -> np.ndarray:
+        """f(τ, y) of M y' = f on the C core (:meth:`HyperReducedModel.rhs`)."""
+        self.native.set_rotor(rotor, tau)
+        return self.native.rhs(y)
+
+    def jacobian(self, tau: float, y: np.ndarray, rotor: RotorModel) -> np.ndarray:
+        """∂f/∂y on the C core (:meth:`HyperReducedModel.jacobian`)."""
+        self.native.set_rotor(rotor, tau)
+        return self.native.jacobian(y)
 
 
 _INDICATOR_MODELS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
@@ -106,9 +137,9 @@ def simulate_native(
     initial_state: np.ndarray | None = None,
 ) -> SimulationResult:
     """:meth:`HyperReducedModel.simulate` on the compiled core (same arguments, same result to round-off)."""
-    run = prepare_run(
-        model, operating_point, revolutions, outputs_per_revolution, initial_position, imbalance, load, rtol, atol,
-        initial_state,
+    run = prepare_run(  # the steady Newton and the consistent start on the C core too
+        NativeEvaluatedModel(model), operating_point, revolutions, outputs_per_revolution, initial_position, imbalance,
+        load, rtol, atol, initial_state,
     )  # fmt: skip
     rotor, y0, rtol, atol, setup_time = run.rotor, run.y0, run.rtol, run.atol, run.setup_time
     tau_end = 2.0 * math.pi * revolutions
