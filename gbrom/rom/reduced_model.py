@@ -601,7 +601,11 @@ class HyperReducedModel(TransientModel):
         rows of ``rates`` (dy/dτ, e.g. the integrator's dense derivative) where finite, else from a right-hand side."""
         taus = np.asarray(taus, dtype=float)
         k = taus.size
-        conds = [rotor.conditions(t) for t in taus]
+        # the films need r̄_g and P_edge, which depend on ω and Λ only: one evaluation when they are constant
+        if rotor.operating_point.is_constant and k > 0:
+            conds = [rotor.conditions(float(taus[0]))] * k
+        else:
+            conds = [rotor.conditions(t) for t in taus]
         rg = np.array([c.growth_ratio for c in conds])
         pe = np.array([c.edge_pressure for c in conds])
         position = states[:, StateLayout.position].T

@@ -313,6 +313,8 @@ class NativeModel:
     ----------
     model : HyperReducedModel
         Exported with :func:`~gbrom.rom.native.export.export_bytes` and loaded into the library.
+    data : bytes, optional
+        That export when the caller has it already (the transient driver keeps the exports of its models).
 
     Raises
     ------
@@ -320,12 +322,12 @@ class NativeModel:
         The compiled core is not available (see :func:`native_unavailable_reason`).
     """
 
-    def __init__(self, model: HyperReducedModel):
+    def __init__(self, model: HyperReducedModel, data: bytes | None = None):
         lib = load_library()
         if lib is None:
             raise SolverError(f"the compiled online core is not available: {native_unavailable_reason()}")
         self.lib = lib
-        data = export_bytes(model)
+        data = export_bytes(model) if data is None else bytes(data)
         handle = _P()
         status = lib.gbrom_model_load(data, len(data), ctypes.byref(handle))
         if status != _OK:

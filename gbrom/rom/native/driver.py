@@ -25,6 +25,7 @@ from ...parameters import ExternalLoad, OperatingPoint
 from ...physics.rotor import RotorModel
 from ..reduced_model import HyperReducedModel
 from .binding import NativeIntegrator, NativeModel, native_available, native_unavailable_reason
+from .export import export_bytes
 
 __all__ = ["ENGINES", "NativeEvaluatedModel", "native_model_for", "resolve_engine", "simulate_native"]
 
@@ -59,11 +60,33 @@ def resolve_engine(engine: str) -> str:
     return "numpy"
 
 
+#: The exports of the models run lately, keyed by the objects they are made of (the parameters, the groups, the
+#: indicator): the models :meth:`ParametricModel.adapt <gbrom.parametric.parametric_model.ParametricModel.adapt>`
+#: returns are copies sharing those, and nothing changes them in place (another imbalance, storage or indicator is
+#: another object: ``with_parameters``, ``replace_groups``, ``set_error_indicator``), so one export serves every
+#: copy. An entry holds its objects, so their ids are not reused while it lives; the last :data:`_EXPORTS_KEPT`.
+_EXPORTS: dict = {}
+_EXPORTS_KEPT = 8
+
+
+def _export(model) -> bytes:
+    """:func:`~gbrom.rom.native.export.export_bytes` of ``model``, once for all models made of the same objects."""
+    held = (model.params, tuple(model.groups), model.indicator)
+    key = (id(held[0]), tuple(map(id, held[1])), id(held[2]), model.n_theta, model.info.get("fom_differential_size"))
+    entry = _EXPORTS.pop(key, None)
+    if entry is None:
+        entry = (held, export_bytes(model))
+        while len(_EXPORTS) >= _EXPORTS_KEPT:
+            _EXPORTS.pop(next(iter(_EXPORTS)))
+    _EXPORTS[key] = entry  # the most recent last
+    return entry[1]
+
+
 def native_model_for(model) -> NativeModel:
-    """The loaded C model of ``model`` (exported once per model object and kept while the object lives)."""
+    """The loaded C model of ``model`` (one per model object, kept while the object lives)."""
     native = _NATIVE_MODELS.get(model)
     if native is None:
-        native = NativeModel(model)
+        native = NativeModel(model, _export(model))
         _NATIVE_MODELS[model] = native
     return native
 
@@ -110,7 +133,7 @@ def error_indicator_batch(model, taus, states, rotor, rates=None) -> np.ndarray 
         return None
     native = _INDICATOR_MODELS.get(model)
     if native is None:
-        native = NativeModel(model)
+        native = NativeModel(model, _export(model))
         _INDICATOR_MODELS[model] = native
     # one C call for every sample; ω and Λ (what the indicator depends on, not the loads) of a time-varying point
     # come from the schedule at each sample's τ through the input callback

@@ -1825,6 +1825,35 @@ static int row_finite(const double *row, int n) {
     return 1;
 }
 
+/*
+ * gbrom_error_indicator_rate with the coefficient functions only at the nodes of the indicator's rows (all that
+ * indicator_value reads: u and v there), after the film test of sample_coefficients at every sampled node (the
+ * same GBROM_REJECTED): the same value, bit for bit, in about 60 % of the sampling.
+ */
+static int indicator_rate_at_rows(gbrom_model *m, const double *y, const double *ydot, double *value) {
+    *value = NAN;
+    if (!m->has_indicator) return GBROM_OK;
+    if (!m->has_reference || !m->has_inputs) return GBROM_BAD_INPUT;
+    double ecc[4];
+    eccentricities(m, y, ecc);
+    for (int i = 0; i < m->n_nodes; i++) {
+        const int b = (int)m->node_bearing[i];
+        const double H = 1.0 - m->growth - ecc[2 * b] * m->node_cos[i] - ecc[2 * b + 1] * m->node_sin[i];
+        if (!(H > MIN_TRIAL_FILM)) return GBROM_REJECTED; /* as coefficients_at's H */
+    }
+    for (int k = 0; k < m->n_groups; k++) {
+        const indicator_t *d = &m->ind[k];
+        for (int i = 0; i < d->n; i++) {
+            const int p = (int)d->pos[i], b = (int)m->node_bearing[p];
+            coefficients_at(m, p, ecc[2 * b], ecc[2 * b + 1], 0);
+        }
+        const group_t *g = &m->group[k];
+        for (int j = 0; j < g->r; j++) m->ind_f[g->film_off + j] = m->sigma * ydot[g->film_off + j];
+    }
+    *value = indicator_value(m, y);
+    return GBROM_OK;
+}
+
 int gbrom_error_indicator_many(gbrom_model *m, int count, const double *tau, const double *y, const double *ydot,
                                double *out) {
     if (count < 0 || (count > 0 && (!y || !out)) || (m->input_fn && count > 0 && !tau)) return GBROM_BAD_INPUT;
@@ -1834,7 +1863,7 @@ int gbrom_error_indicator_many(gbrom_model *m, int count, const double *tau, con
         int status = m->input_fn ? inputs_at(m, tau[k]) : GBROM_OK; /* the schedule's inputs at tau[k] */
         if (status != GBROM_OK) return status;
         const double *yk = y + (size_t)k * n, *dk = ydot ? ydot + (size_t)k * n : NULL;
-        status = dk && row_finite(dk, n) ? gbrom_error_indicator_rate(m, yk, dk, out + k)
+        status = dk && row_finite(dk, n) ? indicator_rate_at_rows(m, yk, dk, out + k)
                                          : gbrom_error_indicator(m, yk, out + k);
         if (status != GBROM_OK) return status;
     }
