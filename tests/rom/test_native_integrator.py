@@ -1,7 +1,9 @@
 """The C port of the BDF/NDF integrator against StiffIntegrator driven by HyperReducedModel.simulate: same step
 sequence, same orbits, contact at the same instant, and bit-identical rollback from the state bytes."""
 
+import copy
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -188,3 +190,24 @@ def test_the_steady_start_on_the_core_is_the_numpy_one(shipped, position, load):
     assert np.max(np.abs(view.rhs(0.0, y0, shipped.rotor_model(op, imbalance=False))[gammas])) <= 1e-10
     run = shipped.simulate(op, revolutions=0.02, initial_position=position, engine="native")
     np.testing.assert_array_equal(run.states[0], y0)
+
+
+def test_copies_share_one_export_and_a_changed_model_gets_its_own(shipped):
+    """The driver exports a model once for all its copies (what adapt returns); another imbalance or indicator is
+    another export, and its native run is its NumPy run."""
+    from gbrom.rom.native import driver
+
+    a, b = copy.copy(shipped), copy.copy(shipped)
+    assert driver._export(a) is driver._export(b)
+    heavier = shipped.with_parameters(replace(shipped.params, imbalance1=3.0 * shipped.params.imbalance1))
+    bare = copy.copy(shipped)
+    bare.set_error_indicator(None)
+    assert len({driver._export(m) for m in (a, heavier, bare)}) == 3
+    kw = dict(revolutions=2, initial_position=E0_4, rtol=1e-6)
+    assert driver.native_model_for(a) is not driver.native_model_for(b)  # each object drives its own C model
+    shipped.simulate(POINT_4, engine="native", **kw)  # the shared export in use first
+    ref = heavier.simulate(POINT_4, engine="numpy", **kw)
+    res = heavier.simulate(POINT_4, engine="native", **kw)
+    np.testing.assert_allclose(res.states[:, :4], ref.states[:, :4], rtol=0, atol=1e-9 * np.max(np.abs(ref.states)))
+    light = shipped.simulate(POINT_4, engine="numpy", **kw)
+    assert np.max(np.abs(light.states[:, :4] - ref.states[:, :4])) > 1e-4  # the imbalance matters
