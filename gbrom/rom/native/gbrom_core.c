@@ -1753,6 +1753,30 @@ int gbrom_integrator_dense_derivative(const gbrom_integrator *it, double t, doub
 }
 
 /*
+ * dot() of three rows a0, a1, a2 with b at once: each row gets the same four partial sums in the same order as
+ * dot() (the same bits), but the three chains of adds are independent, so the contraction is no longer bound by the
+ * latency of one chain (the indicator's stencil rows: about 3x faster than three dot()).
+ */
+static void dot3(const double *a0, const double *a1, const double *a2, const double *b, int n, double out[3]) {
+    double p[4] = {0.0, 0.0, 0.0, 0.0}, q[4] = {0.0, 0.0, 0.0, 0.0}, r[4] = {0.0, 0.0, 0.0, 0.0};
+    int i = 0;
+    for (; i + 4 <= n; i += 4)
+        for (int k = 0; k < 4; k++) {
+            p[k] += a0[i + k] * b[i + k];
+            q[k] += a1[i + k] * b[i + k];
+            r[k] += a2[i + k] * b[i + k];
+        }
+    for (; i < n; i++) {
+        p[0] += a0[i] * b[i];
+        q[0] += a1[i] * b[i];
+        r[0] += a2[i] * b[i];
+    }
+    out[0] = (p[0] + p[1]) + (p[2] + p[3]);
+    out[1] = (q[0] + q[1]) + (q[2] + q[3]);
+    out[2] = (r[0] + r[1]) + (r[2] + r[3]);
+}
+
+/*
  * eta from the film rows of f = M y' (m->ind_f, sigma a') and the coefficients at the nodes for y (already
  * sampled): max over bearings of |R_E| / sqrt(|sigma psi'_E|^2 + |Lambda_c d_theta psi_E|^2), R the full-order film
  * residual of the reconstructed state at the rows E (ErrorIndicator.evaluate, same operand order).
@@ -1770,8 +1794,11 @@ static double indicator_value(gbrom_model *m, const double *y) {
             for (int i = 0; i < d->n; i++) {
                 if (d->bearing[i] != g->bearing[b]) continue;
                 double *F = m->ind_F;
-                for (int s = 0; s < m->ind_ns; s++)
-                    F[s] = dot(d->stencil + ((size_t)i * m->ind_ns + s) * nab, m->ind_ab, nab);
+                const double *W = d->stencil + (size_t)i * m->ind_ns * nab; /* the row's ind_ns stencil rows */
+                int s = 0;
+                for (; s + 3 <= m->ind_ns; s += 3)
+                    dot3(W + (size_t)s * nab, W + (size_t)(s + 1) * nab, W + (size_t)(s + 2) * nab, m->ind_ab, nab, F + s);
+                for (; s < m->ind_ns; s++) F[s] = dot(W + (size_t)s * nab, m->ind_ab, nab);
                 const int p = (int)d->pos[i];
                 const double lhs = dot(d->film + (size_t)i * g->r, m->ind_f + g->film_off, g->r);
                 const double couette = -m->couette * F[m->ind_lin];
