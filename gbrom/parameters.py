@@ -278,6 +278,11 @@ class Schedule:
     def derivative(self, t: float) -> float:  # pragma: no cover - interface
         raise NotImplementedError
 
+    def values_at(self, ts) -> np.ndarray:
+        """:meth:`value` at many times ts [s] (an array of their shape; the same numbers as one call each)."""
+        ts = np.asarray(ts, dtype=float)
+        return np.array([self.value(float(t)) for t in ts.ravel()]).reshape(ts.shape)
+
     @property
     def is_constant(self) -> bool:
         return False
@@ -297,6 +302,9 @@ class Constant(Schedule):
 
     def value(self, t: float) -> float:
         return self.constant
+
+    def values_at(self, ts) -> np.ndarray:
+        return np.full(np.shape(ts), float(self.constant))
 
     def derivative(self, t: float) -> float:
         return 0.0
@@ -330,6 +338,9 @@ class PiecewiseLinear(Schedule):
 
     def value(self, t: float) -> float:
         return float(np.interp(t, self.times, self.values))
+
+    def values_at(self, ts) -> np.ndarray:
+        return np.interp(np.asarray(ts, dtype=float), self.times, self.values)
 
     def derivative(self, t: float) -> float:
         times = self.times

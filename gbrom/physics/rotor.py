@@ -149,6 +149,28 @@ class RotorModel:
             self._cached = cond
         return cond
 
+    def film_inputs(self, taus) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """What the films depend on at many nondimensional times τ: ω [rad/s], Λ [-], r̄_g [-] and P_edge [-] (the
+        ``speed``, ``compressibility_number``, ``growth_ratio`` and ``edge_pressure`` of :meth:`conditions` at each
+        τ, with the same formulas, without evaluating the loads), each of the shape of ``taus``.
+
+        Raises
+        ------
+        ParameterError
+            ω or Λ is not a finite number > 0 at one of the times (naming the first).
+        """
+        taus = np.asarray(taus, dtype=float)
+        g, p, op = self.groups, self.params, self.operating_point
+        t = taus * g.time_scale
+        w, lam = op.speed.values_at(t), op.compressibility_number.values_at(t)
+        bad = ~(np.isfinite(w) & (w > 0) & np.isfinite(lam) & (lam > 0))
+        if np.any(bad):
+            i = np.flatnonzero(bad.ravel())[0]
+            OperatingPoint.check_values(float(w.ravel()[i]), float(lam.ravel()[i]), float(t.ravel()[i]))
+        edge = ambient_pressure(p, w, lam) / g.reference_pressure
+        growth = np.broadcast_to(p.radial_growth_at(w) / p.ridge_clearance, taus.shape)
+        return w, lam, np.array(growth, dtype=float), edge
+
     def imbalance_forces(self, angle: float, cond: InstantConditions) -> np.ndarray:
         """Imbalance forces in the bearing planes [F̄x¹, F̄y¹, F̄x², F̄y²] at rotor angle Θ [rad].
 

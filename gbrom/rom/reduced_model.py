@@ -601,13 +601,7 @@ class HyperReducedModel(TransientModel):
         rows of ``rates`` (dy/dτ, e.g. the integrator's dense derivative) where finite, else from a right-hand side."""
         taus = np.asarray(taus, dtype=float)
         k = taus.size
-        # the films need r̄_g and P_edge, which depend on ω and Λ only: one evaluation when they are constant
-        if rotor.operating_point.is_constant and k > 0:
-            conds = [rotor.conditions(float(taus[0]))] * k
-        else:
-            conds = [rotor.conditions(t) for t in taus]
-        rg = np.array([c.growth_ratio for c in conds])
-        pe = np.array([c.edge_pressure for c in conds])
+        _, _, rg, pe = rotor.film_inputs(taus)  # r̄_g and P_edge at every sample (the loads do not enter)
         position = states[:, StateLayout.position].T
         ecc = self.bearing_eccentricities(position).transpose(2, 0, 1)  # (k, 2, 2)
         fv, h_min = self._sampled_mean_film(position, rg)  # (k, nu)

@@ -175,7 +175,8 @@ RAMP = OperatingPoint(
 def test_c_core_batch_matches_the_per_sample_path_and_numpy(shipped, run, op):
     """gbrom_error_indicator_many (one call for all samples) against gbrom_error_indicator(_rate) sample by sample
     with the inputs set at each τ, and against NumPy: at a constant point and on a ramp of ω and Λ (the inputs of
-    each row from the schedule), with rows without a rate."""
+    each row given as arrays by error_indicator_batch, or from the schedule through the input callback), with rows
+    without a rate."""
     rotor = shipped.rotor_model(op)
     taus = run.time * run.info["reference_speed"]
     states = run.states
@@ -218,6 +219,12 @@ def test_c_core_batch_refuses_bad_shapes_and_reports_a_rejected_row(shipped, run
         native.error_indicator_many(np.zeros(3), states)
     with pytest.raises(ParameterError, match="rates"):
         native.error_indicator_many(np.zeros(4), states, states[:2])
+    with pytest.raises(ParameterError, match="both speed and compressibility_number"):
+        native.error_indicator_many(np.zeros(4), states, speed=np.full(4, krpm(87)))
+    with pytest.raises(ParameterError, match="speed must have shape"):
+        native.error_indicator_many(np.zeros(4), states, speed=np.ones(3), compressibility_number=np.ones(4))
+    with pytest.raises(ParameterError, match="C core"):  # Λ <= 0 in a row: refused, not a NaN
+        native.error_indicator_many(np.zeros(4), states, speed=np.full(4, krpm(87)), compressibility_number=-np.ones(4))
     assert native.error_indicator_many(np.zeros(0), states[:0]).shape == (0,)
     bad = states.copy()
     bad[2, StateLayout.position] = (2.0, 0.0, 0.0, 0.0)  # through the bush: a non-positive film

@@ -233,7 +233,7 @@ def _declare(lib: ctypes.CDLL) -> ctypes.CDLL:
         "gbrom_integrator_dense": (ctypes.c_int, [_P, _D, _P]),
         "gbrom_integrator_dense_derivative": (ctypes.c_int, [_P, _D, _P]),
         "gbrom_error_indicator_rate": (ctypes.c_int, [_P, _P, _P, _P]),
-        "gbrom_error_indicator_many": (ctypes.c_int, [_P, ctypes.c_int, _P, _P, _P, _P]),
+        "gbrom_error_indicator_many": (ctypes.c_int, [_P, ctypes.c_int, _P, _P, _P, _P, _P, _P]),
         "gbrom_integrator_time": (_D, [_P]),
         "gbrom_integrator_solution": (ctypes.c_int, [_P, _P]),
         "gbrom_integrator_stats": (ctypes.c_int, [_P, _P]),
@@ -468,26 +468,37 @@ class NativeModel:
             self.check_status(self.lib.gbrom_error_indicator_rate(self.handle, _ptr(y), _ptr(yd), _ptr(value)))
         return float(value[0])
 
-    def error_indicator_many(self, taus, states, rates=None) -> np.ndarray:
+    def error_indicator_many(self, taus, states, rates=None, speed=None, compressibility_number=None) -> np.ndarray:
         """The error indicator η [-] at many states in one call (NaN for a model exported without it): row k of
         ``states`` (k, n) from row k of ``rates`` (dy/dτ) where that row is finite, else from a right-hand side, as
-        :meth:`error_indicator` row by row. The inputs are those set last, or, while :meth:`follow_schedule` is in
-        force, those of the schedule at each nondimensional time of ``taus`` (k,)."""
+        :meth:`error_indicator` row by row.
+
+        The inputs of row k: ω = ``speed[k]`` [rad/s] and Λ = ``compressibility_number[k]`` when both are given
+        (η depends on them only); else, while :meth:`follow_schedule` is in force, the schedule's at the
+        nondimensional time ``taus[k]``; else those set last. They stay those of the last row.
+        """
         y = np.ascontiguousarray(states, dtype=float)
         if y.ndim != 2 or y.shape[1] != self.size:
             raise ParameterError(f"states must have shape (k, {self.size}), got {y.shape}")
         count = y.shape[0]
-        tau = np.ascontiguousarray(taus, dtype=float)
-        if tau.shape != (count,):
-            raise ParameterError(f"taus must have shape ({count},), got {tau.shape}")
-        yd = None
-        if rates is not None:
-            yd = np.ascontiguousarray(rates, dtype=float)
-            if yd.shape != y.shape:
-                raise ParameterError(f"rates must have the shape of states {y.shape}, got {yd.shape}")
+
+        def rows(name, a, shape):
+            if a is None:
+                return None
+            a = np.ascontiguousarray(a, dtype=float)
+            if a.shape != shape:
+                raise ParameterError(f"{name} must have shape {shape}, got {a.shape}")
+            return a
+
+        tau = rows("taus", taus, (count,))
+        yd = rows("rates", rates, y.shape)
+        w = rows("speed", speed, (count,))
+        lam = rows("compressibility_number", compressibility_number, (count,))
+        if (w is None) != (lam is None):
+            raise ParameterError("give both speed and compressibility_number, or neither")
         out = np.empty(count)
         status = self.lib.gbrom_error_indicator_many(
-            self.handle, count, _ptr(tau), _ptr(y), None if yd is None else _ptr(yd), _ptr(out)
+            self.handle, count, *(None if a is None else _ptr(a) for a in (tau, w, lam, y, yd)), _ptr(out)
         )
         self.check_status(status)
         return out

@@ -135,13 +135,13 @@ def error_indicator_batch(model, taus, states, rotor, rates=None) -> np.ndarray 
     if native is None:
         native = NativeModel(model, _export(model))
         _INDICATOR_MODELS[model] = native
-    # one C call for every sample; ω and Λ (what the indicator depends on, not the loads) of a time-varying point
-    # come from the schedule at each sample's τ through the input callback
-    native.set_rotor(rotor, float(taus[0]) if len(taus) else 0.0, follow=not rotor.operating_point.is_constant)
-    try:
+    # one C call for every sample; a time-varying point's ω and Λ (what the indicator depends on, not the loads)
+    # at each sample's τ, evaluated here for all samples at once
+    native.set_rotor(rotor, float(taus[0]) if len(taus) else 0.0)
+    if rotor.operating_point.is_constant:
         return native.error_indicator_many(taus, states, rates)
-    finally:
-        native.follow_schedule(None)  # drop the callback (it holds the rotor)
+    w, lam, _, _ = rotor.film_inputs(taus)
+    return native.error_indicator_many(taus, states, rates, speed=w, compressibility_number=lam)
 
 
 def simulate_native(

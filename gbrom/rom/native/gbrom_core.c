@@ -1881,13 +1881,20 @@ static int indicator_rate_at_rows(gbrom_model *m, const double *y, const double 
     return GBROM_OK;
 }
 
-int gbrom_error_indicator_many(gbrom_model *m, int count, const double *tau, const double *y, const double *ydot,
+int gbrom_error_indicator_many(gbrom_model *m, int count, const double *tau, const double *speed,
+                               const double *compressibility_number, const double *y, const double *ydot,
                                double *out) {
-    if (count < 0 || (count > 0 && (!y || !out)) || (m->input_fn && count > 0 && !tau)) return GBROM_BAD_INPUT;
+    const int given = speed != NULL && compressibility_number != NULL;
+    if (count < 0 || (count > 0 && (!y || !out)) || (!given && m->input_fn && count > 0 && !tau))
+        return GBROM_BAD_INPUT;
     const int n = m->n_state;
     for (int k = 0; k < count; k++) out[k] = NAN;
     for (int k = 0; k < count; k++) {
-        int status = m->input_fn ? inputs_at(m, tau[k]) : GBROM_OK; /* the schedule's inputs at tau[k] */
+        int status = GBROM_OK;
+        if (given) /* eta depends on omega and Lambda only: no speed derivative, no loads */
+            status = gbrom_set_inputs(m, speed[k], compressibility_number[k], 0.0, 0.0, 0.0, 0.0, 0.0, m->imbalance);
+        else if (m->input_fn)
+            status = inputs_at(m, tau[k]); /* the schedule's inputs at tau[k] */
         if (status != GBROM_OK) return status;
         const double *yk = y + (size_t)k * n, *dk = ydot ? ydot + (size_t)k * n : NULL;
         status = dk && row_finite(dk, n) ? indicator_rate_at_rows(m, yk, dk, out + k)

@@ -154,12 +154,15 @@ int gbrom_error_indicator_rate(gbrom_model *model, const double *y, const double
 /*
  * gbrom_error_indicator(_rate) at count states y (count x n, row-major) into out[count]: row k from the row of
  * ydot (count x n; may be NULL) when it is given and finite, else from one right-hand side (as the transient
- * driver's outputs: the dense derivative has NaN rows at the start). With an input function set
- * (gbrom_set_input_function) the inputs of row k are those at tau[k] (nondimensional time; tau may be NULL when the
- * inputs are held), and they stay those of the last row. Stops at the first row that fails (its status; out holds
- * NaN from that row on).
+ * driver's outputs: the dense derivative has NaN rows at the start). The inputs of row k: with speed and
+ * compressibility_number given (count each; else NULL), omega = speed[k] [rad/s] and Lambda =
+ * compressibility_number[k] (eta depends on them only: the speed derivative and the loads are set to 0, the
+ * imbalance flag holds); else, with an input function set (gbrom_set_input_function), those at tau[k]
+ * (nondimensional time; tau may be NULL otherwise); else the inputs held. The inputs stay those of the last row.
+ * Stops at the first row that fails (its status; out holds NaN from that row on).
  */
-int gbrom_error_indicator_many(gbrom_model *model, int count, const double *tau, const double *y, const double *ydot,
+int gbrom_error_indicator_many(gbrom_model *model, int count, const double *tau, const double *speed,
+                               const double *compressibility_number, const double *y, const double *ydot,
                                double *out);
 /* d/dt of the dense output within the last step (GBROM_BAD_INPUT before the first step or outside it). */
 int gbrom_integrator_dense_derivative(const gbrom_integrator *integ, double t, double *ydot);
