@@ -123,8 +123,8 @@ class SimulationResult:
             pressure = np.stack([o["pressure"] for o in outputs]) if store_pressure else None
             has = all("error_indicator" in o for o in outputs)
             indicator = np.array([o["error_indicator"] for o in outputs]) if has and outputs else None
-        speed = np.array([operating_point.speed_at(t) for t in time])
-        lam = np.array([operating_point.compressibility_number_at(t) for t in time])
+        speed = operating_point.speed.values_at(time)  # the values of speed_at(t) at every t, at once
+        lam = operating_point.compressibility_number.values_at(time)
         return cls(
             kind=kind,
             time=np.asarray(time),
