@@ -11,6 +11,7 @@ Conventions (``docs/physics.md``, spec §1-§7):
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields, replace
@@ -346,7 +347,7 @@ class PiecewiseLinear(Schedule):
         times = self.times
         if len(times) < 2 or t < times[0] or t >= times[-1]:
             return 0.0
-        k = int(np.searchsorted(times, t, side="right")) - 1
+        k = bisect.bisect_right(times, t) - 1  # np.searchsorted(times, t, side="right") - 1, without NumPy's call cost
         return (self.values[k + 1] - self.values[k]) / (times[k + 1] - times[k])
 
     def bounds(self, t0: float, t1: float) -> tuple[float, float]:
@@ -412,7 +413,7 @@ class ExternalLoad:
         out = np.empty(4)
         for k, comp in enumerate((self.force_x, self.force_y, self.moment_x, self.moment_y)):
             out[k] = comp(t) if callable(comp) else comp
-        if not np.all(np.isfinite(out)):
+        if not all(map(math.isfinite, out.tolist())):  # np.all(np.isfinite(out)) costs more than the rest here
             raise ParameterError(f"external load is not finite at t = {t:g} s: {out}")
         return out
 
