@@ -11,6 +11,7 @@ Conventions (``docs/physics.md``, spec §1-§7):
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields, replace
@@ -278,6 +279,11 @@ class Schedule:
     def derivative(self, t: float) -> float:  # pragma: no cover - interface
         raise NotImplementedError
 
+    def values_at(self, ts) -> np.ndarray:
+        """:meth:`value` at many times ts [s] (an array of their shape; the same numbers as one call each)."""
+        ts = np.asarray(ts, dtype=float)
+        return np.array([self.value(float(t)) for t in ts.ravel()]).reshape(ts.shape)
+
     @property
     def is_constant(self) -> bool:
         return False
@@ -297,6 +303,9 @@ class Constant(Schedule):
 
     def value(self, t: float) -> float:
         return self.constant
+
+    def values_at(self, ts) -> np.ndarray:
+        return np.full(np.shape(ts), float(self.constant))
 
     def derivative(self, t: float) -> float:
         return 0.0
@@ -331,11 +340,14 @@ class PiecewiseLinear(Schedule):
     def value(self, t: float) -> float:
         return float(np.interp(t, self.times, self.values))
 
+    def values_at(self, ts) -> np.ndarray:
+        return np.interp(np.asarray(ts, dtype=float), self.times, self.values)
+
     def derivative(self, t: float) -> float:
         times = self.times
         if len(times) < 2 or t < times[0] or t >= times[-1]:
             return 0.0
-        k = int(np.searchsorted(times, t, side="right")) - 1
+        k = bisect.bisect_right(times, t) - 1  # np.searchsorted(times, t, side="right") - 1, without NumPy's call cost
         return (self.values[k + 1] - self.values[k]) / (times[k + 1] - times[k])
 
     def bounds(self, t0: float, t1: float) -> tuple[float, float]:
@@ -401,7 +413,7 @@ class ExternalLoad:
         out = np.empty(4)
         for k, comp in enumerate((self.force_x, self.force_y, self.moment_x, self.moment_y)):
             out[k] = comp(t) if callable(comp) else comp
-        if not np.all(np.isfinite(out)):
+        if not all(map(math.isfinite, out.tolist())):  # np.all(np.isfinite(out)) costs more than the rest here
             raise ParameterError(f"external load is not finite at t = {t:g} s: {out}")
         return out
 

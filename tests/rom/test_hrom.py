@@ -130,7 +130,10 @@ def test_single_state_outputs_equal_the_batched_ones(trained):
     for k, (t, y) in enumerate(zip(taus, r.states, strict=True)):
         one = rom.outputs(t, y, rotor)
         for name in ("eccentricity", "force", "min_film"):
-            np.testing.assert_allclose(one[name], batch[name][k], rtol=1e-12, atol=1e-14)
+            # round-off of the two contraction orders, relative to the quantity's scale (a force component near
+            # zero would otherwise be held to a relative 1e-12 of itself)
+            scale = np.max(np.abs(batch[name]))
+            np.testing.assert_allclose(one[name], batch[name][k], rtol=1e-12, atol=1e-13 * scale)
 
 
 def test_basis_step_of_build_hrom_runs_with_one_blas_thread(trained, monkeypatch):

@@ -1,7 +1,9 @@
 """The C port of the BDF/NDF integrator against StiffIntegrator driven by HyperReducedModel.simulate: same step
 sequence, same orbits, contact at the same instant, and bit-identical rollback from the state bytes."""
 
+import copy
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +13,7 @@ from gbrom.errors import ParameterError, RotorContactError
 from gbrom.numerics.integrate import StiffIntegrator
 from gbrom.parameters import ExternalLoad, OperatingPoint, krpm
 from gbrom.rom.native.binding import NativeIntegrator, NativeModel, native_available, native_unavailable_reason
+from gbrom.rom.native.driver import NativeEvaluatedModel
 
 REPO = Path(__file__).resolve().parents[2]
 POINT_4 = OperatingPoint(krpm(87), 38.0)  # scripts/reproduce_table2.py TEST_POINTS["#4"]
@@ -159,3 +162,52 @@ def test_dense_derivative_matches_numpy(shipped):
     for t in (t_end, 0.5 * (t_end + ref.t_old)):
         a, b = integ.dense_derivative(t), ref.dense_derivative(t)
         assert np.max(np.abs(a - b)) <= 1e-8 * np.max(np.abs(b))
+
+
+@pytest.mark.parametrize(
+    ("position", "load"),
+    [
+        ((0.0, 0.0, 0.0, 0.0), ExternalLoad()),
+        (E0_4, ExternalLoad()),
+        ((0.1, -0.15, 0.02, 0.01), ExternalLoad(force_x=0.2, force_y=-0.8, moment_y=1e-3)),
+    ],
+    ids=["centred", "off-centre", "loaded"],
+)
+def test_the_steady_start_on_the_core_is_the_numpy_one(shipped, position, load):
+    """NativeEvaluatedModel (rhs and Jacobian on the C core) runs the contract's steady Newton and consistent start:
+    the NumPy initial state to 1e-10 relative, and the state simulate(engine="native") starts from."""
+    op = OperatingPoint(krpm(87), 38.0, load)
+    view = NativeEvaluatedModel(shipped)
+    ref_steady, steady = shipped.steady_state(op), view.steady_state(op)
+    assert steady.iterations == ref_steady.iterations and steady.residual <= 1e-10  # NumPy: 1.8e-11 (round-off)
+    scale = np.max(np.abs(ref_steady.state))
+    np.testing.assert_allclose(steady.state, ref_steady.state, rtol=0, atol=1e-10 * scale)
+    if load.force_y != 0.0:  # the load moves the equilibrium: the C inputs carry it
+        assert np.max(np.abs(steady.position - shipped.steady_state(OperatingPoint(krpm(87), 38.0)).position)) > 1e-3
+    ref, y0 = shipped.initial_state(op, position), view.initial_state(op, position)
+    np.testing.assert_allclose(y0, ref, rtol=0, atol=1e-10 * np.max(np.abs(ref)))
+    gammas = shipped.layout.gammas
+    assert np.max(np.abs(view.rhs(0.0, y0, shipped.rotor_model(op, imbalance=False))[gammas])) <= 1e-10
+    run = shipped.simulate(op, revolutions=0.02, initial_position=position, engine="native")
+    np.testing.assert_array_equal(run.states[0], y0)
+
+
+def test_copies_share_one_export_and_a_changed_model_gets_its_own(shipped):
+    """The driver exports a model once for all its copies (what adapt returns); another imbalance or indicator is
+    another export, and its native run is its NumPy run."""
+    from gbrom.rom.native import driver
+
+    a, b = copy.copy(shipped), copy.copy(shipped)
+    assert driver._export(a) is driver._export(b)
+    heavier = shipped.with_parameters(replace(shipped.params, imbalance1=3.0 * shipped.params.imbalance1))
+    bare = copy.copy(shipped)
+    bare.set_error_indicator(None)
+    assert len({driver._export(m) for m in (a, heavier, bare)}) == 3
+    kw = dict(revolutions=2, initial_position=E0_4, rtol=1e-6)
+    assert driver.native_model_for(a) is not driver.native_model_for(b)  # each object drives its own C model
+    shipped.simulate(POINT_4, engine="native", **kw)  # the shared export in use first
+    ref = heavier.simulate(POINT_4, engine="numpy", **kw)
+    res = heavier.simulate(POINT_4, engine="native", **kw)
+    np.testing.assert_allclose(res.states[:, :4], ref.states[:, :4], rtol=0, atol=1e-9 * np.max(np.abs(ref.states)))
+    light = shipped.simulate(POINT_4, engine="numpy", **kw)
+    assert np.max(np.abs(light.states[:, :4] - ref.states[:, :4])) > 1e-4  # the imbalance matters

@@ -233,6 +233,7 @@ def _declare(lib: ctypes.CDLL) -> ctypes.CDLL:
         "gbrom_integrator_dense": (ctypes.c_int, [_P, _D, _P]),
         "gbrom_integrator_dense_derivative": (ctypes.c_int, [_P, _D, _P]),
         "gbrom_error_indicator_rate": (ctypes.c_int, [_P, _P, _P, _P]),
+        "gbrom_error_indicator_many": (ctypes.c_int, [_P, ctypes.c_int, _P, _P, _P, _P, _P, _P]),
         "gbrom_integrator_time": (_D, [_P]),
         "gbrom_integrator_solution": (ctypes.c_int, [_P, _P]),
         "gbrom_integrator_stats": (ctypes.c_int, [_P, _P]),
@@ -312,6 +313,8 @@ class NativeModel:
     ----------
     model : HyperReducedModel
         Exported with :func:`~gbrom.rom.native.export.export_bytes` and loaded into the library.
+    data : bytes, optional
+        That export when the caller has it already (the transient driver keeps the exports of its models).
 
     Raises
     ------
@@ -319,12 +322,12 @@ class NativeModel:
         The compiled core is not available (see :func:`native_unavailable_reason`).
     """
 
-    def __init__(self, model: HyperReducedModel):
+    def __init__(self, model: HyperReducedModel, data: bytes | None = None):
         lib = load_library()
         if lib is None:
             raise SolverError(f"the compiled online core is not available: {native_unavailable_reason()}")
         self.lib = lib
-        data = export_bytes(model)
+        data = export_bytes(model) if data is None else bytes(data)
         handle = _P()
         status = lib.gbrom_model_load(data, len(data), ctypes.byref(handle))
         if status != _OK:
@@ -464,6 +467,41 @@ class NativeModel:
             yd = self.as_state_vector(ydot)
             self.check_status(self.lib.gbrom_error_indicator_rate(self.handle, _ptr(y), _ptr(yd), _ptr(value)))
         return float(value[0])
+
+    def error_indicator_many(self, taus, states, rates=None, speed=None, compressibility_number=None) -> np.ndarray:
+        """The error indicator η [-] at many states in one call (NaN for a model exported without it): row k of
+        ``states`` (k, n) from row k of ``rates`` (dy/dτ) where that row is finite, else from a right-hand side, as
+        :meth:`error_indicator` row by row.
+
+        The inputs of row k: ω = ``speed[k]`` [rad/s] and Λ = ``compressibility_number[k]`` when both are given
+        (η depends on them only); else, while :meth:`follow_schedule` is in force, the schedule's at the
+        nondimensional time ``taus[k]``; else those set last. They stay those of the last row.
+        """
+        y = np.ascontiguousarray(states, dtype=float)
+        if y.ndim != 2 or y.shape[1] != self.size:
+            raise ParameterError(f"states must have shape (k, {self.size}), got {y.shape}")
+        count = y.shape[0]
+
+        def rows(name, a, shape):
+            if a is None:
+                return None
+            a = np.ascontiguousarray(a, dtype=float)
+            if a.shape != shape:
+                raise ParameterError(f"{name} must have shape {shape}, got {a.shape}")
+            return a
+
+        tau = rows("taus", taus, (count,))
+        yd = rows("rates", rates, y.shape)
+        w = rows("speed", speed, (count,))
+        lam = rows("compressibility_number", compressibility_number, (count,))
+        if (w is None) != (lam is None):
+            raise ParameterError("give both speed and compressibility_number, or neither")
+        out = np.empty(count)
+        status = self.lib.gbrom_error_indicator_many(
+            self.handle, count, *(None if a is None else _ptr(a) for a in (tau, w, lam, y, yd)), _ptr(out)
+        )
+        self.check_status(status)
+        return out
 
     def min_film_ratio(self, y) -> tuple[float, int]:
         """(min over bearings of 1 − r̄_g − |ε_b|, bearing 1 or 2): contact when the ratio is <= 0."""

@@ -1988,3 +1988,62 @@ int gbrom_error_indicator_rate(gbrom_model *m, const double *y, const double *yd
     *value = indicator_value(m, y);
     return GBROM_OK;
 }
+
+/* 1 when the n entries of row are finite. */
+static int row_finite(const double *row, int n) {
+    for (int i = 0; i < n; i++)
+        if (!isfinite(row[i])) return 0;
+    return 1;
+}
+
+/*
+ * gbrom_error_indicator_rate with the coefficient functions only at the nodes of the indicator's rows (all that
+ * indicator_value reads: u and v there), after the film test of sample_coefficients at every sampled node (the
+ * same GBROM_REJECTED): the same value, bit for bit, in about 60 % of the sampling.
+ */
+static int indicator_rate_at_rows(gbrom_model *m, const double *y, const double *ydot, double *value) {
+    *value = NAN;
+    if (!m->has_indicator) return GBROM_OK;
+    if (!m->has_reference || !m->has_inputs) return GBROM_BAD_INPUT;
+    double ecc[4];
+    eccentricities(m, y, ecc);
+    for (int i = 0; i < m->n_nodes; i++) {
+        const int b = (int)m->node_bearing[i];
+        const double H = 1.0 - m->growth - ecc[2 * b] * m->node_cos[i] - ecc[2 * b + 1] * m->node_sin[i];
+        if (!(H > MIN_TRIAL_FILM)) return GBROM_REJECTED; /* as coefficients_at's H */
+    }
+    for (int k = 0; k < m->n_groups; k++) {
+        const indicator_t *d = &m->ind[k];
+        for (int i = 0; i < d->n; i++) {
+            const int p = (int)d->pos[i], b = (int)m->node_bearing[p];
+            coefficients_at(m, p, ecc[2 * b], ecc[2 * b + 1], 0);
+        }
+        const group_t *g = &m->group[k];
+        for (int j = 0; j < g->r; j++) m->ind_f[g->film_off + j] = m->sigma * ydot[g->film_off + j];
+    }
+    *value = indicator_value(m, y);
+    return GBROM_OK;
+}
+
+int gbrom_error_indicator_many(gbrom_model *m, int count, const double *tau, const double *speed,
+                               const double *compressibility_number, const double *y, const double *ydot,
+                               double *out) {
+    const int given = speed != NULL && compressibility_number != NULL;
+    if (count < 0 || (count > 0 && (!y || !out)) || (!given && m->input_fn && count > 0 && !tau))
+        return GBROM_BAD_INPUT;
+    const int n = m->n_state;
+    for (int k = 0; k < count; k++) out[k] = NAN;
+    for (int k = 0; k < count; k++) {
+        int status = GBROM_OK;
+        if (given) /* eta depends on omega and Lambda only: no speed derivative, no loads */
+            status = gbrom_set_inputs(m, speed[k], compressibility_number[k], 0.0, 0.0, 0.0, 0.0, 0.0, m->imbalance);
+        else if (m->input_fn)
+            status = inputs_at(m, tau[k]); /* the schedule's inputs at tau[k] */
+        if (status != GBROM_OK) return status;
+        const double *yk = y + (size_t)k * n, *dk = ydot ? ydot + (size_t)k * n : NULL;
+        status = dk && row_finite(dk, n) ? indicator_rate_at_rows(m, yk, dk, out + k)
+                                         : gbrom_error_indicator(m, yk, out + k);
+        if (status != GBROM_OK) return status;
+    }
+    return GBROM_OK;
+}
