@@ -23,7 +23,7 @@ inst.init({{"rotor.speed": {SPEED!r}, "bearing.Lambda": 25.0}})
 for k in range(3):
     assert inst.step(k * {PERIOD / 50!r}, {PERIOD / 50!r}) == 0
 bindings = [m for name, m in sys.modules.items() if name.endswith(".rom.native.binding")]
-done({{"bindings": [m.__name__ for m in bindings], "loaded": [m._STATE["lib"] is not None for m in bindings],
+done({{"bindings": [m.__name__ for m in bindings], "loaded": [m.CORE_LIBRARY.lib is not None for m in bindings],
        "eps": inst.reals(["bearing1.eps_x"])}})
 """
 

@@ -14,14 +14,13 @@ from __future__ import annotations
 import ctypes
 import math
 import os
-import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from ...errors import OutOfDomainError, ParameterError, RotorContactError, SolverError
-from ...rom.native.binding import NativeBuildError, build_library, core_sources
+from ...rom.native.binding import BuiltLibrary, core_sources
 from .export import export_session
 
 __all__ = ["NativeSession", "library_path", "session_available", "session_unavailable_reason"]
@@ -79,53 +78,37 @@ class _Outputs(ctypes.Structure):
     ]
 
 
-def _declare(lib: ctypes.CDLL) -> ctypes.CDLL:
-    P4 = _D * 4
-    S, C = ctypes.c_size_t, ctypes.c_char_p
-    sig = {
-        "gbrom_status_text": (ctypes.c_char_p, [ctypes.c_int]),
-        "gbrom_session_open": (ctypes.c_int, [C, C, ctypes.POINTER(_P), _P, S]),
-        "gbrom_session_open_buffers": (ctypes.c_int, [C, S, C, S, ctypes.POINTER(_P), _P, S]),
-        "gbrom_session_free": (None, [_P]),
-        "gbrom_session_default_settings": (ctypes.c_int, [_P, ctypes.POINTER(_Settings)]),
-        "gbrom_session_training_box": (ctypes.c_int, [_P, _D * 2, _D * 2, ctypes.POINTER(_D)]),
-        "gbrom_session_distance": (_D, [_P, _D, _D]),
-        "gbrom_session_scales": (ctypes.c_int, [_P, ctypes.POINTER(_D), ctypes.POINTER(_D)]),
-        "gbrom_session_start": (ctypes.c_int, [_P, ctypes.POINTER(_Settings), _D, _D, _D, P4, P4]),
-        "gbrom_session_set_inputs": (ctypes.c_int, [_P, _D, _D, P4]),
-        "gbrom_session_set_input_derivatives": (ctypes.c_int, [_P, _D * 6]),
-        "gbrom_session_advance": (ctypes.c_int, [_P, _D]),
-        "gbrom_session_time": (_D, [_P]),
-        "gbrom_session_get_outputs": (ctypes.c_int, [_P, ctypes.POINTER(_Outputs)]),
-        "gbrom_session_stats": (ctypes.c_int, [_P, ctypes.c_longlong * 7]),
-        "gbrom_session_message": (ctypes.c_char_p, [_P]),
-        "gbrom_session_state_size": (ctypes.c_size_t, [_P]),
-        "gbrom_session_get_state": (ctypes.c_int, [_P, _P, ctypes.c_size_t]),
-        "gbrom_session_set_state": (ctypes.c_int, [_P, ctypes.c_char_p, ctypes.c_size_t]),
-    }
-    for name, (res, args) in sig.items():
-        fn = getattr(lib, name)
-        fn.restype = res
-        fn.argtypes = args
-    return lib
+_P4 = _D * 4
+_S, _C = ctypes.c_size_t, ctypes.c_char_p
+#: Result and argument types of the session's C functions.
+_SESSION_SIGNATURES = {
+    "gbrom_status_text": (ctypes.c_char_p, [ctypes.c_int]),
+    "gbrom_session_open": (ctypes.c_int, [_C, _C, ctypes.POINTER(_P), _P, _S]),
+    "gbrom_session_open_buffers": (ctypes.c_int, [_C, _S, _C, _S, ctypes.POINTER(_P), _P, _S]),
+    "gbrom_session_free": (None, [_P]),
+    "gbrom_session_default_settings": (ctypes.c_int, [_P, ctypes.POINTER(_Settings)]),
+    "gbrom_session_training_box": (ctypes.c_int, [_P, _D * 2, _D * 2, ctypes.POINTER(_D)]),
+    "gbrom_session_distance": (_D, [_P, _D, _D]),
+    "gbrom_session_scales": (ctypes.c_int, [_P, ctypes.POINTER(_D), ctypes.POINTER(_D)]),
+    "gbrom_session_start": (ctypes.c_int, [_P, ctypes.POINTER(_Settings), _D, _D, _D, _P4, _P4]),
+    "gbrom_session_set_inputs": (ctypes.c_int, [_P, _D, _D, _P4]),
+    "gbrom_session_set_input_derivatives": (ctypes.c_int, [_P, _D * 6]),
+    "gbrom_session_advance": (ctypes.c_int, [_P, _D]),
+    "gbrom_session_time": (_D, [_P]),
+    "gbrom_session_get_outputs": (ctypes.c_int, [_P, ctypes.POINTER(_Outputs)]),
+    "gbrom_session_stats": (ctypes.c_int, [_P, ctypes.c_longlong * 7]),
+    "gbrom_session_message": (ctypes.c_char_p, [_P]),
+    "gbrom_session_state_size": (ctypes.c_size_t, [_P]),
+    "gbrom_session_get_state": (ctypes.c_int, [_P, _P, ctypes.c_size_t]),
+    "gbrom_session_set_state": (ctypes.c_int, [_P, ctypes.c_char_p, ctypes.c_size_t]),
+}
 
-
-_STATE: dict = {"tried": False, "lib": None, "reason": None}
+#: The C session library of this process (built on first use, with the core's cache and flags).
+SESSION_LIBRARY = BuiltLibrary("the C session", _sources, LIBRARY_NAME, _SESSION_SIGNATURES)
 
 
 def _load() -> ctypes.CDLL | None:
-    if not _STATE["tried"]:
-        _STATE["tried"] = True
-        if os.environ.get("GBROM_NATIVE", "1").strip() == "0":
-            _STATE["reason"] = "disabled by GBROM_NATIVE=0"
-        elif not sys.platform.startswith(("linux", "darwin", "freebsd")):
-            _STATE["reason"] = f"the C session is built for POSIX systems only (platform {sys.platform})"
-        else:
-            try:
-                _STATE["lib"] = _declare(ctypes.CDLL(str(build_library(_sources(), LIBRARY_NAME))))
-            except (NativeBuildError, OSError, AttributeError) as exc:
-                _STATE["reason"] = str(exc)
-    return _STATE["lib"]
+    return SESSION_LIBRARY.load()
 
 
 def session_available() -> bool:
@@ -136,7 +119,7 @@ def session_available() -> bool:
 def session_unavailable_reason() -> str | None:
     """Why the C session is not available (None when it is)."""
     _load()
-    return _STATE["reason"]
+    return SESSION_LIBRARY.reason
 
 
 class NativeSession:

@@ -202,87 +202,115 @@ _P = ctypes.c_void_p
 _INPUT_FUNCTION = ctypes.CFUNCTYPE(ctypes.c_int, _P, _D, ctypes.POINTER(_D))
 
 
-def _declare(lib: ctypes.CDLL) -> ctypes.CDLL:
-    """Argument and result types of the C functions (pointers passed as raw addresses)."""
-    sig = {
-        "gbrom_format_version": (ctypes.c_int, []),
-        "gbrom_status_text": (ctypes.c_char_p, [ctypes.c_int]),
-        "gbrom_model_load": (ctypes.c_int, [ctypes.c_char_p, ctypes.c_size_t, ctypes.POINTER(_P)]),
-        "gbrom_model_load_file": (ctypes.c_int, [ctypes.c_char_p, ctypes.POINTER(_P)]),
-        "gbrom_model_free": (None, [_P]),
-        "gbrom_state_size": (ctypes.c_int, [_P]),
-        "gbrom_algebraic_size": (ctypes.c_int, [_P]),
-        "gbrom_ambient_pressure": (_D, [_P, _D, _D]),
-        "gbrom_set_reference": (ctypes.c_int, [_P, _D, _D]),
-        "gbrom_set_inputs": (ctypes.c_int, [_P, _D, _D, _D, _D, _D, _D, _D, ctypes.c_int]),
-        "gbrom_set_input_function": (ctypes.c_int, [_P, _INPUT_FUNCTION, _P]),
-        "gbrom_mass_diagonal": (ctypes.c_int, [_P, _P]),
-        "gbrom_rhs": (ctypes.c_int, [_P, _P, _P]),
-        "gbrom_jacobian": (ctypes.c_int, [_P, _P, _P]),
-        "gbrom_outputs": (ctypes.c_int, [_P, _P, _P, _P, _P]),
-        "gbrom_min_film_ratio": (ctypes.c_int, [_P, _P, _P, _P]),
-        "gbrom_tolerances": (ctypes.c_int, [_P, _D, _D, _P, _P]),
-        "gbrom_error_indicator": (ctypes.c_int, [_P, _P, _P]),
-        "gbrom_has_error_indicator": (ctypes.c_int, [_P]),
-        "gbrom_integrator_new": (ctypes.c_int, [_P, _D, _P, _P, _P, _D, ctypes.POINTER(_P)]),
-        "gbrom_integrator_free": (None, [_P]),
-        "gbrom_integrator_step": (ctypes.c_int, [_P, _D]),
-        "gbrom_integrator_advance": (ctypes.c_int, [_P, _D]),
-        "gbrom_integrator_solve": (ctypes.c_int, [_P, _P, ctypes.c_int, _P, _P]),
-        "gbrom_integrator_solve_rates": (ctypes.c_int, [_P, _P, ctypes.c_int, _P, _P, _P]),
-        "gbrom_integrator_dense": (ctypes.c_int, [_P, _D, _P]),
-        "gbrom_integrator_dense_derivative": (ctypes.c_int, [_P, _D, _P]),
-        "gbrom_error_indicator_rate": (ctypes.c_int, [_P, _P, _P, _P]),
-        "gbrom_error_indicator_many": (ctypes.c_int, [_P, ctypes.c_int, _P, _P, _P, _P, _P, _P]),
-        "gbrom_integrator_time": (_D, [_P]),
-        "gbrom_integrator_solution": (ctypes.c_int, [_P, _P]),
-        "gbrom_integrator_stats": (ctypes.c_int, [_P, _P]),
-        "gbrom_integrator_reset_jacobian": (None, [_P]),
-        "gbrom_integrator_state_size": (ctypes.c_size_t, [_P]),
-        "gbrom_integrator_get_state": (ctypes.c_int, [_P, _P, ctypes.c_size_t]),
-        "gbrom_integrator_set_state": (ctypes.c_int, [_P, ctypes.c_char_p, ctypes.c_size_t]),
-    }
-    for name, (res, args) in sig.items():
+#: Result and argument types of the core's C functions (pointers passed as raw addresses).
+_CORE_SIGNATURES = {
+    "gbrom_format_version": (ctypes.c_int, []),
+    "gbrom_status_text": (ctypes.c_char_p, [ctypes.c_int]),
+    "gbrom_model_load": (ctypes.c_int, [ctypes.c_char_p, ctypes.c_size_t, ctypes.POINTER(_P)]),
+    "gbrom_model_load_file": (ctypes.c_int, [ctypes.c_char_p, ctypes.POINTER(_P)]),
+    "gbrom_model_free": (None, [_P]),
+    "gbrom_state_size": (ctypes.c_int, [_P]),
+    "gbrom_algebraic_size": (ctypes.c_int, [_P]),
+    "gbrom_ambient_pressure": (_D, [_P, _D, _D]),
+    "gbrom_set_reference": (ctypes.c_int, [_P, _D, _D]),
+    "gbrom_set_inputs": (ctypes.c_int, [_P, _D, _D, _D, _D, _D, _D, _D, ctypes.c_int]),
+    "gbrom_set_input_function": (ctypes.c_int, [_P, _INPUT_FUNCTION, _P]),
+    "gbrom_mass_diagonal": (ctypes.c_int, [_P, _P]),
+    "gbrom_rhs": (ctypes.c_int, [_P, _P, _P]),
+    "gbrom_jacobian": (ctypes.c_int, [_P, _P, _P]),
+    "gbrom_outputs": (ctypes.c_int, [_P, _P, _P, _P, _P]),
+    "gbrom_min_film_ratio": (ctypes.c_int, [_P, _P, _P, _P]),
+    "gbrom_tolerances": (ctypes.c_int, [_P, _D, _D, _P, _P]),
+    "gbrom_error_indicator": (ctypes.c_int, [_P, _P, _P]),
+    "gbrom_has_error_indicator": (ctypes.c_int, [_P]),
+    "gbrom_integrator_new": (ctypes.c_int, [_P, _D, _P, _P, _P, _D, ctypes.POINTER(_P)]),
+    "gbrom_integrator_free": (None, [_P]),
+    "gbrom_integrator_step": (ctypes.c_int, [_P, _D]),
+    "gbrom_integrator_advance": (ctypes.c_int, [_P, _D]),
+    "gbrom_integrator_solve": (ctypes.c_int, [_P, _P, ctypes.c_int, _P, _P]),
+    "gbrom_integrator_solve_rates": (ctypes.c_int, [_P, _P, ctypes.c_int, _P, _P, _P]),
+    "gbrom_integrator_dense": (ctypes.c_int, [_P, _D, _P]),
+    "gbrom_integrator_dense_derivative": (ctypes.c_int, [_P, _D, _P]),
+    "gbrom_error_indicator_rate": (ctypes.c_int, [_P, _P, _P, _P]),
+    "gbrom_error_indicator_many": (ctypes.c_int, [_P, ctypes.c_int, _P, _P, _P, _P, _P, _P]),
+    "gbrom_integrator_time": (_D, [_P]),
+    "gbrom_integrator_solution": (ctypes.c_int, [_P, _P]),
+    "gbrom_integrator_stats": (ctypes.c_int, [_P, _P]),
+    "gbrom_integrator_reset_jacobian": (None, [_P]),
+    "gbrom_integrator_state_size": (ctypes.c_size_t, [_P]),
+    "gbrom_integrator_get_state": (ctypes.c_int, [_P, _P, ctypes.c_size_t]),
+    "gbrom_integrator_set_state": (ctypes.c_int, [_P, ctypes.c_char_p, ctypes.c_size_t]),
+}
+
+
+def declare(lib: ctypes.CDLL, signatures: dict) -> ctypes.CDLL:
+    """Set the result and argument types of every function in ``signatures`` (name → (restype, [argtypes]))."""
+    for name, (res, args) in signatures.items():
         fn = getattr(lib, name)
         fn.restype = res
         fn.argtypes = args
     return lib
 
 
-_STATE: dict = {"tried": False, "lib": None, "reason": None}
-
-
-def _load() -> None:
-    _STATE["tried"] = True
+def unavailable_here(what: str) -> str | None:
+    """Why no C library is built on this machine at all (``GBROM_NATIVE=0``, a non-POSIX platform), else None."""
     if os.environ.get("GBROM_NATIVE", "1").strip() == "0":
-        _STATE["reason"] = "disabled by GBROM_NATIVE=0"
-        return
+        return "disabled by GBROM_NATIVE=0"
     if not sys.platform.startswith(("linux", "darwin", "freebsd")):
-        _STATE["reason"] = f"the C core is built for POSIX systems only (platform {sys.platform})"
-        return
-    try:
-        path = library_path()
-        if not path.exists():
-            _build(path)
-        lib = _declare(ctypes.CDLL(str(path)))
-    except (NativeBuildError, OSError, AttributeError) as exc:
-        _STATE["reason"] = str(exc)
-        return
-    _STATE["lib"] = lib
+        return f"{what} is built for POSIX systems only (platform {sys.platform})"
+    return None
+
+
+class BuiltLibrary:
+    """A C library built from its sources into the cache (:func:`build_library`) and loaded through ctypes with
+    its signatures, on first use and once per process: :attr:`lib` is then the library or None, :attr:`reason`
+    why not.
+
+    Parameters
+    ----------
+    what : str
+        What it is, for messages ("the C core").
+    sources : callable
+        Returns the C sources and headers.
+    name : str
+        File name of the library.
+    signatures : dict
+        Name → (restype, [argtypes]) of its functions (:func:`declare`).
+    """
+
+    def __init__(self, what: str, sources, name: str, signatures: dict):
+        self.what, self._sources, self.name, self._signatures = what, sources, name, signatures
+        self.tried = False
+        self.lib: ctypes.CDLL | None = None
+        self.reason: str | None = None
+
+    def load(self) -> ctypes.CDLL | None:
+        """The loaded library (built first if the cache has none), or None (then :attr:`reason` says why)."""
+        if not self.tried:
+            self.tried = True
+            self.reason = unavailable_here(self.what)
+            if self.reason is None:
+                try:
+                    self.lib = declare(ctypes.CDLL(str(build_library(self._sources(), self.name))), self._signatures)
+                except (NativeBuildError, OSError, AttributeError) as exc:
+                    self.reason = str(exc)
+        return self.lib
+
+
+#: The compiled core of this process.
+CORE_LIBRARY = BuiltLibrary("the C core", core_sources, LIBRARY_NAME, _CORE_SIGNATURES)
 
 
 def load_library() -> ctypes.CDLL | None:
     """The loaded C core (built on first use), or None with one :class:`NativeCoreWarning` per process."""
-    if not _STATE["tried"]:
-        _load()
-        if _STATE["lib"] is None:
-            warnings.warn(
-                f"gbrom: the compiled online core is not available ({_STATE['reason']}); "
-                "using the NumPy implementation (same results, slower)",
-                NativeCoreWarning,
-                stacklevel=2,
-            )
-    return _STATE["lib"]
+    if not CORE_LIBRARY.tried and CORE_LIBRARY.load() is None:
+        warnings.warn(
+            f"gbrom: the compiled online core is not available ({CORE_LIBRARY.reason}); "
+            "using the NumPy implementation (same results, slower)",
+            NativeCoreWarning,
+            stacklevel=2,
+        )
+    return CORE_LIBRARY.lib
 
 
 def native_available() -> bool:
@@ -293,7 +321,7 @@ def native_available() -> bool:
 def native_unavailable_reason() -> str | None:
     """Why the compiled core is not available (None when it is)."""
     load_library()
-    return _STATE["reason"]
+    return CORE_LIBRARY.reason
 
 
 def _ptr(a: np.ndarray) -> int:
