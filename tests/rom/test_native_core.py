@@ -344,3 +344,30 @@ def test_first_use_builds_into_the_cache_and_later_uses_need_no_compiler(tmp_pat
     cached = _run_isolated({"GBROM_NATIVE_CACHE": cache, "CC": str(tmp_path / "no-such-cc")}, PROBE)
     assert cached.stdout.splitlines()[0] == "True True True", cached.stdout + cached.stderr
     assert cached.stdout.splitlines()[2].startswith("0")  # no warning
+
+
+@needs_native
+def test_a_dropped_model_frees_its_c_model(shipped):
+    """NativeModel.__del__ frees the loaded model (it looked for a "_handle" that never existed: every NativeModel
+    leaked its ~1 MB copy of the export, two per run of a freshly adapted model)."""
+    import gc
+
+    freed = []
+
+    class Recording:  # the library, recording gbrom_model_free
+        def __init__(self, lib):
+            self._lib = lib
+
+        def __getattr__(self, name):
+            return getattr(self._lib, name)
+
+        def gbrom_model_free(self, handle):
+            freed.append(handle.value)
+            self._lib.gbrom_model_free(handle)
+
+    native = NativeModel(shipped)
+    address = native.handle.value
+    native.lib = Recording(native.lib)
+    del native
+    gc.collect()
+    assert freed == [address]

@@ -338,7 +338,7 @@ class NativeModel:
         self._J = np.empty((self.size, self.size))
 
     def __del__(self):
-        handle = getattr(self, "_handle", None)
+        handle = getattr(self, "handle", None)  # the loaded model (it was looked up as "_handle": never freed)
         if handle:
             self.lib.gbrom_model_free(handle)
             self.handle = None
