@@ -4,9 +4,11 @@ engine.
 :func:`simulate_native` is :meth:`~gbrom.model.transient.TransientModel.simulate` with the integration loop in C
 (:class:`~gbrom.rom.native.binding.NativeIntegrator`): the same initial state, tolerances (the model's rule), step
 sequence (the C integrator is a port of :class:`~gbrom.numerics.integrate.StiffIntegrator`), dense output at the
-same output times, contact and outputs (computed by the NumPy model from the C states), so its result is the NumPy
-run's to round-off. Time-varying operating points are evaluated at every right-hand side through a callback
-(:meth:`NativeModel.follow_schedule`), exactly as the NumPy model's ``rotor.conditions(τ)``.
+same output times, contact and outputs (the forces and eccentricities by the NumPy model from the C states, the
+error indicator at every output in one C call: :func:`error_indicator_batch`), so its result is the NumPy run's to
+round-off. The initial state comes from the contract's steady Newton and consistent start run on the C right-hand
+side and Jacobian (:class:`NativeEvaluatedModel`). Time-varying operating points are evaluated at every right-hand
+side through a callback (:meth:`NativeModel.follow_schedule`), exactly as the NumPy model's ``rotor.conditions(τ)``.
 """
 
 from __future__ import annotations
