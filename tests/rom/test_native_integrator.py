@@ -11,7 +11,7 @@ import pytest
 
 from gbrom.errors import ParameterError, RotorContactError
 from gbrom.numerics.integrate import StiffIntegrator
-from gbrom.parameters import ExternalLoad, OperatingPoint, krpm
+from gbrom.parameters import ExternalLoad, OperatingPoint, PiecewiseLinear, krpm
 from gbrom.rom.native.binding import NativeIntegrator, NativeModel, native_available, native_unavailable_reason
 from gbrom.rom.native.driver import NativeEvaluatedModel
 
@@ -211,3 +211,24 @@ def test_copies_share_one_export_and_a_changed_model_gets_its_own(shipped):
     np.testing.assert_allclose(res.states[:, :4], ref.states[:, :4], rtol=0, atol=1e-9 * np.max(np.abs(ref.states)))
     light = shipped.simulate(POINT_4, engine="numpy", **kw)
     assert np.max(np.abs(light.states[:, :4] - ref.states[:, :4])) > 1e-4  # the imbalance matters
+
+
+def test_runs_borrow_a_c_model_for_themselves_and_leave_it_for_the_next(shipped):
+    """driver._borrowed: a nested borrow (a run inside a run, a session beside a run) gets another C model; a later
+    run of a copy reuses a free one (no load per run of a freshly adapted model) with the input callback dropped."""
+    from gbrom.rom.native import driver
+
+    copy_ = copy.copy(shipped)
+    ramp = OperatingPoint(PiecewiseLinear((0.0, 1e-3), (krpm(87), krpm(95))), 38.0)
+    with driver._borrowed(shipped) as first:
+        first.set_rotor(shipped.rotor_model(ramp), follow=True)
+        with driver._borrowed(copy_) as second:
+            assert second is not first
+    with driver._borrowed(copy_) as again:
+        assert again in (first, second)
+        assert getattr(again, "_input_function", None) is None  # the schedule callback did not carry over
+    kw = dict(revolutions=1, initial_position=E0_4, rtol=1e-6)
+    ref = copy_.simulate(POINT_4, engine="numpy", **kw)
+    res = copy_.simulate(POINT_4, engine="native", **kw)  # on a reused C model: its own inputs, not the ramp's
+    np.testing.assert_allclose(res.states[:, :4], ref.states[:, :4], rtol=0, atol=1e-9 * np.max(np.abs(ref.states)))
+    np.testing.assert_allclose(res.error_indicator, ref.error_indicator, rtol=1e-9, atol=0)

@@ -13,6 +13,7 @@ side through a callback (:meth:`NativeModel.follow_schedule`), exactly as the Nu
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time as _time
 import weakref
@@ -69,19 +70,50 @@ def resolve_engine(engine: str) -> str:
 #: copy. An entry holds its objects, so their ids are not reused while it lives; the last :data:`_EXPORTS_KEPT`.
 _EXPORTS: dict = {}
 _EXPORTS_KEPT = 8
+#: Loaded C models kept per export for :func:`_borrowed` (one run uses one at a time).
+_FREE_KEPT = 2
 
 
-def _export(model) -> bytes:
-    """:func:`~gbrom.rom.native.export.export_bytes` of ``model``, once for all models made of the same objects."""
+class _Export:
+    """The export of the models made of ``held``, and its loaded C models that nobody uses (:func:`_borrowed`)."""
+
+    __slots__ = ("data", "free", "held")
+
+    def __init__(self, held: tuple, data: bytes):
+        self.held, self.data, self.free = held, data, []
+
+
+def _entry(model) -> _Export:
     held = (model.params, tuple(model.groups), model.indicator)
     key = (id(held[0]), tuple(map(id, held[1])), id(held[2]), model.n_theta, model.info.get("fom_differential_size"))
     entry = _EXPORTS.pop(key, None)
     if entry is None:
-        entry = (held, export_bytes(model))
+        entry = _Export(held, export_bytes(model))
         while len(_EXPORTS) >= _EXPORTS_KEPT:
             _EXPORTS.pop(next(iter(_EXPORTS)))
     _EXPORTS[key] = entry  # the most recent last
-    return entry[1]
+    return entry
+
+
+def _export(model) -> bytes:
+    """:func:`~gbrom.rom.native.export.export_bytes` of ``model``, once for all models made of the same objects."""
+    return _entry(model).data
+
+
+@contextlib.contextmanager
+def _borrowed(model):
+    """A loaded C model of ``model`` for the caller alone while the block runs: one nobody uses of its export (a
+    previous run's, of this model or a copy), else a new one; afterwards its input callback is dropped and it is
+    kept for the next run. The borrower sets its reference and inputs (``set_rotor``): nothing else carries over
+    (the imbalances are the export's: :class:`NativeModel` does not change them)."""
+    entry = _entry(model)
+    native = entry.free.pop() if entry.free else NativeModel(model, entry.data)
+    try:
+        yield native
+    finally:
+        native.follow_schedule(None)  # the callback holds the rotor
+        if len(entry.free) < _FREE_KEPT:
+            entry.free.append(native)
 
 
 def native_model_for(model) -> NativeModel:
@@ -122,28 +154,22 @@ class NativeEvaluatedModel(HyperReducedModel):
         return self.native.jacobian(y)
 
 
-_INDICATOR_MODELS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-
-
 def error_indicator_batch(model, taus, states, rotor, rates=None) -> np.ndarray | None:
     """The error indicator at many output states on the compiled core, or None when the core is not available:
     from the rows of ``rates`` (dy/dτ at the outputs, e.g. the integrator's dense derivative) where they are finite,
     else from one right-hand side each (as :meth:`HyperReducedModel.error_indicator` with and without ``ydot``).
 
-    A C model of its own (not the one the integrators and sessions drive, whose inputs may follow a schedule)."""
+    On a C model borrowed for the call (:func:`_borrowed`; not the one a session or an integrator drives)."""
     if not native_available():
         return None
-    native = _INDICATOR_MODELS.get(model)
-    if native is None:
-        native = NativeModel(model, _export(model))
-        _INDICATOR_MODELS[model] = native
-    # one C call for every sample; a time-varying point's ω and Λ (what the indicator depends on, not the loads)
-    # at each sample's τ, evaluated here for all samples at once
-    native.set_rotor(rotor, float(taus[0]) if len(taus) else 0.0)
-    if rotor.operating_point.is_constant:
-        return native.error_indicator_many(taus, states, rates)
-    w, lam, _, _ = rotor.film_inputs(taus)
-    return native.error_indicator_many(taus, states, rates, speed=w, compressibility_number=lam)
+    with _borrowed(model) as native:
+        # one C call for every sample; a time-varying point's ω and Λ (what the indicator depends on, not the
+        # loads) at each sample's τ, evaluated here for all samples at once
+        native.set_rotor(rotor, float(taus[0]) if len(taus) else 0.0)
+        if rotor.operating_point.is_constant:
+            return native.error_indicator_many(taus, states, rates)
+        w, lam, _, _ = rotor.film_inputs(taus)
+        return native.error_indicator_many(taus, states, rates, speed=w, compressibility_number=lam)
 
 
 def simulate_native(
@@ -162,28 +188,29 @@ def simulate_native(
     initial_state: np.ndarray | None = None,
 ) -> SimulationResult:
     """:meth:`HyperReducedModel.simulate` on the compiled core (same arguments, same result to round-off)."""
-    run = prepare_run(  # the steady Newton and the consistent start on the C core too
-        NativeEvaluatedModel(model), operating_point, revolutions, outputs_per_revolution, initial_position, imbalance,
-        load, rtol, atol, initial_state,
-    )  # fmt: skip
-    rotor, y0, rtol, atol, setup_time = run.rotor, run.y0, run.rtol, run.atol, run.setup_time
-    tau_end = 2.0 * math.pi * revolutions
-    t_eval = np.linspace(0.0, tau_end, round(revolutions * outputs_per_revolution) + 1)
-    max_h = np.inf if max_step is None else 2.0 * math.pi * float(max_step)
+    with _borrowed(model) as native:  # the steady start and the integration; the indicator borrows it afterwards
+        run = prepare_run(  # the steady Newton and the consistent start on the C core too
+            NativeEvaluatedModel(model, native), operating_point, revolutions, outputs_per_revolution,
+            initial_position, imbalance, load, rtol, atol, initial_state,
+        )  # fmt: skip
+        rotor, y0, rtol, atol, setup_time = run.rotor, run.y0, run.rtol, run.atol, run.setup_time
+        tau_end = 2.0 * math.pi * revolutions
+        t_eval = np.linspace(0.0, tau_end, round(revolutions * outputs_per_revolution) + 1)
+        max_h = np.inf if max_step is None else 2.0 * math.pi * float(max_step)
+        with single_threaded_blas():
+            t0 = _time.perf_counter()
+            native.set_rotor(rotor, follow=True)
+            try:
+                integ = NativeIntegrator(native, y0, tolerances=model.tolerances(rtol, atol), max_step=max_h)
+                # with the dense derivative at each output: the error indicator there needs no right-hand side
+                states, rates, contact = integ.solve_with_rates(t_eval)
+            finally:
+                native.follow_schedule(None)  # drop the callback (it holds the rotor)
+            wall = _time.perf_counter() - t0
+            if contact:
+                raise model.contact_error(integ.t, integ.y, rotor)
+            counts = {k: integ.stats[k] for k in RUN_COUNTERS}
     with single_threaded_blas():
-        t0 = _time.perf_counter()
-        native = native_model_for(model)
-        native.set_rotor(rotor, follow=True)
-        try:
-            integ = NativeIntegrator(native, y0, tolerances=model.tolerances(rtol, atol), max_step=max_h)
-            # with the dense derivative at each output: the error indicator there needs no right-hand side
-            states, rates, contact = integ.solve_with_rates(t_eval)
-        finally:
-            native.follow_schedule(None)  # drop the callback (it holds the rotor)
-        wall = _time.perf_counter() - t0
-        if contact:
-            raise model.contact_error(integ.t, integ.y, rotor)
-        counts = {k: integ.stats[k] for k in RUN_COUNTERS}
         return finish_run(
             model, rotor, t_eval, states, integ.t, counts, wall, setup_time, revolutions, store_pressure,
             extra_stats={"engine": "native"}, rates=rates,
