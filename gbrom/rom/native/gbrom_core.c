@@ -1754,8 +1754,9 @@ int gbrom_integrator_dense_derivative(const gbrom_integrator *it, double t, doub
 
 /*
  * dot() of three rows a0, a1, a2 with b at once: each row gets the same four partial sums in the same order as
- * dot() (the same bits), but the three chains of adds are independent, so the contraction is no longer bound by the
- * latency of one chain (the indicator's stencil rows: about 3x faster than three dot()).
+ * dot() (the same bits), but the three chains of adds are independent, so the contraction is less bound by the
+ * latency of one chain (the indicator's six stencil rows per row: eta 2.9 -> 2.35 us per state, AVX2; six rows at
+ * once were slower).
  */
 static void dot3(const double *a0, const double *a1, const double *a2, const double *b, int n, double out[3]) {
     double p[4] = {0.0, 0.0, 0.0, 0.0}, q[4] = {0.0, 0.0, 0.0, 0.0}, r[4] = {0.0, 0.0, 0.0, 0.0};
@@ -1796,8 +1797,10 @@ static double indicator_value(gbrom_model *m, const double *y) {
                 double *F = m->ind_F;
                 const double *W = d->stencil + (size_t)i * m->ind_ns * nab; /* the row's ind_ns stencil rows */
                 int s = 0;
-                for (; s + 3 <= m->ind_ns; s += 3)
-                    dot3(W + (size_t)s * nab, W + (size_t)(s + 1) * nab, W + (size_t)(s + 2) * nab, m->ind_ab, nab, F + s);
+                for (; s + 3 <= m->ind_ns; s += 3) {
+                    const double *w0 = W + (size_t)s * nab;
+                    dot3(w0, w0 + nab, w0 + 2 * (size_t)nab, m->ind_ab, nab, F + s);
+                }
                 for (; s < m->ind_ns; s++) F[s] = dot(W + (size_t)s * nab, m->ind_ab, nab);
                 const int p = (int)d->pos[i];
                 const double lhs = dot(d->film + (size_t)i * g->r, m->ind_f + g->film_off, g->r);
