@@ -231,20 +231,22 @@ class RunStatistic:
         self.weights[self.bin(eta)] += weight
 
     def value(self) -> float:
-        """The RUN_QUANTILE quantile of η [-] (interpolated in log10 η within its bin), 0 when nothing was added."""
+        """The RUN_QUANTILE quantile of η [-] (interpolated in log10 η within its bin), 0 when nothing was added.
+
+        The sums run in bin order, one addition after the other (``np.cumsum`` accumulates sequentially), so the
+        result is bit for bit the C session's loop (a few µs instead of a Python loop over the bins)."""
         lo, hi = RUN_LOG10_RANGE
         width = (hi - lo) / RUN_BINS
-        total = 0.0
-        for w in self.weights:
-            total += float(w)
+        below_and_in = np.cumsum(self.weights)  # [k]: the weight in bins 0 .. k
+        total = float(below_and_in[-1])
         if not total > 0.0:
             return 0.0
         target = RUN_QUANTILE * total
-        below = 0.0
-        for k in range(RUN_BINS):
-            w = float(self.weights[k])
-            if w > 0.0 and below + w >= target:
-                frac = min(max((target - below) / w, 0.0), 1.0)
-                return 10.0 ** (lo + (k + frac) * width)
-            below += w
-        return 10.0**hi  # not reached (round-off): the top of the range
+        hits = np.flatnonzero((self.weights > 0.0) & (below_and_in >= target))
+        if hits.size == 0:
+            return 10.0**hi  # not reached (round-off): the top of the range
+        k = int(hits[0])
+        w = float(self.weights[k])
+        below = float(below_and_in[k - 1]) if k > 0 else 0.0
+        frac = min(max((target - below) / w, 0.0), 1.0)
+        return 10.0 ** (lo + (k + frac) * width)

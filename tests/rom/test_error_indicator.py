@@ -187,3 +187,36 @@ def test_run_statistic_is_a_time_weighted_quantile_in_log_bins():
     assert 10 ** RUN_LOG10_RANGE[1] / width <= high.value() <= 10 ** RUN_LOG10_RANGE[1]
     with pytest.raises(ParameterError, match="weights"):
         RunStatistic(np.zeros(3))
+
+
+def test_run_statistic_value_is_the_sequential_loop_bit_for_bit():
+    """RunStatistic.value on sparse histograms (empty bins before, inside and after the quantile's bin) equals the
+    plain loop of the C session's run_value written out here, bit for bit (the C session is held to it)."""
+    from gbrom.rom.indicator import RUN_BINS, RUN_LOG10_RANGE, RUN_QUANTILE, RunStatistic
+
+    def loop(weights):
+        lo, hi = RUN_LOG10_RANGE
+        width = (hi - lo) / RUN_BINS
+        total = 0.0
+        for w in weights:
+            total += float(w)
+        if not total > 0.0:
+            return 0.0
+        target, below = RUN_QUANTILE * total, 0.0
+        for k, w in enumerate(weights):
+            w = float(w)
+            if w > 0.0 and below + w >= target:
+                return 10.0 ** (lo + (k + min(max((target - below) / w, 0.0), 1.0)) * width)
+            below += w
+        return 10.0**hi
+
+    rng = np.random.default_rng(11)
+    for trial in range(200):
+        w = rng.random(RUN_BINS) * 10.0 ** rng.uniform(-9.0, 1.0, RUN_BINS)
+        w[rng.random(RUN_BINS) < (0.2 + 0.79 * trial / 200)] = 0.0
+        if trial % 7 == 0:
+            w[rng.integers(RUN_BINS) :] = 0.0  # empty top bins
+        assert RunStatistic(w).value() == loop(w), trial
+    one = np.zeros(RUN_BINS)
+    one[RUN_BINS - 1] = 2.0
+    assert RunStatistic(one).value() == loop(one)
