@@ -27,8 +27,10 @@ current time takes its last step back (a snapshot of the state before it) and la
 
 from __future__ import annotations
 
+import contextlib
 import math
 import warnings
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,7 +40,7 @@ from ..numerics.blas import single_threaded_blas
 from ..numerics.integrate import IntegrationError, StiffIntegrator
 from ..parameters import ExternalLoad, OperatingPoint, Schedule, ambient_pressure
 from ..rom.indicator import RUN_WINDOW_REVOLUTIONS, RunStatistic
-from ..rom.native.driver import error_indicator_batch, native_model_for, resolve_engine
+from ..rom.native.driver import native_model_for, resolve_engine
 from ..state import StateLayout
 
 __all__ = ["COMPRESSIBILITY_JUMP", "LOAD_JUMP", "SPEED_JUMP", "OnlineSession", "simulate_varying"]
@@ -146,6 +148,8 @@ class _NumpyStepper:
     def get_state(self) -> dict:
         return self.integ.get_state()
 
+    snapshot = get_state  # the state before a free step (to take it back)
+
     def set_state(self, state) -> None:
         self.integ.set_state(state)
 
@@ -163,6 +167,8 @@ class _NativeStepper:
         self.native = native_model_for(session.rom)
         self.set_rotor(session.rotor)
         self.integ = NativeIntegrator(self.native, y, tolerances=(rtol, atol), t0=tau, max_step=max_h)
+        self._stepped = False  # whether the integrator has a step (and so a dense output)
+        self._snapshot = None  # the state bytes' buffer reused by snapshot()
 
     t = property(lambda self: self.integ.t)
     y = property(lambda self: self.integ.y)
@@ -175,14 +181,16 @@ class _NativeStepper:
 
     def dense_derivative(self, tau):
         """dy/dτ of the dense output, or None before the first step."""
-        return self.integ.dense_derivative(float(tau)) if self.integ.stats["n_steps"] else None
+        return self.integ.dense_derivative(float(tau)) if self._stepped else None
 
     def set_rotor(self, rotor) -> None:
         """New inputs for the C model: held when constant, else followed at every evaluation (as rotor.conditions)."""
         self.native.set_rotor(rotor, follow=True)
 
     def step(self, tcrit, hook) -> None:
-        if self.integ.step(tcrit):
+        contact = self.integ.step(tcrit)
+        self._stepped = True
+        if contact:
             s = self.session
             raise self.rom.contact_error(self.integ.t, self.integ.y, s.rotor, time_offset=s.time0)
         hook(self.integ.t, self.integ.y)
@@ -203,10 +211,50 @@ class _NativeStepper:
             "bytes": np.frombuffer(self.integ.get_state(), dtype=np.uint8).copy(),
         }
 
+    def snapshot(self) -> dict:
+        """:meth:`get_state` in buffers reused from call to call (the state before a free step, to take it back): valid
+        until the next call; the session copies it when it hands it out (get_state)."""
+        if self._snapshot is None:
+            self._snapshot = np.empty(self.integ.state_size, dtype=np.uint8)
+        self.integ.save_state(self._snapshot)
+        return {"engine": "native", "t": self.integ.t, "y": self.integ.y, "bytes": self._snapshot}
+
     def set_state(self, state) -> None:
         if state.get("engine") != "native":
             raise ParameterError("this state was saved by the NumPy engine; restore it into an engine='numpy' session")
         self.integ.set_state(np.asarray(state["bytes"], dtype=np.uint8).tobytes())
+        self._stepped = self.integ.stats["n_steps"] > 0
+
+
+_OUTPUT_MODELS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _output_model(rom):
+    """The C model that evaluates the outputs of ``rom`` for the native engine: one of its own (the stepper's follows
+    the inputs at its evaluations), exported once per reduced model and kept while it lives."""
+    from ..rom.native.binding import NativeModel
+
+    native = _OUTPUT_MODELS.get(rom)
+    if native is None:
+        native = NativeModel(rom)
+        _OUTPUT_MODELS[rom] = native
+    return native
+
+
+def _native_outputs(rom, tau, y, rotor, ydot, error_indicator) -> dict:
+    """:meth:`HyperReducedModel.outputs <gbrom.rom.reduced_model.HyperReducedModel.outputs>` on the compiled core, as
+    the C session computes them (gbrom_session.c ``gbrom_session_get_outputs``): the inputs at τ, then
+    ``gbrom_outputs`` (forces [N], eccentricity ratios, minimum films [m]) and the error indicator from ``ydot``
+    (dy/dτ) unless ``error_indicator`` gives it; equal to the NumPy outputs to round-off
+    (tests/online/test_engines.py). Without ``ydot`` (before the first step) η is the NumPy reference's, from a
+    right-hand side."""
+    native = _output_model(rom)
+    native.set_rotor(rotor, tau)
+    out = native.outputs(y)
+    if error_indicator is None:
+        error_indicator = rom.error_indicator(tau, y, rotor) if ydot is None else native.error_indicator(y, ydot)
+    out["error_indicator"] = float(error_indicator)
+    return out
 
 
 class _Readapt(Exception):
@@ -570,9 +618,15 @@ class OnlineSession:
     def step(self) -> None:
         """One accepted integrator step (re-adapting when the operating point has moved far)."""
         self._eta_cache = None
-        with single_threaded_blas():
+        with self._stepping_blas():
             self._guarded(lambda: self.integ.step(None, self._hook))
         self.tau_now = self.integ.t
+
+    def _stepping_blas(self):
+        """The BLAS limit around stepping (:mod:`gbrom.numerics.blas`): the NumPy engine's right-hand side and
+        Jacobian need it; the compiled core steps without BLAS, so it skips the limit's cost (about 20 µs per entry;
+        a re-adaptation enters it itself, :meth:`_guarded`)."""
+        return single_threaded_blas() if self.engine == "numpy" else contextlib.nullcontext()
 
     def advance(self, t_end: float) -> None:
         """Move the current time to ``t_end`` [s].
@@ -590,12 +644,12 @@ class OnlineSession:
         landing, self._landing = self._landing, False
         self._eta_cache = None
         t_prev = self.time
-        with single_threaded_blas():
+        with self._stepping_blas():
             while self.integ.t < tau_end:
                 if landing:
                     self._guarded(lambda: self.integ.step(tau_end, self._hook))
                 else:
-                    self._before_step = self.integ.get_state()
+                    self._before_step = self.integ.snapshot()
                     self._guarded(lambda: self.integ.step(None, self._hook))
             self.tau_now = tau_end
             self._sample_run(t_prev)
@@ -614,16 +668,17 @@ class OnlineSession:
         """η at the current state: on the compiled core for the native engine (one C call; NumPy costs about ten
         times the step there), else the NumPy reference; the two agree to 1e-9 (tests/rom/test_error_indicator.py)."""
         if self.engine == "native" and ydot is not None:
-            values = error_indicator_batch(self.rom, [self.tau_now], [self.state], self.rotor, rates=ydot[None, :])
-            if values is not None:
-                return float(values[0])
+            native = _output_model(self.rom)
+            native.set_rotor(self.rotor, self.tau_now)
+            return native.error_indicator(self.state, ydot)
         return self.rom.error_indicator(self.tau_now, self.state, self.rotor, ydot=ydot)
 
     def _guarded(self, fn):
         try:
             fn()
         except _Readapt:
-            self._readapt()
+            with single_threaded_blas():  # (nested in the NumPy engine's)
+                self._readapt()
         except IntegrationError as exc:
             raise SolverError(getattr(exc, "reason", str(exc)), time=self.time) from exc
 
@@ -639,7 +694,10 @@ class OnlineSession:
             if rom is None and self._eta_cache is not None and self._eta_cache[0] == tau:
                 cached = self._eta_cache[1]  # sampled at this state by the advance that ended here
         model = rom or self.rom
-        out = model.outputs(tau, y, self.rotor, ydot=ydot, error_indicator=cached)
+        if self.engine == "native":  # on the compiled core (round-off from the NumPy reference)
+            out = _native_outputs(model, tau, y, self.rotor, ydot, cached)
+        else:
+            out = model.outputs(tau, y, self.rotor, ydot=ydot, error_indicator=cached)
         if "error_indicator" not in out:  # NaN for a model without an indicator (gbrom.rom.indicator)
             out["error_indicator"] = math.nan
         out["error_indicator_run"] = self._run.value()  # the run so far (0 within the first revolution)

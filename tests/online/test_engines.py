@@ -148,6 +148,44 @@ def test_session_on_the_core_takes_the_numpy_steps_and_rolls_back_bit_identicall
         ref.set_state(saved)  # a native state does not go into a NumPy session
 
 
+@needs_core
+def test_session_outputs_on_the_core_are_the_numpy_outputs_to_round_off(shipped_model):
+    """The native session's outputs (gbrom_outputs and the C indicator, a C model of their own set to the inputs at
+    the output time) against HyperReducedModel.outputs at the same states, along a fed ramp with a load step: forces
+    to 1e-12 of the largest, eccentricities and minimum films to 1e-13, η to 1e-9 (both from the dense derivative;
+    before the first step both from the NumPy right-hand side); the same keys as the NumPy engine's outputs."""
+    s = OnlineSession(shipped_model, engine="native", rtol=1e-6)
+    s.start(speed=W4, compressibility_number=LAM4, initial_position=E0_4)
+    first = s.outputs()
+    assert first["error_indicator"] == s.rom.error_indicator(0.0, s.state, s.rotor)
+    ref = OnlineSession(shipped_model, engine="numpy", rtol=1e-6)
+    ref.start(speed=W4, compressibility_number=LAM4, initial_position=E0_4)
+    assert first.keys() == ref.outputs().keys()
+    checked = 0
+    for j, (w, lam, load) in enumerate(_samples(120), start=1):  # 2.4 revolutions: η sampled after the first
+        s.set_inputs(OperatingPoint(w, lam, ExternalLoad(*load)))
+        s.advance(j * PERIOD4 / 50)
+        if j % 7 and j != 120:
+            continue
+        out = s.outputs()
+        ydot = s.integ.dense_derivative(s.tau_now)
+        expect = s.rom.outputs(s.tau_now, s.state, s.rotor, ydot=ydot)
+        force = np.max(np.abs(expect["force"]))
+        np.testing.assert_allclose(out["force"], expect["force"], rtol=0, atol=1e-12 * force)
+        np.testing.assert_allclose(out["eccentricity"], expect["eccentricity"], rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(out["min_film"], expect["min_film"], rtol=1e-13)
+        assert out["error_indicator"] == pytest.approx(expect["error_indicator"], rel=1e-9)
+        checked += 1
+    assert checked == 18
+    # at a dense-output time inside the last step, for an explicit (y, τ, model, dy/dτ)
+    tau = 0.5 * (s.integ.t + s.tau_now) if s.integ.t > s.tau_now else s.tau_now
+    y, ydot = s.integ.dense(tau), s.integ.dense_derivative(tau)
+    out = s.outputs(y, tau, s.rom, ydot=ydot)
+    expect = s.rom.outputs(tau, y, s.rotor, ydot=ydot)
+    np.testing.assert_allclose(out["force"], expect["force"], rtol=0, atol=1e-12 * np.max(np.abs(expect["force"])))
+    assert out["error_indicator"] == pytest.approx(expect["error_indicator"], rel=1e-9)
+
+
 def test_input_jumps_beyond_the_thresholds_restart(shipped_model):
     s = OnlineSession(shipped_model, engine="numpy", input_hold="constant")
     s.start(speed=W4, compressibility_number=LAM4)

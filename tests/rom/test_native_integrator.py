@@ -90,6 +90,16 @@ def test_rollback_from_state_bytes_is_bit_identical(shipped):
     assert other.get_state() == integ.get_state()
     with pytest.raises(ParameterError, match="input out of range"):
         other.set_state(saved[:-8])
+    # the same bytes written into a reused buffer (the session's snapshot before each free step)
+    buffer = np.full(other.state_size, 7, dtype=np.uint8)
+    other.save_state(buffer)
+    assert buffer.tobytes() == other.get_state() and len(saved) == other.state_size
+    integ.save_state(buffer)
+    assert buffer.tobytes() == integ.get_state()
+    n = other.state_size
+    for bad in (np.empty(n - 1, dtype=np.uint8), np.empty(n), np.empty(2 * n, dtype=np.uint8)[::2]):
+        with pytest.raises(ParameterError, match="uint8 array"):
+            other.save_state(bad)
 
 
 def test_advance_to_communication_points_takes_the_numpy_steps(shipped):

@@ -333,6 +333,7 @@ class NativeModel:
         self.size = int(lib.gbrom_state_size(handle))
         self._f = np.empty(self.size)
         self._J = np.empty((self.size, self.size))
+        self._input_function = None  # the callback installed by follow_schedule (None: the inputs are held)
 
     def __del__(self):
         handle = getattr(self, "_handle", None)
@@ -405,6 +406,8 @@ class NativeModel:
         constant operating point: the inputs set last are held). The schedule is called back from C (a few µs per
         evaluation), so only time-varying points install it."""
         callback = None
+        if rotor is None and self._input_function is None:
+            return  # held already (no callback to drop): skip the C call and the null callback object
         if rotor is not None and _time_varying(rotor.operating_point):
             inputs_at = self._inputs_at
 
@@ -523,6 +526,7 @@ class NativeIntegrator:
         model.check_status(st)
         self._handle = handle
         self.n = model.size
+        self._state_size = None
 
     def __del__(self):
         handle = getattr(self, "_handle", None)
@@ -606,10 +610,25 @@ class NativeIntegrator:
 
     def get_state(self) -> bytes:
         """The whole numerical state as plain bytes (history, step, order, Jacobian, LU, counters)."""
-        size = int(self._lib.gbrom_integrator_state_size(self._handle))
-        buf = ctypes.create_string_buffer(size)
-        self.model.check_status(self._lib.gbrom_integrator_get_state(self._handle, ctypes.addressof(buf), size))
+        buf = ctypes.create_string_buffer(self.state_size)
+        self.model.check_status(
+            self._lib.gbrom_integrator_get_state(self._handle, ctypes.addressof(buf), self.state_size)
+        )
         return buf.raw
+
+    @property
+    def state_size(self) -> int:
+        """Length of :meth:`get_state` [bytes] (fixed for the integrator's life)."""
+        if self._state_size is None:
+            self._state_size = int(self._lib.gbrom_integrator_state_size(self._handle))
+        return self._state_size
+
+    def save_state(self, out: np.ndarray) -> None:
+        """:meth:`get_state` written into ``out``, a C-contiguous uint8 array of :attr:`state_size` bytes (a buffer
+        reused from step to step: no allocation)."""
+        if out.dtype != np.uint8 or out.shape != (self.state_size,) or not out.flags.c_contiguous:
+            raise ParameterError(f"out must be a contiguous uint8 array of {self.state_size} bytes")
+        self.model.check_status(self._lib.gbrom_integrator_get_state(self._handle, _ptr(out), self.state_size))
 
     def set_state(self, state: bytes) -> None:
         """Restore :meth:`get_state` bytes: continuing is bit-identical to continuing the original run."""
