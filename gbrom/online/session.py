@@ -226,19 +226,35 @@ class _NativeStepper:
         self._stepped = self.integ.stats["n_steps"] > 0
 
 
-_OUTPUT_MODELS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_OUTPUT_MODELS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # reduced model -> _OutputModel
 
 
-def _output_model(rom):
-    """The C model that evaluates the outputs of ``rom`` for the native engine: one of its own (the stepper's follows
-    the inputs at its evaluations), exported once per reduced model and kept while it lives."""
-    from ..rom.native.binding import NativeModel
+class _OutputModel:
+    """The C model that evaluates the outputs of one reduced model for the native engine: one of its own (the
+    stepper's follows the inputs at its evaluations), exported once per reduced model and kept while it lives
+    (:meth:`of`), with the inputs it was set to last (the run statistic's sample at the end of an advance and the
+    outputs at the same time set them once)."""
 
-    native = _OUTPUT_MODELS.get(rom)
-    if native is None:
-        native = NativeModel(rom)
-        _OUTPUT_MODELS[rom] = native
-    return native
+    def __init__(self, rom):
+        from ..rom.native.binding import NativeModel
+
+        self.native = NativeModel(rom)
+        self._inputs = None  # (rotor, τ) set last
+
+    @classmethod
+    def of(cls, rom) -> _OutputModel:
+        model = _OUTPUT_MODELS.get(rom)
+        if model is None:
+            model = _OUTPUT_MODELS[rom] = cls(rom)
+        return model
+
+    def at(self, rotor, tau: float):
+        """The :class:`~gbrom.rom.native.binding.NativeModel` with the inputs of ``rotor`` at τ."""
+        if self._inputs is None or self._inputs[0] is not rotor or self._inputs[1] != tau:
+            self._inputs = None
+            self.native.set_rotor(rotor, tau)
+            self._inputs = (rotor, tau)
+        return self.native
 
 
 def _native_outputs(rom, tau, y, rotor, ydot, error_indicator) -> dict:
@@ -248,8 +264,7 @@ def _native_outputs(rom, tau, y, rotor, ydot, error_indicator) -> dict:
     (dy/dτ) unless ``error_indicator`` gives it; equal to the NumPy outputs to round-off
     (tests/online/test_engines.py). Without ``ydot`` (before the first step) η is the NumPy reference's, from a
     right-hand side."""
-    native = _output_model(rom)
-    native.set_rotor(rotor, tau)
+    native = _OutputModel.of(rom).at(rotor, tau)
     out = native.outputs(y)
     if error_indicator is None:
         error_indicator = rom.error_indicator(tau, y, rotor) if ydot is None else native.error_indicator(y, ydot)
@@ -342,7 +357,7 @@ class OnlineSession:
         self._segment = None  # (t0, t1, ω0, ω1, Λ0, Λ1) of the extrapolated input in force, or None
         self._run = RunStatistic()  # the run statistic of the error indicator (sampled at the ends of advance())
         self._run_window = math.inf  # [s] from when on it samples
-        self._eta_cache = None  # (τ, η) of the last sample at the current state, reused by outputs(); not state
+        self._eta_cache = None  # (τ, η, y, dy/dτ) of the last sample at the current state, for outputs(); not state
 
     # ------------------------------------------------------------------------------------------------
     def _norm_distance(self, a, b) -> float:
@@ -659,19 +674,18 @@ class OnlineSession:
         (:class:`~gbrom.rom.indicator.RunStatistic`; gbrom_session.c ``sample_run`` does the same)."""
         weight = self.time - max(t_prev, self._run_window)
         if weight > 0.0:
-            ydot = self.integ.dense_derivative(self.tau_now)
-            eta = self._indicator_now(ydot)
+            y, ydot = self.state, self.integ.dense_derivative(self.tau_now)
+            eta = self._indicator_now(y, ydot)
             self._run.add(eta, weight)
-            self._eta_cache = (self.tau_now, eta)
+            self._eta_cache = (self.tau_now, eta, y, ydot)
 
-    def _indicator_now(self, ydot) -> float:
-        """η at the current state: on the compiled core for the native engine (one C call; NumPy costs about ten
-        times the step there), else the NumPy reference; the two agree to 1e-9 (tests/rom/test_error_indicator.py)."""
+    def _indicator_now(self, y, ydot) -> float:
+        """η at the current state ``y`` (dy/dτ ``ydot``): on the compiled core for the native engine (one C call;
+        NumPy costs about ten times the step there), else the NumPy reference; the two agree to 1e-9
+        (tests/rom/test_error_indicator.py)."""
         if self.engine == "native" and ydot is not None:
-            native = _output_model(self.rom)
-            native.set_rotor(self.rotor, self.tau_now)
-            return native.error_indicator(self.state, ydot)
-        return self.rom.error_indicator(self.tau_now, self.state, self.rotor, ydot=ydot)
+            return _OutputModel.of(self.rom).at(self.rotor, self.tau_now).error_indicator(y, ydot)
+        return self.rom.error_indicator(self.tau_now, y, self.rotor, ydot=ydot)
 
     def _guarded(self, fn):
         try:
@@ -689,10 +703,11 @@ class OnlineSession:
         (before the first step, from one)."""
         cached = None
         if y is None:
-            y, tau = self.state, self.tau_now
-            ydot = self.integ.dense_derivative(tau)
+            tau = self.tau_now
             if rom is None and self._eta_cache is not None and self._eta_cache[0] == tau:
-                cached = self._eta_cache[1]  # sampled at this state by the advance that ended here
+                _, cached, y, ydot = self._eta_cache  # sampled at this state by the advance that ended here
+            else:
+                y, ydot = self.state, self.integ.dense_derivative(tau)
         model = rom or self.rom
         if self.engine == "native":  # on the compiled core (round-off from the NumPy reference)
             out = _native_outputs(model, tau, y, self.rotor, ydot, cached)
