@@ -401,7 +401,7 @@ class ExternalLoad:
         out = np.empty(4)
         for k, comp in enumerate((self.force_x, self.force_y, self.moment_x, self.moment_y)):
             out[k] = comp(t) if callable(comp) else comp
-        if not np.all(np.isfinite(out)):
+        if not np.isfinite(out).all():
             raise ParameterError(f"external load is not finite at t = {t:g} s: {out}")
         return out
 

@@ -552,8 +552,8 @@ class OnlineSession:
         p = self.params
         weight = p.rotor_mass * p.gravity
         arm = max(p.bearing1_distance, p.bearing2_distance)
-        dl = np.abs(new.load.at(t) - old.load.at(t))
-        return bool(np.any(dl[:2] > LOAD_JUMP * weight) or np.any(dl[2:] > LOAD_JUMP * weight * arm))
+        dl = [abs(a - b) for a, b in zip(new.load.at(t).tolist(), old.load.at(t).tolist(), strict=True)]
+        return max(dl[:2]) > LOAD_JUMP * weight or max(dl[2:]) > LOAD_JUMP * weight * arm
 
     def _continues_line(self, old_segment, old_op: OperatingPoint, new_op: OperatingPoint) -> bool:
         """True when the linear hold's new segment continues the old one (:data:`SAME_LINE_TOL`) over everything the

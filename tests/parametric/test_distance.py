@@ -39,3 +39,21 @@ def test_single_speed_axis_measures_relative_speed_deviation():
     assert model.point_distance((krpm(100), 10.0), (krpm(105), 30.0)) == pytest.approx(math.hypot(0.05, 0.5))
     # and the box distance is the distance to the nearest point of the box
     assert model.distance(krpm(90), 60.0) == pytest.approx(model.point_distance((krpm(90), 60.0), (krpm(100), 50.0)))
+
+
+def test_distance_is_the_box_distance_inside_on_and_just_outside_the_edges():
+    """ParametricModel.distance (with its fast path inside the box) is normalized_distance_outside with the edge
+    tolerance, bit for bit: inside, on the edges and corners, one ulp and far outside, on both axes."""
+    from gbrom.reduction.parameter_grid import normalized_distance_outside
+
+    for speeds, lams in (((krpm(50), krpm(100), krpm(150)), (10.0, 25.0, 50.0)), ((krpm(100),), (10.0, 50.0))):
+        model = _model(speeds, lams)
+        s, lam = model.axes
+        up = np.nextafter(s[-1], 1e9)
+        ws = [s[0] * 0.5, np.nextafter(s[0], 0.0), s[0], 0.5 * (s[0] + s[-1]), s[-1], up, 2 * s[-1]]
+        ls = [lam[0] * 0.5, np.nextafter(lam[0], 0.0), lam[0], 0.5 * (lam[0] + lam[-1]), lam[-1], 2 * lam[-1]]
+        for w in ws:
+            for lm in ls:
+                d = normalized_distance_outside(model.axes, (w, lm))
+                assert model.distance(w, lm) == (0.0 if d < model.EDGE_TOLERANCE else d), (w, lm)
+        assert model.distance(2 * s[-1], lam[0]) > 0.0

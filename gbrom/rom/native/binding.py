@@ -333,7 +333,8 @@ class NativeModel:
         self.size = int(lib.gbrom_state_size(handle))
         self._f = np.empty(self.size)
         self._J = np.empty((self.size, self.size))
-        self._input_function = None  # the callback installed by follow_schedule (None: the inputs are held)
+        self._input_function = None  # the callback installed by follow_schedule (None: the inputs are held) ...
+        self._followed = None  # ... and the cell of the rotor it reads
 
     def __del__(self):
         handle = getattr(self, "_handle", None)
@@ -404,25 +405,30 @@ class NativeModel:
     def follow_schedule(self, rotor: RotorModel | None) -> None:
         """Inputs from ``rotor``'s time-varying operating point at every evaluation of the integrator (None, or a
         constant operating point: the inputs set last are held). The schedule is called back from C (a few µs per
-        evaluation), so only time-varying points install it."""
-        callback = None
-        if rotor is None and self._input_function is None:
-            return  # held already (no callback to drop): skip the C call and the null callback object
-        if rotor is not None and _time_varying(rotor.operating_point):
-            inputs_at = self._inputs_at
+        evaluation), so only time-varying points install it; a new rotor for the installed callback only replaces
+        the rotor it reads (an online session's new inputs at every communication point)."""
+        if rotor is None or not _time_varying(rotor.operating_point):
+            if self._input_function is not None:  # drop the callback (it holds the rotor)
+                self._input_function = self._followed = None
+                self.lib.gbrom_set_input_function(self.handle, _INPUT_FUNCTION(), None)
+            return
+        if self._input_function is not None:
+            self._followed[0] = rotor
+            return
+        followed = [rotor]  # read at every call (a cell, not self: no reference cycle through the callback)
+        inputs_at = self._inputs_at
 
-            def fill(_context, tau, out):
-                try:
-                    values = inputs_at(rotor, tau)
-                except Exception:  # an out-of-range schedule value: the evaluation fails in C
-                    return 1
-                for i, v in enumerate(values):
-                    out[i] = v
-                return 0
+        def fill(_context, tau, out):
+            try:
+                values = inputs_at(followed[0], tau)
+            except Exception:  # an out-of-range schedule value: the evaluation fails in C
+                return 1
+            for i, v in enumerate(values):
+                out[i] = v
+            return 0
 
-            callback = _INPUT_FUNCTION(fill)
-        self._input_function = callback  # the C side keeps only the pointer: hold the object
-        self.lib.gbrom_set_input_function(self.handle, callback if callback is not None else _INPUT_FUNCTION(), None)
+        self._input_function, self._followed = _INPUT_FUNCTION(fill), followed  # C keeps only the pointer: hold it
+        self.lib.gbrom_set_input_function(self.handle, self._input_function, None)
 
     # ---------------------------------------------------------------------------------------------
     def rhs(self, y) -> np.ndarray:
