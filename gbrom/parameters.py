@@ -406,6 +406,11 @@ class ExternalLoad:
         return out
 
     @property
+    def is_constant(self) -> bool:
+        """True when no component depends on time."""
+        return not any(callable(c) for c in (self.force_x, self.force_y, self.moment_x, self.moment_y))
+
+    @property
     def is_zero(self) -> bool:
         return all((not callable(c)) and c == 0.0 for c in (self.force_x, self.force_y, self.moment_x, self.moment_y))
 

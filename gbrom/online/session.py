@@ -186,6 +186,8 @@ class _NativeStepper:
     def set_rotor(self, rotor) -> None:
         """New inputs for the C model: held when constant, else followed at every evaluation (as rotor.conditions)."""
         self.native.set_rotor(rotor, follow=True)
+        op = rotor.operating_point
+        self._held = op.is_constant and op.load.is_constant
 
     def step(self, tcrit, hook) -> None:
         contact = self.integ.step(tcrit)
@@ -193,7 +195,8 @@ class _NativeStepper:
         if contact:
             s = self.session
             raise self.rom.contact_error(self.integ.t, self.integ.y, s.rotor, time_offset=s.time0)
-        hook(self.integ.t, self.integ.y)
+        if not self._held:  # held inputs: the C step has checked contact as the hook would (the film ratio at the
+            hook(self.integ.t, self.integ.y)  # same inputs), and a constant point does not move away to re-adapt
 
     def reset_jacobian(self) -> None:
         self.integ.reset_jacobian()
@@ -239,7 +242,7 @@ class _OutputModel:
         from ..rom.native.binding import NativeModel
 
         self.native = NativeModel(rom)
-        self._inputs = None  # (rotor, τ) set last
+        self._inputs = None  # (rotor, τ, held) set last
 
     @classmethod
     def of(cls, rom) -> _OutputModel:
@@ -250,10 +253,12 @@ class _OutputModel:
 
     def at(self, rotor, tau: float):
         """The :class:`~gbrom.rom.native.binding.NativeModel` with the inputs of ``rotor`` at τ."""
-        if self._inputs is None or self._inputs[0] is not rotor or self._inputs[1] != tau:
+        last = self._inputs
+        if last is None or last[0] is not rotor or (last[1] != tau and not last[2]):
             self._inputs = None
             self.native.set_rotor(rotor, tau)
-            self._inputs = (rotor, tau)
+            op = rotor.operating_point
+            self._inputs = (rotor, tau, op.is_constant and op.load.is_constant)  # held: the same at every τ
         return self.native
 
 
@@ -796,11 +801,9 @@ class OnlineSession:
 
 def _constant_loads_equal(a: ExternalLoad, b: ExternalLoad) -> bool:
     """Both loads constant and equal (component by component)."""
-    ca = (a.force_x, a.force_y, a.moment_x, a.moment_y)
-    cb = (b.force_x, b.force_y, b.moment_x, b.moment_y)
-    if any(callable(x) for x in (*ca, *cb)):
+    if not (a.is_constant and b.is_constant):
         return False
-    return ca == cb
+    return (a.force_x, a.force_y, a.moment_x, a.moment_y) == (b.force_x, b.force_y, b.moment_x, b.moment_y)
 
 
 def _copy_tree(state):

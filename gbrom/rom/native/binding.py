@@ -301,8 +301,7 @@ def _ptr(a: np.ndarray) -> int:
 
 def _time_varying(op) -> bool:
     """True when ω, Λ or a load component of the operating point ``op`` depends on time."""
-    load = op.load
-    return not op.is_constant or any(callable(c) for c in (load.force_x, load.force_y, load.moment_x, load.moment_y))
+    return not (op.is_constant and op.load.is_constant)
 
 
 class NativeModel:
