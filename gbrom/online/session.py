@@ -195,8 +195,8 @@ class _NativeStepper:
         if contact:
             s = self.session
             raise self.rom.contact_error(self.integ.t, self.integ.y, s.rotor, time_offset=s.time0)
-        if not self._held:  # held inputs: the C step has checked contact as the hook would (the film ratio at the
-            hook(self.integ.t, self.integ.y)  # same inputs), and a constant point does not move away to re-adapt
+        if not self._held:  # (the hook has nothing to do for held inputs: a constant point never re-adapts)
+            hook(self.integ.t, self.integ.y)
 
     def reset_jacobian(self) -> None:
         self.integ.reset_jacobian()
@@ -529,7 +529,10 @@ class OnlineSession:
         self._new_integrator(tau, y)
 
     def _hook(self, tau, y):
-        self.rom.check_contact(tau, y, self.rotor, time_offset=self.time0)
+        """After each accepted step: contact (the compiled core checks it in C after its step: the same film ratio at
+        the inputs of the step's end) and, for a time-varying point, whether to re-adapt."""
+        if self.engine == "numpy":
+            self.rom.check_contact(tau, y, self.rotor, time_offset=self.time0)
         if not self.op.is_constant:
             t = self.time0 + tau / self.reference_speed
             p = (self.op.speed_at(t), self.op.compressibility_number_at(t))
@@ -554,6 +557,8 @@ class OnlineSession:
         l0, l1 = old.compressibility_number_at(t), new.compressibility_number_at(t)
         if abs(w1 - w0) > SPEED_JUMP * abs(w0) or abs(l1 - l0) > COMPRESSIBILITY_JUMP * abs(l0):
             return True
+        if _constant_loads_equal(old.load, new.load):
+            return False  # the same constant load (a changing ω, Λ fed sample by sample)
         p = self.params
         weight = p.rotor_mass * p.gravity
         arm = max(p.bearing1_distance, p.bearing2_distance)

@@ -96,6 +96,27 @@ def test_simulate_on_the_core_finds_the_same_contact(rom4):
     assert errors[1].time == pytest.approx(errors[0].time, rel=1e-9) and errors[1].bearing == errors[0].bearing
 
 
+@needs_core
+@pytest.mark.parametrize("varying", [False, True])
+def test_session_on_the_core_finds_the_numpy_contact(shipped_model, varying):
+    """The native session leaves contact to the C step's check (no NumPy check after each step): with a held load
+    and with a load that grows in time (the inputs followed at every evaluation), contact in the same step (same
+    counts), at the same time (1e-8: the engines' step times differ by round-off) and bearing as the NumPy engine's
+    check."""
+    load = ExternalLoad(force_x=(lambda t: 30.0 * min(t / PERIOD4, 1.0)) if varying else 30.0)
+    errors = []
+    for engine in ("numpy", "native"):
+        s = OnlineSession(shipped_model, engine=engine)
+        s.start(speed=W4, compressibility_number=LAM4)
+        s.set_inputs(OperatingPoint(W4, LAM4, load))
+        with pytest.raises(RotorContactError) as caught:
+            s.advance(3 * PERIOD4)
+        errors.append((caught.value, {k: s.stats[k] for k in COUNTERS}))
+    (ref, ref_counts), (err, counts) = errors
+    assert counts == ref_counts
+    assert err.time == pytest.approx(ref.time, rel=1e-8) and err.bearing == ref.bearing and err.min_film <= 0.0
+
+
 def test_engine_is_checked(rom4, shipped_model):
     with pytest.raises(ParameterError, match="engine must be one of"):
         rom4.simulate(CASES["imbalance"], revolutions=1, engine="fortran")
