@@ -4,13 +4,16 @@ engine.
 :func:`simulate_native` is :meth:`~gbrom.model.transient.TransientModel.simulate` with the integration loop in C
 (:class:`~gbrom.rom.native.binding.NativeIntegrator`): the same initial state, tolerances (the model's rule), step
 sequence (the C integrator is a port of :class:`~gbrom.numerics.integrate.StiffIntegrator`), dense output at the
-same output times, contact and outputs (computed by the NumPy model from the C states), so its result is the NumPy
-run's to round-off. Time-varying operating points are evaluated at every right-hand side through a callback
-(:meth:`NativeModel.follow_schedule`), exactly as the NumPy model's ``rotor.conditions(τ)``.
+same output times, contact and outputs (the forces and eccentricities by the NumPy model from the C states, the
+error indicator at every output in one C call: :func:`error_indicator_batch`), so its result is the NumPy run's to
+round-off. The initial state comes from the contract's steady Newton and consistent start run on the C right-hand
+side and Jacobian (:class:`NativeEvaluatedModel`). Time-varying operating points are evaluated at every right-hand
+side through a callback (:meth:`NativeModel.follow_schedule`), exactly as the NumPy model's ``rotor.conditions(τ)``.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time as _time
 import weakref
@@ -22,9 +25,12 @@ from ...model.results import SimulationResult
 from ...model.transient import RUN_COUNTERS, finish_run, prepare_run
 from ...numerics.blas import single_threaded_blas
 from ...parameters import ExternalLoad, OperatingPoint
+from ...physics.rotor import RotorModel
+from ..reduced_model import HyperReducedModel
 from .binding import NativeIntegrator, NativeModel, native_available, native_unavailable_reason
+from .export import export_bytes
 
-__all__ = ["ENGINES", "native_model_for", "resolve_engine", "simulate_native"]
+__all__ = ["ENGINES", "NativeEvaluatedModel", "native_model_for", "resolve_engine", "simulate_native"]
 
 #: Accepted values of ``engine``: the compiled core when it is built ("auto"), always it ("native"), the NumPy
 #: reference ("numpy").
@@ -57,16 +63,95 @@ def resolve_engine(engine: str) -> str:
     return "numpy"
 
 
+#: The exports of the models run lately, keyed by the objects they are made of (the parameters, the groups, the
+#: indicator): the models :meth:`ParametricModel.adapt <gbrom.parametric.parametric_model.ParametricModel.adapt>`
+#: returns are copies sharing those, and nothing changes them in place (another imbalance, storage or indicator is
+#: another object: ``with_parameters``, ``replace_groups``, ``set_error_indicator``), so one export serves every
+#: copy. An entry holds its objects, so their ids are not reused while it lives; the last :data:`_EXPORTS_KEPT`.
+_EXPORTS: dict = {}
+_EXPORTS_KEPT = 8
+#: Loaded C models kept per export for :func:`_borrowed` (one run uses one at a time).
+_FREE_KEPT = 2
+
+
+class _Export:
+    """The export of the models made of ``held``, and its loaded C models that nobody uses (:func:`_borrowed`)."""
+
+    __slots__ = ("data", "free", "held")
+
+    def __init__(self, held: tuple, data: bytes):
+        self.held, self.data, self.free = held, data, []
+
+
+def _entry(model) -> _Export:
+    held = (model.params, tuple(model.groups), model.indicator)
+    key = (id(held[0]), tuple(map(id, held[1])), id(held[2]), model.n_theta, model.info.get("fom_differential_size"))
+    entry = _EXPORTS.pop(key, None)
+    if entry is None:
+        entry = _Export(held, export_bytes(model))
+        while len(_EXPORTS) >= _EXPORTS_KEPT:
+            _EXPORTS.pop(next(iter(_EXPORTS)))
+    _EXPORTS[key] = entry  # the most recent last
+    return entry
+
+
+def _export(model) -> bytes:
+    """:func:`~gbrom.rom.native.export.export_bytes` of ``model``, once for all models made of the same objects."""
+    return _entry(model).data
+
+
+@contextlib.contextmanager
+def _borrowed(model):
+    """A loaded C model of ``model`` for the caller alone while the block runs: one nobody uses of its export (a
+    previous run's, of this model or a copy), else a new one; afterwards its input callback is dropped and it is
+    kept for the next run. The borrower sets its reference and inputs (``set_rotor``): nothing else carries over
+    (the imbalances are the export's: :class:`NativeModel` does not change them)."""
+    entry = _entry(model)
+    native = entry.free.pop() if entry.free else NativeModel(model, entry.data)
+    try:
+        yield native
+    finally:
+        native.follow_schedule(None)  # the callback holds the rotor
+        if len(entry.free) < _FREE_KEPT:
+            entry.free.append(native)
+
+
 def native_model_for(model) -> NativeModel:
-    """The loaded C model of ``model`` (exported once per model object and kept while the object lives)."""
+    """The loaded C model of ``model`` (one per model object, kept while the object lives)."""
     native = _NATIVE_MODELS.get(model)
     if native is None:
-        native = NativeModel(model)
+        native = NativeModel(model, _export(model))
         _NATIVE_MODELS[model] = native
     return native
 
 
-_INDICATOR_MODELS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+class NativeEvaluatedModel(HyperReducedModel):
+    """``model`` with its right-hand side and Jacobian on the compiled core: every other method and every array is
+    the NumPy model's (shared, not copied), so the contract's steady Newton and consistent start
+    (:meth:`~gbrom.model.contract.RotorBearingSystem.initial_state`, :meth:`steady_state`, :meth:`consistent_gamma`)
+    run unchanged on the C functions and give the NumPy results to round-off (what :func:`simulate_native` starts
+    from). The C model's inputs are set from ``rotor`` at τ at every call.
+
+    Parameters
+    ----------
+    model : HyperReducedModel
+    native : NativeModel, optional
+        The loaded C model of ``model`` (default :func:`native_model_for`).
+    """
+
+    def __init__(self, model: HyperReducedModel, native: NativeModel | None = None):
+        vars(self).update(vars(model))  # a view: the attributes of model, as copy.copy would share them
+        self.native = native_model_for(model) if native is None else native
+
+    def rhs(self, tau: float, y: np.ndarray, rotor: RotorModel) -> np.ndarray:
+        """f(τ, y) of M y' = f on the C core (:meth:`HyperReducedModel.rhs`)."""
+        self.native.set_rotor(rotor, tau)
+        return self.native.rhs(y)
+
+    def jacobian(self, tau: float, y: np.ndarray, rotor: RotorModel) -> np.ndarray:
+        """∂f/∂y on the C core (:meth:`HyperReducedModel.jacobian`)."""
+        self.native.set_rotor(rotor, tau)
+        return self.native.jacobian(y)
 
 
 def error_indicator_batch(model, taus, states, rotor, rates=None) -> np.ndarray | None:
@@ -74,21 +159,17 @@ def error_indicator_batch(model, taus, states, rotor, rates=None) -> np.ndarray 
     from the rows of ``rates`` (dy/dτ at the outputs, e.g. the integrator's dense derivative) where they are finite,
     else from one right-hand side each (as :meth:`HyperReducedModel.error_indicator` with and without ``ydot``).
 
-    A C model of its own (not the one the integrators and sessions drive, whose inputs may follow a schedule)."""
+    On a C model borrowed for the call (:func:`_borrowed`; not the one a session or an integrator drives)."""
     if not native_available():
         return None
-    native = _INDICATOR_MODELS.get(model)
-    if native is None:
-        native = NativeModel(model)
-        _INDICATOR_MODELS[model] = native
-    out = np.empty(len(taus))
-    held = rotor.operating_point.is_constant  # loads do not enter the indicator, ω and Λ do
-    for k, (tau, y) in enumerate(zip(taus, states, strict=True)):
-        if k == 0 or not held:
-            native.set_rotor(rotor, float(tau))
-        ydot = None if rates is None or not np.all(np.isfinite(rates[k])) else rates[k]
-        out[k] = native.error_indicator(y, ydot)
-    return out
+    with _borrowed(model) as native:
+        # one C call for every sample; a time-varying point's ω and Λ (what the indicator depends on, not the
+        # loads) at each sample's τ, evaluated here for all samples at once
+        native.set_rotor(rotor, float(taus[0]) if len(taus) else 0.0)
+        if rotor.operating_point.is_constant:
+            return native.error_indicator_many(taus, states, rates)
+        w, lam, _, _ = rotor.film_inputs(taus)
+        return native.error_indicator_many(taus, states, rates, speed=w, compressibility_number=lam)
 
 
 def simulate_native(
@@ -107,28 +188,29 @@ def simulate_native(
     initial_state: np.ndarray | None = None,
 ) -> SimulationResult:
     """:meth:`HyperReducedModel.simulate` on the compiled core (same arguments, same result to round-off)."""
-    run = prepare_run(
-        model, operating_point, revolutions, outputs_per_revolution, initial_position, imbalance, load, rtol, atol,
-        initial_state,
-    )  # fmt: skip
-    rotor, y0, rtol, atol, setup_time = run.rotor, run.y0, run.rtol, run.atol, run.setup_time
-    tau_end = 2.0 * math.pi * revolutions
-    t_eval = np.linspace(0.0, tau_end, round(revolutions * outputs_per_revolution) + 1)
-    max_h = np.inf if max_step is None else 2.0 * math.pi * float(max_step)
+    with _borrowed(model) as native:  # the steady start and the integration; the indicator borrows it afterwards
+        run = prepare_run(  # the steady Newton and the consistent start on the C core too
+            NativeEvaluatedModel(model, native), operating_point, revolutions, outputs_per_revolution,
+            initial_position, imbalance, load, rtol, atol, initial_state,
+        )  # fmt: skip
+        rotor, y0, rtol, atol, setup_time = run.rotor, run.y0, run.rtol, run.atol, run.setup_time
+        tau_end = 2.0 * math.pi * revolutions
+        t_eval = np.linspace(0.0, tau_end, round(revolutions * outputs_per_revolution) + 1)
+        max_h = np.inf if max_step is None else 2.0 * math.pi * float(max_step)
+        with single_threaded_blas():
+            t0 = _time.perf_counter()
+            native.set_rotor(rotor, follow=True)
+            try:
+                integ = NativeIntegrator(native, y0, tolerances=model.tolerances(rtol, atol), max_step=max_h)
+                # with the dense derivative at each output: the error indicator there needs no right-hand side
+                states, rates, contact = integ.solve_with_rates(t_eval)
+            finally:
+                native.follow_schedule(None)  # drop the callback (it holds the rotor)
+            wall = _time.perf_counter() - t0
+            if contact:
+                raise model.contact_error(integ.t, integ.y, rotor)
+            counts = {k: integ.stats[k] for k in RUN_COUNTERS}
     with single_threaded_blas():
-        t0 = _time.perf_counter()
-        native = native_model_for(model)
-        native.set_rotor(rotor, follow=True)
-        try:
-            integ = NativeIntegrator(native, y0, tolerances=model.tolerances(rtol, atol), max_step=max_h)
-            # with the dense derivative at each output: the error indicator there needs no right-hand side
-            states, rates, contact = integ.solve_with_rates(t_eval)
-        finally:
-            native.follow_schedule(None)  # drop the callback (it holds the rotor)
-        wall = _time.perf_counter() - t0
-        if contact:
-            raise model.contact_error(integ.t, integ.y, rotor)
-        counts = {k: integ.stats[k] for k in RUN_COUNTERS}
         return finish_run(
             model, rotor, t_eval, states, integ.t, counts, wall, setup_time, revolutions, store_pressure,
             extra_stats={"engine": "native"}, rates=rates,

@@ -1753,6 +1753,30 @@ int gbrom_integrator_dense_derivative(const gbrom_integrator *it, double t, doub
 }
 
 /*
+ * dot() of three rows a0, a1, a2 with b at once: each row gets the same four partial sums in the same order as
+ * dot() (the same bits), but the three chains of adds are independent, so the contraction is no longer bound by the
+ * latency of one chain (the indicator's stencil rows: about 3x faster than three dot()).
+ */
+static void dot3(const double *a0, const double *a1, const double *a2, const double *b, int n, double out[3]) {
+    double p[4] = {0.0, 0.0, 0.0, 0.0}, q[4] = {0.0, 0.0, 0.0, 0.0}, r[4] = {0.0, 0.0, 0.0, 0.0};
+    int i = 0;
+    for (; i + 4 <= n; i += 4)
+        for (int k = 0; k < 4; k++) {
+            p[k] += a0[i + k] * b[i + k];
+            q[k] += a1[i + k] * b[i + k];
+            r[k] += a2[i + k] * b[i + k];
+        }
+    for (; i < n; i++) {
+        p[0] += a0[i] * b[i];
+        q[0] += a1[i] * b[i];
+        r[0] += a2[i] * b[i];
+    }
+    out[0] = (p[0] + p[1]) + (p[2] + p[3]);
+    out[1] = (q[0] + q[1]) + (q[2] + q[3]);
+    out[2] = (r[0] + r[1]) + (r[2] + r[3]);
+}
+
+/*
  * eta from the film rows of f = M y' (m->ind_f, sigma a') and the coefficients at the nodes for y (already
  * sampled): max over bearings of |R_E| / sqrt(|sigma psi'_E|^2 + |Lambda_c d_theta psi_E|^2), R the full-order film
  * residual of the reconstructed state at the rows E (ErrorIndicator.evaluate, same operand order).
@@ -1770,8 +1794,11 @@ static double indicator_value(gbrom_model *m, const double *y) {
             for (int i = 0; i < d->n; i++) {
                 if (d->bearing[i] != g->bearing[b]) continue;
                 double *F = m->ind_F;
-                for (int s = 0; s < m->ind_ns; s++)
-                    F[s] = dot(d->stencil + ((size_t)i * m->ind_ns + s) * nab, m->ind_ab, nab);
+                const double *W = d->stencil + (size_t)i * m->ind_ns * nab; /* the row's ind_ns stencil rows */
+                int s = 0;
+                for (; s + 3 <= m->ind_ns; s += 3)
+                    dot3(W + (size_t)s * nab, W + (size_t)(s + 1) * nab, W + (size_t)(s + 2) * nab, m->ind_ab, nab, F + s);
+                for (; s < m->ind_ns; s++) F[s] = dot(W + (size_t)s * nab, m->ind_ab, nab);
                 const int p = (int)d->pos[i];
                 const double lhs = dot(d->film + (size_t)i * g->r, m->ind_f + g->film_off, g->r);
                 const double couette = -m->couette * F[m->ind_lin];
@@ -1815,5 +1842,64 @@ int gbrom_error_indicator_rate(gbrom_model *m, const double *y, const double *yd
         for (int j = 0; j < g->r; j++) m->ind_f[g->film_off + j] = m->sigma * ydot[g->film_off + j];
     }
     *value = indicator_value(m, y);
+    return GBROM_OK;
+}
+
+/* 1 when the n entries of row are finite. */
+static int row_finite(const double *row, int n) {
+    for (int i = 0; i < n; i++)
+        if (!isfinite(row[i])) return 0;
+    return 1;
+}
+
+/*
+ * gbrom_error_indicator_rate with the coefficient functions only at the nodes of the indicator's rows (all that
+ * indicator_value reads: u and v there), after the film test of sample_coefficients at every sampled node (the
+ * same GBROM_REJECTED): the same value, bit for bit, in about 60 % of the sampling.
+ */
+static int indicator_rate_at_rows(gbrom_model *m, const double *y, const double *ydot, double *value) {
+    *value = NAN;
+    if (!m->has_indicator) return GBROM_OK;
+    if (!m->has_reference || !m->has_inputs) return GBROM_BAD_INPUT;
+    double ecc[4];
+    eccentricities(m, y, ecc);
+    for (int i = 0; i < m->n_nodes; i++) {
+        const int b = (int)m->node_bearing[i];
+        const double H = 1.0 - m->growth - ecc[2 * b] * m->node_cos[i] - ecc[2 * b + 1] * m->node_sin[i];
+        if (!(H > MIN_TRIAL_FILM)) return GBROM_REJECTED; /* as coefficients_at's H */
+    }
+    for (int k = 0; k < m->n_groups; k++) {
+        const indicator_t *d = &m->ind[k];
+        for (int i = 0; i < d->n; i++) {
+            const int p = (int)d->pos[i], b = (int)m->node_bearing[p];
+            coefficients_at(m, p, ecc[2 * b], ecc[2 * b + 1], 0);
+        }
+        const group_t *g = &m->group[k];
+        for (int j = 0; j < g->r; j++) m->ind_f[g->film_off + j] = m->sigma * ydot[g->film_off + j];
+    }
+    *value = indicator_value(m, y);
+    return GBROM_OK;
+}
+
+int gbrom_error_indicator_many(gbrom_model *m, int count, const double *tau, const double *speed,
+                               const double *compressibility_number, const double *y, const double *ydot,
+                               double *out) {
+    const int given = speed != NULL && compressibility_number != NULL;
+    if (count < 0 || (count > 0 && (!y || !out)) || (!given && m->input_fn && count > 0 && !tau))
+        return GBROM_BAD_INPUT;
+    const int n = m->n_state;
+    for (int k = 0; k < count; k++) out[k] = NAN;
+    for (int k = 0; k < count; k++) {
+        int status = GBROM_OK;
+        if (given) /* eta depends on omega and Lambda only: no speed derivative, no loads */
+            status = gbrom_set_inputs(m, speed[k], compressibility_number[k], 0.0, 0.0, 0.0, 0.0, 0.0, m->imbalance);
+        else if (m->input_fn)
+            status = inputs_at(m, tau[k]); /* the schedule's inputs at tau[k] */
+        if (status != GBROM_OK) return status;
+        const double *yk = y + (size_t)k * n, *dk = ydot ? ydot + (size_t)k * n : NULL;
+        status = dk && row_finite(dk, n) ? indicator_rate_at_rows(m, yk, dk, out + k)
+                                         : gbrom_error_indicator(m, yk, out + k);
+        if (status != GBROM_OK) return status;
+    }
     return GBROM_OK;
 }
