@@ -14,9 +14,10 @@ process, one scenario after the other, best wall time of ``--repeats``:
   export included; skipped with a note when the core is unavailable;
 * ``C cmp``     : with ``--compare-model``, a second model file on the C core (e.g. the sampled quadratic term),
   interleaved with the others;
-* ``C fed``     : the run-up and the load step driven sample by sample through ``OnlineSession(engine="native")``
-  at T/50 communication intervals with the inputs at each interval's start (as an FMU host does), adaptation
-  included: the cost of inputs that change between steps.
+* ``C fed``     : every scenario driven sample by sample through ``OnlineSession(engine="native")`` at T/50
+  communication intervals with the inputs at each interval's start and the outputs at its end (as an FMU host
+  does), adaptation included: at the test points the Python session's cost per communication step (the inputs
+  sent again unchanged), in the run-up and the load step also that of inputs that change between steps.
 
 Both h-ROM engines use the h-ROM's default tolerance (rtol 1e-5, ``gbrom/rom/error_budget.py``).
 
@@ -188,7 +189,7 @@ def main(argv=None) -> None:
     c_note = None
     if native_available():
         engines["C core"] = lambda sc: run_hrom(model, sc, engine="native")
-        engines["C fed"] = lambda sc: run_fed(model, sc) if sc["kind"] != "constant" else None
+        engines["C fed"] = lambda sc: run_fed(model, sc)
         if args.compare_model:
             other = load_model(args.compare_model)
             engines["C cmp"] = lambda sc: run_hrom(other, sc, engine="native")
