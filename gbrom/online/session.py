@@ -573,11 +573,11 @@ class OnlineSession:
             return False
         if self.integ.t > self._tau_hold(old_segment):
             return False  # the integrator has seen the old input held
-        old_w, old_l = _Ramp(*old_segment[0:2], *old_segment[2:4]), _Ramp(*old_segment[0:2], *old_segment[4:6])
-        t0, t1 = new[0], new[1]
-        for line, v0, v1 in ((old_w, new[2], new[3]), (old_l, new[4], new[5])):
+        s0, s1 = old_segment[0:2]  # the old lines of ω and Λ, through (s0, a0) and (s1, a1), read at the new
+        t0, t1 = new[0], new[1]  # sample's time and at the end of its interval
+        for a0, a1, v0, v1 in ((*old_segment[2:4], new[2], new[3]), (*old_segment[4:6], new[4], new[5])):
             for t, v in ((t0, v0), (t1, v1)):
-                u = line.v0 + (line.v1 - line.v0) * ((t - line.t0) / (line.t1 - line.t0))
+                u = a0 + (a1 - a0) * ((t - s0) / (s1 - s0))
                 if not abs(u - v) <= SAME_LINE_TOL * max(abs(u), abs(v)):
                     return False
         return True

@@ -401,7 +401,7 @@ class NativeModel:
         op = rotor.operating_point
         t = tau * rotor.groups.time_scale
         w, lam = op.speed_at(t), op.compressibility_number_at(t)
-        fx, fy, mx, my = (float(v) for v in op.load.at(t))
+        fx, fy, mx, my = op.load.at(t).tolist()
         return float(w), float(lam), float(op.speed.derivative(t)), fx, fy, mx, my
 
     def follow_schedule(self, rotor: RotorModel | None) -> None:
