@@ -337,6 +337,8 @@ class NativeModel:
         self._J = np.empty((self.size, self.size))
         self._input_function = None  # the callback installed by follow_schedule (None: the inputs are held) ...
         self._followed = None  # ... and the cell of the rotor it reads
+        self._value = np.empty(1)  # the indicator's result, at a fixed address
+        self._value_at = _ptr(self._value)
 
     def __del__(self):
         handle = getattr(self, "handle", None)  # the loaded model (it was looked up as "_handle": never freed)
@@ -460,20 +462,21 @@ class NativeModel:
     def outputs(self, y) -> dict:
         """Bearing forces (2, 2) [N], eccentricity ratios (2, 2) [-] and minimum film per bearing (2,) [m]."""
         y = self.as_state_vector(y)
-        force, ecc, h = np.empty(4), np.empty(4), np.empty(2)
-        self.check_status(self.lib.gbrom_outputs(self.handle, _ptr(y), _ptr(force), _ptr(ecc), _ptr(h)))
-        return {"force": force.reshape(2, 2), "eccentricity": ecc.reshape(2, 2), "min_film": h}
+        out = np.empty(10)  # force [0:4], eccentricity [4:8], min_film [8:10]: one array, one address
+        at, size = _ptr(out), out.itemsize
+        self.check_status(self.lib.gbrom_outputs(self.handle, _ptr(y), at, at + 4 * size, at + 8 * size))
+        return {"force": out[0:4].reshape(2, 2), "eccentricity": out[4:8].reshape(2, 2), "min_film": out[8:10]}
 
     def error_indicator(self, y, ydot=None) -> float:
         """The error indicator η [-] at state y (NaN for a model exported without it; :mod:`gbrom.rom.indicator`),
         from a right-hand side, or from the time derivative ``ydot`` when given."""
         y = self.as_state_vector(y)
-        value = np.empty(1)
+        value = self._value
         if ydot is None:
-            self.check_status(self.lib.gbrom_error_indicator(self.handle, _ptr(y), _ptr(value)))
+            self.check_status(self.lib.gbrom_error_indicator(self.handle, _ptr(y), self._value_at))
         else:
             yd = self.as_state_vector(ydot)
-            self.check_status(self.lib.gbrom_error_indicator_rate(self.handle, _ptr(y), _ptr(yd), _ptr(value)))
+            self.check_status(self.lib.gbrom_error_indicator_rate(self.handle, _ptr(y), _ptr(yd), self._value_at))
         return float(value[0])
 
     def error_indicator_many(self, taus, states, rates=None, speed=None, compressibility_number=None) -> np.ndarray:
