@@ -515,7 +515,12 @@ class OnlineSession:
         return (t - self.time0) * self.reference_speed
 
     def _readapt(self):
-        """Adapt at the current operating point and carry the reduced state across by projection."""
+        """Adapt at the current operating point and carry the reduced state across by projection (NumPy's linear
+        algebra: under the BLAS limit, nested in the NumPy engine's)."""
+        with single_threaded_blas():
+            self._readapt_now()
+
+    def _readapt_now(self):
         tau, y_old = self.integ.t, self.integ.y.copy()
         t = self.time0 + tau / self.reference_speed
         w, lam = self.op.speed_at(t), self.op.compressibility_number_at(t)
@@ -618,10 +623,9 @@ class OnlineSession:
             self.integ.set_rotor(self.rotor)
             self._landing = False
             if self._moved_away(p):
-                with single_threaded_blas():
-                    self._readapt()
+                self._readapt()
             return
-        with single_threaded_blas():
+        with self._stepping_blas():
             if self.integ.t > self.tau_now and not jump and self._before_step is not None:
                 self.integ.set_state(self._before_step)  # take the step past the current time back ...
                 self._before_step = None
@@ -634,7 +638,8 @@ class OnlineSession:
             self._landing = True
             if jump or self.integ.t != self.tau_now:
                 y = self.integ.y if self.integ.t == self.tau_now else self.integ.dense(self.tau_now)
-                y = self.rom.consistent_gamma(self.tau_now, y, self.rotor)
+                with single_threaded_blas():  # NumPy's consistent start (nested in the NumPy engine's limit)
+                    y = self.rom.consistent_gamma(self.tau_now, y, self.rotor)
                 self._new_integrator(self.tau_now, y)
                 self.n_restarts += 1
             if self._moved_away(p):
@@ -650,7 +655,7 @@ class OnlineSession:
     def _stepping_blas(self):
         """The BLAS limit around stepping (:mod:`gbrom.numerics.blas`): the NumPy engine's right-hand side and
         Jacobian need it; the compiled core steps without BLAS, so it skips the limit's cost (about 20 µs per entry;
-        a re-adaptation enters it itself, :meth:`_guarded`)."""
+        a re-adaptation and a restart's consistent start enter it themselves)."""
         return single_threaded_blas() if self.engine == "numpy" else contextlib.nullcontext()
 
     def advance(self, t_end: float) -> None:
@@ -701,8 +706,7 @@ class OnlineSession:
         try:
             fn()
         except _Readapt:
-            with single_threaded_blas():  # (nested in the NumPy engine's)
-                self._readapt()
+            self._readapt()
         except IntegrationError as exc:
             raise SolverError(getattr(exc, "reason", str(exc)), time=self.time) from exc
 
