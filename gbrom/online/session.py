@@ -27,8 +27,10 @@ current time takes its last step back (a snapshot of the state before it) and la
 
 from __future__ import annotations
 
+import contextlib
 import math
 import warnings
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,7 +40,7 @@ from ..numerics.blas import single_threaded_blas
 from ..numerics.integrate import IntegrationError, StiffIntegrator
 from ..parameters import ExternalLoad, OperatingPoint, Schedule, ambient_pressure
 from ..rom.indicator import RUN_WINDOW_REVOLUTIONS, RunStatistic
-from ..rom.native.driver import error_indicator_batch, native_model_for, resolve_engine
+from ..rom.native.driver import native_model_for, resolve_engine
 from ..state import StateLayout
 
 __all__ = ["COMPRESSIBILITY_JUMP", "LOAD_JUMP", "SPEED_JUMP", "OnlineSession", "simulate_varying"]
@@ -146,6 +148,8 @@ class _NumpyStepper:
     def get_state(self) -> dict:
         return self.integ.get_state()
 
+    snapshot = get_state  # the state before a free step (to take it back)
+
     def set_state(self, state) -> None:
         self.integ.set_state(state)
 
@@ -163,6 +167,8 @@ class _NativeStepper:
         self.native = native_model_for(session.rom)
         self.set_rotor(session.rotor)
         self.integ = NativeIntegrator(self.native, y, tolerances=(rtol, atol), t0=tau, max_step=max_h)
+        self._stepped = False  # whether the integrator has a step (and so a dense output)
+        self._snapshot = None  # the state bytes' buffer reused by snapshot()
 
     t = property(lambda self: self.integ.t)
     y = property(lambda self: self.integ.y)
@@ -175,17 +181,22 @@ class _NativeStepper:
 
     def dense_derivative(self, tau):
         """dy/dτ of the dense output, or None before the first step."""
-        return self.integ.dense_derivative(float(tau)) if self.integ.stats["n_steps"] else None
+        return self.integ.dense_derivative(float(tau)) if self._stepped else None
 
     def set_rotor(self, rotor) -> None:
         """New inputs for the C model: held when constant, else followed at every evaluation (as rotor.conditions)."""
         self.native.set_rotor(rotor, follow=True)
+        op = rotor.operating_point
+        self._held = op.is_constant and op.load.is_constant
 
     def step(self, tcrit, hook) -> None:
-        if self.integ.step(tcrit):
+        contact = self.integ.step(tcrit)
+        self._stepped = True
+        if contact:
             s = self.session
             raise self.rom.contact_error(self.integ.t, self.integ.y, s.rotor, time_offset=s.time0)
-        hook(self.integ.t, self.integ.y)
+        if not self._held:  # (the hook has nothing to do for held inputs: a constant point never re-adapts)
+            hook(self.integ.t, self.integ.y)
 
     def reset_jacobian(self) -> None:
         self.integ.reset_jacobian()
@@ -203,10 +214,67 @@ class _NativeStepper:
             "bytes": np.frombuffer(self.integ.get_state(), dtype=np.uint8).copy(),
         }
 
+    def snapshot(self) -> dict:
+        """:meth:`get_state` in buffers reused from call to call (the state before a free step, to take it back): valid
+        until the next call; the session copies it when it hands it out (get_state)."""
+        if self._snapshot is None:
+            self._snapshot = np.empty(self.integ.state_size, dtype=np.uint8)
+        self.integ.save_state(self._snapshot)
+        return {"engine": "native", "t": self.integ.t, "y": self.integ.y, "bytes": self._snapshot}
+
     def set_state(self, state) -> None:
         if state.get("engine") != "native":
             raise ParameterError("this state was saved by the NumPy engine; restore it into an engine='numpy' session")
         self.integ.set_state(np.asarray(state["bytes"], dtype=np.uint8).tobytes())
+        self._stepped = self.integ.stats["n_steps"] > 0
+
+
+_OUTPUT_MODELS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # reduced model -> _OutputModel
+
+
+class _OutputModel:
+    """The C model that evaluates the outputs of one reduced model for the native engine: one of its own (the
+    stepper's follows the inputs at its evaluations), exported once per reduced model and kept while it lives
+    (:meth:`of`), with the inputs it was set to last (the run statistic's sample at the end of an advance and the
+    outputs at the same time set them once)."""
+
+    def __init__(self, rom):
+        from ..rom.native.binding import NativeModel
+
+        self.native = NativeModel(rom)
+        self._inputs = None  # (rotor, τ, held) set last
+
+    @classmethod
+    def of(cls, rom) -> _OutputModel:
+        model = _OUTPUT_MODELS.get(rom)
+        if model is None:
+            model = _OUTPUT_MODELS[rom] = cls(rom)
+        return model
+
+    def at(self, rotor, tau: float):
+        """The :class:`~gbrom.rom.native.binding.NativeModel` with the inputs of ``rotor`` at τ."""
+        last = self._inputs
+        if last is None or last[0] is not rotor or (last[1] != tau and not last[2]):
+            self._inputs = None
+            self.native.set_rotor(rotor, tau)
+            op = rotor.operating_point
+            self._inputs = (rotor, tau, op.is_constant and op.load.is_constant)  # held: the same at every τ
+        return self.native
+
+
+def _native_outputs(rom, tau, y, rotor, ydot, error_indicator) -> dict:
+    """:meth:`HyperReducedModel.outputs <gbrom.rom.reduced_model.HyperReducedModel.outputs>` on the compiled core, as
+    the C session computes them (gbrom_session.c ``gbrom_session_get_outputs``): the inputs at τ, then
+    ``gbrom_outputs`` (forces [N], eccentricity ratios, minimum films [m]) and the error indicator from ``ydot``
+    (dy/dτ) unless ``error_indicator`` gives it; equal to the NumPy outputs to round-off
+    (tests/online/test_engines.py). Without ``ydot`` (before the first step) η is the NumPy reference's, from a
+    right-hand side."""
+    native = _OutputModel.of(rom).at(rotor, tau)
+    out = native.outputs(y)
+    if error_indicator is None:
+        error_indicator = rom.error_indicator(tau, y, rotor) if ydot is None else native.error_indicator(y, ydot)
+    out["error_indicator"] = float(error_indicator)
+    return out
 
 
 class _Readapt(Exception):
@@ -294,7 +362,7 @@ class OnlineSession:
         self._segment = None  # (t0, t1, ω0, ω1, Λ0, Λ1) of the extrapolated input in force, or None
         self._run = RunStatistic()  # the run statistic of the error indicator (sampled at the ends of advance())
         self._run_window = math.inf  # [s] from when on it samples
-        self._eta_cache = None  # (τ, η) of the last sample at the current state, reused by outputs(); not state
+        self._eta_cache = None  # (τ, η, y, dy/dτ) of the last sample at the current state, for outputs(); not state
 
     # ------------------------------------------------------------------------------------------------
     def _norm_distance(self, a, b) -> float:
@@ -447,7 +515,12 @@ class OnlineSession:
         return (t - self.time0) * self.reference_speed
 
     def _readapt(self):
-        """Adapt at the current operating point and carry the reduced state across by projection."""
+        """Adapt at the current operating point and carry the reduced state across by projection (NumPy's linear
+        algebra: under the BLAS limit, nested in the NumPy engine's)."""
+        with single_threaded_blas():
+            self._readapt_now()
+
+    def _readapt_now(self):
         tau, y_old = self.integ.t, self.integ.y.copy()
         t = self.time0 + tau / self.reference_speed
         w, lam = self.op.speed_at(t), self.op.compressibility_number_at(t)
@@ -461,7 +534,10 @@ class OnlineSession:
         self._new_integrator(tau, y)
 
     def _hook(self, tau, y):
-        self.rom.check_contact(tau, y, self.rotor, time_offset=self.time0)
+        """After each accepted step: contact (the compiled core checks it in C after its step: the same film ratio at
+        the inputs of the step's end) and, for a time-varying point, whether to re-adapt."""
+        if self.engine == "numpy":
+            self.rom.check_contact(tau, y, self.rotor, time_offset=self.time0)
         if not self.op.is_constant:
             t = self.time0 + tau / self.reference_speed
             p = (self.op.speed_at(t), self.op.compressibility_number_at(t))
@@ -486,11 +562,13 @@ class OnlineSession:
         l0, l1 = old.compressibility_number_at(t), new.compressibility_number_at(t)
         if abs(w1 - w0) > SPEED_JUMP * abs(w0) or abs(l1 - l0) > COMPRESSIBILITY_JUMP * abs(l0):
             return True
+        if _constant_loads_equal(old.load, new.load):
+            return False  # the same constant load (a changing ω, Λ fed sample by sample)
         p = self.params
         weight = p.rotor_mass * p.gravity
         arm = max(p.bearing1_distance, p.bearing2_distance)
-        dl = np.abs(new.load.at(t) - old.load.at(t))
-        return bool(np.any(dl[:2] > LOAD_JUMP * weight) or np.any(dl[2:] > LOAD_JUMP * weight * arm))
+        dl = [abs(a - b) for a, b in zip(new.load.at(t).tolist(), old.load.at(t).tolist(), strict=True)]
+        return max(dl[:2]) > LOAD_JUMP * weight or max(dl[2:]) > LOAD_JUMP * weight * arm
 
     def _continues_line(self, old_segment, old_op: OperatingPoint, new_op: OperatingPoint) -> bool:
         """True when the linear hold's new segment continues the old one (:data:`SAME_LINE_TOL`) over everything the
@@ -500,11 +578,11 @@ class OnlineSession:
             return False
         if self.integ.t > self._tau_hold(old_segment):
             return False  # the integrator has seen the old input held
-        old_w, old_l = _Ramp(*old_segment[0:2], *old_segment[2:4]), _Ramp(*old_segment[0:2], *old_segment[4:6])
-        t0, t1 = new[0], new[1]
-        for line, v0, v1 in ((old_w, new[2], new[3]), (old_l, new[4], new[5])):
+        s0, s1 = old_segment[0:2]  # the old lines of ω and Λ, through (s0, a0) and (s1, a1), read at the new
+        t0, t1 = new[0], new[1]  # sample's time and at the end of its interval
+        for a0, a1, v0, v1 in ((*old_segment[2:4], new[2], new[3]), (*old_segment[4:6], new[4], new[5])):
             for t, v in ((t0, v0), (t1, v1)):
-                u = line.v0 + (line.v1 - line.v0) * ((t - line.t0) / (line.t1 - line.t0))
+                u = a0 + (a1 - a0) * ((t - s0) / (s1 - s0))
                 if not abs(u - v) <= SAME_LINE_TOL * max(abs(u), abs(v)):
                     return False
         return True
@@ -545,10 +623,9 @@ class OnlineSession:
             self.integ.set_rotor(self.rotor)
             self._landing = False
             if self._moved_away(p):
-                with single_threaded_blas():
-                    self._readapt()
+                self._readapt()
             return
-        with single_threaded_blas():
+        with self._stepping_blas():
             if self.integ.t > self.tau_now and not jump and self._before_step is not None:
                 self.integ.set_state(self._before_step)  # take the step past the current time back ...
                 self._before_step = None
@@ -561,7 +638,8 @@ class OnlineSession:
             self._landing = True
             if jump or self.integ.t != self.tau_now:
                 y = self.integ.y if self.integ.t == self.tau_now else self.integ.dense(self.tau_now)
-                y = self.rom.consistent_gamma(self.tau_now, y, self.rotor)
+                with single_threaded_blas():  # NumPy's consistent start (nested in the NumPy engine's limit)
+                    y = self.rom.consistent_gamma(self.tau_now, y, self.rotor)
                 self._new_integrator(self.tau_now, y)
                 self.n_restarts += 1
             if self._moved_away(p):
@@ -570,9 +648,15 @@ class OnlineSession:
     def step(self) -> None:
         """One accepted integrator step (re-adapting when the operating point has moved far)."""
         self._eta_cache = None
-        with single_threaded_blas():
+        with self._stepping_blas():
             self._guarded(lambda: self.integ.step(None, self._hook))
         self.tau_now = self.integ.t
+
+    def _stepping_blas(self):
+        """The BLAS limit around stepping (:mod:`gbrom.numerics.blas`): the NumPy engine's right-hand side and
+        Jacobian need it; the compiled core steps without BLAS, so it skips the limit's cost (about 20 µs per entry;
+        a re-adaptation and a restart's consistent start enter it themselves)."""
+        return single_threaded_blas() if self.engine == "numpy" else contextlib.nullcontext()
 
     def advance(self, t_end: float) -> None:
         """Move the current time to ``t_end`` [s].
@@ -590,12 +674,12 @@ class OnlineSession:
         landing, self._landing = self._landing, False
         self._eta_cache = None
         t_prev = self.time
-        with single_threaded_blas():
+        with self._stepping_blas():
             while self.integ.t < tau_end:
                 if landing:
                     self._guarded(lambda: self.integ.step(tau_end, self._hook))
                 else:
-                    self._before_step = self.integ.get_state()
+                    self._before_step = self.integ.snapshot()
                     self._guarded(lambda: self.integ.step(None, self._hook))
             self.tau_now = tau_end
             self._sample_run(t_prev)
@@ -605,19 +689,18 @@ class OnlineSession:
         (:class:`~gbrom.rom.indicator.RunStatistic`; gbrom_session.c ``sample_run`` does the same)."""
         weight = self.time - max(t_prev, self._run_window)
         if weight > 0.0:
-            ydot = self.integ.dense_derivative(self.tau_now)
-            eta = self._indicator_now(ydot)
+            y, ydot = self.state, self.integ.dense_derivative(self.tau_now)
+            eta = self._indicator_now(y, ydot)
             self._run.add(eta, weight)
-            self._eta_cache = (self.tau_now, eta)
+            self._eta_cache = (self.tau_now, eta, y, ydot)
 
-    def _indicator_now(self, ydot) -> float:
-        """η at the current state: on the compiled core for the native engine (one C call; NumPy costs about ten
-        times the step there), else the NumPy reference; the two agree to 1e-9 (tests/rom/test_error_indicator.py)."""
+    def _indicator_now(self, y, ydot) -> float:
+        """η at the current state ``y`` (dy/dτ ``ydot``): on the compiled core for the native engine (one C call;
+        NumPy costs about ten times the step there), else the NumPy reference; the two agree to 1e-9
+        (tests/rom/test_error_indicator.py)."""
         if self.engine == "native" and ydot is not None:
-            values = error_indicator_batch(self.rom, [self.tau_now], [self.state], self.rotor, rates=ydot[None, :])
-            if values is not None:
-                return float(values[0])
-        return self.rom.error_indicator(self.tau_now, self.state, self.rotor, ydot=ydot)
+            return _OutputModel.of(self.rom).at(self.rotor, self.tau_now).error_indicator(y, ydot)
+        return self.rom.error_indicator(self.tau_now, y, self.rotor, ydot=ydot)
 
     def _guarded(self, fn):
         try:
@@ -634,12 +717,16 @@ class OnlineSession:
         (before the first step, from one)."""
         cached = None
         if y is None:
-            y, tau = self.state, self.tau_now
-            ydot = self.integ.dense_derivative(tau)
+            tau = self.tau_now
             if rom is None and self._eta_cache is not None and self._eta_cache[0] == tau:
-                cached = self._eta_cache[1]  # sampled at this state by the advance that ended here
+                _, cached, y, ydot = self._eta_cache  # sampled at this state by the advance that ended here
+            else:
+                y, ydot = self.state, self.integ.dense_derivative(tau)
         model = rom or self.rom
-        out = model.outputs(tau, y, self.rotor, ydot=ydot, error_indicator=cached)
+        if self.engine == "native":  # on the compiled core (round-off from the NumPy reference)
+            out = _native_outputs(model, tau, y, self.rotor, ydot, cached)
+        else:
+            out = model.outputs(tau, y, self.rotor, ydot=ydot, error_indicator=cached)
         if "error_indicator" not in out:  # NaN for a model without an indicator (gbrom.rom.indicator)
             out["error_indicator"] = math.nan
         out["error_indicator_run"] = self._run.value()  # the run so far (0 within the first revolution)
@@ -723,11 +810,9 @@ class OnlineSession:
 
 def _constant_loads_equal(a: ExternalLoad, b: ExternalLoad) -> bool:
     """Both loads constant and equal (component by component)."""
-    ca = (a.force_x, a.force_y, a.moment_x, a.moment_y)
-    cb = (b.force_x, b.force_y, b.moment_x, b.moment_y)
-    if any(callable(x) for x in (*ca, *cb)):
+    if not (a.is_constant and b.is_constant):
         return False
-    return ca == cb
+    return (a.force_x, a.force_y, a.moment_x, a.moment_y) == (b.force_x, b.force_y, b.moment_x, b.moment_y)
 
 
 def _copy_tree(state):

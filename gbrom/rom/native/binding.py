@@ -330,8 +330,7 @@ def _ptr(a: np.ndarray) -> int:
 
 def _time_varying(op) -> bool:
     """True when ω, Λ or a load component of the operating point ``op`` depends on time."""
-    load = op.load
-    return not op.is_constant or any(callable(c) for c in (load.force_x, load.force_y, load.moment_x, load.moment_y))
+    return not (op.is_constant and op.load.is_constant)
 
 
 class NativeModel:
@@ -364,6 +363,10 @@ class NativeModel:
         self.size = int(lib.gbrom_state_size(handle))
         self._f = np.empty(self.size)
         self._J = np.empty((self.size, self.size))
+        self._input_function = None  # the callback installed by follow_schedule (None: the inputs are held) ...
+        self._followed = None  # ... and the cell of the rotor it reads
+        self._value = np.empty(1)  # the indicator's result, at a fixed address
+        self._value_at = _ptr(self._value)
 
     def __del__(self):
         handle = getattr(self, "handle", None)  # the loaded model (it was looked up as "_handle": never freed)
@@ -428,29 +431,36 @@ class NativeModel:
         op = rotor.operating_point
         t = tau * rotor.groups.time_scale
         w, lam = op.speed_at(t), op.compressibility_number_at(t)
-        fx, fy, mx, my = (float(v) for v in op.load.at(t))
+        fx, fy, mx, my = op.load.at(t).tolist()
         return float(w), float(lam), float(op.speed.derivative(t)), fx, fy, mx, my
 
     def follow_schedule(self, rotor: RotorModel | None) -> None:
         """Inputs from ``rotor``'s time-varying operating point at every evaluation of the integrator (None, or a
         constant operating point: the inputs set last are held). The schedule is called back from C (a few µs per
-        evaluation), so only time-varying points install it."""
-        callback = None
-        if rotor is not None and _time_varying(rotor.operating_point):
-            inputs_at = self._inputs_at
+        evaluation), so only time-varying points install it; a new rotor for the installed callback only replaces
+        the rotor it reads (an online session's new inputs at every communication point)."""
+        if rotor is None or not _time_varying(rotor.operating_point):
+            if self._input_function is not None:  # drop the callback (it holds the rotor)
+                self._input_function = self._followed = None
+                self.lib.gbrom_set_input_function(self.handle, _INPUT_FUNCTION(), None)
+            return
+        if self._input_function is not None:
+            self._followed[0] = rotor
+            return
+        followed = [rotor]  # read at every call (a cell, not self: no reference cycle through the callback)
+        inputs_at = self._inputs_at
 
-            def fill(_context, tau, out):
-                try:
-                    values = inputs_at(rotor, tau)
-                except Exception:  # an out-of-range schedule value: the evaluation fails in C
-                    return 1
-                for i, v in enumerate(values):
-                    out[i] = v
-                return 0
+        def fill(_context, tau, out):
+            try:
+                values = inputs_at(followed[0], tau)
+            except Exception:  # an out-of-range schedule value: the evaluation fails in C
+                return 1
+            for i, v in enumerate(values):
+                out[i] = v
+            return 0
 
-            callback = _INPUT_FUNCTION(fill)
-        self._input_function = callback  # the C side keeps only the pointer: hold the object
-        self.lib.gbrom_set_input_function(self.handle, callback if callback is not None else _INPUT_FUNCTION(), None)
+        self._input_function, self._followed = _INPUT_FUNCTION(fill), followed  # C keeps only the pointer: hold it
+        self.lib.gbrom_set_input_function(self.handle, self._input_function, None)
 
     # ---------------------------------------------------------------------------------------------
     def rhs(self, y) -> np.ndarray:
@@ -480,20 +490,21 @@ class NativeModel:
     def outputs(self, y) -> dict:
         """Bearing forces (2, 2) [N], eccentricity ratios (2, 2) [-] and minimum film per bearing (2,) [m]."""
         y = self.as_state_vector(y)
-        force, ecc, h = np.empty(4), np.empty(4), np.empty(2)
-        self.check_status(self.lib.gbrom_outputs(self.handle, _ptr(y), _ptr(force), _ptr(ecc), _ptr(h)))
-        return {"force": force.reshape(2, 2), "eccentricity": ecc.reshape(2, 2), "min_film": h}
+        out = np.empty(10)  # force [0:4], eccentricity [4:8], min_film [8:10]: one array, one address
+        at, size = _ptr(out), out.itemsize
+        self.check_status(self.lib.gbrom_outputs(self.handle, _ptr(y), at, at + 4 * size, at + 8 * size))
+        return {"force": out[0:4].reshape(2, 2), "eccentricity": out[4:8].reshape(2, 2), "min_film": out[8:10]}
 
     def error_indicator(self, y, ydot=None) -> float:
         """The error indicator η [-] at state y (NaN for a model exported without it; :mod:`gbrom.rom.indicator`),
         from a right-hand side, or from the time derivative ``ydot`` when given."""
         y = self.as_state_vector(y)
-        value = np.empty(1)
+        value = self._value
         if ydot is None:
-            self.check_status(self.lib.gbrom_error_indicator(self.handle, _ptr(y), _ptr(value)))
+            self.check_status(self.lib.gbrom_error_indicator(self.handle, _ptr(y), self._value_at))
         else:
             yd = self.as_state_vector(ydot)
-            self.check_status(self.lib.gbrom_error_indicator_rate(self.handle, _ptr(y), _ptr(yd), _ptr(value)))
+            self.check_status(self.lib.gbrom_error_indicator_rate(self.handle, _ptr(y), _ptr(yd), self._value_at))
         return float(value[0])
 
     def error_indicator_many(self, taus, states, rates=None, speed=None, compressibility_number=None) -> np.ndarray:
@@ -589,6 +600,7 @@ class NativeIntegrator:
         model.check_status(st)
         self._handle = handle
         self.n = model.size
+        self._state_size = None
 
     def __del__(self):
         handle = getattr(self, "_handle", None)
@@ -672,10 +684,25 @@ class NativeIntegrator:
 
     def get_state(self) -> bytes:
         """The whole numerical state as plain bytes (history, step, order, Jacobian, LU, counters)."""
-        size = int(self._lib.gbrom_integrator_state_size(self._handle))
-        buf = ctypes.create_string_buffer(size)
-        self.model.check_status(self._lib.gbrom_integrator_get_state(self._handle, ctypes.addressof(buf), size))
+        buf = ctypes.create_string_buffer(self.state_size)
+        self.model.check_status(
+            self._lib.gbrom_integrator_get_state(self._handle, ctypes.addressof(buf), self.state_size)
+        )
         return buf.raw
+
+    @property
+    def state_size(self) -> int:
+        """Length of :meth:`get_state` [bytes] (fixed for the integrator's life)."""
+        if self._state_size is None:
+            self._state_size = int(self._lib.gbrom_integrator_state_size(self._handle))
+        return self._state_size
+
+    def save_state(self, out: np.ndarray) -> None:
+        """:meth:`get_state` written into ``out``, a C-contiguous uint8 array of :attr:`state_size` bytes (a buffer
+        reused from step to step: no allocation)."""
+        if out.dtype != np.uint8 or out.shape != (self.state_size,) or not out.flags.c_contiguous:
+            raise ParameterError(f"out must be a contiguous uint8 array of {self.state_size} bytes")
+        self.model.check_status(self._lib.gbrom_integrator_get_state(self._handle, _ptr(out), self.state_size))
 
     def set_state(self, state: bytes) -> None:
         """Restore :meth:`get_state` bytes: continuing is bit-identical to continuing the original run."""
