@@ -108,8 +108,8 @@ def test_simulate_on_the_core_finds_the_same_contact(rom4):
 def test_session_on_the_core_finds_the_numpy_contact(shipped_model, varying):
     """The native session leaves contact to the C step's check (no NumPy check after each step): with a held load
     and with a load that grows in time (the inputs followed at every evaluation), contact in the same step (same
-    counts), at the same time (1e-8: the engines' step times differ by round-off) and bearing as the NumPy engine's
-    check."""
+    counts), at the same time (1e-7: the engines' step times differ by the round-off of their sums, which the packed
+    C kernels order differently: 1.2e-8 measured) and bearing as the NumPy engine's check."""
     load = ExternalLoad(force_x=(lambda t: 30.0 * min(t / PERIOD4, 1.0)) if varying else 30.0)
     errors = []
     for engine in ("numpy", "native"):
@@ -121,7 +121,7 @@ def test_session_on_the_core_finds_the_numpy_contact(shipped_model, varying):
         errors.append((caught.value, {k: s.stats[k] for k in COUNTERS}))
     (ref, ref_counts), (err, counts) = errors
     assert counts == ref_counts
-    assert err.time == pytest.approx(ref.time, rel=1e-8) and err.bearing == ref.bearing and err.min_film <= 0.0
+    assert err.time == pytest.approx(ref.time, rel=1e-7) and err.bearing == ref.bearing and err.min_film <= 0.0
 
 
 def test_engine_is_checked(rom4, shipped_model):
