@@ -6,6 +6,7 @@ evaluated against the FOM and their errors are recomputed here from independent 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -17,7 +18,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from gbrom.errors import ParameterError
+from gbrom.errors import ExtrapolationWarning, ParameterError
 from gbrom.execution.executors import TaskError
 from gbrom.model.fom import FullOrderModel, SolverSettings
 from gbrom.online.session import simulate_varying
@@ -220,7 +221,10 @@ def test_evaluate_errors_match_independent_runs(tiny_model, tmp_path):
         if case.varying:
             rom = simulate_varying(tiny_model, op, engine="numpy", **kw)
         else:
-            rom = tiny_model.adapt(op.speed_at(0.0), op.compressibility_number_at(0.0), allow_extrapolation=True)
+            # the case outside the box warns that the model extrapolates
+            outside = pytest.warns(ExtrapolationWarning) if not row["inside"] else contextlib.nullcontext()
+            with outside:
+                rom = tiny_model.adapt(op.speed_at(0.0), op.compressibility_number_at(0.0), allow_extrapolation=True)
             rom = rom.simulate(op, engine="numpy", **kw)
         for b, key in ((0, "e1"), (1, "e2")):
             assert row[key] == pytest.approx(_independent_error(rom.eccentricity, ref.eccentricity, b), rel=1e-9)
