@@ -16,7 +16,7 @@
 
 #define MESSAGE_SIZE 512
 #define N_STATS 5 /* n_steps, n_rejected, n_fev, n_jev, n_lu */
-static const char STATE_TAG[8] = {'G', 'B', 'S', 'E', 'S', 'S', '0', '3'}; /* 03: the integrator's LU is block-structured */
+static const char STATE_TAG[8] = {'G', 'B', 'S', 'E', 'S', 'S', '0', '4'}; /* 03: block LU; 04: the integrator state without its LU */
 #define RUN_BINS_MAX 1024 /* capacity of the run statistic's histogram (the session file gives the bins in use) */
 
 /* Everything a run is (copied as plain bytes by get/set_state; int64 and double only: a fixed layout). */
@@ -1070,7 +1070,7 @@ int gbrom_session_set_state(gbrom_session *s, const void *buffer, size_t size) {
     uint64_t fp;
     int64_t n, isz;
     if (size < 32 || memcmp(p, STATE_TAG, 8) != 0)
-        return fail(s, GBROM_BAD_FORMAT, "not a gbrom session state (format tag GBSESS03 expected)");
+        return fail(s, GBROM_BAD_FORMAT, "not a gbrom session state (format tag GBSESS04 expected)");
     memcpy(&fp, p + 8, 8);
     memcpy(&n, p + 16, 8);
     memcpy(&isz, p + 24, 8);

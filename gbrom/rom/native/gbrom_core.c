@@ -1151,6 +1151,50 @@ struct gbrom_integrator {
 };
 
 static size_t payload_doubles(int n) { return (size_t)n * (1 + (MAX_ORDER + 3) + 2 * (size_t)n + 1); }
+/* What a state holds: y and D, and of J only its block-arrow entries (the rest is zero, see factor()). The LU
+ * factors are a function of J and lu_c (factor() is deterministic), so set_state recomputes them: about a third of
+ * the payload's bytes in every snapshot (the FMU takes one per step). */
+static size_t jacobian_entries(const gbrom_integrator *it) {
+    size_t count = (size_t)ROTOR * it->n;
+    for (int b = 0; b < it->n_blocks; b++) count += (size_t)it->blk_n[b] * (it->blk_n[b] + ROTOR);
+    return count;
+}
+static size_t saved_doubles(const gbrom_integrator *it) {
+    return (size_t)it->n * (1 + (MAX_ORDER + 3)) + jacobian_entries(it);
+}
+
+/* J's block-arrow entries into the bytes at p (pack) or back from them, the rest zeroed (unpack): rotor rows, then
+ * each block's rows (its own columns, then the rotor columns). Byte copies: a state buffer need not be aligned. */
+static char *jacobian_pack(const gbrom_integrator *it, char *p) {
+    const int n = it->n;
+    memcpy(p, it->J, sizeof(double) * (size_t)ROTOR * n);
+    p += sizeof(double) * (size_t)ROTOR * n;
+    for (int b = 0; b < it->n_blocks; b++) {
+        const int nb = it->blk_n[b], *idx = it->blk_idx[b];
+        for (int i = 0; i < nb; i++) {
+            const double *row = it->J + (size_t)idx[i] * n;
+            for (int j = 0; j < nb; j++, p += sizeof(double)) memcpy(p, row + idx[j], sizeof(double));
+            memcpy(p, row, sizeof(double) * ROTOR);
+            p += sizeof(double) * ROTOR;
+        }
+    }
+    return p;
+}
+static void jacobian_unpack(gbrom_integrator *it, const char *p) {
+    const int n = it->n;
+    memset(it->J, 0, sizeof(double) * (size_t)n * n);
+    memcpy(it->J, p, sizeof(double) * (size_t)ROTOR * n);
+    p += sizeof(double) * (size_t)ROTOR * n;
+    for (int b = 0; b < it->n_blocks; b++) {
+        const int nb = it->blk_n[b], *idx = it->blk_idx[b];
+        for (int i = 0; i < nb; i++) {
+            double *row = it->J + (size_t)idx[i] * n;
+            for (int j = 0; j < nb; j++, p += sizeof(double)) memcpy(row + idx[j], p, sizeof(double));
+            memcpy(row, p, sizeof(double) * ROTOR);
+            p += sizeof(double) * ROTOR;
+        }
+    }
+}
 
 void gbrom_integrator_free(gbrom_integrator *it) {
     if (!it) return;
@@ -1812,15 +1856,17 @@ void gbrom_integrator_reset_jacobian(gbrom_integrator *it) {
 }
 
 size_t gbrom_integrator_state_size(const gbrom_integrator *it) {
-    return 8 + sizeof(integ_core_t) + sizeof(double) * payload_doubles(it->n);
+    return 8 + sizeof(integ_core_t) + sizeof(double) * saved_doubles(it);
 }
 
 int gbrom_integrator_get_state(const gbrom_integrator *it, void *buffer, size_t size) {
     if (size != gbrom_integrator_state_size(it)) return GBROM_BAD_INPUT;
     char *p = buffer;
-    memcpy(p, "GBROMIS1", 8);
+    memcpy(p, "GBROMIS2", 8);
     memcpy(p + 8, &it->s, sizeof it->s);
-    memcpy(p + 8 + sizeof it->s, it->state, sizeof(double) * payload_doubles(it->n));
+    const size_t yd = (size_t)it->n * (1 + (MAX_ORDER + 3)); /* y and D */
+    memcpy(p + 8 + sizeof it->s, it->state, sizeof(double) * yd);
+    jacobian_pack(it, p + 8 + sizeof it->s + sizeof(double) * yd);
     return GBROM_OK;
 }
 
@@ -1829,9 +1875,14 @@ int gbrom_integrator_set_state(gbrom_integrator *it, const void *buffer, size_t 
     const char *p = buffer;
     integ_core_t s;
     memcpy(&s, p + 8, sizeof s);
-    if (memcmp(p, "GBROMIS1", 8) != 0 || s.n != it->n) return GBROM_BAD_FORMAT;
+    if (memcmp(p, "GBROMIS2", 8) != 0 || s.n != it->n) return GBROM_BAD_FORMAT;
+    const size_t yd = (size_t)it->n * (1 + (MAX_ORDER + 3)); /* y and D */
+    memcpy(it->state, p + 8 + sizeof s, sizeof(double) * yd);
+    jacobian_unpack(it, p + 8 + sizeof s + sizeof(double) * yd);
+    /* the LU of the saved J at the saved c, as it was (factor() also resets the rate memory: the saved core is put
+       back after it) */
+    if (s.lu_valid && !factor(it, s.lu_c, 0)) return GBROM_BAD_FORMAT;
     it->s = s;
-    memcpy(it->state, p + 8 + sizeof s, sizeof(double) * payload_doubles(it->n));
     return GBROM_OK;
 }
 
