@@ -497,6 +497,11 @@ class OperatingPoint:
         """True when neither ω nor Λ varies in time."""
         return self.speed.is_constant and self.compressibility_number.is_constant
 
+    @property
+    def is_held(self) -> bool:
+        """True when no input varies in time: ω, Λ and every load component constant."""
+        return self.is_constant and self.load.is_constant
+
     def speed_at(self, t: float) -> float:
         """Rotor speed ω(t) [rad/s]."""
         return self.speed.value(t)

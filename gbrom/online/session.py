@@ -186,8 +186,7 @@ class _NativeStepper:
     def set_rotor(self, rotor) -> None:
         """New inputs for the C model: held when constant, else followed at every evaluation (as rotor.conditions)."""
         self.native.set_rotor(rotor, follow=True)
-        op = rotor.operating_point
-        self._held = op.is_constant and op.load.is_constant
+        self._held = rotor.operating_point.is_held
 
     def step(self, tcrit, hook) -> None:
         contact = self.integ.step(tcrit)
@@ -257,8 +256,7 @@ class _OutputModel:
         if last is None or last[0] is not rotor or (last[1] != tau and not last[2]):
             self._inputs = None
             self.native.set_rotor(rotor, tau)
-            op = rotor.operating_point
-            self._inputs = (rotor, tau, op.is_constant and op.load.is_constant)  # held: the same at every τ
+            self._inputs = (rotor, tau, rotor.operating_point.is_held)  # held: the same at every τ
         return self.native
 
 

@@ -60,3 +60,11 @@ def test_values_at_are_the_values(schedule):
     got = schedule.values_at(ts)
     assert got.shape == ts.shape
     np.testing.assert_array_equal(got, [[schedule.value(t) for t in row] for row in ts])
+
+
+def test_an_operating_point_is_held_only_when_no_input_varies():
+    assert OperatingPoint(krpm(87), 38.0, ExternalLoad(force_x=3.0)).is_held
+    assert not POINTS["constant with a load"].is_held  # ω and Λ constant, a load that grows
+    assert POINTS["constant with a load"].is_constant
+    assert not POINTS["ramps"].is_held
+    assert not POINTS["callable"].is_held

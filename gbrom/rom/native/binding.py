@@ -328,11 +328,6 @@ def _ptr(a: np.ndarray) -> int:
     return a.ctypes.data
 
 
-def _time_varying(op) -> bool:
-    """True when ω, Λ or a load component of the operating point ``op`` depends on time."""
-    return not (op.is_constant and op.load.is_constant)
-
-
 class NativeModel:
     """A :class:`~gbrom.rom.reduced_model.HyperReducedModel` evaluated by the C core.
 
@@ -439,7 +434,7 @@ class NativeModel:
         constant operating point: the inputs set last are held). The schedule is called back from C (a few µs per
         evaluation), so only time-varying points install it; a new rotor for the installed callback only replaces
         the rotor it reads (an online session's new inputs at every communication point)."""
-        if rotor is None or not _time_varying(rotor.operating_point):
+        if rotor is None or rotor.operating_point.is_held:
             if self._input_function is not None:  # drop the callback (it holds the rotor)
                 self._input_function = self._followed = None
                 self.lib.gbrom_set_input_function(self.handle, _INPUT_FUNCTION(), None)
