@@ -6,6 +6,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from finite_differences import central_difference_jacobian
 
 from gbrom.discretization.film import STENCILS
 from gbrom.discretization.terms import FilmConditions, QuadraticTerm
@@ -115,12 +116,7 @@ def test_sampled_model_jacobian_matches_finite_differences(trained):
     rotor = sampled.rotor_model(op)
     y = sampled.project_state(res.states[len(res.time) // 2])
     J = sampled.jacobian(0.3, y, rotor)
-    fd = np.empty_like(J)
-    for i in range(y.size):
-        h = 1e-6 * max(1.0, abs(y[i]))
-        e = np.zeros_like(y)
-        e[i] = h
-        fd[:, i] = (sampled.rhs(0.3, y + e, rotor) - sampled.rhs(0.3, y - e, rotor)) / (2 * h)
+    fd = central_difference_jacobian(lambda x: sampled.rhs(0.3, x, rotor), y)
     assert np.max(np.abs(J - fd)) / np.max(np.abs(J)) < 1e-6
 
 

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from finite_differences import central_difference_jacobian
 
 from gbrom.model.fom import FullOrderModel
 from gbrom.parameters import Grid, OperatingPoint, krpm
@@ -87,12 +88,7 @@ def test_reduced_jacobian_against_finite_differences(trained, coupling):
     y[StateLayout.velocity] = rng.normal(0, 0.01, 4)
     y[StateLayout.angle] = 2.0
     J = rom.jacobian(0.2, y, rotor)
-    Jfd = np.empty_like(J)
-    for i in range(y.size):
-        h = 1e-6 * max(1.0, abs(y[i]))
-        e = np.zeros_like(y)
-        e[i] = h
-        Jfd[:, i] = (rom.rhs(0.2, y + e, rotor) - rom.rhs(0.2, y - e, rotor)) / (2 * h)
+    Jfd = central_difference_jacobian(lambda x: rom.rhs(0.2, x, rotor), y)
     assert np.max(np.abs(J - Jfd)) < 1e-6 * np.max(np.abs(J))
     assert np.max(np.abs(J[:, :4] - Jfd[:, :4])) < 1e-6 * np.max(np.abs(Jfd[:, :4]))  # rotor columns
 
