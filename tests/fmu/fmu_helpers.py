@@ -207,3 +207,21 @@ def messages(log: list, status: int | None = None) -> list[str]:
 
 def dumps(obj: Any) -> str:
     return json.dumps(obj, indent=1)[:4000]
+
+
+def indicator_reference_backend(model_file, speed: float, lam: float, initial_position):
+    """The python FMU's backend started as the error-indicator tests' FMU runs start (imbalance 3e-8 kg m on both
+    bearings in phase, max step 1e-5 s, not strict): the library side those tests compare the FMU's η with."""
+    from gbrom.fmu.backend import Backend
+
+    b = Backend.load(str(model_file))
+    b.start(
+        time=0.0,
+        speed=speed,
+        compressibility_number=lam,
+        initial_position=initial_position,
+        imbalance=((3e-8, 0.0), (3e-8, 0.0)),
+        max_step=1e-5,
+        strict=False,
+    )
+    return b

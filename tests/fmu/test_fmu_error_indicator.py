@@ -8,7 +8,7 @@ import math
 from pathlib import Path
 
 import pytest
-from fmu_helpers import messages, run_fmu_script
+from fmu_helpers import indicator_reference_backend, messages, run_fmu_script
 
 from gbrom.parameters import krpm
 
@@ -56,21 +56,11 @@ def _check(r, eta_library):
 
 
 def test_python_fmu(coarse_model_file, tmp_path_factory, tmp_path):
-    from gbrom.fmu.backend import Backend
     from gbrom.fmu.build import build_fmu
 
     fmu = build_fmu(coarse_model_file, tmp_path_factory.mktemp("fmu-eta") / "GasBearingRotor.fmu")
     speed, lam = krpm(100), 25.0
-    b = Backend.load(str(coarse_model_file))
-    b.start(
-        time=0.0,
-        speed=speed,
-        compressibility_number=lam,
-        initial_position=Q0,
-        imbalance=((3e-8, 0.0), (3e-8, 0.0)),
-        max_step=1e-5,
-        strict=False,
-    )
+    b = indicator_reference_backend(coarse_model_file, speed, lam, Q0)
     _check(_run(fmu, tmp_path, speed, lam), b.outputs()["rom.error_indicator"])
 
 

@@ -8,7 +8,7 @@ import math
 from pathlib import Path
 
 import pytest
-from fmu_helpers import run_fmu_script
+from fmu_helpers import indicator_reference_backend, run_fmu_script
 
 from gbrom.parameters import krpm
 
@@ -52,22 +52,12 @@ def _check(r, library):
 
 
 def test_python_fmu(coarse_model_file, tmp_path_factory, tmp_path):
-    from gbrom.fmu.backend import Backend
     from gbrom.fmu.build import build_fmu
 
     fmu = build_fmu(coarse_model_file, tmp_path_factory.mktemp("fmu-eta-run") / "GasBearingRotor.fmu")
     speed, lam = krpm(100), 25.0
     r, h = _run(fmu, tmp_path, speed, lam)
-    b = Backend.load(str(coarse_model_file))
-    b.start(
-        time=0.0,
-        speed=speed,
-        compressibility_number=lam,
-        initial_position=Q0,
-        imbalance=((3e-8, 0.0), (3e-8, 0.0)),
-        max_step=1e-5,
-        strict=False,
-    )
+    b = indicator_reference_backend(coarse_model_file, speed, lam, Q0)
     for k in range(1, STEPS + 1):
         b.advance(k * h, speed=speed, compressibility_number=lam, load=(0.0, 0.0, 0.0, 0.0))
     _check(r, b.outputs()["rom.error_indicator_run"])
