@@ -31,7 +31,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from reproduce_table2 import TEST_POINTS
-from study_nonlinear_term import best_time, fom_references, steady
+from study_nonlinear_term import best_time, fom_references, rhs_timing, steady
 
 from gbrom.analysis.metrics import orbit_error
 from gbrom.errors import RotorContactError, SolverError
@@ -74,22 +74,10 @@ def point_run(rom, key):
 
 
 def timings(rom, repeats: int) -> dict:
-    w, lam, e0 = TEST_POINTS["#4"]
-    op = OperatingPoint(krpm(w), lam)
-    rotor = rom.rotor_model(op, imbalance=True)
-    y = rom.initial_state(op, e0)
-    cond = rotor.conditions(0.3)
-    bt = rom._batches[0]
-    co = rom._sample(y[:4], cond, False)
-    c = bt.values(co)
-    pb = bt.extended(y, c["f_v"], cond)
-    quad = bt.film_terms[0]
+    """µs per right-hand side, quadratic term and Jacobian at #4's initial state (study_nonlinear_term.rhs_timing),
+    under the BLAS limit."""
     with single_threaded_blas():
-        return {
-            "rhs_us": 1e6 * best_time(lambda: rom.rhs(0.3, y, rotor), 200, repeats),
-            "quadratic_us": 1e6 * best_time(lambda: quad.apply(pb, c["v"], cond), 200, repeats),
-            "jacobian_us": 1e6 * best_time(lambda: rom.jacobian(0.3, y, rotor), 30, repeats),
-        }
+        return rhs_timing(rom, "#4", repeats)
 
 
 def native_timings(rom, repeats: int) -> dict:
