@@ -1141,16 +1141,19 @@ struct gbrom_integrator {
     double alpha[MAX_ORDER + 1], econst[MAX_ORDER + 2], gamma[MAX_ORDER + 1];
     int has_alg, mask_all, atol_has_zero;
     double *rtol, *atol, *mass, *wsqrt; /* wsqrt = mask / sqrt(count) */
-    double *state;                      /* y | D (MAX_ORDER+3 rows) | J | LU | pivots: the rollback payload */
-    double *y, *D, *J, *LU, *piv;
+    double *state;                      /* y | D (MAX_ORDER+3 rows) | J | pivots of S: the rollback payload */
+    double *y, *D, *J, *piv;
     double *Dk, *y_pred, *psi_m, *inv, *inv_new, *y_new, *d, *f, *dy, *rhs, *tmp; /* workspace */
     /* block-arrow structure of M − c J (factor): the coordinates of each group, their blocks' offsets in LU */
     int n_blocks, blk_n[2], *blk_idx[2];
     size_t blk_off[2], schur_off;
-    double *z; /* solve workspace (n) */
+    double *fac;  /* the factors of M − c J (factor): per block B_g⁻¹ panel-packed, X_g, R_g; then S's LU */
+    double *work; /* factor's B_g and C_g, lu_solve's b_g */
+    int *perm;    /* invert_dense's row swaps */
+    double *z;    /* solve workspace: the padded z_g of every block */
 };
 
-static size_t payload_doubles(int n) { return (size_t)n * (1 + (MAX_ORDER + 3) + 2 * (size_t)n + 1); }
+static size_t payload_doubles(int n) { return (size_t)n * (1 + (MAX_ORDER + 3) + (size_t)n + 1); }
 /* What a state holds: y and D, and of J only its block-arrow entries (the rest is zero, see factor()). The LU
  * factors are a function of J and lu_c (factor() is deterministic), so set_state recomputes them: about a third of
  * the payload's bytes in every snapshot (the FMU takes one per step). */
@@ -1201,6 +1204,7 @@ void gbrom_integrator_free(gbrom_integrator *it) {
     free(it->rtol); free(it->atol); free(it->mass); free(it->wsqrt); free(it->state);
     free(it->Dk); free(it->y_pred); free(it->psi_m); free(it->inv); free(it->inv_new); free(it->y_new);
     free(it->d); free(it->f); free(it->dy); free(it->rhs); free(it->tmp); free(it->z);
+    free(it->fac); free(it->work); free(it->perm);
     for (int b = 0; b < 2; b++) free(it->blk_idx[b]);
     free(it);
 }
@@ -1223,10 +1227,11 @@ int gbrom_integrator_new(gbrom_model *m, double t0, const double *y0, const doub
     it->Dk = alloc((size_t)(MAX_ORDER + 1) * n, &ok);
     it->y_pred = alloc(n, &ok); it->psi_m = alloc(n, &ok); it->inv = alloc(n, &ok); it->inv_new = alloc(n, &ok);
     it->y_new = alloc(n, &ok); it->d = alloc(n, &ok); it->f = alloc(n, &ok); it->dy = alloc(n, &ok);
-    it->rhs = alloc(n, &ok); it->tmp = alloc(n, &ok); it->z = alloc(n, &ok);
+    it->rhs = alloc(n, &ok); it->tmp = alloc(n, &ok);
     /* one diagonal block per group (its film and mid-plane coordinates), the rotor rows and columns as the border */
     it->n_blocks = m->n_groups;
-    size_t off = 0;
+    size_t off = 0, padded = 0;
+    int widest = 0;
     for (int b = 0; b < m->n_groups && ok; b++) {
         const group_t *g = &m->group[b];
         it->blk_n[b] = g->r + g->rg;
@@ -1234,16 +1239,23 @@ int gbrom_integrator_new(gbrom_model *m, double t0, const double *y0, const doub
         if (!it->blk_idx[b]) { ok = 0; break; }
         for (int i = 0; i < g->r; i++) it->blk_idx[b][i] = g->film_off + i;
         for (int i = 0; i < g->rg; i++) it->blk_idx[b][g->r + i] = g->gamma_off + i;
+        const int nb = it->blk_n[b];
         it->blk_off[b] = off;
-        off += (size_t)it->blk_n[b] * (it->blk_n[b] + 2 * ROTOR);
+        off += (size_t)nb * (panels_of(nb) * PANEL + 2 * ROTOR);
+        padded += (size_t)panels_of(nb) * PANEL;
+        if (nb > widest) widest = nb;
     }
     it->schur_off = off;
+    it->fac = alloc(off + ROTOR * ROTOR, &ok);
+    it->work = alloc((size_t)widest * (widest + ROTOR), &ok);
+    it->perm = malloc(sizeof(int) * (size_t)(widest > 0 ? widest : 1));
+    if (!it->perm) ok = 0;
+    it->z = alloc(padded > (size_t)n ? padded : (size_t)n, &ok);
     if (!ok) { gbrom_integrator_free(it); return GBROM_NO_MEMORY; }
     it->y = it->state;
     it->D = it->y + n;
     it->J = it->D + (size_t)(MAX_ORDER + 3) * n;
-    it->LU = it->J + (size_t)n * n;
-    it->piv = it->LU + (size_t)n * n;
+    it->piv = it->J + (size_t)n * n;
     gbrom_mass_diagonal(m, it->mass);
     int count = 0;
     double rmax = 0.0;
@@ -1323,6 +1335,19 @@ static int evaluate_jacobian(gbrom_integrator *it) {
     return GBROM_OK;
 }
 
+/* y[j] −= a x[j] for j < len, unrolled by four: with restrict parameters (which GCC honours, unlike restrict
+ * locals) the -O2 vectoriser, which leaves loops of unknown length scalar, packs each four into one vector. */
+static inline void sub_scaled(double *restrict y, const double *restrict x, double a, int len) {
+    int j = 0;
+    for (; j + 4 <= len; j += 4) {
+        y[j] -= a * x[j];
+        y[j + 1] -= a * x[j + 1];
+        y[j + 2] -= a * x[j + 2];
+        y[j + 3] -= a * x[j + 3];
+    }
+    for (; j < len; j++) y[j] -= a * x[j];
+}
+
 /* In-place LU with partial pivoting of the k x k row-major A (like LAPACK getrf: first largest pivot, the row
  * swapped in recorded in piv); 0 if singular. */
 static int lu_dense(double *A, int k, double *piv) {
@@ -1341,21 +1366,55 @@ static int lu_dense(double *A, int k, double *piv) {
             }
         const double inv_piv = 1.0 / A[(size_t)c * k + c];
         for (int i = c + 1; i < k; i++) {
-            /* rows i and c are distinct (restrict), and the update is unrolled by four so that the compiler's -O2
-               vectoriser, which does not vectorise loops of unknown length, packs it into vectors */
-            double *restrict ri = A + (size_t)i * k;
-            const double *restrict rc = A + (size_t)c * k;
+            double *ri = A + (size_t)i * k;
             const double l = ri[c] * inv_piv;
             ri[c] = l;
-            if (l == 0.0) continue;
-            int j = c + 1;
-            for (; j + 4 <= k; j += 4) {
-                ri[j] -= l * rc[j];
-                ri[j + 1] -= l * rc[j + 1];
-                ri[j + 2] -= l * rc[j + 2];
-                ri[j + 3] -= l * rc[j + 3];
+            if (l != 0.0) sub_scaled(ri + c + 1, A + (size_t)c * k + c + 1, l, k - c - 1); /* rows i and c differ */
+        }
+    }
+    return 1;
+}
+
+/*
+ * In-place inverse of the k x k row-major A by Gauss-Jordan elimination with partial pivoting (first largest
+ * pivot; the row swaps, recorded in perm (k ints), are undone as column swaps at the end); 0 if singular. Every
+ * elimination updates whole rows, independent of each other, so unlike a triangular solve it has no chain of
+ * dependent sums: k³ multiply-adds at the vector units' rate.
+ */
+static int invert_dense(double *A, int k, int *perm) {
+    for (int c = 0; c < k; c++) {
+        int p = c;
+        double best = fabs(A[(size_t)c * k + c]);
+        for (int i = c + 1; i < k; i++)
+            if (fabs(A[(size_t)i * k + c]) > best) { best = fabs(A[(size_t)i * k + c]); p = i; }
+        perm[c] = p;
+        if (best == 0.0) return 0;
+        double *rc = A + (size_t)c * k;
+        if (p != c)
+            for (int j = 0; j < k; j++) {
+                double t = rc[j];
+                rc[j] = A[(size_t)p * k + j];
+                A[(size_t)p * k + j] = t;
             }
-            for (; j < k; j++) ri[j] -= l * rc[j];
+        const double inv_piv = 1.0 / rc[c];
+        rc[c] = 1.0;
+        for (int j = 0; j < k; j++) rc[j] *= inv_piv;
+        for (int i = 0; i < k; i++) {
+            if (i == c) continue;
+            double *ri = A + (size_t)i * k;
+            const double l = ri[c];
+            if (l == 0.0) continue;
+            ri[c] = 0.0;
+            sub_scaled(ri, rc, l, k); /* rows i and c differ */
+        }
+    }
+    for (int c = k - 1; c >= 0; c--) {
+        const int p = perm[c];
+        if (p == c) continue;
+        for (int i = 0; i < k; i++) {
+            double *ri = A + (size_t)i * k, t = ri[c];
+            ri[c] = ri[p];
+            ri[p] = t;
         }
     }
     return 1;
@@ -1375,39 +1434,46 @@ static void lu_dense_solve(const double *A, int k, const double *piv, double *b)
 }
 
 /*
- * LU of A = M − c J, 0 if singular. A is block-arrow: a group's film and mid-plane rows depend only on its own
+ * Factors of A = M − c J, 0 if singular. A is block-arrow: a group's film and mid-plane rows depend only on its own
  * coordinates and on the rotor states (gbrom_jacobian), so with the groups' coordinates first and the rotor's last,
- * A = [B_1 0 C_1; 0 B_2 C_2; R_1 R_2 D]. Each B_g is factored with partial pivoting, X_g = B_g⁻¹ C_g, and the
- * Schur complement S = D − Σ R_g X_g (ROTOR x ROTOR) is factored last: at n = 85 about a third of the dense LU's
- * multiply-adds. The blocks are stored in LU (B_g, X_gᵀ, R_g per group, then S) and their pivots in piv (each
- * block's, then S's): both fit the dense sizes, so the rollback payload is unchanged in size.
+ * A = [B_1 0 C_1; 0 B_2 C_2; R_1 R_2 D]. Each B_g is inverted (invert_dense) and stored panel-packed, X_g = B_g⁻¹ C_g,
+ * and the Schur complement S = D − Σ R_g X_g (ROTOR x ROTOR) is LU-factored last: a Newton solve (lu_solve) is then
+ * products with the stored blocks, about 2 (n_g² + 2 ROTOR n_g) multiply-adds per group without a chain of dependent
+ * sums, instead of two triangular substitutions per block. The factors live in it->fac (they are not part of a
+ * state: set_state recomputes them from J and lu_c), the pivots of S in it->piv.
  */
 static int factor(gbrom_integrator *it, double c, int count) {
     const int n = it->n;
     const double *J = it->J;
     if (count) it->s.stats[ST_LU]++;
     it->s.lu_valid = 0;
-    double *S = it->LU + it->schur_off, *pv = it->piv;
+    double *S = it->fac + it->schur_off;
     for (int i = 0; i < ROTOR; i++)
         for (int k = 0; k < ROTOR; k++) S[i * ROTOR + k] = J[(size_t)i * n + k] * (-c) + (i == k ? it->mass[i] : 0.0);
     for (int b = 0; b < it->n_blocks; b++) {
         const int nb = it->blk_n[b], *idx = it->blk_idx[b];
-        double *B = it->LU + it->blk_off[b], *X = B + (size_t)nb * nb, *R = X + (size_t)ROTOR * nb;
+        double *P = it->fac + it->blk_off[b], *X = P + (size_t)panels_of(nb) * PANEL * nb, *R = X + (size_t)ROTOR * nb;
+        double *B = it->work, *C = B + (size_t)nb * nb; /* C_g column k as row k */
         for (int i = 0; i < nb; i++) {
             const double *Ji = J + (size_t)idx[i] * n;
             for (int j = 0; j < nb; j++) B[(size_t)i * nb + j] = Ji[idx[j]] * (-c);
             B[(size_t)i * nb + i] += it->mass[idx[i]];
-            for (int k = 0; k < ROTOR; k++) X[(size_t)k * nb + i] = Ji[k] * (-c); /* C_g, column k as row k */
+            for (int k = 0; k < ROTOR; k++) C[(size_t)k * nb + i] = Ji[k] * (-c);
         }
         for (int k = 0; k < ROTOR; k++)
             for (int j = 0; j < nb; j++) R[(size_t)k * nb + j] = J[(size_t)k * n + idx[j]] * (-c);
-        if (!lu_dense(B, nb, pv)) return 0;
-        for (int k = 0; k < ROTOR; k++) lu_dense_solve(B, nb, pv, X + (size_t)k * nb);
+        if (!invert_dense(B, nb, it->perm)) return 0;
+        memset(P, 0, sizeof(double) * (size_t)panels_of(nb) * PANEL * nb);
+        pack_rows(B, nb, nb, P, 0);
+        /* X_g column by column (panel_matvec writes the padded rows too: into z, then the first nb into X) */
+        for (int k = 0; k < ROTOR; k++) {
+            panel_matvec(P, panels_of(nb), nb, C + (size_t)k * nb, it->z);
+            memcpy(X + (size_t)k * nb, it->z, sizeof(double) * (size_t)nb);
+        }
         for (int i = 0; i < ROTOR; i++)
             for (int k = 0; k < ROTOR; k++) S[i * ROTOR + k] -= dot(R + (size_t)i * nb, X + (size_t)k * nb, nb);
-        pv += nb;
     }
-    if (!lu_dense(S, ROTOR, pv)) return 0;
+    if (!lu_dense(S, ROTOR, it->piv)) return 0;
     it->s.lu_valid = 1;
     it->s.lu_c = c;
     it->s.rate = -1.0;
@@ -1416,28 +1482,28 @@ static int factor(gbrom_integrator *it, double c, int count) {
 
 /* b := (M − c J)⁻¹ b with the block factors of factor(). */
 static void lu_solve(const gbrom_integrator *it, double *b) {
-    const double *S = it->LU + it->schur_off, *pv = it->piv;
+    const double *S = it->fac + it->schur_off;
     double *z = it->z;
     for (int blk = 0; blk < it->n_blocks; blk++) { /* z_g = B_g⁻¹ b_g, b_R −= R_g z_g */
         const int nb = it->blk_n[blk], *idx = it->blk_idx[blk];
-        const double *B = it->LU + it->blk_off[blk], *R = B + (size_t)nb * nb + (size_t)ROTOR * nb;
-        for (int i = 0; i < nb; i++) z[i] = b[idx[i]];
-        lu_dense_solve(B, nb, pv, z);
+        const double *P = it->fac + it->blk_off[blk], *R = P + (size_t)panels_of(nb) * PANEL * nb + (size_t)ROTOR * nb;
+        double *bg = it->work;
+        for (int i = 0; i < nb; i++) bg[i] = b[idx[i]];
+        panel_matvec(P, panels_of(nb), nb, bg, z);
         for (int k = 0; k < ROTOR; k++) b[k] -= dot(R + (size_t)k * nb, z, nb);
-        z += nb;
-        pv += nb;
+        z += panels_of(nb) * PANEL;
     }
-    lu_dense_solve(S, ROTOR, pv, b); /* the rotor unknowns: b[0 .. ROTOR) */
+    lu_dense_solve(S, ROTOR, it->piv, b); /* the rotor unknowns: b[0 .. ROTOR) */
     z = it->z;
     for (int blk = 0; blk < it->n_blocks; blk++) { /* x_g = z_g − X_g x_R */
         const int nb = it->blk_n[blk], *idx = it->blk_idx[blk];
-        const double *X = it->LU + it->blk_off[blk] + (size_t)nb * nb;
+        const double *X = it->fac + it->blk_off[blk] + (size_t)panels_of(nb) * PANEL * nb;
         for (int i = 0; i < nb; i++) {
             double acc = z[i];
             for (int k = 0; k < ROTOR; k++) acc -= X[(size_t)k * nb + i] * b[k];
             b[idx[i]] = acc;
         }
-        z += nb;
+        z += panels_of(nb) * PANEL;
     }
 }
 
