@@ -141,13 +141,27 @@ def _sampled_quadratic_blocks(g, s_v: int) -> list[bytes]:
     for name, shape in (("test", (g.r, ns)), ("stencil", (ns, nst, g.nb)), ("slot", (ns,))):
         if np.shape(sq[name]) != shape:
             raise ParameterError(f"sampled quadratic {name} has shape {np.shape(sq[name])}, expected {shape}")
+    order = _nodes_by_columns(np.asarray(sq["stencil"]))
     return [
         np.array([nst], dtype="<i8").tobytes(),
         np.stack([d, e], axis=1).astype("<i8").tobytes(),
-        np.asarray(sq["slot"], dtype="<i8").tobytes(),
-        np.ascontiguousarray(sq["test"], dtype="<f8").tobytes(),
-        np.ascontiguousarray(sq["stencil"], dtype="<f8").tobytes(),
+        np.asarray(sq["slot"], dtype="<i8")[order].tobytes(),
+        np.ascontiguousarray(np.asarray(sq["test"])[:, order], dtype="<f8").tobytes(),
+        np.ascontiguousarray(np.asarray(sq["stencil"])[order], dtype="<f8").tobytes(),
     ]
+
+
+def _nodes_by_columns(stencil: np.ndarray) -> np.ndarray:
+    """An order of the sampled nodes that puts nodes reading the same span of ψ̄'s columns next to each other.
+
+    A node away from the bearing edge and the mid-plane reads only the film coordinates; the C core skips each
+    panel's all-zero columns (``panel_ranges`` in gbrom_core.c), so grouping those nodes skips a third of the
+    stencil rows' entries. The term is a sum over nodes: the order changes only its rounding.
+    """
+    nonzero = np.abs(stencil).max(axis=1) > 0.0  # (n_S, nb)
+    first = np.where(nonzero.any(axis=1), nonzero.argmax(axis=1), 0)
+    last = np.where(nonzero.any(axis=1), nonzero.shape[1] - nonzero[:, ::-1].argmax(axis=1), 0)
+    return np.lexsort((np.arange(stencil.shape[0]), last, first))
 
 
 def export_bytes(model: HyperReducedModel) -> bytes:

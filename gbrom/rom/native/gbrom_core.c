@@ -53,6 +53,7 @@ typedef struct {
      * panel_matvec), built at load; lin holds the stacked products with the current ψ̄. off_* are row offsets. */
     int lin_rows, lin_panels, off_w, off_cs, off_lin, off_k, off_f, test_panels;
     double *lin_pack, *lin, *test_pack, *tq; /* test rows packed likewise (r x n_S), tq = test · q */
+    int *lin_range;                          /* the columns each panel of lin_pack needs (panel_ranges) */
 } group_t;
 
 /* Error indicator rows of one group (the optional trailing section, gbrom.rom.indicator). */
@@ -63,6 +64,7 @@ typedef struct {
     /* both panel-packed (panel_matvec) at load, and their products with the state: F (n x n_stencils), lhs (n) */
     int stencil_panels, film_panels;
     double *stencil_pack, *film_pack, *F, *lhs;
+    int *stencil_range; /* the columns each stencil panel needs (panel_ranges) */
 } indicator_t;
 
 struct gbrom_model {
@@ -159,16 +161,40 @@ static void pack_rows(const double *A, int rows, int cols, double *P, int row0) 
     }
 }
 
+/*
+ * The columns each panel needs: range[2p] .. range[2p + 1] − 1 span its nonzero columns (an all-zero panel gets an
+ * empty range). Rows of sampled nodes away from the bearing edge and the mid-plane read neither the edge nor the
+ * mid-plane coordinates of ψ̄ (a third of the stencil rows' entries are structural zeros), and export.py orders
+ * the nodes so that such rows share panels.
+ */
+static void panel_ranges(const double *P, int panels, int cols, int *range) {
+    for (int p = 0; p < panels; p++) {
+        const double *c = P + (size_t)p * cols * PANEL;
+        int lo = cols, hi = 0;
+        for (int j = 0; j < cols; j++)
+            for (int l = 0; l < PANEL; l++)
+                if (c[(size_t)j * PANEL + l] != 0.0) {
+                    if (j < lo) lo = j;
+                    hi = j + 1;
+                }
+        range[2 * p] = lo < hi ? lo : 0;
+        range[2 * p + 1] = lo < hi ? hi : 0;
+    }
+}
+
 /* out[i] = Σ_j A[i, j] x[j] for every row of the panel-packed A (PANEL × panels rows, cols columns); each sum runs
- * over j in order from 0.0, so it does not depend on the vector width the compiler chose. */
-static void panel_matvec(const double *restrict P, int panels, int cols, const double *restrict x,
+ * over j in order from 0.0, so it does not depend on the vector width the compiler chose. With range (see
+ * panel_ranges; NULL: every column) a panel's sum skips the all-zero columns outside its range: the same bits for
+ * finite x, since adding 0.0 · x_j changes no sum. */
+static void panel_matvec(const double *restrict P, int panels, int cols, const int *range, const double *restrict x,
                          double *restrict out) {
     for (int p = 0; p < panels; p++) {
-        const double *restrict c = P + (size_t)p * cols * PANEL;
+        const int j0 = range ? range[2 * p] : 0, j1 = range ? range[2 * p + 1] : cols;
+        const double *restrict c = P + ((size_t)p * cols + j0) * PANEL;
         /* sixteen named sums (an array would live in memory): the vectoriser packs them into registers */
         double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0, s4 = 0.0, s5 = 0.0, s6 = 0.0, s7 = 0.0;
         double s8 = 0.0, s9 = 0.0, s10 = 0.0, s11 = 0.0, s12 = 0.0, s13 = 0.0, s14 = 0.0, s15 = 0.0;
-        for (int j = 0; j < cols; j++, c += PANEL) {
+        for (int j = j0; j < j1; j++, c += PANEL) {
             const double xj = x[j];
             s0 += c[0] * xj; s1 += c[1] * xj; s2 += c[2] * xj; s3 += c[3] * xj;
             s4 += c[4] * xj; s5 += c[5] * xj; s6 += c[6] * xj; s7 += c[7] * xj;
@@ -187,7 +213,7 @@ static void group_free(group_t *g) {
     free(g->Gv); free(g->Msp); free(g->cu); free(g->qp); free(g->ck); free(g->cf);
     free(g->Jpsi); free(g->Kw); free(g->Qg); free(g->de_dq);
     free(g->qn); free(g->dq); free(g->pd); free(g->dq_row); free(g->msp_t);
-    free(g->lin_pack); free(g->lin); free(g->test_pack); free(g->tq);
+    free(g->lin_pack); free(g->lin); free(g->test_pack); free(g->tq); free(g->lin_range);
 }
 
 void gbrom_model_free(gbrom_model *m) {
@@ -197,7 +223,7 @@ void gbrom_model_free(gbrom_model *m) {
     free(m->d_fv); free(m->d_g); free(m->d_u); free(m->d_v); free(m->d_w); free(m->dF);
     free(m->ind_f); free(m->ind_ab);
     for (int k = 0; k < 2; k++) {
-        free(m->ind[k].stencil_pack); free(m->ind[k].film_pack); free(m->ind[k].F); free(m->ind[k].lhs);
+        free(m->ind[k].stencil_pack); free(m->ind[k].stencil_range); free(m->ind[k].film_pack); free(m->ind[k].F); free(m->ind[k].lhs);
     }
     free(m->buffer);
     free(m);
@@ -329,6 +355,9 @@ static int read_group(reader_t *rd, gbrom_model *m, group_t *g) {
     pack_rows(g->linear, g->r, nb, g->lin_pack, g->off_lin);
     pack_rows(g->iface, g->rg * sw, nb, g->lin_pack, g->off_k);
     pack_rows(g->force, nf * sg, nb, g->lin_pack, g->off_f);
+    g->lin_range = malloc(sizeof(int) * 2 * (size_t)g->lin_panels + 1);
+    if (!g->lin_range) return -1;
+    panel_ranges(g->lin_pack, g->lin_panels, nb, g->lin_range);
     return 1;
 }
 
@@ -795,7 +824,7 @@ static void group_psi_bar(const gbrom_model *m, group_t *g, const double *y) {
 }
 
 /* Every stacked operator of the group applied to ψ̄ (into g->lin): one pass over the packed rows. */
-static void group_lin(group_t *g) { panel_matvec(g->lin_pack, g->lin_panels, g->nb, g->pb, g->lin); }
+static void group_lin(group_t *g) { panel_matvec(g->lin_pack, g->lin_panels, g->nb, g->lin_range, g->pb, g->lin); }
 
 /*
  * out[j] = Σ_s A[s, j] x[s] for the rows s < rows of A (row length cols), each sum over s in order from 0.0: row by
@@ -847,12 +876,12 @@ static void sampled_fields(group_t *g, int derivatives) {
         for (int c = 0; c < 4; c++) g->pd[4 * n + c] = pd[c];
     }
     if (!derivatives) {
-        panel_matvec(g->test_pack, g->test_panels, g->ns, g->qn, g->tq);
+        panel_matvec(g->test_pack, g->test_panels, g->ns, NULL, g->qn, g->tq);
         return;
     }
     /* Σ_n test[a,n] dq_n/dψ̄_i for every film row a: one packed product per column i */
     const int ld = g->test_panels * PANEL;
-    for (int i = 0; i < nb; i++) panel_matvec(g->test_pack, g->test_panels, g->ns, g->dq + (size_t)i * g->ns, g->msp_t + (size_t)i * ld);
+    for (int i = 0; i < nb; i++) panel_matvec(g->test_pack, g->test_panels, g->ns, NULL, g->dq + (size_t)i * g->ns, g->msp_t + (size_t)i * ld);
 }
 
 /* Film and mid-plane rows of one group, and its bearing forces added into forces[4]. */
@@ -1467,7 +1496,7 @@ static int factor(gbrom_integrator *it, double c, int count) {
         pack_rows(B, nb, nb, P, 0);
         /* X_g column by column (panel_matvec writes the padded rows too: into z, then the first nb into X) */
         for (int k = 0; k < ROTOR; k++) {
-            panel_matvec(P, panels_of(nb), nb, C + (size_t)k * nb, it->z);
+            panel_matvec(P, panels_of(nb), nb, NULL, C + (size_t)k * nb, it->z);
             memcpy(X + (size_t)k * nb, it->z, sizeof(double) * (size_t)nb);
         }
         for (int i = 0; i < ROTOR; i++)
@@ -1489,7 +1518,7 @@ static void lu_solve(const gbrom_integrator *it, double *b) {
         const double *P = it->fac + it->blk_off[blk], *R = P + (size_t)panels_of(nb) * PANEL * nb + (size_t)ROTOR * nb;
         double *bg = it->work;
         for (int i = 0; i < nb; i++) bg[i] = b[idx[i]];
-        panel_matvec(P, panels_of(nb), nb, bg, z);
+        panel_matvec(P, panels_of(nb), nb, NULL, bg, z);
         for (int k = 0; k < ROTOR; k++) b[k] -= dot(R + (size_t)k * nb, z, nb);
         z += panels_of(nb) * PANEL;
     }
@@ -2002,6 +2031,9 @@ static int read_indicator(reader_t *rd, gbrom_model *m) {
         if (!ok) return -1;
         pack_rows(d->stencil, rows, nab, d->stencil_pack, 0);
         pack_rows(d->film, d->n, g->r, d->film_pack, 0);
+        d->stencil_range = malloc(sizeof(int) * 2 * (size_t)d->stencil_panels + 1);
+        if (!d->stencil_range) return -1;
+        panel_ranges(d->stencil_pack, d->stencil_panels, nab, d->stencil_range);
     }
     m->ind_f = alloc(m->n_state, &ok);
     m->ind_ab = alloc(max_nab, &ok);
@@ -2053,8 +2085,8 @@ static double indicator_value(gbrom_model *m, const double *y) {
         for (int j = 0; j < g->r; j++) m->ind_ab[j] = y[g->film_off + j];
         for (int j = 0; j < g->rg; j++) m->ind_ab[g->r + j] = y[g->gamma_off + j];
         /* the stencil fields and the left-hand side of every row: two packed products */
-        panel_matvec(d->stencil_pack, d->stencil_panels, nab, m->ind_ab, d->F);
-        panel_matvec(d->film_pack, d->film_panels, g->r, m->ind_f + g->film_off, d->lhs);
+        panel_matvec(d->stencil_pack, d->stencil_panels, nab, d->stencil_range, m->ind_ab, d->F);
+        panel_matvec(d->film_pack, d->film_panels, g->r, NULL, m->ind_f + g->film_off, d->lhs);
         for (int b = 0; b < g->n_bearings; b++) {
             double num = 0.0, den = 0.0;
             for (int i = 0; i < d->n; i++) {
