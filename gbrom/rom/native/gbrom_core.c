@@ -46,14 +46,18 @@ typedef struct {
     /* workspace */
     double *pb, *pairs, *val[N_FAMILIES], *dval[N_FAMILIES]; /* sampled values and d/dq (s x 4) */
     double *Gv, *Msp, *cu, *qp, *ck, *cf, *Jpsi, *Kw, *Qg, *de_dq;
-    /* sampled term: q_n (n_S), dq_n/dψ̄ transposed (nb x n_S), Σ_k (D_k ψ̄)(E_k ψ̄) dv_k/dq (n_S x 4), a row of
-     * dq_n/dψ̄ (nb), and Σ_n test[a,n] dq_n/dψ̄ transposed (nb x PANEL test_panels) */
-    double *qn, *dq, *pd, *dq_row, *msp_t;
+    /* sampled term: q_n (n_S), dq_n/dψ̄ transposed (nb x n_S), Σ_k (D_k ψ̄)(E_k ψ̄) dv_k/dq transposed (4 x n_S), a
+     * row of dq_n/dψ̄ (nb), and the products of the test rows with both: msp_t (nb x PANEL test_panels), tpd (4 x
+     * PANEL test_panels) */
+    double *qn, *dq, *pd, *dq_row, *msp_t, *tpd;
     /* every operator applied to ψ̄, stacked (stencil rows W, F_r, A_r, K_r, Q_r) and packed in panels (see
      * panel_matvec), built at load; lin holds the stacked products with the current ψ̄. off_* are row offsets. */
     int lin_rows, lin_panels, off_w, off_cs, off_lin, off_k, off_f, test_panels;
     double *lin_pack, *lin, *test_pack, *tq; /* test rows packed likewise (r x n_S), tq = test · q */
     int *lin_range;                          /* the columns each panel of lin_pack needs (panel_ranges) */
+    /* sampled term: the columns of ψ̄ each node's stencil rows read (lo, hi per node), and the nodes that read each
+     * column (lo, hi per column, repeated for every test panel: a panel_matvec range) */
+    int *node_cols, *col_nodes;
 } group_t;
 
 /* Error indicator rows of one group (the optional trailing section, gbrom.rom.indicator). */
@@ -207,13 +211,46 @@ static void panel_matvec(const double *restrict P, int panels, int cols, const i
     }
 }
 
+/* The zero structure of the sampled term's stencil rows (g->node_cols, g->col_nodes; see group_t), from g->wst. */
+static int sampled_structure(group_t *g) {
+    const int nb = g->nb, ns = g->ns, per = g->nst * nb;
+    g->node_cols = malloc(sizeof(int) * 2 * (size_t)ns + 1);
+    g->col_nodes = malloc(sizeof(int) * 2 * (size_t)nb * g->test_panels + 1);
+    if (!g->node_cols || !g->col_nodes) return 0;
+    for (int n = 0; n < ns; n++) {
+        int lo = nb, hi = 0;
+        for (int s = 0; s < g->nst; s++)
+            for (int i = 0; i < nb; i++)
+                if (g->wst[(size_t)n * per + (size_t)s * nb + i] != 0.0) {
+                    if (i < lo) lo = i;
+                    if (i + 1 > hi) hi = i + 1;
+                }
+        g->node_cols[2 * n] = lo < hi ? lo : 0;
+        g->node_cols[2 * n + 1] = lo < hi ? hi : 0;
+    }
+    for (int i = 0; i < nb; i++) {
+        int lo = ns, hi = 0;
+        for (int n = 0; n < ns; n++)
+            if (g->node_cols[2 * n] <= i && i < g->node_cols[2 * n + 1]) {
+                if (n < lo) lo = n;
+                hi = n + 1;
+            }
+        for (int p = 0; p < g->test_panels; p++) {
+            g->col_nodes[((size_t)i * g->test_panels + p) * 2] = lo < hi ? lo : 0;
+            g->col_nodes[((size_t)i * g->test_panels + p) * 2 + 1] = lo < hi ? hi : 0;
+        }
+    }
+    return 1;
+}
+
 static void group_free(group_t *g) {
     free(g->pb); free(g->pairs);
     for (int k = 0; k < N_FAMILIES; k++) { free(g->val[k]); free(g->dval[k]); }
     free(g->Gv); free(g->Msp); free(g->cu); free(g->qp); free(g->ck); free(g->cf);
     free(g->Jpsi); free(g->Kw); free(g->Qg); free(g->de_dq);
-    free(g->qn); free(g->dq); free(g->pd); free(g->dq_row); free(g->msp_t);
+    free(g->qn); free(g->dq); free(g->pd); free(g->dq_row); free(g->msp_t); free(g->tpd);
     free(g->lin_pack); free(g->lin); free(g->test_pack); free(g->tq); free(g->lin_range);
+    free(g->node_cols); free(g->col_nodes);
 }
 
 void gbrom_model_free(gbrom_model *m) {
@@ -346,6 +383,7 @@ static int read_group(reader_t *rd, gbrom_model *m, group_t *g) {
     g->tq = alloc((size_t)g->test_panels * PANEL, &ok);
     g->dq_row = alloc(nb, &ok);
     g->msp_t = alloc((size_t)nb * g->test_panels * PANEL, &ok);
+    g->tpd = alloc(4 * (size_t)g->test_panels * PANEL, &ok);
     if (!ok) return -1;
     if (g->sampled) {
         pack_rows(g->wst, g->ns * g->nst, nb, g->lin_pack, g->off_w);
@@ -358,6 +396,7 @@ static int read_group(reader_t *rd, gbrom_model *m, group_t *g) {
     g->lin_range = malloc(sizeof(int) * 2 * (size_t)g->lin_panels + 1);
     if (!g->lin_range) return -1;
     panel_ranges(g->lin_pack, g->lin_panels, nb, g->lin_range);
+    if (g->sampled && !sampled_structure(g)) return -1;
     return 1;
 }
 
@@ -827,13 +866,14 @@ static void group_psi_bar(const gbrom_model *m, group_t *g, const double *y) {
 static void group_lin(group_t *g) { panel_matvec(g->lin_pack, g->lin_panels, g->nb, g->lin_range, g->pb, g->lin); }
 
 /*
- * out[j] = Σ_s A[s, j] x[s] for the rows s < rows of A (row length cols), each sum over s in order from 0.0: row by
- * row, so the sums of neighbouring j are independent chains and the update is unrolled for the -O2 vectoriser.
+ * out[j] = Σ_s A[s, j] x[s] for the rows s < rows of A (cols columns, row stride ld), each sum over s in order from
+ * 0.0: row by row, so the sums of neighbouring j are independent chains and the update is unrolled for the -O2
+ * vectoriser.
  */
-static void weighted_rows(const double *A, int rows, int cols, const double *x, double *restrict out) {
+static void weighted_rows(const double *A, int rows, int cols, int ld, const double *x, double *restrict out) {
     for (int j = 0; j < cols; j++) out[j] = 0.0;
     for (int s = 0; s < rows; s++) {
-        const double *restrict as = A + (size_t)s * cols;
+        const double *restrict as = A + (size_t)s * ld;
         const double xs = x[s];
         int j = 0;
         for (; j + 4 <= cols; j += 4) {
@@ -850,7 +890,8 @@ static void weighted_rows(const double *A, int rows, int cols, const double *x, 
  * The sampled (ECSW) quadratic term at its nodes (ReducedSampledQuadraticTerm): the stencil fields
  * F_s = W_s[n] · ψ̄ and q_n = Σ_k v_k (F_Dk F_Ek), into g->qn; the film row a is then test[a] · q. With
  * derivatives, also the pieces of the Jacobian: dq_n/dψ̄ = Σ_s A_s W_s[n] with A_s = Σ_k v_k (δ_s,Dk F_Ek + δ_s,Ek F_Dk)
- * (into g->dq, transposed; its products with the test rows into g->msp_t) and Σ_k F_Dk F_Ek dv_k/dq (into g->pd).
+ * (into g->dq, transposed; its products with the test rows into g->msp_t) and Σ_k F_Dk F_Ek dv_k/dq (into g->pd,
+ * transposed, 4 x n_S; its products with the test rows into g->tpd).
  */
 static void sampled_fields(group_t *g, int derivatives) {
     const int nb = g->nb, nst = g->nst, nn = g->nn;
@@ -871,9 +912,11 @@ static void sampled_fields(group_t *g, int derivatives) {
             const double *dv = g->dval[FAM_V] + 4 * (size_t)(k * nn + j);
             for (int c = 0; c < 4; c++) pd[c] += prod * dv[c];
         }
-        weighted_rows(g->wst + (size_t)n * nst * nb, nst, nb, A, g->dq_row);
-        for (int i = 0; i < nb; i++) g->dq[(size_t)i * g->ns + n] = g->dq_row[i];
-        for (int c = 0; c < 4; c++) g->pd[4 * n + c] = pd[c];
+        /* only the columns node n reads (the rest of its dq row is zero, as left by alloc) */
+        const int lo = g->node_cols[2 * n], hi = g->node_cols[2 * n + 1];
+        weighted_rows(g->wst + (size_t)n * nst * nb + lo, nst, hi - lo, nb, A, g->dq_row);
+        for (int i = lo; i < hi; i++) g->dq[(size_t)i * g->ns + n] = g->dq_row[i - lo];
+        for (int c = 0; c < 4; c++) g->pd[(size_t)c * g->ns + n] = pd[c]; /* transposed: one column per c */
     }
     if (!derivatives) {
         panel_matvec(g->test_pack, g->test_panels, g->ns, NULL, g->qn, g->tq);
@@ -881,7 +924,11 @@ static void sampled_fields(group_t *g, int derivatives) {
     }
     /* Σ_n test[a,n] dq_n/dψ̄_i for every film row a: one packed product per column i */
     const int ld = g->test_panels * PANEL;
-    for (int i = 0; i < nb; i++) panel_matvec(g->test_pack, g->test_panels, g->ns, NULL, g->dq + (size_t)i * g->ns, g->msp_t + (size_t)i * ld);
+    for (int i = 0; i < nb; i++) /* over the nodes that read ψ̄_i only */
+        panel_matvec(g->test_pack, g->test_panels, g->ns, g->col_nodes + (size_t)i * 2 * g->test_panels,
+                     g->dq + (size_t)i * g->ns, g->msp_t + (size_t)i * ld);
+    for (int c = 0; c < 4; c++)
+        panel_matvec(g->test_pack, g->test_panels, g->ns, NULL, g->pd + (size_t)c * g->ns, g->tpd + (size_t)c * ld);
 }
 
 /* Film and mid-plane rows of one group, and its bearing forces added into forces[4]. */
@@ -985,11 +1032,9 @@ static void group_jacobian(gbrom_model *m, group_t *g, double *J) {
         double jv_sampled[4] = {0.0, 0.0, 0.0, 0.0};
         if (g->sampled) {
             /* ∂/∂ψ̄ = Σ_n test[a,n] dq_n/dψ̄ (in Msp); ∂/∂q through v: Σ_n test[a,n] pd_n */
-            const double *ta = g->test + (size_t)a * g->ns;
             const int ld = g->test_panels * PANEL;
             for (int j = 0; j < nb; j++) g->Msp[j] = g->msp_t[(size_t)j * ld + a];
-            for (int k = 0; k < g->ns; k++)
-                for (int q = 0; q < 4; q++) jv_sampled[q] += ta[k] * g->pd[4 * k + q];
+            for (int q = 0; q < 4; q++) jv_sampled[q] = g->tpd[(size_t)q * ld + a];
         } else {
         /* one pass over G_r[a]: Gv = Σ_s v_s G[a,s,:] (pair weights) and qp[s] = G[a,s,:]·pairs */
         memset(g->Gv, 0, sizeof(double) * np_);
@@ -1015,7 +1060,7 @@ static void group_jacobian(gbrom_model *m, group_t *g, double *J) {
         }
         const double *CSa = g->cs + (size_t)a * su * nb;
         for (int s = 0; s < su; s++) g->cu[s] = g->lin[g->off_cs + (size_t)a * su + s];
-        weighted_rows(CSa, su, nb, g->val[FAM_U], g->Jpsi); /* F_u[j] = Σ_s F_r[a, s, j] u_s, in Jpsi */
+        weighted_rows(CSa, su, nb, nb, g->val[FAM_U], g->Jpsi); /* F_u[j] = Σ_s F_r[a, s, j] u_s, in Jpsi */
         for (int j = 0; j < nb; j++)
             g->Jpsi[j] = -m->couette * g->linear[(size_t)a * nb + j] + m->cs * g->Jpsi[j] + g->Msp[j];
         for (int q = 0; q < 4; q++) {
@@ -1033,7 +1078,7 @@ static void group_jacobian(gbrom_model *m, group_t *g, double *J) {
         double *row = J + (size_t)(g->gamma_off + a) * n;
         const double *Ka = g->iface + (size_t)a * sw * nb;
         for (int s = 0; s < sw; s++) g->ck[s] = g->lin[g->off_k + (size_t)a * sw + s] - m->cs * g->isrc[a * sw + s];
-        weighted_rows(Ka, sw, nb, g->val[FAM_W], g->Kw);
+        weighted_rows(Ka, sw, nb, nb, g->val[FAM_W], g->Kw);
         for (int q = 0; q < 4; q++) {
             double kq = 0.0, ke = 0.0;
             for (int s = 0; s < sw; s++) kq += g->ck[s] * g->dval[FAM_W][4 * s + q];
@@ -1045,7 +1090,7 @@ static void group_jacobian(gbrom_model *m, group_t *g, double *J) {
     for (int fr = 0; fr < 2 * g->n_bearings; fr++) {
         double *drow = m->dF + (size_t)g->force_rows[fr] * n;
         const double *Fo = g->force + (size_t)fr * sg * nb;
-        weighted_rows(Fo, sg, nb, g->val[FAM_G], g->Qg);
+        weighted_rows(Fo, sg, nb, nb, g->val[FAM_G], g->Qg);
         for (int s = 0; s < sg; s++) g->cf[s] = g->lin[g->off_f + (size_t)fr * sg + s];
         for (int q = 0; q < 4; q++) {
             double qq = 0.0, qe = 0.0;
