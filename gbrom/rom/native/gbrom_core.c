@@ -742,22 +742,26 @@ static int sample_coefficients(gbrom_model *m, const double *y, int derivatives)
 /* Sampled values of each family for one group (HyperReducedModel._values) and, optionally, d/dq (s x 4). */
 static void group_values(gbrom_model *m, group_t *g, int derivatives) {
     for (int k = 0; k < N_FAMILIES; k++) {
+        /* function f of node i: value base[st i + f], derivatives dbase[2 st i + f] and dbase[2 st i + st + f] */
+        const double *base, *dbase;
+        int st;
+        switch (k) {
+        case FAM_FV: base = m->fv; dbase = m->d_fv; st = 1; break;
+        case FAM_G: base = m->g; dbase = m->d_g; st = 1; break;
+        case FAM_U: base = m->u; dbase = m->d_u; st = 3; break;
+        case FAM_V: base = m->v; dbase = m->d_v; st = 9; break;
+        default: base = m->w; dbase = m->d_w; st = 4; break;
+        }
+        const int64_t *fam_f = g->fam_f[k], *fam_pos = g->fam_pos[k];
+        double *val = g->val[k];
+        for (int j = 0; j < g->s[k]; j++) val[j] = base[st * (size_t)fam_pos[j] + (size_t)fam_f[j]];
+        if (!derivatives) continue;
         for (int j = 0; j < g->s[k]; j++) {
-            int f = (int)g->fam_f[k][j], i = (int)g->fam_pos[k][j];
-            double val, d0, d1;
-            switch (k) {
-            case FAM_FV: val = m->fv[i]; d0 = m->d_fv[2 * i]; d1 = m->d_fv[2 * i + 1]; break;
-            case FAM_G: val = m->g[i]; d0 = m->d_g[2 * i]; d1 = m->d_g[2 * i + 1]; break;
-            case FAM_U: val = m->u[3 * i + f]; d0 = m->d_u[6 * i + f]; d1 = m->d_u[6 * i + 3 + f]; break;
-            case FAM_V: val = m->v[9 * i + f]; d0 = m->d_v[18 * i + f]; d1 = m->d_v[18 * i + 9 + f]; break;
-            default: val = m->w[4 * i + f]; d0 = m->d_w[8 * i + f]; d1 = m->d_w[8 * i + 4 + f]; break;
-            }
-            g->val[k][j] = val;
-            if (derivatives) {
-                /* chain rule through the bearing eccentricities of the node's bearing: rows 2b, 2b+1 of E */
-                int b = (int)m->node_bearing[i];
-                for (int q = 0; q < 4; q++) g->dval[k][4 * j + q] = d0 * m->E[2 * b][q] + d1 * m->E[2 * b + 1][q];
-            }
+            const size_t i = (size_t)fam_pos[j], f = (size_t)fam_f[j];
+            const double d0 = dbase[2 * st * i + f], d1 = dbase[2 * st * i + st + f];
+            /* chain rule through the bearing eccentricities of the node's bearing: rows 2b, 2b+1 of E */
+            const int b = (int)m->node_bearing[i];
+            for (int q = 0; q < 4; q++) g->dval[k][4 * j + q] = d0 * m->E[2 * b][q] + d1 * m->E[2 * b + 1][q];
         }
     }
 }
