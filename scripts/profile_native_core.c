@@ -39,7 +39,7 @@ static double quad_kernel(gbrom_model *m) {
         group_t *g = &m->group[gi];
         if (g->sampled) {
             group_lin(g); /* the stencil fields are rows of the stacked product */
-            sampled_fields(g, 0);
+            sampled_fields(m, g, 0);
             for (int a = 0; a < g->r; a++) sink += g->tq[a];
         } else {
             for (int row = 0; row < g->r * g->s[FAM_V]; row++) sink += quad_row_dot(g, (size_t)row, g->pairs);

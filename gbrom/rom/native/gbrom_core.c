@@ -58,6 +58,7 @@ typedef struct {
     /* sampled term: the columns of ψ̄ each node's stencil rows read (lo, hi per node), and the nodes that read each
      * column (lo, hi per column, repeated for every test panel: a panel_matvec range) */
     int *node_cols, *col_nodes;
+    int *v_node; /* the coefficient node of each sampled node: its v_k are m->v[9 v_node + k] */
 } group_t;
 
 /* Error indicator rows of one group (the optional trailing section, gbrom.rom.indicator). */
@@ -215,6 +216,9 @@ static void panel_matvec(const double *restrict P, int panels, int cols, const i
 static int sampled_structure(group_t *g) {
     const int nb = g->nb, ns = g->ns, per = g->nst * nb;
     g->node_cols = malloc(sizeof(int) * 2 * (size_t)ns + 1);
+    g->v_node = malloc(sizeof(int) * (size_t)ns + 1);
+    if (!g->v_node) return 0;
+    for (int n = 0; n < ns; n++) g->v_node[n] = (int)g->fam_pos[FAM_V][g->slot[n]];
     g->col_nodes = malloc(sizeof(int) * 2 * (size_t)nb * g->test_panels + 1);
     if (!g->node_cols || !g->col_nodes) return 0;
     for (int n = 0; n < ns; n++) {
@@ -250,7 +254,7 @@ static void group_free(group_t *g) {
     free(g->Jpsi); free(g->Kw); free(g->Qg); free(g->de_dq);
     free(g->qn); free(g->dq); free(g->pd); free(g->dq_row); free(g->msp_t); free(g->tpd);
     free(g->lin_pack); free(g->lin); free(g->test_pack); free(g->tq); free(g->lin_range);
-    free(g->node_cols); free(g->col_nodes);
+    free(g->node_cols); free(g->col_nodes); free(g->v_node);
 }
 
 void gbrom_model_free(gbrom_model *m) {
@@ -329,7 +333,7 @@ static int read_group(reader_t *rd, gbrom_model *m, group_t *g) {
             if (g->slot[n] < 0 || g->slot[n] >= g->nn) return 0;
         /* v samples of a sampled group: function k at slot j is sample k nn + j */
         for (int j = 0; j < g->s[FAM_V]; j++)
-            if (g->fam_f[FAM_V][j] != j / g->nn) return 0;
+            if (g->fam_f[FAM_V][j] != j / g->nn || g->fam_pos[FAM_V][j] != g->fam_pos[FAM_V][j % g->nn]) return 0;
         g->quad64 = NULL;
         g->quad32 = NULL;
     } else {
@@ -754,7 +758,9 @@ static void group_values(gbrom_model *m, group_t *g, int derivatives) {
         }
         const int64_t *fam_f = g->fam_f[k], *fam_pos = g->fam_pos[k];
         double *val = g->val[k];
-        for (int j = 0; j < g->s[k]; j++) val[j] = base[st * (size_t)fam_pos[j] + (size_t)fam_f[j]];
+        /* (a sampled term reads its v_k from m->v itself, sampled_fields) */
+        if (!(k == FAM_V && g->sampled))
+            for (int j = 0; j < g->s[k]; j++) val[j] = base[st * (size_t)fam_pos[j] + (size_t)fam_f[j]];
         if (!derivatives) continue;
         for (int j = 0; j < g->s[k]; j++) {
             const size_t i = (size_t)fam_pos[j], f = (size_t)fam_f[j];
@@ -897,22 +903,23 @@ static void weighted_rows(const double *A, int rows, int cols, int ld, const dou
  * (into g->dq, transposed; its products with the test rows into g->msp_t) and Σ_k F_Dk F_Ek dv_k/dq (into g->pd,
  * transposed, 4 x n_S; its products with the test rows into g->tpd).
  */
-static void sampled_fields(group_t *g, int derivatives) {
+static void sampled_fields(const gbrom_model *m, group_t *g, int derivatives) {
     const int nb = g->nb, nst = g->nst, nn = g->nn;
     double A[64];
     for (int n = 0; n < g->ns; n++) {
         const double *F = g->lin + g->off_w + (size_t)n * nst; /* F_s = W_s[n] · ψ̄ (group_lin) */
         const int j = (int)g->slot[n];
+        const double *v = m->v + QUAD_TERMS * (size_t)g->v_node[n]; /* v_k at the node (group_values skips them) */
         double q = 0.0;
-        for (int k = 0; k < QUAD_TERMS; k++) q += g->val[FAM_V][k * nn + j] * (F[g->qd[k]] * F[g->qe[k]]);
+        for (int k = 0; k < QUAD_TERMS; k++) q += v[k] * (F[g->qd[k]] * F[g->qe[k]]);
         g->qn[n] = q;
         if (!derivatives) continue;
         for (int s = 0; s < nst; s++) A[s] = 0.0;
         double pd[4] = {0.0, 0.0, 0.0, 0.0};
         for (int k = 0; k < QUAD_TERMS; k++) {
-            const double v = g->val[FAM_V][k * nn + j], prod = F[g->qd[k]] * F[g->qe[k]];
-            A[g->qd[k]] += v * F[g->qe[k]];
-            A[g->qe[k]] += v * F[g->qd[k]];
+            const double vk = v[k], prod = F[g->qd[k]] * F[g->qe[k]];
+            A[g->qd[k]] += vk * F[g->qe[k]];
+            A[g->qe[k]] += vk * F[g->qd[k]];
             const double *dv = g->dval[FAM_V] + 4 * (size_t)(k * nn + j);
             for (int c = 0; c < 4; c++) pd[c] += prod * dv[c];
         }
@@ -939,7 +946,7 @@ static void sampled_fields(group_t *g, int derivatives) {
 static void group_rhs(const gbrom_model *m, group_t *g, double *f, double forces[4]) {
     const int sv = g->s[FAM_V], su = g->s[FAM_U], sw = g->s[FAM_W], sg = g->s[FAM_G];
     group_lin(g);
-    if (g->sampled) sampled_fields(g, 0);
+    if (g->sampled) sampled_fields(m, g, 0);
     for (int a = 0; a < g->r; a++) {
         /* σ a' = −Λ_c A_r ψ̄ + c_s F_r (u_s ⊗ ψ̄) + G_r (v_s ⊗ ψ̄ ⊗ ψ̄)   (or the sampled term test[a] · q) */
         double film = 0.0;
@@ -1030,7 +1037,7 @@ static void group_jacobian(gbrom_model *m, group_t *g, double *J) {
             g->de_dq[4 * i + q] = m->pe * acc;
         }
     group_lin(g);
-    if (g->sampled) sampled_fields(g, 1);
+    if (g->sampled) sampled_fields(m, g, 1);
     for (int a = 0; a < r; a++) {
         double *row = J + (size_t)(g->film_off + a) * n;
         double jv_sampled[4] = {0.0, 0.0, 0.0, 0.0};
