@@ -729,13 +729,83 @@ static void coefficients_at(gbrom_model *m, int i, double ex, double ey, int der
     m->d_g[2 * i + 1] = s * g2;
 }
 
+
+/* The value part of coefficients_at for the nodes i0 .. i0 + 3 (of one bearing each: ex, ey per lane): the same
+ * operations on each lane, written as loops of four that the -O2 vectoriser packs into vectors. */
+static void coefficient_values4(gbrom_model *m, int i0, const double ex[4], const double ey[4]) {
+    const double *p = m->par;
+    const double a = p[P_ALPHA], b = 1.0 - a, depth = p[P_DEPTH];
+    const double sb = m->sin_beta, cb = m->cos_beta;
+    const double s2 = sb * sb, c2 = cb * cb, sc = sb * cb, growth = m->growth;
+    double Hv[4], fvv[4], gv[4], uv[3][4], vv[9][4], wv[4][4];
+    const double *cosv = m->node_cos + i0, *sinv = m->node_sin + i0;
+    for (int l = 0; l < 4; l++) {
+        const double c = cosv[l], s = sinv[l];
+        const double H = 1.0 - growth - ex[l] * c - ey[l] * s;
+        const double dH = ex[l] * s - ey[l] * c;
+        const double d2H = ex[l] * c + ey[l] * s;
+        const double Hg = H + depth;
+        const double x = 1.0 / H, y = 1.0 / Hg;
+        const double x2 = x * x, y2 = y * y, x3 = x2 * x, y3 = y2 * y, x4 = x3 * x, y4 = y3 * y;
+        const double S = a * y3 + b * x3;
+        const double T = a * y2 + b * x2;
+        const double S1 = -3.0 * (a * y4 + b * x4);
+        const double kp = 1.0 / S;
+        const double kp1 = -S1 * kp * kp;
+        const double f_v = H + a * depth;
+        const double kq = a * (Hg * Hg * Hg) + b * (H * H * H);
+        const double kq1 = 3.0 * (a * Hg * Hg + b * H * H);
+        const double f_t = kq * c2 + kp * s2;
+        const double f_t1 = kq1 * c2 + kp1 * s2;
+        const double f_z = kq * s2 + kp * c2;
+        const double f_c = (kq - kp) * sc;
+        const double f_c1 = (kq1 - kp1) * sc;
+        const double f_s = (f_v - T * kp) * sb;
+        const double f_s1 = (3.0 - T * kp1) * sb;
+        const double g = 1.0 / f_v, g2 = g * g, g3 = g2 * g;
+        const double A = f_t * g2;
+        const double B = f_t1 * g2 - 4.0 * f_t * g3;
+        const double C = -f_t * g3;
+        const double C1 = -f_t1 * g3 + 3.0 * f_t * (g3 * g);
+        const double E = f_c * g2;
+        const double F = f_c1 * g2 - 4.0 * f_c * g3;
+        const double G = f_z * g2;
+        const double fsg = f_s * g;
+        const double fsg1 = f_s1 * g - f_s * g2;
+        Hv[l] = H; fvv[l] = f_v; gv[l] = g;
+        uv[0][l] = sb * fsg; uv[1][l] = (sb * dH) * fsg1; uv[2][l] = -cb * fsg;
+        vv[0][l] = A; vv[1][l] = A; vv[2][l] = dH * B; vv[3][l] = dH * dH * C1 + d2H * C;
+        vv[4][l] = 2.0 * E; vv[5][l] = 2.0 * E; vv[6][l] = dH * F; vv[7][l] = G; vv[8][l] = G;
+        wv[0][l] = cb * f_s; wv[1][l] = f_c * g; wv[2][l] = dH * (-f_c * g2); wv[3][l] = f_z * g;
+    }
+    for (int l = 0; l < 4; l++) {
+        const int i = i0 + l;
+        m->H[i] = Hv[l]; m->fv[i] = fvv[l]; m->g[i] = gv[l];
+        for (int k = 0; k < 3; k++) m->u[3 * i + k] = uv[k][l];
+        for (int k = 0; k < 9; k++) m->v[9 * i + k] = vv[k][l];
+        for (int k = 0; k < 4; k++) m->w[4 * i + k] = wv[k][l];
+    }
+}
+
 /* Coefficients at every sampled node; GBROM_REJECTED when a film thickness is not positive (StepRejected). */
 static int sample_coefficients(gbrom_model *m, const double *y, int derivatives) {
     if (!m->has_inputs) return GBROM_BAD_INPUT;
     double ecc[4];
     eccentricities(m, y, ecc);
-    int ok = 1;
-    for (int i = 0; i < m->n_nodes; i++) {
+    int ok = 1, i = 0;
+    if (!derivatives) /* the right-hand side's values, four nodes at a time */
+        for (; i + 4 <= m->n_nodes; i += 4) {
+            double ex[4], ey[4];
+            for (int l = 0; l < 4; l++) {
+                const int b = (int)m->node_bearing[i + l];
+                ex[l] = ecc[2 * b];
+                ey[l] = ecc[2 * b + 1];
+            }
+            coefficient_values4(m, i, ex, ey);
+            for (int l = 0; l < 4; l++)
+                if (!(m->H[i + l] > MIN_TRIAL_FILM)) ok = 0;
+        }
+    for (; i < m->n_nodes; i++) {
         int b = (int)m->node_bearing[i];
         coefficients_at(m, i, ecc[2 * b], ecc[2 * b + 1], derivatives);
         if (!(m->H[i] > MIN_TRIAL_FILM)) ok = 0;
