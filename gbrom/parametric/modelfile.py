@@ -97,6 +97,9 @@ def save_model(model, path: str | Path, *, compress: bool = True, operator_dtype
         The written file.
     """
     path = Path(path)
+    if model.sampled_residual:
+        raise ParameterError("the sampled film residual is a study variant, not a model file: save the model it was "
+                             "made from")  # fmt: skip
     arrays: dict[str, np.ndarray] = {}
     for i, pb in enumerate(model.points):
         for k in range(len(pb.film)):

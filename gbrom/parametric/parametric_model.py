@@ -112,6 +112,9 @@ class ParametricModel:
     max_extrapolation: float = 0.25
     info: dict = field(default_factory=dict)
     offline: list[OfflineModel] = field(default_factory=list)
+    #: True for the study variant whose offline reduced models evaluate the whole film residual at the ECSW nodes
+    #: (:meth:`with_sampled_residual`; not a model-file field).
+    sampled_residual = False
 
     def __post_init__(self) -> None:
         if self.coupling not in ("joint", "per-bearing"):
@@ -535,7 +538,7 @@ class ParametricModel:
             out.append(b)
         return out
 
-    def with_sampled_quadratic(self, training, rtol: float = 3e-4) -> ParametricModel:
+    def with_sampled_quadratic(self, training, rtol: float = 3e-4, *, target: str = "quadratic") -> ParametricModel:
         """A copy whose offline operators use the sampled (ECSW) quadratic term instead of G_r.
 
         The bases, the other operators and the points are shared; only the quadratic term of each offline group is
@@ -547,6 +550,9 @@ class ParametricModel:
             Training snapshots (:func:`gbrom.parametric.training.ecsw_training`: the plan's runs).
         rtol : float
             Relative NNLS tolerance in (0, 1) (docs/nonlinear_term.md "ECSW": 3e-4 matches the assembled term).
+        target : {"quadratic", "residual"}
+            What the weights are trained to reproduce (:func:`~gbrom.rom.ecsw.sampled_quadratic_groups`): the
+            quadratic term (the shipped models) or the whole film residual (for :meth:`with_sampled_residual`).
         """
         from ..rom.ecsw import aligned_edge_basis, sampled_quadratic_groups
 
@@ -558,7 +564,9 @@ class ParametricModel:
             bases = self.offline_bases(index)
             edge = [aligned_edge_basis(g, b.deim["f_v"].basis, ops.m) for g, b in zip(om.groups, bases, strict=True)]
             info: dict = {}
-            groups = sampled_quadratic_groups(ops, om.groups, om.film, om.gamma, edge, training, rtol=rtol, info=info)
+            groups = sampled_quadratic_groups(
+                ops, om.groups, om.film, om.gamma, edge, training, rtol=rtol, info=info, target=target
+            )
             offline.append(replace(om, groups=groups))
             diag.append(
                 [
@@ -569,6 +577,20 @@ class ParametricModel:
         other = copy.copy(self)
         other.offline = offline
         other.info = {**self.info, "sampled_quadratic": {"rtol": float(rtol), "models": diag}}
+        if target != "quadratic":
+            other.info["sampled_quadratic"]["target"] = target
+        other.check_offline()  # a fresh cache of reduced models
+        return other
+
+    def with_sampled_residual(self) -> ParametricModel:
+        """A copy whose reduced models evaluate the whole film residual at the ECSW nodes of their sampled quadratic
+        terms (:meth:`HyperReducedModel.with_sampled_residual
+        <gbrom.rom.reduced_model.HyperReducedModel.with_sampled_residual>`): a NumPy study variant, not saved to a
+        model file (docs/nonlinear_term.md, "The whole film residual at the ECSW nodes")."""
+        if not self.offline or not all(g.sampled for om in self.offline for g in om.groups):
+            raise ParameterError("the sampled film residual needs offline groups with a sampled (ECSW) quadratic term")
+        other = copy.copy(self)
+        other.sampled_residual = True
         other.check_offline()  # a fresh cache of reduced models
         return other
 
@@ -592,7 +614,8 @@ class ParametricModel:
                 "concentric_state": om.concentric_state,
                 "offline": {"kind": om.kind, "index": index, "corners": om.corners},
             }
-            self._offline_cache[index] = HyperReducedModel(self.params, self.plan.grid.n_theta, om.groups, info, rec)
+            rom = HyperReducedModel(self.params, self.plan.grid.n_theta, om.groups, info, rec)
+            self._offline_cache[index] = rom.with_sampled_residual() if self.sampled_residual else rom
         return self._offline_cache[index]
 
     def _select_offline(self, speed, compressibility_number, allow_extrapolation, strict) -> HyperReducedModel:

@@ -386,7 +386,8 @@ def run_snapshot_task(task: SnapshotTask, *, orbit: bool = False):
 
 def ecsw_training(model, cache_dir: str | Path | None, *, stride: int = 1):
     """The training snapshots of the sampled (ECSW) quadratic term: every run of the model's plan (from the snapshot
-    cache, run when missing), with the edge pressure P_edge of each snapshot (at its own speed and Λ on a ramp).
+    cache, run when missing), with the edge pressure P_edge, Λ_c and c_s of each snapshot (at its own speed and Λ on
+    a ramp; Λ_c and c_s serve the whole-residual target of :func:`gbrom.rom.ecsw.sampled_quadratic_groups`).
 
     Parameters
     ----------
@@ -403,7 +404,7 @@ def ecsw_training(model, cache_dir: str | Path | None, *, stride: int = 1):
     from ..physics.rotor import RotorModel
     from ..rom.ecsw import ECSWTraining
 
-    snaps, pe = [], []
+    snaps, pe, couette, cs = [], [], [], []
     for run in model.plan.runs():
         task = SnapshotTask.from_run(run, model.plan, model.params, cache_dir)
         s, _ = run_snapshot_task(task)
@@ -412,10 +413,13 @@ def ecsw_training(model, cache_dir: str | Path | None, *, stride: int = 1):
         rotor = RotorModel(model.params, task.operating_point())
         taus = np.linspace(0.0, 2.0 * math.pi * task.revolutions, s.n_snapshots)
         snaps.append(s)
-        pe.append(np.array([rotor.conditions(float(t)).edge_pressure for t in taus]))
+        conds = [rotor.conditions(float(t)) for t in taus]
+        pe.append(np.array([c.edge_pressure for c in conds]))
+        couette.append(np.array([c.couette for c in conds]))
+        cs.append(np.array([c.cs for c in conds]))
     if not snaps:
         raise SolverError("no training run gave snapshots for the sampled quadratic term")
-    return ECSWTraining(snaps, pe, stride=stride)
+    return ECSWTraining(snaps, pe, stride=stride, couette=couette, cs=cs)
 
 
 def _pod_keep(X: np.ndarray, rank: int) -> tuple[np.ndarray, np.ndarray]:

@@ -19,6 +19,12 @@ block scaled to unit target norm, so that each snapshot weighs alike). The weigh
 The coefficients v_k are then evaluated exactly at the θ-nodes of S online (the group's ``samples["v"]`` lists
 every (k, bearing, node)): no DEIM of v, and the rotor-position Jacobian path (coefficient Jacobian times
 coefficient derivatives) is the one of every other family. The error indicator's rows are kept out of S.
+
+``target="residual"`` (a study: :class:`~gbrom.rom.terms.ReducedSampledResidualTerm`) trains the weights for the
+whole film residual instead: q_n also carries c_s Σ_i u_i(θ_n)(W_Ci[n]·ψ̄) − Λ_c (W_θ[n]·ψ̄) with each snapshot's own
+c_s and Λ_c (:attr:`ECSWTraining.couette`, :attr:`ECSWTraining.cs`). The sum of the terms is nearly zero near an
+equilibrium (σ ȧ ≈ 0), so each snapshot's rows are then scaled by the norm of its three projected terms stacked
+(‖[b_quad; b_u; b_Λ]‖), not by the norm of their sum.
 """
 
 from __future__ import annotations
@@ -27,14 +33,18 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..discretization.film import QUADRATIC_TERMS, STENCILS, FilmOperators
+from ..discretization.film import LINEAR_CS_TERMS, LINEAR_TERM, QUADRATIC_TERMS, STENCILS, FilmOperators
 from ..errors import ParameterError
 from ..reduction.ecsw import NNLSResult, sparse_nnls_gram
 from .indicator import ErrorIndicator
 from .reduced_model import ReducedGroup
 from .snapshots import FilmSnapshots
 
-__all__ = ["ECSWTraining", "aligned_edge_basis", "extended_trial_basis", "sampled_quadratic_groups"]
+__all__ = ["ECSW_TARGETS", "ECSWTraining", "aligned_edge_basis", "extended_trial_basis", "sampled_quadratic_groups"]
+
+#: What the ECSW weights reproduce: the quadratic film term (the shipped models), or the whole film residual
+#: (quadratic + groove pumping + Couette; the study of :class:`~gbrom.rom.terms.ReducedSampledResidualTerm`).
+ECSW_TARGETS = ("quadratic", "residual")
 
 #: Re-solves of the NNLS with the error indicator's rows excluded (they are chosen from the sampled θ-nodes, so S
 #: and the rows move together; the exclusions accumulate).
@@ -98,15 +108,23 @@ class ECSWTraining:
         P_edge [-] of each snapshot set (one value, or one per snapshot).
     stride : int
         Use every ``stride``-th snapshot of each set.
+    couette, cs : list of ndarray or float, optional
+        Λ_c and c_s [-] of each snapshot set (one value, or one per snapshot): needed by the residual target only.
     """
 
     snapshots: list
     edge_pressure: list
     stride: int = 1
+    couette: list | None = None
+    cs: list | None = None
 
     def __post_init__(self):
         if len(self.snapshots) != len(self.edge_pressure):
             raise ParameterError("one edge pressure (or array of them) per snapshot set is needed")
+        for name in ("couette", "cs"):
+            values = getattr(self, name)
+            if values is not None and len(values) != len(self.snapshots):
+                raise ParameterError(f"{name}: one value (or array of them) per snapshot set is needed")
         if not isinstance(self.stride, (int, np.integer)) or self.stride < 1:
             raise ParameterError(f"stride must be an integer >= 1, got {self.stride!r}")
         for s in self.snapshots:
@@ -139,12 +157,24 @@ def _group_candidates(ops, group: ReducedGroup, edge_basis, film, gamma):
     )
 
 
-def _training_products(ops, group: ReducedGroup, film, gamma, training: ECSWTraining):
-    """Q[t, n] = q_n(ψ̄^t): the full-order quadratic term at every interior node of the group's bearings for every
-    training state, from the reconstructed film Vaᵗ, mid-plane V_Γ bᵗ and the exact edge row P_edge f_v."""
+def _per_snapshot(value, snaps, sel, name):
+    v = np.asarray(value, dtype=float)
+    if v.ndim and v.shape != (snaps.n_snapshots,):
+        raise ParameterError(f"{name}: one value or one per snapshot ({snaps.n_snapshots}), got {v.shape}")
+    return np.broadcast_to(v, (snaps.n_snapshots,))[sel]
+
+
+def _training_products(ops, group: ReducedGroup, film, gamma, training: ECSWTraining, target: str = "quadratic"):
+    """Q[t, n] = q_n(ψ̄^t): the full-order quadratic term (or, ``target="residual"``, the whole film residual) at
+    every interior node of the group's bearings for every training state, from the reconstructed film Vaᵗ,
+    mid-plane V_Γ bᵗ and the exact edge row P_edge f_v; and for the residual the scale of each state's rows,
+    ‖[Vᵀ q_quad; Vᵀ q_u; Vᵀ q_Λ]‖ (states,) (else None)."""
     m, n = ops.m, ops.n
-    Q = []
-    for snaps, pe in zip(training.snapshots, training.edge_pressure, strict=True):
+    residual = target == "residual"
+    if residual and (training.couette is None or training.cs is None):
+        raise ParameterError("the residual target needs the training states' couette and cs (ECSWTraining)")
+    Q, scales = [], []
+    for i_set, (snaps, pe) in enumerate(zip(training.snapshots, training.edge_pressure, strict=True)):
         sel = np.arange(0, snaps.n_snapshots, training.stride)
         mats = snaps.stacked(group.bearings)
         a = film.T @ mats["film"][:, sel]  # (r, T)
@@ -154,7 +184,11 @@ def _training_products(ops, group: ReducedGroup, film, gamma, training: ECSWTrai
             raise ParameterError(f"edge_pressure: one value or one per snapshot ({snaps.n_snapshots}), got {pe.shape}")
         pe = np.broadcast_to(pe, (snaps.n_snapshots,))[sel]
         psi, psig = film @ a, gamma @ bcoord
+        if residual:
+            lam = _per_snapshot(training.couette[i_set], snaps, sel, "couette")
+            cs = _per_snapshot(training.cs[i_set], snaps, sel, "cs")
         parts = []
+        b_terms = np.zeros((3, film.shape[1], sel.size))  # Vᵀ q of each term
         for pos, b in enumerate(group.bearings):
             full = np.empty((ops.n_full, sel.size))
             full[ops.edge] = snaps.coefficients["f_v"][0, b - 1][:, sel] * pe[None, :]
@@ -163,15 +197,26 @@ def _training_products(ops, group: ReducedGroup, film, gamma, training: ECSWTrai
             F = {s: ops.operators[s] @ full for s in STENCILS}  # (n, T)
             v = snaps.coefficients["v"][:, b - 1][:, np.arange(n) % m][:, :, sel]  # (9, n, T)
             q = sum(v[k] * (F[d] * F[e]) for k, (d, e) in enumerate(QUADRATIC_TERMS))
+            if residual:
+                u = snaps.coefficients["u"][:, b - 1][:, np.arange(n) % m][:, :, sel]  # (3, n, T)
+                qu = cs[None, :] * sum(u[i] * F[name] for i, name in enumerate(LINEAR_CS_TERMS))
+                qc = -lam[None, :] * F[LINEAR_TERM]
+                Vb = film[pos * n : (pos + 1) * n]
+                for j, qj in enumerate((q, qu, qc)):
+                    b_terms[j] += Vb.T @ qj
+                q = q + qu + qc
             parts.append(q.T)
         Q.append(np.concatenate(parts, axis=1))
-    return np.concatenate(Q)
+        if residual:
+            scales.append(np.sqrt(np.sum(b_terms**2, axis=(0, 1))))
+    return np.concatenate(Q), (np.concatenate(scales) if residual else None)
 
 
-def _solve(Q, T, rtol, max_support, exclude):
-    """Scaled Gram matrix and sparse NNLS, excluded candidates removed."""
-    b = Q @ T  # (states, r): Vᵀ q_t
-    norms = np.linalg.norm(b, axis=1)
+def _solve(Q, T, rtol, max_support, exclude, norms=None):
+    """Scaled Gram matrix and sparse NNLS, excluded candidates removed (each state's rows scaled by 1/``norms``,
+    default the norm of its target Vᵀ q_t)."""
+    if norms is None:
+        norms = np.linalg.norm(Q @ T, axis=1)  # (states,): ‖Vᵀ q_t‖
     keep_states = norms > 0
     Qs = Q[keep_states] / norms[keep_states, None]
     allowed = np.flatnonzero(~exclude)
@@ -197,6 +242,7 @@ def sampled_quadratic_groups(
     rtol: float = 1e-3,
     max_support: int | None = None,
     info: dict | None = None,
+    target: str = "quadratic",
 ) -> list[ReducedGroup]:
     """The groups with their quadratic term replaced by the sampled (ECSW) one.
 
@@ -217,6 +263,11 @@ def sampled_quadratic_groups(
         Largest |S| per group.
     info : dict, optional
         Filled with per-group diagnostics (|S|, residual, distinct θ-nodes, NNLS history).
+    target : {"quadratic", "residual"}
+        What the weights reproduce over the training states (:data:`ECSW_TARGETS`): the quadratic term, or the
+        whole film residual (each snapshot's own Λ_c and c_s from ``training``; the rows of a snapshot scaled by the
+        norm of its three projected terms stacked). The groups are the same kind either way (their quadratic term
+        is sampled; :meth:`~gbrom.rom.reduced_model.HyperReducedModel.with_sampled_residual` evaluates the residual).
 
     Returns
     -------
@@ -226,18 +277,20 @@ def sampled_quadratic_groups(
     """
     if not (len(groups) == len(film) == len(gamma) == len(edge_bases)):
         raise ParameterError("groups, film, gamma and edge_bases must have one entry per group")
+    if target not in ECSW_TARGETS:
+        raise ParameterError(f"target must be one of {', '.join(ECSW_TARGETS)}, got {target!r}")
     built = []
     diag = []
     for g, V, VG, U in zip(groups, film, gamma, edge_bases, strict=True):
         if (U is not None and U.shape[1] != g.m_fv) or V.shape[1] != g.r or VG.shape[1] != g.r_gamma:
             raise ParameterError("the bases do not match the group's ranks")
         W, T, bearing, row, reads_edge = _group_candidates(ops, g, U, V, VG)
-        Q = _training_products(ops, g, V, VG, training)
+        Q, norms = _training_products(ops, g, V, VG, training, target)
         # without the f_v basis, the nodes next to the edge cannot be evaluated online: not candidates (the
         # target keeps their contribution)
         exclude = reads_edge.copy() if U is None else np.zeros(W.shape[0], dtype=bool)
         for _attempt in range(MAX_INDICATOR_ATTEMPTS):
-            S, res = _solve(Q, T, rtol, max_support, exclude)
+            S, res = _solve(Q, T, rtol, max_support, exclude, norms)
             part = _make_sampled(g, S, res, W, T, bearing, row, ops.m)
             # the indicator's rows must stay out of S (they are chosen from the group's sampled nodes)
             rows = ErrorIndicator.from_bases(ops, [part], [V], [VG]).groups[0]
@@ -264,7 +317,7 @@ def sampled_quadratic_groups(
         )
     out = _pad([p for p, _, _ in built])
     if info is not None:
-        info["ecsw"] = {"rtol": rtol, "groups": diag}
+        info["ecsw"] = {"rtol": rtol, "target": target, "groups": diag}
     return out
 
 

@@ -34,7 +34,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..discretization.film import QUADRATIC_TERMS
+from ..discretization.film import LINEAR_CS_TERMS, QUADRATIC_TERMS
 from ..errors import ParameterError
 from ..model.transient import TransientModel
 from ..numerics.integrate import StepRejected
@@ -47,6 +47,7 @@ from .bases import FAMILIES
 from .error_budget import HROM_ATOL, HROM_RTOL
 from .indicator import ErrorIndicator
 from .terms import (
+    SAMPLED_RESIDUAL_FAMILY,
     ReducedCouetteTerm,
     ReducedEdgeLifting,
     ReducedForceTerm,
@@ -54,6 +55,7 @@ from .terms import (
     ReducedInterfaceTerm,
     ReducedQuadraticTerm,
     ReducedSampledQuadraticTerm,
+    ReducedSampledResidualTerm,
     quadratic_storage,
 )
 
@@ -223,9 +225,21 @@ class _Sampler:
 
 
 class _Batch:
-    """Groups of a reduced model evaluated together, with their projected terms stacked along a leading axis."""
+    """Groups of a reduced model evaluated together, with their projected terms stacked along a leading axis.
 
-    def __init__(self, groups: list[ReducedGroup], layout: StateLayout, sampler: _Sampler, ks: list[int]):
+    ``sampled_residual``: the film rows are the whole film residual at the ECSW nodes
+    (:class:`~gbrom.rom.terms.ReducedSampledResidualTerm`, a study variant) instead of the three film terms; the
+    coefficients u_i are then sampled at the ECSW nodes' θ-nodes too (family
+    :data:`~gbrom.rom.terms.SAMPLED_RESIDUAL_FAMILY`)."""
+
+    def __init__(
+        self,
+        groups: list[ReducedGroup],
+        layout: StateLayout,
+        sampler: _Sampler,
+        ks: list[int],
+        sampled_residual: bool = False,
+    ):
         L = layout
         groups = [groups[k] for k in ks]
         g0 = groups[0]
@@ -249,9 +263,13 @@ class _Batch:
             return np.stack([getattr(g, name) for g in groups])
 
         self.edge = ReducedEdgeLifting(stack("edge"))
+        self.sampled_residual = bool(sampled_residual)
+        if self.sampled_residual and not g0.sampled:
+            raise ParameterError("the sampled film residual needs groups with a sampled (ECSW) quadratic term")
         if g0.sampled:
             sq = [g.sampled_quadratic for g in groups]
-            quadratic = ReducedSampledQuadraticTerm(
+            kind = ReducedSampledResidualTerm if self.sampled_residual else ReducedSampledQuadraticTerm
+            quadratic = kind(
                 np.stack([q["test"] for q in sq]),
                 np.stack([q["stencil"] for q in sq]),
                 np.stack([q["slot"] for q in sq]),
@@ -259,20 +277,35 @@ class _Batch:
             )
         else:
             quadratic = ReducedQuadraticTerm(stack("quadratic"), pair_indices(self.nb))
-        # summed in this order: quadratic, groove pumping, Couette
-        self.film_terms = (quadratic, ReducedGroovePumpingTerm(stack("cs")), ReducedCouetteTerm(stack("linear")))
+        if self.sampled_residual:
+            self.film_terms = (quadratic,)
+            # u_i at the node slots of the v samples (function-major: slot j is entry j of function 0)
+            n_nodes = g0.samples["v"][0].size // len(QUADRATIC_TERMS)
+            nu_f = len(LINEAR_CS_TERMS)
+            self._residual_u = (
+                np.repeat(np.arange(nu_f), n_nodes)[None, :].repeat(self.G, axis=0),
+                np.tile(self.node["v"][:, :n_nodes], (1, nu_f)),
+                np.tile(self.bearing["v"][:, :n_nodes], (1, nu_f)),
+            )
+            self._residual_u_flat = self._residual_u[0] * nu + self._residual_u[1]
+        else:
+            # summed in this order: quadratic, groove pumping, Couette
+            self.film_terms = (quadratic, ReducedGroovePumpingTerm(stack("cs")), ReducedCouetteTerm(stack("linear")))
         self.interface = ReducedInterfaceTerm(stack("interface"), stack("interface_source"))
         self.force = ReducedForceTerm(stack("force"))
 
     def values(self, co) -> dict[str, np.ndarray]:
         """Sampled coefficient values per family, (G, s)."""
-        return {
+        out = {
             "f_v": co.f_v.take(self.flat["f_v"]),
             "g": co.g.take(self.flat["g"]),
             "u": co.u.ravel().take(self.flat["u"]),
             "v": co.v.ravel().take(self.flat["v"]),
             "w": co.w.ravel().take(self.flat["w"]),
         }
+        if self.sampled_residual:
+            out[SAMPLED_RESIDUAL_FAMILY] = np.concatenate([out["v"], co.u.ravel().take(self._residual_u_flat)], axis=1)
+        return out
 
     def derivatives(self, co, E: np.ndarray) -> dict[str, np.ndarray]:
         """d(sampled values)/dq per family, (G, s, 4), through the bearing eccentricities (E = ∂ε/∂q)."""
@@ -284,6 +317,11 @@ class _Batch:
             else:
                 d = getattr(co, "d_" + name)[:, f, node]
             out[name] = d[0][..., None] * E[2 * b] + d[1][..., None] * E[2 * b + 1]
+        if self.sampled_residual:
+            f, node, b = self._residual_u
+            d = co.d_u[:, f, node]
+            du = d[0][..., None] * E[2 * b] + d[1][..., None] * E[2 * b + 1]
+            out[SAMPLED_RESIDUAL_FAMILY] = np.concatenate([out["v"], du], axis=1)
         return out
 
     def extended(self, y: np.ndarray, fv_s: np.ndarray, cond) -> np.ndarray:
@@ -323,6 +361,9 @@ class HyperReducedModel(TransientModel):
     """
 
     kind = "h-ROM"
+    #: True for the study variant whose film rows are the whole film residual at the ECSW nodes
+    #: (:meth:`with_sampled_residual`; NumPy engine only).
+    sampled_residual = False
 
     def __init__(
         self,
@@ -418,6 +459,10 @@ class HyperReducedModel(TransientModel):
         or the NumPy reference (``engine="numpy"``); :mod:`gbrom.rom.native.driver`."""
         from .native.driver import resolve_engine, simulate_native
 
+        if self.sampled_residual:  # a NumPy study variant: the C core does not evaluate it
+            if engine == "native":
+                raise ParameterError("engine='native': the sampled film residual is evaluated by NumPy only")
+            engine = "numpy" if engine == "auto" else engine
         if resolve_engine(engine) == "native":
             return simulate_native(self, operating_point, **options)
         return super().simulate(operating_point, **options)
@@ -453,9 +498,10 @@ class HyperReducedModel(TransientModel):
             and all(a.shape == b.shape for a, b in zip(g.arrays().values(), g0.arrays().values(), strict=True))
             for g in self.groups
         )
+        sr = self.sampled_residual
         if same:
-            return [_Batch(self.groups, self.layout, self._sampler, list(range(len(self.groups))))]
-        return [_Batch(self.groups, self.layout, self._sampler, [k]) for k in range(len(self.groups))]
+            return [_Batch(self.groups, self.layout, self._sampler, list(range(len(self.groups))), sr)]
+        return [_Batch(self.groups, self.layout, self._sampler, [k], sr) for k in range(len(self.groups))]
 
     def _sample(self, q, cond, derivatives):
         """The coefficient functions at the sampled nodes (one call for every group and family)."""
@@ -619,7 +665,7 @@ class HyperReducedModel(TransientModel):
         if self.indicator is not None:  # on the compiled core when available (held to NumPy by the tests)
             from .native.driver import error_indicator_batch
 
-            eta = error_indicator_batch(self, taus, states, rotor, rates)
+            eta = None if self.sampled_residual else error_indicator_batch(self, taus, states, rotor, rates)
             if eta is None:
                 if rates is None:
                     ydots = [None] * len(taus)
@@ -693,6 +739,21 @@ class HyperReducedModel(TransientModel):
         other.replace_groups(
             [g if g.sampled else replace(g, quadratic=quadratic_storage(g.quadratic, dtype)) for g in self.groups]
         )
+        return other
+
+    def with_sampled_residual(self) -> HyperReducedModel:
+        """The same model (shared online arrays) with its film rows evaluated as the whole film residual at the ECSW
+        nodes of its sampled quadratic terms (:class:`~gbrom.rom.terms.ReducedSampledResidualTerm`): the
+        groove-pumping and Couette terms at those nodes with the weights ξ_n, instead of F_r and A_r.
+
+        A study variant (docs/nonlinear_term.md, "The whole film residual at the ECSW nodes"): NumPy engine only
+        (``engine="auto"`` runs NumPy, ``"native"`` and the C export refuse it).
+        """
+        if not all(g.sampled for g in self.groups):
+            raise ParameterError("the sampled film residual needs groups with a sampled (ECSW) quadratic term")
+        other = copy.copy(self)
+        other.sampled_residual = True
+        other._batches = other._make_batches()
         return other
 
     def replace_groups(self, groups: list[ReducedGroup]) -> None:

@@ -17,18 +17,21 @@ product of operators and coefficients is formed online. The quadratic operator a
 
 The quadratic term has a second, sampled form (:class:`ReducedSampledQuadraticTerm`, ECSW: energy-conserving
 sampling and weighting): the full-order term evaluated at a few weighted grid nodes from offline stencil rows,
-with the coefficients v_k exact at those nodes (no DEIM of v, no assembled G_r); see docs/nonlinear_term.md.
+with the coefficients v_k exact at those nodes (no DEIM of v, no assembled G_r); see docs/nonlinear_term.md. A study
+variant, :class:`ReducedSampledResidualTerm`, evaluates the whole film residual (quadratic, groove pumping and
+Couette terms) at those nodes (docs/nonlinear_term.md, "The whole film residual at the ECSW nodes").
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from ..discretization.film import QUADRATIC_TERMS, STENCILS
+from ..discretization.film import LINEAR_CS_TERMS, LINEAR_TERM, QUADRATIC_TERMS, STENCILS
 from ..errors import ParameterError
 
 __all__ = [
     "QUADRATIC_STORAGE_DTYPES",
+    "SAMPLED_RESIDUAL_FAMILY",
     "ReducedCouetteTerm",
     "ReducedEdgeLifting",
     "ReducedForceTerm",
@@ -36,6 +39,7 @@ __all__ = [
     "ReducedInterfaceTerm",
     "ReducedQuadraticTerm",
     "ReducedSampledQuadraticTerm",
+    "ReducedSampledResidualTerm",
     "ReducedTerm",
     "quadratic_storage",
 ]
@@ -362,6 +366,84 @@ class ReducedSampledQuadraticTerm(ReducedTerm):
 
     def sizes(self):
         return self.test.shape[0], self._nb, self._nf * self._nodes
+
+
+#: Family name of the sampled film residual's coefficients: v_k at the node slots (9·n_nodes, function-major), then
+#: u_i at the same slots (3·n_nodes, function-major).
+SAMPLED_RESIDUAL_FAMILY = "v+u"
+
+
+class ReducedSampledResidualTerm(ReducedSampledQuadraticTerm):
+    """The whole film residual by ECSW (study variant, NumPy only): Σ_{n∈S} ξ_n V[n, :]ᵀ q_n with
+
+        q_n = Σ_k v_k(θ_n) (W_Dk[n]·ψ̄_r)(W_Ek[n]·ψ̄_r) + c_s Σ_i u_i(θ_n) (W_Ci[n]·ψ̄_r) − Λ_c (W_θ[n]·ψ̄_r),
+
+    the quadratic term of :class:`ReducedSampledQuadraticTerm` plus the groove-pumping (u) and Couette terms of the
+    full-order film rows at the same nodes, with the coefficients u_i exact there (as v_k): the stencil fields
+    W_S[n]·ψ̄_r the quadratic term forms already include the ``id``, ``theta`` and ``z`` fields those terms read
+    (:data:`~gbrom.discretization.film.LINEAR_CS_TERMS`, :data:`~gbrom.discretization.film.LINEAR_TERM`). It
+    replaces the three film terms (no F_r, no A_r); the node weights ξ_n are the sampled quadratic term's, trained for
+    the quadratic term alone or for the whole residual (:func:`gbrom.rom.ecsw.sampled_quadratic_groups`,
+    ``target="residual"``).
+
+    The sampled coefficients ``c`` (G, 12·n_nodes) of the family :data:`SAMPLED_RESIDUAL_FAMILY` are v_k at the
+    node slots (9·n_nodes, function-major) followed by u_i at the same slots (3·n_nodes, function-major).
+
+    Parameters
+    ----------
+    test, stencil, slot, n_nodes
+        As :class:`ReducedSampledQuadraticTerm`.
+    """
+
+    family = SAMPLED_RESIDUAL_FAMILY
+
+    def __init__(self, test: np.ndarray, stencil: np.ndarray, slot: np.ndarray, n_nodes: int):
+        super().__init__(test, stencil, slot, n_nodes)
+        idx = {name: k for k, name in enumerate(STENCILS)}
+        self._nu = len(LINEAR_CS_TERMS)
+        self._c = np.array([idx[name] for name in LINEAR_CS_TERMS], dtype=np.int64)
+        self._lin = idx[LINEAR_TERM]
+
+    def _split(self, c):
+        """(v at the node slots, u at the sampled nodes (G, 3, n_S))."""
+        nq = self._nf * self._nodes
+        u = c[:, nq:].reshape(c.shape[0], self._nu, self._nodes)
+        return c[:, :nq], np.take_along_axis(u, self.slot[:, None, :], axis=2)
+
+    def apply(self, pb, c, cond, out=None):
+        F = self._fields(pb)
+        cv, u = self._split(c)
+        q = np.einsum("gkn,gnk->gn", self._coefficients(cv), self._products(F))
+        q += cond.cs * np.einsum("gin,gni->gn", u, F[:, :, self._c])
+        q -= cond.couette * F[:, :, self._lin]
+        term = _mv(self.test, q)
+        return term if out is None else out + term
+
+    def psi_jacobian(self, pb, c, cond):
+        F = self._fields(pb)
+        cv, u = self._split(c)
+        v = self._coefficients(cv)
+        A = np.zeros_like(F)
+        for k in range(self._nf):
+            A[:, :, self._d[k]] += v[:, k] * F[:, :, self._e[k]]
+            A[:, :, self._e[k]] += v[:, k] * F[:, :, self._d[k]]
+        for i in range(self._nu):
+            A[:, :, self._c[i]] += cond.cs * u[:, i]
+        A[:, :, self._lin] -= cond.couette
+        dq = np.matmul(A[:, :, None, :], self.stencil)[:, :, 0, :]  # (G, n_S, nb)
+        return np.matmul(self.test, dq)
+
+    def coefficient_jacobian(self, pb, cond):
+        F = self._fields(pb)
+        G = pb.shape[0]
+        quad = super().coefficient_jacobian(pb, cond)  # (G, r, 9·n_nodes)
+        Fu = cond.cs * F[:, :, self._c]  # (G, n_S, 3)
+        M = (self.test[:, :, None, :] * Fu.transpose(0, 2, 1)[:, None, :, :]).reshape(G, self.rows * self._nu, -1)
+        lin = np.matmul(M, self._select).reshape(G, self.rows, self._nu * self._nodes)
+        return np.concatenate([quad, lin], axis=2)
+
+    def sizes(self):
+        return self.test.shape[0], self._nb, (self._nf + self._nu) * self._nodes
 
 
 class ReducedInterfaceTerm(ReducedTerm):

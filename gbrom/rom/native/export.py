@@ -174,6 +174,9 @@ def export_bytes(model: HyperReducedModel) -> bytes:
     """
     if not isinstance(model, HyperReducedModel):
         raise ParameterError("model must be a HyperReducedModel")
+    if model.sampled_residual:
+        raise ParameterError("the sampled film residual (a NumPy study variant) has no C layout: export the model it "
+                             "was made from")  # fmt: skip
     m = model.n_theta - 1
     keys = _node_keys(model)
     theta = (keys % m) * (2.0 * math.pi / m)
