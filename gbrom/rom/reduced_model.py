@@ -753,7 +753,7 @@ class HyperReducedModel(TransientModel):
             raise ParameterError("the sampled film residual needs groups with a sampled (ECSW) quadratic term")
         other = copy.copy(self)
         other.sampled_residual = True
-        other._batches = other._make_batches()
+        other.replace_groups(self.groups)  # the same arrays, the variant's term batches
         return other
 
     def replace_groups(self, groups: list[ReducedGroup]) -> None:

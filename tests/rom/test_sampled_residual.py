@@ -1,0 +1,263 @@
+"""The whole film residual at the ECSW nodes (study variant): the term's Jacobians, equality with the full-order film
+rows at complete sampling, the model's Jacobian (rotor position included), training for the residual, and the
+guards that keep it off the C core and out of model files."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from finite_differences import central_difference_jacobian
+
+from gbrom.discretization.film import STENCILS
+from gbrom.discretization.terms import CouetteTerm, FilmConditions, GroovePumpingTerm, QuadraticTerm
+from gbrom.errors import ParameterError
+from gbrom.model.fom import FullOrderModel
+from gbrom.parameters import Grid, OperatingPoint, krpm
+from gbrom.rom.bases import ReductionRanks
+from gbrom.rom.ecsw import ECSWTraining, sampled_quadratic_groups
+from gbrom.rom.native.export import export_bytes
+from gbrom.rom.reduced_model import HyperReducedModel
+from gbrom.rom.reductor import build_hrom
+from gbrom.rom.snapshots import FilmSnapshots
+from gbrom.rom.terms import ReducedSampledQuadraticTerm, ReducedSampledResidualTerm
+from gbrom.state import StateLayout
+
+RNG = np.random.default_rng(11)
+G, R, NS, NB, NODES = 2, 4, 7, 9, 3
+COND = FilmConditions(couette=31.0, cs=-17.0, edge_pressure=1.2)
+SHIPPED = Path(__file__).parents[2] / "models" / "default-40x40.npz"
+
+
+def random_term(cls=ReducedSampledResidualTerm):
+    return cls(
+        RNG.standard_normal((G, R, NS)),
+        RNG.standard_normal((G, NS, len(STENCILS), NB)),
+        RNG.integers(0, NODES, (G, NS)),
+        NODES,
+    )
+
+
+def _blocks(J_flat, rows, cols):
+    """The G diagonal blocks (rows × cols) of a Jacobian of the flattened batch."""
+    return np.stack([J_flat[g * rows : (g + 1) * rows, g * cols : (g + 1) * cols] for g in range(G)])
+
+
+def test_residual_term_jacobians_match_central_differences():
+    term = random_term()
+    _, nb, s = term.sizes()
+    assert s == 12 * NODES
+    pb = RNG.standard_normal((G, nb))
+    c = RNG.standard_normal((G, s))
+    Jp = term.psi_jacobian(pb, c, COND)
+    fd = central_difference_jacobian(lambda x: term.apply(x.reshape(G, nb), c, COND).ravel(), pb.ravel())
+    np.testing.assert_allclose(Jp, _blocks(fd, R, nb), rtol=0, atol=1e-7 * np.max(np.abs(Jp)))
+    Jc = term.coefficient_jacobian(pb, COND)
+    fdc = central_difference_jacobian(lambda x: term.apply(pb, x.reshape(G, s), COND).ravel(), c.ravel())
+    np.testing.assert_allclose(Jc, _blocks(fdc, R, s), rtol=0, atol=1e-7 * np.max(np.abs(Jc)))
+    assert term.verify(seed=2) < 1e-7
+
+
+def test_residual_term_verify_detects_a_missing_groove_pumping_derivative():
+    class Wrong(ReducedSampledResidualTerm):
+        def coefficient_jacobian(self, pb, cond):
+            J = super().coefficient_jacobian(pb, cond)
+            J[:, :, 9 * NODES :] = 0.0  # ∂/∂u dropped
+            return J
+
+    t = random_term()
+    assert Wrong(t.test, t.stencil, t.slot, NODES).verify() > 0.1
+
+
+def test_residual_term_is_the_quadratic_term_plus_the_linear_film_terms():
+    """At c_s = Λ_c = 0 the residual term is the sampled quadratic term; each linear part is linear in its scalar."""
+    t = random_term()
+    q = ReducedSampledQuadraticTerm(t.test, t.stencil, t.slot, NODES)
+    pb = RNG.standard_normal((G, NB))
+    c = RNG.standard_normal((G, 12 * NODES))
+    zero = FilmConditions(couette=0.0, cs=0.0)
+    np.testing.assert_allclose(t.apply(pb, c, zero), q.apply(pb, c[:, : 9 * NODES], zero), rtol=1e-13, atol=1e-13)
+    both = t.apply(pb, c, COND) - t.apply(pb, c, zero)
+    cs_only = t.apply(pb, c, FilmConditions(couette=0.0, cs=COND.cs)) - t.apply(pb, c, zero)
+    lam_only = t.apply(pb, c, FilmConditions(couette=COND.couette, cs=0.0)) - t.apply(pb, c, zero)
+    np.testing.assert_allclose(both, cs_only + lam_only, rtol=1e-12, atol=1e-12 * np.max(np.abs(both)))
+
+
+def test_every_node_with_unit_weights_is_the_full_order_film_residual():
+    """Identity bases, S = every interior node, ξ = 1: the term is the FOM's three film terms, row by row."""
+    ops = FullOrderModel(grid=Grid(9, 5)).ops
+    n, m = ops.n, ops.m
+    W = np.stack([ops.operators[s].toarray() for s in STENCILS], axis=1)  # V̄ = I: (n, 6, n_full)
+    term = ReducedSampledResidualTerm(np.eye(n)[None], W[None], (np.arange(n) % m)[None], m)
+    psi = 2.0 + RNG.random(ops.n_full)
+    v = 0.5 + RNG.random((9, m))
+    u = 0.5 + RNG.random((3, m))
+    fields = ops.fields(psi)
+    expected = (
+        CouetteTerm(ops).apply(fields, None, COND)
+        + GroovePumpingTerm(ops).apply(fields, u, COND)
+        + QuadraticTerm(ops).apply(fields, v, COND)
+    ).ravel()
+    got = term.apply(psi[None], np.concatenate([v.ravel(), u.ravel()])[None], COND)[0]
+    np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12 * np.max(np.abs(expected)))
+
+
+# --------------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def trained(coarse_fom):
+    op = OperatingPoint(krpm(100), 25)
+    res = coarse_fom.simulate(op, revolutions=8, outputs_per_revolution=40, initial_position=(0.2, -0.1, 0.01, 0.0))
+    snaps = FilmSnapshots.from_result(coarse_fom, res, coarse_fom.params)
+    ranks = ReductionRanks(film=12, gamma=6, f_v=3, u=6, v=10, w=6, g=4)
+    kw = {"ranks": ranks, "coupling": "per-bearing", "operating_point": op}
+    assembled = build_hrom(coarse_fom.ops, coarse_fom.params, snaps, **kw)
+    bases = assembled.reconstruction["bases"]
+    sampled = build_hrom(coarse_fom.ops, coarse_fom.params, snaps, bases=bases, ecsw_rtol=1e-3, **kw)
+    cond = assembled.rotor_model(op).conditions(0.0)
+    training = ECSWTraining([snaps], [cond.edge_pressure], couette=[cond.couette], cs=[cond.cs])
+    info: dict = {}
+    groups = sampled_quadratic_groups(
+        coarse_fom.ops,
+        assembled.groups,
+        [b.film for b in bases],
+        [b.gamma for b in bases],
+        [b.deim["f_v"].basis for b in bases],
+        training,
+        rtol=3e-3,  # at 1e-3 the NNLS of bearing 2 stalls at 1.3e-3 on this coarse grid (29 indicator exclusions)
+        info=info,
+        target="residual",
+    )
+    retrained = HyperReducedModel(sampled.params, sampled.n_theta, groups, sampled.info, sampled.reconstruction)
+    return op, res, assembled, sampled, retrained, info, training
+
+
+def test_residual_model_jacobian_matches_central_differences(trained):
+    """∂f/∂y of the variant, the rotor-position columns (through u and v at the nodes) included."""
+    op, res, _, sampled, _, _, _ = trained
+    model = sampled.with_sampled_residual()
+    rotor = model.rotor_model(op)
+    y = model.project_state(res.states[len(res.time) // 2])
+    y[StateLayout.velocity] += 0.01
+    J = model.jacobian(0.3, y, rotor)
+    fd = central_difference_jacobian(lambda x: model.rhs(0.3, x, rotor), y)
+    scale = np.max(np.abs(J))
+    assert np.max(np.abs(J - fd)) / scale < 1e-6
+    pos = J[model.layout.films, StateLayout.position]
+    assert np.max(np.abs(pos)) > 1e-3 * scale  # the position columns are there and were checked
+    np.testing.assert_allclose(pos, fd[model.layout.films, StateLayout.position], rtol=0, atol=1e-6 * scale)
+
+
+def test_residual_training_reaches_its_tolerance(trained):
+    _, _, _, _, retrained, info, _ = trained
+    assert info["ecsw"]["target"] == "residual"
+    for d in info["ecsw"]["groups"]:
+        assert d["converged"] and d["residual"] <= 3e-3
+        assert 0 < d["nodes"] < d["candidates"]
+    for g in retrained.groups:
+        assert g.sampled and np.all(g.sampled_quadratic["weights"] >= 0)
+
+
+def _galerkin_film_rhs(model, y, rotor, fom):
+    """Vᵀ of the FOM's film rows at the reconstructed state: the film rhs without hyper-reduction."""
+    rec = model.reconstruction
+    full = np.zeros(fom.layout.size)
+    full[StateLayout.rotor] = y[StateLayout.rotor]
+    sl = model.layout
+    for k, g in enumerate(model.groups):
+        psi = rec["film"][k] @ y[sl.group_films[k]]
+        psig = rec["gamma"][k] @ y[sl.group_gammas[k]]
+        n, m = fom.ops.n, fom.ops.m
+        for pos, b in enumerate(g.bearings):
+            full[fom.layout.film[b]] = psi[pos * n : (pos + 1) * n]
+            full[fom.layout.gamma[b]] = psig[pos * m : (pos + 1) * m]
+    f = fom.rhs(0.0, full, fom.rotor_model(rotor.operating_point))
+    return np.concatenate(
+        [rec["film"][k].T @ np.concatenate([f[fom.layout.film[b]] for b in g.bearings]) for k, g in
+         enumerate(model.groups)]
+    )  # fmt: skip
+
+
+def test_residual_film_rhs_approximates_the_galerkin_rhs(trained, coarse_fom):
+    """At training states the variant (shipped-style weights and retrained ones) is as close to the Galerkin film
+    rhs as the sampled quadratic term with DEIM of u and the assembled Couette term."""
+    op, res, _, sampled, retrained, _, _ = trained
+    rotor = sampled.rotor_model(op)
+    film = sampled.layout.films
+    errs = {"default": [], "reused": [], "retrained": []}
+    models = {
+        "default": sampled,
+        "reused": sampled.with_sampled_residual(),
+        "retrained": retrained.with_sampled_residual(),
+    }
+    for k in range(5, len(res.time), 37):
+        y = sampled.project_state(res.states[k])
+        exact = _galerkin_film_rhs(sampled, y, rotor, coarse_fom)
+        for name, model in models.items():
+            errs[name].append(np.linalg.norm(model.rhs(0.0, y, rotor)[film] - exact) / np.linalg.norm(exact))
+    worst = {k: max(v) for k, v in errs.items()}  # measured: 0.6 %, 1.3 %, 0.8 %
+    assert worst["default"] < 2e-2
+    assert worst["reused"] < 3e-2
+    assert worst["retrained"] < worst["reused"]
+
+
+def test_residual_model_leaves_the_default_model_alone(trained):
+    op, res, assembled, sampled, _, _, _ = trained
+    before = [len(bt.film_terms) for bt in sampled._batches]
+    model = sampled.with_sampled_residual()
+    assert before == [len(bt.film_terms) for bt in sampled._batches] == [3] * len(before)
+    assert not sampled.sampled_residual and model.sampled_residual
+    assert all(isinstance(bt.film_terms[0], ReducedSampledResidualTerm) for bt in model._batches)
+    rotor = sampled.rotor_model(op)
+    y = sampled.project_state(res.states[-1])
+    # the other rows are the same terms; the film rows differ by the sampled linear terms only
+    other = np.r_[0 : sampled.layout.films.start, sampled.layout.gammas]
+    np.testing.assert_array_equal(model.rhs(0.1, y, rotor)[other], sampled.rhs(0.1, y, rotor)[other])
+    assert np.any(model.rhs(0.1, y, rotor)[sampled.layout.films] != sampled.rhs(0.1, y, rotor)[sampled.layout.films])
+    with pytest.raises(ParameterError, match="sampled"):
+        assembled.with_sampled_residual()
+
+
+def test_residual_model_stays_off_the_c_core(trained):
+    op, _, _, sampled, _, _, _ = trained
+    model = sampled.with_sampled_residual()
+    with pytest.raises(ParameterError, match="NumPy"):
+        export_bytes(model)
+    with pytest.raises(ParameterError, match="NumPy"):
+        model.simulate(op, revolutions=1, engine="native")
+    run = model.simulate(op, revolutions=1, outputs_per_revolution=10, engine="auto")
+    assert run.stats.get("engine") != "native"  # a native run says so in its stats
+
+
+def test_residual_target_needs_the_conditions(trained, coarse_fom):
+    _, _, assembled, _, _, _, training = trained
+    bases = assembled.reconstruction["bases"]
+    args = (
+        coarse_fom.ops,
+        assembled.groups,
+        [b.film for b in bases],
+        [b.gamma for b in bases],
+        [b.deim["f_v"].basis for b in bases],
+    )
+    bare = ECSWTraining(training.snapshots, training.edge_pressure)
+    with pytest.raises(ParameterError, match="couette and cs"):
+        sampled_quadratic_groups(*args, bare, target="residual")
+    with pytest.raises(ParameterError, match="target"):
+        sampled_quadratic_groups(*args, training, target="all")
+    with pytest.raises(ParameterError, match="couette"):
+        ECSWTraining(training.snapshots, training.edge_pressure, couette=[], cs=training.cs)
+
+
+def test_parametric_residual_variant_is_not_a_model_file(tmp_path):
+    from gbrom.parametric.modelfile import load_model, save_model
+
+    model = load_model(SHIPPED)
+    variant = model.with_sampled_residual()
+    assert not model.sampled_residual and variant.sampled_residual
+    point = model.plan.points[0]
+    rom, rom_v = model.adapt(*point), variant.adapt(*point)
+    assert not rom.sampled_residual and rom_v.sampled_residual
+    op = OperatingPoint(point[0], point[1])
+    rotor = rom.rotor_model(op)
+    y = rom.steady_initial_guess(rotor)
+    np.testing.assert_array_equal(rom_v.rhs(0.0, y, rotor), rom.with_sampled_residual().rhs(0.0, y, rotor))
+    with pytest.raises(ParameterError, match="study variant"):
+        save_model(variant, tmp_path / "variant.npz")
