@@ -27,15 +27,18 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from reproduce_table2 import TEST_POINTS
-from study_ecsw import DEFAULT_CASES, point_run
-from study_nonlinear_term import fom_references
+from study_ecsw import DEFAULT_CASES, native_timings, point_run
+from study_nonlinear_term import fom_references, steady
 
 from gbrom.analysis.metrics import orbit_error
 from gbrom.errors import RotorContactError, SolverError
@@ -44,6 +47,7 @@ from gbrom.parameters import krpm
 from gbrom.parametric.modelfile import load_model
 from gbrom.parametric.training import ecsw_training
 from gbrom.parametric.validation import case_errors, load_validation_set, reference_result, rom_result
+from gbrom.rom.native.export import _nodes_by_columns  # the export's node order (the C core's panels)
 
 VARIANTS = ("shipped", "reused", "retrained")
 
@@ -62,6 +66,31 @@ def packed_rows(group, residual: bool) -> dict:
     return rows
 
 
+def panel_rows() -> int:
+    """Rows per panel of the C core's packed products (``PANEL`` in gbrom_core.c, read from the source)."""
+    src = (Path(__file__).resolve().parents[1] / "gbrom" / "rom" / "native" / "gbrom_core.c").read_text()
+    return int(re.search(r"enum \{ PANEL = (\d+) \}", src).group(1))
+
+
+def packed_entries(group, residual: bool, panel: int) -> int:
+    """Multiply-adds of the packed product of one group as the C core runs it: the stacked rows in their order (the
+    stencil rows in the export's node order, F_r, A_r, K_r, Q_r) cut into panels of ``panel`` rows, each panel
+    over the span of its nonzero columns (``panel_ranges``), padding rows included."""
+    nb = group.nb
+    st = np.asarray(group.sampled_quadratic["stencil"])
+    blocks = [st[_nodes_by_columns(st)].reshape(-1, nb)]
+    if not residual:
+        blocks += [np.asarray(group.cs).reshape(-1, nb), np.asarray(group.linear)]
+    blocks += [np.asarray(group.interface).reshape(-1, nb), np.asarray(group.force).reshape(-1, nb)]
+    A = np.concatenate(blocks)
+    A = np.concatenate([A, np.zeros((-A.shape[0] % panel, nb))])
+    total = 0
+    for p in range(A.shape[0] // panel):
+        cols = np.flatnonzero(np.any(A[p * panel : (p + 1) * panel] != 0.0, axis=0))
+        total += panel * (int(cols[-1]) + 1 - int(cols[0])) if cols.size else 0
+    return total
+
+
 def evaluate(name, pm, residual, refs, points, cases, val_refs) -> dict:
     """Orbit errors (worst bearing) at the points and cases, on the NumPy engine."""
     rom = pm.adapt(*pm.plan.points[0])
@@ -70,6 +99,7 @@ def evaluate(name, pm, residual, refs, points, cases, val_refs) -> dict:
         "nodes": [int(g.sampled_quadratic["weights"].size) for g in rom.groups],
         "weights_nonzero": [int((g.sampled_quadratic["weights"] > 0).sum()) for g in rom.groups],
         "packed_rows": [packed_rows(g, residual) for g in rom.groups],
+        "packed_entries": [packed_entries(g, residual, panel_rows()) for g in rom.groups],
         "points": {},
         "cases": {},
     }
@@ -83,6 +113,8 @@ def evaluate(name, pm, residual, refs, points, cases, val_refs) -> dict:
         except (SolverError, RotorContactError) as exc:
             entry = {"error": None, "message": str(exc)}
         entry["wall_s"] = time.perf_counter() - t0
+        st = steady(pm.adapt(krpm(w), lam), key)
+        entry["steady"] = {k: v for k, v in st.items() if k != "state"}
         row["points"][key] = entry
         print(f"  {name} {key}: {entry.get('error')} steps {entry.get('steps')} ({entry['wall_s']:.1f} s)", flush=True)
     for case in cases:
@@ -106,24 +138,52 @@ def _pct(e) -> str:
     return f"{100 * max(e):.3f} %"
 
 
+def _worst(row, name) -> float:
+    e = row["cases"][name]["error"]
+    return math.nan if e is None else max(e)
+
+
 def print_tables(rows, points, cases, rhs_us, share) -> None:
     ship = rows[0]
     ship_rows = ship["packed_rows"][0]["total"]
+    ship_entries = sum(ship["packed_entries"])
     print()
-    print("| variant | \\|S\\| bearing 1 / 2 | packed rows per group (W + F_r + A_r + K_r + Q_r) | est. C µs/rhs |")
-    print("|---|---|---|---|")
+    print(
+        "| variant | \\|S\\| bearing 1 / 2 | packed rows per group (W + F_r + A_r + K_r + Q_r) | est. C µs/rhs by rows "
+        "| packed multiply-adds (both groups) | est. C µs/rhs by multiply-adds |"
+    )
+    print("|---|---|---|---|---|---|")
     for row in rows:
         pr = row["packed_rows"][0]
         parts = " + ".join(str(pr[k]) for k in ("stencil W", "F_r", "A_r", "K_r", "Q_r"))
         est = c_rhs_estimate(pr["total"], ship_rows, rhs_us, share)
+        ent = sum(row["packed_entries"])
+        est_e = c_rhs_estimate(ent, ship_entries, rhs_us, share)
         nodes = " / ".join(map(str, row["weights_nonzero"]))  # bearing 2 is padded to bearing 1's |S|
-        print(f"| {row['variant']} | {nodes} | {parts} = {pr['total']} | {est:.1f} |")
+        print(f"| {row['variant']} | {nodes} | {parts} = {pr['total']} | {est:.1f} | {ent} | {est_e:.1f} |")
     print()
-    print("| variant | " + " | ".join([*points, *cases]) + " |")
-    print("|---|" + "---|" * (len(points) + len(cases)))
+    shown = cases if len(cases) <= 12 else []
+    print("| variant | " + " | ".join([*points, *shown]) + " | Newton at the points |")
+    print("|---|" + "---|" * (len(points) + len(shown) + 1))
     for row in rows:
-        cells = [_pct(row["points"][k]["error"]) for k in points] + [_pct(row["cases"][c]["error"]) for c in cases]
-        print(f"| {row['variant']} | " + " | ".join(cells) + " |")
+        cells = [_pct(row["points"][k]["error"]) for k in points] + [_pct(row["cases"][c]["error"]) for c in shown]
+        newton = [row["points"][k]["steady"] for k in points]
+        nw = ", ".join(f"{s['iterations']} it {s['residual']:.1e}" if s.get("converged") else "fail" for s in newton)
+        print(f"| {row['variant']} | " + " | ".join(cells) + f" | {nw} |")
+    if len(cases) > 1:
+        print()
+        print("| variant | cases | median | 95th percentile | max (case) | within +10 % of shipped |")
+        print("|---|---|---|---|---|---|")
+        for row in rows:
+            worst = np.array([_worst(row, c) for c in cases])
+            k = int(np.nanargmax(worst))
+            ratio = worst / np.array([_worst(ship, c) for c in cases])
+            print(
+                f"| {row['variant']} | {np.isfinite(worst).sum()} | {100 * np.nanmedian(worst):.3f} % | "
+                f"{100 * np.nanpercentile(worst, 95):.3f} % | {100 * worst[k]:.3f} % ({cases[k]}) | "
+                f"{int(np.sum(ratio <= 1.1))} of {len(cases)} (largest {100 * (np.nanmax(ratio) - 1):+.0f} %, "
+                f"{cases[int(np.nanargmax(ratio))]}) |"
+            )
     print()
     print("relative to the shipped model (worst bearing, per case):")
     for row in rows[1:]:
@@ -131,7 +191,7 @@ def print_tables(rows, points, cases, rhs_us, share) -> None:
         for k, src in [(k, "points") for k in points] + [(c, "cases") for c in cases]:
             a, b = row[src][k]["error"], ship[src][k]["error"]
             rel.append("fail" if a is None or b is None else f"{100 * (max(a) / max(b) - 1):+.0f} %")
-        print(f"| {row['variant']} | " + " | ".join(rel) + " |")
+        print(f"| {row['variant']} | " + " | ".join(rel[: len(points) + len(shown)]) + " |")
 
 
 def main(argv=None) -> None:
@@ -140,13 +200,14 @@ def main(argv=None) -> None:
     ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=VARIANTS)
     ap.add_argument("--tolerances", type=float, nargs="+", default=[3e-4, 1e-3], help="NNLS rtol of 'retrained'")
     ap.add_argument("--points", nargs="+", default=list(TEST_POINTS))
-    ap.add_argument("--cases", nargs="*", default=list(DEFAULT_CASES))
+    ap.add_argument("--cases", nargs="*", default=list(DEFAULT_CASES), help="case names, or 'all'")
     ap.add_argument("--validation-set", default="models/validation-set.json")
     ap.add_argument("--validation-cache", default=".cache/validation")
     ap.add_argument("--cache", default=".cache/snapshots", help="training snapshot cache")
     ap.add_argument("--fom-cache", default=".cache/fom_test_points.npz")
     ap.add_argument("--stride", type=int, default=1, help="every stride-th training snapshot")
-    ap.add_argument("--c-rhs-us", type=float, default=15.6, help="the shipped model's C µs per rhs (#4)")
+    ap.add_argument("--c-rhs-us", type=float, default=None,
+                    help="the shipped model's C µs per rhs (default: measured at #4 through ctypes)")  # fmt: skip
     ap.add_argument("--product-share", type=float, default=2.0 / 3.0, help="share of the packed product in it")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
@@ -154,11 +215,14 @@ def main(argv=None) -> None:
     model = load_model(args.model)
     Path(args.fom_cache).parent.mkdir(parents=True, exist_ok=True)
     refs = fom_references(model, args.points, Path(args.fom_cache))
-    cases = [c for c in load_validation_set(args.validation_set) if c.name in set(args.cases)]
+    cases = [c for c in load_validation_set(args.validation_set) if args.cases == ["all"] or c.name in set(args.cases)]
     val_refs = {
         c.name: reference_result(c, model.params, model.plan.grid, cache_dir=args.validation_cache) for c in cases
     }
     names = [c.name for c in cases]
+    if args.c_rhs_us is None:  # best of 5 at #4's initial state (study_ecsw.native_timings); NaN without the core
+        args.c_rhs_us = native_timings(model.adapt(*model.plan.points[0]), 5)["c_rhs_us"]
+        print(f"C rhs of the shipped model at #4: {args.c_rhs_us:.1f} µs", flush=True)
     rows = []
     with single_threaded_blas():
         if "shipped" in args.variants:
@@ -184,7 +248,8 @@ def main(argv=None) -> None:
         print_tables(rows, args.points, names, args.c_rhs_us, args.product_share)
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(rows, indent=1, default=float))
+        out = {"c_rhs_us": args.c_rhs_us, "product_share": args.product_share, "rows": rows}
+        Path(args.json).write_text(json.dumps(out, indent=1, default=float))
 
 
 if __name__ == "__main__":
