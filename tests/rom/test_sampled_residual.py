@@ -261,3 +261,54 @@ def test_parametric_residual_variant_is_not_a_model_file(tmp_path):
     np.testing.assert_array_equal(rom_v.rhs(0.0, y, rotor), rom.with_sampled_residual().rhs(0.0, y, rotor))
     with pytest.raises(ParameterError, match="study variant"):
         save_model(variant, tmp_path / "variant.npz")
+
+
+def _reconstructed_fom_rhs(model, y, rotor, fom):
+    """The FOM's rhs at the state reconstructed from the reduced one (its film rows are the film residual)."""
+    rec = model.reconstruction
+    full = np.zeros(fom.layout.size)
+    full[StateLayout.rotor] = y[StateLayout.rotor]
+    n, m = fom.ops.n, fom.ops.m
+    for k, g in enumerate(model.groups):
+        psi = rec["film"][k] @ y[model.layout.group_films[k]]
+        psig = rec["gamma"][k] @ y[model.layout.group_gammas[k]]
+        for pos, b in enumerate(g.bearings):
+            full[fom.layout.film[b]] = psi[pos * n : (pos + 1) * n]
+            full[fom.layout.gamma[b]] = psig[pos * m : (pos + 1) * m]
+    return fom.rhs(0.0, full, fom.rotor_model(rotor.operating_point))
+
+
+@pytest.mark.parametrize("coupling", ["per-bearing", "joint"])
+def test_residual_model_is_the_weighted_fom_residual_at_its_nodes(trained, coarse_fom, coupling):
+    """The variant's film rows are Σ_n ξ_n V[n, :]ᵀ R_n with R_n the FOM's film residual at the sampled node n of the
+    reconstructed state (f_v is exact in its DEIM modes, so the edge rows agree to round-off); a joint group's nodes
+    lie on both bearings."""
+    op, res, _, sampled, _, _, _ = trained
+    if coupling == "joint":
+        snaps = FilmSnapshots.from_result(coarse_fom, res, coarse_fom.params)
+        # f_v of two bearings stacked needs 6 modes ({1, cos θ, sin θ} per bearing) to be exact
+        ranks = ReductionRanks(film=14, gamma=6, f_v=6, u=6, v=10, w=6, g=4)
+        sampled = build_hrom(
+            coarse_fom.ops, coarse_fom.params, snaps, ranks=ranks, coupling="joint", operating_point=op, ecsw_rtol=3e-3
+        )
+        assert set(sampled.groups[0].samples["v"][1].tolist()) == {1, 2}
+    model = sampled.with_sampled_residual()
+    rotor = model.rotor_model(op)
+    m = coarse_fom.ops.m
+    for k in (len(res.time) // 3, len(res.time) - 1):
+        y = model.project_state(res.states[k])
+        f = _reconstructed_fom_rhs(model, y, rotor, coarse_fom)
+        got = model.rhs(0.0, y, rotor)
+        for i, g in enumerate(model.groups):
+            b, j, node = g.sampled_quadratic["nodes"].T
+            R = np.array(
+                [f[coarse_fom.layout.film[int(bb)]][(jj - 1) * m + ii] for bb, jj, ii in zip(b, j, node, strict=True)]
+            )
+            expected = g.sampled_quadratic["test"] @ R
+            rows = got[model.layout.group_films[i]]
+            np.testing.assert_allclose(rows, expected, rtol=0, atol=1e-9 * np.max(np.abs(expected)))
+    if coupling == "joint":
+        y = model.project_state(res.states[len(res.time) // 3])
+        J = model.jacobian(0.2, y, rotor)
+        fd = central_difference_jacobian(lambda x: model.rhs(0.2, x, rotor), y)
+        assert np.max(np.abs(J - fd)) / np.max(np.abs(J)) < 1e-6
