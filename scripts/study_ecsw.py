@@ -147,7 +147,7 @@ def main(argv=None) -> None:
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
 
-    model = load_model(args.model)
+    model = load_model(args.model).with_film_term("terms")  # the quadratic-term study (the file: residual since v5)
     Path(args.fom_cache).parent.mkdir(parents=True, exist_ok=True)
     refs = fom_references(model, args.points, Path(args.fom_cache))
     cases = [c for c in load_validation_set(args.validation_set) if c.name in set(args.cases)]

@@ -11,10 +11,13 @@ worst error falls, for at most ``--budget`` tries. ``--runs-per-kind K`` adds K 
 training point to the base plan (measured in docs/results.md "Validation set": at equal ranks they made every error
 larger, so the shipped model has none). ``--paper`` trains the paper's plan without enrichment. ``--ecsw-rtol``
 replaces the offline quadratic term G_r by the sampled (ECSW) one trained on the plan's snapshots
-(docs/nonlinear_term.md "ECSW"; 3e-4 matched the assembled term's accuracy).
+(docs/nonlinear_term.md "ECSW"; 3e-4 matched the assembled term's accuracy); with it, ``--film-term residual`` (the
+default, the shipped form) evaluates the whole film residual at those nodes (docs/nonlinear_term.md, "The whole
+film residual at the ECSW nodes"), ``terms`` keeps F_r and A_r.
 
     python scripts/train_default_model.py [--workers 2] [--cache .cache/snapshots] [--output models/default-40x40.npz]
         [--budget 4] [--target-error 0.005] [--runs-per-kind 0] [--paper] [--ecsw-rtol 3e-4]
+        [--film-term residual]
 """
 
 from __future__ import annotations
@@ -47,6 +50,12 @@ def main(argv=None) -> None:
         default=None,
         help="replace the offline quadratic term G_r by the sampled (ECSW) one at this NNLS tolerance (e.g. 3e-4)",
     )
+    ap.add_argument(
+        "--film-term",
+        choices=("residual", "terms"),
+        default="residual",
+        help="with --ecsw-rtol: the whole film residual at the ECSW nodes (shipped) or the three film terms",
+    )
     args = ap.parse_args(argv)
     params = RotorBearingParameters()
     plan = TrainingPlan(grid=Grid(args.grid, args.grid), stored_rank=40)
@@ -74,6 +83,8 @@ def main(argv=None) -> None:
     if args.ecsw_rtol is not None:
         model = model.with_sampled_quadratic(ecsw_training(model, args.cache), args.ecsw_rtol)
         print(f"sampled quadratic term: {model.info['sampled_quadratic']}")
+        if args.film_term == "residual":
+            model = model.with_sampled_residual()
     path = save_model(model, args.output)
     print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB) in {time.perf_counter() - t0:.1f} s")
 

@@ -138,6 +138,8 @@ def _offline_rows(path: Path, meta: dict) -> list[tuple[str, str]]:
                 f"{sampled['rtol']:g}; exact coefficients there",
             )
         )
+        if meta.get("film_term") == "residual":
+            rows.append(("film rows", "the whole film residual at those nodes (groove pumping and Couette too)"))
     return rows
 
 

@@ -27,6 +27,11 @@ no ``….quadratic``, but ``….ecsw_test`` (r, n_S), ``….ecsw_stencil`` (n_S,
 float64 and ``….ecsw_slot`` (n_S,), ``….ecsw_nodes`` (n_S, 3) in int64, its ``samples_v`` listing every
 (k, bearing, θ-node) of the sampled nodes. A version-4 file with assembled groups only is laid out as version 3.
 
+Since version 5 the metadata's ``film_term`` says how the film rows of the offline models are evaluated: "terms"
+(their three reduced terms, as every older file) or "residual" (the whole film residual at the ECSW nodes of
+sampled groups, :meth:`~gbrom.parametric.parametric_model.ParametricModel.with_sampled_residual`: the same arrays,
+read differently; an older gbrom refuses the file instead of running it with the other form).
+
 Version 1 files (no offline operators) still load; their default method stays the online one they were saved with.
 Version 2 files (no extra runs) load as plans of grid runs only.
 
@@ -55,10 +60,13 @@ from .pointdata import OfflineModel, PointBases, TrainingPlan
 __all__ = ["FORMAT", "FORMAT_VERSION", "load_model", "read_metadata", "save_model"]
 
 FORMAT = "gbrom-parametric-model"
-FORMAT_VERSION = 4
+FORMAT_VERSION = 5
+#: Values of the metadata's ``film_term`` (version 5): the film rows as their three reduced terms (the sampled
+#: quadratic term, F_r and A_r), or as the whole film residual at the ECSW nodes of sampled groups.
+FILM_TERM_TERMS, FILM_TERM_RESIDUAL = "terms", "residual"
 #: Versions this gbrom reads (1: bases only, online adaptation; 2: plus offline operators; 3: plus the plan's extra
 #: snapshot runs and their outcomes; 4: an offline group may hold a sampled (ECSW) quadratic term).
-READABLE_VERSIONS = (1, 2, 3, 4)
+READABLE_VERSIONS = (1, 2, 3, 4, 5)
 #: Integer arrays of an offline group (the others are float).
 _INTEGER_ARRAYS = ("ecsw_slot", "ecsw_nodes")
 #: Offline operators stored in ``operator_dtype`` (the others always in float64).
@@ -97,9 +105,6 @@ def save_model(model, path: str | Path, *, compress: bool = True, operator_dtype
         The written file.
     """
     path = Path(path)
-    if model.sampled_residual:
-        raise ParameterError("the sampled film residual is a study variant, not a model file: save the model it was "
-                             "made from")  # fmt: skip
     arrays: dict[str, np.ndarray] = {}
     for i, pb in enumerate(model.points):
         for k in range(len(pb.film)):
@@ -155,6 +160,7 @@ def save_model(model, path: str | Path, *, compress: bool = True, operator_dtype
         "runs": _run_outcomes(model),
         "enrichment": model.info.get("enrichment"),
         "sampled_quadratic": model.info.get("sampled_quadratic"),
+        "film_term": FILM_TERM_RESIDUAL if model.sampled_residual else FILM_TERM_TERMS,
         "checksum": _checksum(arrays),
     }
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -287,7 +293,10 @@ def load_model(path: str | Path, *, params: RotorBearingParameters | None = None
 def _model(path, meta, file_params, plan, ranks, points, offline):
     from .parametric_model import ParametricModel
 
-    return ParametricModel(
+    film_term = meta.get("film_term", FILM_TERM_TERMS)  # versions <= 4: the three terms
+    if film_term not in (FILM_TERM_TERMS, FILM_TERM_RESIDUAL):
+        raise ParameterError(f"film_term must be {FILM_TERM_TERMS!r} or {FILM_TERM_RESIDUAL!r}, got {film_term!r}")
+    model = ParametricModel(
         file_params,
         plan,
         ranks,
@@ -305,9 +314,11 @@ def _model(path, meta, file_params, plan, ranks, points, offline):
             "runs": meta.get("runs"),
             "enrichment": meta.get("enrichment"),
             "sampled_quadratic": meta.get("sampled_quadratic"),
+            "training_time": meta.get("training_time_s"),  # kept when the model is saved again
         },
         offline=offline,
     )
+    return model.with_sampled_residual() if film_term == FILM_TERM_RESIDUAL else model
 
 
 def _read_points(arrays, plan, meta) -> list[PointBases]:

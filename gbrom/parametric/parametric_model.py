@@ -112,8 +112,8 @@ class ParametricModel:
     max_extrapolation: float = 0.25
     info: dict = field(default_factory=dict)
     offline: list[OfflineModel] = field(default_factory=list)
-    #: True for the study variant whose offline reduced models evaluate the whole film residual at the ECSW nodes
-    #: (:meth:`with_sampled_residual`; not a model-file field).
+    #: True when the offline reduced models evaluate the whole film residual at the ECSW nodes
+    #: (:meth:`with_sampled_residual`; saved as the model file's ``film_term`` "residual").
     sampled_residual = False
 
     def __post_init__(self) -> None:
@@ -585,12 +585,19 @@ class ParametricModel:
     def with_sampled_residual(self) -> ParametricModel:
         """A copy whose reduced models evaluate the whole film residual at the ECSW nodes of their sampled quadratic
         terms (:meth:`HyperReducedModel.with_sampled_residual
-        <gbrom.rom.reduced_model.HyperReducedModel.with_sampled_residual>`): a NumPy study variant, not saved to a
-        model file (docs/nonlinear_term.md, "The whole film residual at the ECSW nodes")."""
-        if not self.offline or not all(g.sampled for om in self.offline for g in om.groups):
+        <gbrom.rom.reduced_model.HyperReducedModel.with_sampled_residual>`); a model file records it (``film_term``;
+        docs/nonlinear_term.md, "The whole film residual at the ECSW nodes")."""
+        return self.with_film_term("residual")
+
+    def with_film_term(self, form: str) -> ParametricModel:
+        """A copy whose reduced models evaluate their film rows as ``form``: "residual" (:meth:`with_sampled_residual`)
+        or "terms" (the sampled quadratic term, F_r and A_r: model files before version 5)."""
+        if form not in ("terms", "residual"):
+            raise ParameterError(f"form must be 'terms' or 'residual', got {form!r}")
+        if form == "residual" and (not self.offline or not all(g.sampled for om in self.offline for g in om.groups)):
             raise ParameterError("the sampled film residual needs offline groups with a sampled (ECSW) quadratic term")
         other = copy.copy(self)
-        other.sampled_residual = True
+        other.sampled_residual = form == "residual"
         other.check_offline()  # a fresh cache of reduced models
         return other
 

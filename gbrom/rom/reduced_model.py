@@ -361,8 +361,7 @@ class HyperReducedModel(TransientModel):
     """
 
     kind = "h-ROM"
-    #: True for the study variant whose film rows are the whole film residual at the ECSW nodes
-    #: (:meth:`with_sampled_residual`; NumPy engine only).
+    #: True when the film rows are the whole film residual at the ECSW nodes (:meth:`with_sampled_residual`).
     sampled_residual = False
 
     def __init__(
@@ -459,10 +458,6 @@ class HyperReducedModel(TransientModel):
         or the NumPy reference (``engine="numpy"``); :mod:`gbrom.rom.native.driver`."""
         from .native.driver import resolve_engine, simulate_native
 
-        if self.sampled_residual:  # a NumPy study variant: the C core does not evaluate it
-            if engine == "native":
-                raise ParameterError("engine='native': the sampled film residual is evaluated by NumPy only")
-            engine = "numpy" if engine == "auto" else engine
         if resolve_engine(engine) == "native":
             return simulate_native(self, operating_point, **options)
         return super().simulate(operating_point, **options)
@@ -665,7 +660,7 @@ class HyperReducedModel(TransientModel):
         if self.indicator is not None:  # on the compiled core when available (held to NumPy by the tests)
             from .native.driver import error_indicator_batch
 
-            eta = None if self.sampled_residual else error_indicator_batch(self, taus, states, rotor, rates)
+            eta = error_indicator_batch(self, taus, states, rotor, rates)
             if eta is None:
                 if rates is None:
                     ydots = [None] * len(taus)
@@ -746,14 +741,23 @@ class HyperReducedModel(TransientModel):
         nodes of its sampled quadratic terms (:class:`~gbrom.rom.terms.ReducedSampledResidualTerm`): the
         groove-pumping and Couette terms at those nodes with the weights ξ_n, instead of F_r and A_r.
 
-        A study variant (docs/nonlinear_term.md, "The whole film residual at the ECSW nodes"): NumPy engine only
-        (``engine="auto"`` runs NumPy, ``"native"`` and the C export refuse it).
+        The form of the shipped model (a model file's ``film_term`` "residual", :mod:`gbrom.parametric.modelfile`;
+        docs/nonlinear_term.md, "The whole film residual at the ECSW nodes"); the C core evaluates it too (export
+        ``quadratic_kind`` 2).
         """
-        if not all(g.sampled for g in self.groups):
+        return self.with_film_term("residual")
+
+    def with_film_term(self, form: str) -> HyperReducedModel:
+        """The same model (shared online arrays) with its film rows evaluated as ``form``: "residual"
+        (:meth:`with_sampled_residual`) or "terms" (the sampled quadratic term, F_r and A_r: the form before
+        model-file version 5, kept to reproduce earlier figures)."""
+        if form not in ("terms", "residual"):
+            raise ParameterError(f"form must be 'terms' or 'residual', got {form!r}")
+        if form == "residual" and not all(g.sampled for g in self.groups):
             raise ParameterError("the sampled film residual needs groups with a sampled (ECSW) quadratic term")
         other = copy.copy(self)
-        other.sampled_residual = True
-        other.replace_groups(self.groups)  # the same arrays, the variant's term batches
+        other.sampled_residual = form == "residual"
+        other.replace_groups(self.groups)  # the same arrays, the form's term batches
         return other
 
     def replace_groups(self, groups: list[ReducedGroup]) -> None:

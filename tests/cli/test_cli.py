@@ -560,7 +560,7 @@ def test_info_model(model_file):
     assert result.exit_code == 0, result.output
     out = result.output
     for needle in (
-        "version 4",  # model file format (offline operators since 2, extra runs since 3, sampled quadratic since 4)
+        "version 5",  # model format (offline operators since 2, extra runs 3, sampled quadratic 4, film term 5)
         "9 runs (9 centred), 0 ended in contact",
         "gbrom version",
         "created",

@@ -164,7 +164,7 @@ def test_old_format_loads_with_online_adaptation(shipped_kind, tmp_path, coarse_
 
 
 def test_format_errors_name_what_is_wrong(tmp_path, coarse_model_file):
-    assert read_metadata(coarse_model_file)["format_version"] == FORMAT_VERSION == 4
+    assert read_metadata(coarse_model_file)["format_version"] == FORMAT_VERSION == 5
     with np.load(coarse_model_file) as data:
         arrays = {k: np.asarray(data[k]) for k in data.files}
     meta = json.loads(str(arrays["metadata"]))

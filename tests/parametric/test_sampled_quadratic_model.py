@@ -36,7 +36,7 @@ def test_sampled_model_file_round_trip(models, tmp_path):
     _, sampled = models
     path = save_model(sampled, tmp_path / "ecsw.npz")
     meta = read_metadata(path)
-    assert meta["format_version"] == FORMAT_VERSION == 4
+    assert meta["format_version"] == FORMAT_VERSION == 5
     assert meta["sampled_quadratic"]["rtol"] == 1e-3
     loaded = load_model(path)
     for om, om0 in zip(loaded.offline, sampled.offline, strict=True):

@@ -147,7 +147,7 @@ def test_a_richer_plan_trains_saves_and_shows_in_info(tmp_path):
     model = train_parametric_model(plan, ranks=TINY_RANKS, cache_dir=tmp_path / "cache", progress=False)
     path = save_model(model, tmp_path / "rich.npz")
     meta = read_metadata(path)
-    assert meta["format_version"] == FORMAT_VERSION == 4
+    assert meta["format_version"] == FORMAT_VERSION == 5
     assert len(meta["runs"]) == 4 + 4 * 3 + 1
     assert [r["kind"] for r in meta["runs"][:4]] == ["centred"] * 4
     assert meta["runs"][-1]["outcome"].startswith("contact")

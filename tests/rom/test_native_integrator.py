@@ -29,7 +29,11 @@ pytestmark = pytest.mark.skipif(
 def shipped():
     from gbrom.parametric.modelfile import load_model
 
-    return load_model(REPO / "models" / "default-40x40.npz").adapt(krpm(87), 38.0)
+    # the film rows as three terms (model files before version 5): the exact step-count comparison below needs
+    # a model whose step sequence survives round-off; with the whole residual at the nodes (the shipped form) a
+    # 1e-15 perturbation of the NumPy run's own start already moves it by 3 of 1003 steps at rtol 1e-6
+    # (tests/rom/test_sampled_residual.py compares C and NumPy on that form)
+    return load_model(REPO / "models" / "default-40x40.npz").with_film_term("terms").adapt(krpm(87), 38.0)
 
 
 def _native(model, op, imbalance=True):

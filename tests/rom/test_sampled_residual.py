@@ -1,7 +1,8 @@
 """The whole film residual at the ECSW nodes (study variant): the term's Jacobians, equality with the full-order film
 rows at complete sampling, the model's Jacobian (rotor position included), training for the residual, and the
-guards that keep it off the C core and out of model files."""
+C core against it (export quadratic_kind 2) and its model-file field."""
 
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -12,10 +13,11 @@ from gbrom.discretization.film import STENCILS
 from gbrom.discretization.terms import CouetteTerm, FilmConditions, GroovePumpingTerm, QuadraticTerm
 from gbrom.errors import ParameterError
 from gbrom.model.fom import FullOrderModel
-from gbrom.parameters import Grid, OperatingPoint, krpm
+from gbrom.parameters import ExternalLoad, Grid, OperatingPoint, PiecewiseLinear, krpm
 from gbrom.rom.bases import ReductionRanks
 from gbrom.rom.ecsw import ECSWTraining, sampled_quadratic_groups
-from gbrom.rom.native.export import export_bytes
+from gbrom.rom.native.binding import NativeModel, native_available, native_unavailable_reason
+from gbrom.rom.native.export import GROUP_HEADER, export_bytes
 from gbrom.rom.reduced_model import HyperReducedModel
 from gbrom.rom.reductor import build_hrom
 from gbrom.rom.snapshots import FilmSnapshots
@@ -26,6 +28,9 @@ RNG = np.random.default_rng(11)
 G, R, NS, NB, NODES = 2, 4, 7, 9, 3
 COND = FilmConditions(couette=31.0, cs=-17.0, edge_pressure=1.2)
 SHIPPED = Path(__file__).parents[2] / "models" / "default-40x40.npz"
+needs_native = pytest.mark.skipif(
+    not native_available(), reason=f"no compiled core on this machine: {native_unavailable_reason()}"
+)
 
 
 def random_term(cls=ReducedSampledResidualTerm):
@@ -216,15 +221,66 @@ def test_residual_model_leaves_the_default_model_alone(trained):
         assembled.with_sampled_residual()
 
 
-def test_residual_model_stays_off_the_c_core(trained):
+def _row_relative(actual, expected):
+    expected, actual = np.atleast_2d(expected), np.atleast_2d(actual)
+    scale = np.max(np.abs(expected), axis=1, keepdims=True)
+    return float(np.max(np.abs(actual - expected) / np.where(scale > 0, scale, 1.0)))
+
+
+@needs_native
+def test_c_core_matches_numpy_on_the_residual(trained):
+    """rhs and Jacobian of the C core (export quadratic_kind 2) against the NumPy term at perturbed states, with a
+    speed ramp and loads (c_s, Λ_c and the rotor position change the nodes' groove-pumping and Couette terms)."""
+    op, res, _, sampled, retrained, _, _ = trained
+    load = ExternalLoad(lambda t: 0.4 + 30 * t, lambda t: -0.3 * np.cos(900 * t), 2e-3, lambda t: -1e-3 + 0.1 * t)
+    ramp = OperatingPoint(PiecewiseLinear((0.0, 0.02), (krpm(90), krpm(110))), 25.0, load)
+    rng = np.random.default_rng(7)
+    for model in (sampled.with_sampled_residual(), retrained.with_sampled_residual()):
+        native, L = NativeModel(model), model.layout
+        for rotor, tau in ((model.rotor_model(op), 3.0), (model.rotor_model(ramp), 120.0)):
+            for k in (len(res.time) // 3, len(res.time) - 1):
+                y = model.project_state(res.states[k])
+                y[StateLayout.velocity] += rng.normal(0.0, 0.02, 4)
+                y[L.films.start :] *= 1.0 + 0.01 * rng.standard_normal(y.size - L.films.start)
+                native.set_rotor(rotor, tau)
+                f, fc = model.rhs(tau, y, rotor), native.rhs(y)
+                for sl in (StateLayout.position, StateLayout.velocity, L.films, L.gammas):
+                    assert _row_relative(fc[sl][None], f[sl][None]) < 1e-12
+                assert _row_relative(native.jacobian(y), model.jacobian(tau, y, rotor)) < 1e-12
+    # and it is not the quadratic-only form's C model (which would differ by F_r and A_r)
+    y = sampled.project_state(res.states[len(res.time) // 3])
+    quadratic_only = NativeModel(sampled)
+    quadratic_only.set_rotor(sampled.rotor_model(op), 3.0)
+    f_res = sampled.with_sampled_residual().rhs(3.0, y, sampled.rotor_model(op))
+    assert _row_relative(quadratic_only.rhs(y)[L.films][None], f_res[L.films][None]) > 1e-6
+
+
+@needs_native
+def test_c_core_orbit_matches_numpy_on_the_residual(trained):
     op, _, _, sampled, _, _, _ = trained
     model = sampled.with_sampled_residual()
-    with pytest.raises(ParameterError, match="NumPy"):
-        export_bytes(model)
-    with pytest.raises(ParameterError, match="NumPy"):
-        model.simulate(op, revolutions=1, engine="native")
-    run = model.simulate(op, revolutions=1, outputs_per_revolution=10, engine="auto")
-    assert run.stats.get("engine") != "native"  # a native run says so in its stats
+    kw = {"revolutions": 3, "outputs_per_revolution": 20, "initial_position": (0.2, -0.1, 0.01, 0.0)}
+    a = model.simulate(op, engine="numpy", **kw)
+    b = model.simulate(op, engine="native", **kw)
+    assert b.stats["engine"] == "native" and b.stats["n_steps"] == a.stats["n_steps"]
+    err = np.max(np.abs(a.eccentricity - b.eccentricity), axis=(1, 2)) / np.max(np.abs(a.eccentricity))
+    # Round-off grows along the orbit: this NumPy run itself moves by 4.4e-8 over the 3 revolutions when its film
+    # coordinates are perturbed by 1e-15 relative (the quadratic-only form: 2.4e-9), and C and NumPy rhs differ by
+    # up to ~1e-13. Over the first revolution they stay below 1e-9.
+    assert np.max(err[:21]) < 1e-9
+    assert np.max(err) < 1e-6
+    np.testing.assert_allclose(b.error_indicator[:21], a.error_indicator[:21], rtol=1e-8)  # C's indicator too
+
+
+def test_export_header_marks_the_residual(trained):
+    _, _, _, sampled, _, _, _ = trained
+    data = export_bytes(sampled.with_sampled_residual())
+    n_nodes, n_params = struct.unpack_from("<2q", data, 8 + 3 * 8)
+    off = 8 + 6 * 8 + 8 * n_params + 3 * 8 * n_nodes
+    header = dict(zip(GROUP_HEADER, struct.unpack_from(f"<{len(GROUP_HEADER)}q", data, off), strict=True))
+    assert header["quadratic_kind"] == 2
+    # the residual's block holds 4 stencil indices more than the quadratic term's
+    assert len(data) - len(export_bytes(sampled)) == 8 * 4 * len(sampled.groups)
 
 
 def test_residual_target_needs_the_conditions(trained, coarse_fom):
@@ -246,21 +302,39 @@ def test_residual_target_needs_the_conditions(trained, coarse_fom):
         ECSWTraining(training.snapshots, training.edge_pressure, couette=[], cs=training.cs)
 
 
-def test_parametric_residual_variant_is_not_a_model_file(tmp_path):
-    from gbrom.parametric.modelfile import load_model, save_model
+def test_parametric_residual_variant_is_saved_as_such(tmp_path):
+    from gbrom.parametric.modelfile import load_model, read_metadata, save_model
 
     model = load_model(SHIPPED)
-    variant = model.with_sampled_residual()
-    assert not model.sampled_residual and variant.sampled_residual
-    point = model.plan.points[0]
-    rom, rom_v = model.adapt(*point), variant.adapt(*point)
-    assert not rom.sampled_residual and rom_v.sampled_residual
+    base = model.with_sampled_residual() if not model.sampled_residual else model
+    point = base.plan.points[0]
+    rom_v = base.adapt(*point)
+    assert rom_v.sampled_residual
     op = OperatingPoint(point[0], point[1])
-    rotor = rom.rotor_model(op)
-    y = rom.steady_initial_guess(rotor)
-    np.testing.assert_array_equal(rom_v.rhs(0.0, y, rotor), rom.with_sampled_residual().rhs(0.0, y, rotor))
-    with pytest.raises(ParameterError, match="study variant"):
-        save_model(variant, tmp_path / "variant.npz")
+    rotor = rom_v.rotor_model(op)
+    y = rom_v.steady_initial_guess(rotor)
+    path = save_model(base, tmp_path / "variant.npz")
+    assert read_metadata(path)["film_term"] == "residual"
+    again = load_model(path)
+    assert again.sampled_residual
+    np.testing.assert_array_equal(again.adapt(*point).rhs(0.0, y, rotor), rom_v.rhs(0.0, y, rotor))
+
+
+def test_model_file_refuses_an_unknown_film_term(tmp_path, monkeypatch):
+    from gbrom.errors import ModelFileError
+    from gbrom.parametric import modelfile
+
+    path = modelfile.save_model(load_model_shipped(), tmp_path / "m.npz")
+    meta = modelfile.read_metadata(path)
+    monkeypatch.setattr(modelfile, "read_metadata", lambda p: {**meta, "film_term": "everything"})
+    with pytest.raises(ModelFileError, match="film_term"):
+        modelfile.load_model(path)
+
+
+def load_model_shipped():
+    from gbrom.parametric.modelfile import load_model
+
+    return load_model(SHIPPED)
 
 
 def _reconstructed_fom_rhs(model, y, rotor, fom):
@@ -312,3 +386,22 @@ def test_residual_model_is_the_weighted_fom_residual_at_its_nodes(trained, coars
         J = model.jacobian(0.2, y, rotor)
         fd = central_difference_jacobian(lambda x: model.rhs(0.2, x, rotor), y)
         assert np.max(np.abs(J - fd)) / np.max(np.abs(J)) < 1e-6
+
+
+def test_film_term_forms_switch_both_ways():
+    from gbrom.parametric.modelfile import load_model
+
+    shipped = load_model(SHIPPED).with_film_term("residual")
+    terms = shipped.with_film_term("terms")
+    point = shipped.plan.points[4]
+    rom, rom_t = shipped.adapt(*point), terms.adapt(*point)
+    assert rom.sampled_residual and not rom_t.sampled_residual
+    rotor = rom.rotor_model(OperatingPoint(point[0], point[1]))
+    y = rom.steady_initial_guess(rotor)
+    f_res, f_terms = rom.rhs(0.0, y, rotor), rom_t.rhs(0.0, y, rotor)
+    np.testing.assert_array_equal(rom_t.with_film_term("residual").rhs(0.0, y, rotor), f_res)
+    np.testing.assert_array_equal(rom.with_film_term("terms").rhs(0.0, y, rotor), f_terms)
+    films = rom.layout.films
+    assert 0 < np.max(np.abs(f_res[films] - f_terms[films])) < 1e-2 * np.max(np.abs(f_terms[films]))
+    with pytest.raises(ParameterError, match="form"):
+        rom.with_film_term("quadratic")

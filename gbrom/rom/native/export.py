@@ -51,7 +51,7 @@ MAGIC = b"GBROMCR\0"
 #: 4: a group's quadratic term is assembled (G_r) or sampled (ECSW), two more group-header fields; 3: plus the
 #: optional error-indicator section at the end; 2: G_r stored in the model's dtype (float32 or float64), its width
 #: in the group header; 1: all float64.
-FORMAT_VERSION = 4
+FORMAT_VERSION = 5
 
 #: Physical parameters in the order of the ``params`` block (SI units, derived ratios nondimensional).
 PARAMETER_NAMES = (
@@ -94,11 +94,12 @@ GROUP_HEADER = (
     "film_offset",  # first film coordinate of the group in the state vector
     "gamma_offset",  # first mid-plane coordinate of the group in the state vector
     "quadratic_width",  # bytes per stored G_r entry: 4 (float32) or 8 (float64); 0 for a sampled term
-    "quadratic_kind",  # 0: assembled G_r; 1: sampled (ECSW, gbrom.rom.ecsw)
+    "quadratic_kind",  # 0: assembled G_r; 1: sampled (ECSW, gbrom.rom.ecsw); 2: the sampled film residual
     "n_sampled",  # sampled nodes n_S of the ECSW term (0 for G_r)
 )
-#: quadratic_kind values.
-QUADRATIC_ASSEMBLED, QUADRATIC_SAMPLED = 0, 1
+#: quadratic_kind values: G_r; the sampled (ECSW) quadratic term; the whole film residual at the ECSW nodes
+#: (:class:`~gbrom.rom.terms.ReducedSampledResidualTerm`, no F_r or A_r rows used).
+QUADRATIC_ASSEMBLED, QUADRATIC_SAMPLED, QUADRATIC_SAMPLED_RESIDUAL = 0, 1, 2
 
 #: Little-endian storage of G_r for each dtype a model may hold it in (``gbrom.rom.terms.quadratic_storage``).
 QUADRATIC_STORAGE = {np.dtype(np.float32): "<f4", np.dtype(np.float64): "<f8"}
@@ -128,9 +129,10 @@ def _node_keys(model: HyperReducedModel) -> np.ndarray:
     return np.unique(np.concatenate(keys))
 
 
-def _sampled_quadratic_blocks(g, s_v: int) -> list[bytes]:
+def _sampled_quadratic_blocks(g, s_v: int, residual: bool = False) -> list[bytes]:
     """The sampled (ECSW) quadratic term of a group, in place of G_r: int64 n_stencils, int64 × 18 stencil pairs
-    (D_k, E_k), int64 slot[n_S], float64 test (r, n_S), float64 stencil rows (n_S, n_stencils, nb)."""
+    (D_k, E_k), for the sampled film residual int64 × 4 (the groove-pumping stencils C_1..C_3, the Couette
+    stencil), int64 slot[n_S], float64 test (r, n_S), float64 stencil rows (n_S, n_stencils, nb)."""
     sq = g.sampled_quadratic
     ns, nst = sq["weights"].size, len(STENCILS)
     d, e = quadratic_stencil_pairs()
@@ -142,9 +144,11 @@ def _sampled_quadratic_blocks(g, s_v: int) -> list[bytes]:
         if np.shape(sq[name]) != shape:
             raise ParameterError(f"sampled quadratic {name} has shape {np.shape(sq[name])}, expected {shape}")
     order = _nodes_by_columns(np.asarray(sq["stencil"]))
+    lin, cs, _ = stencil_tables()
     return [
         np.array([nst], dtype="<i8").tobytes(),
         np.stack([d, e], axis=1).astype("<i8").tobytes(),
+        *([np.asarray([*cs, lin], dtype="<i8").tobytes()] if residual else []),
         np.asarray(sq["slot"], dtype="<i8")[order].tobytes(),
         np.ascontiguousarray(np.asarray(sq["test"])[:, order], dtype="<f8").tobytes(),
         np.ascontiguousarray(np.asarray(sq["stencil"])[order], dtype="<f8").tobytes(),
@@ -174,9 +178,6 @@ def export_bytes(model: HyperReducedModel) -> bytes:
     """
     if not isinstance(model, HyperReducedModel):
         raise ParameterError("model must be a HyperReducedModel")
-    if model.sampled_residual:
-        raise ParameterError("the sampled film residual (a NumPy study variant) has no C layout: export the model it "
-                             "was made from")  # fmt: skip
     m = model.n_theta - 1
     keys = _node_keys(model)
     theta = (keys % m) * (2.0 * math.pi / m)
@@ -195,8 +196,10 @@ def export_bytes(model: HyperReducedModel) -> bytes:
         if len(g.bearings) not in (1, 2):
             raise ParameterError(f"a group must hold one or two bearings, got {g.bearings}")
         sizes = {name: int(g.samples[name][0].size) for name in FAMILIES}
+        kind = QUADRATIC_ASSEMBLED
         if g.sampled:
             quadratic_format, n_sampled = None, int(g.sampled_quadratic["weights"].size)
+            kind = QUADRATIC_SAMPLED_RESIDUAL if model.sampled_residual else QUADRATIC_SAMPLED
         else:
             quadratic_dtype = np.asarray(g.quadratic).dtype
             if quadratic_dtype not in QUADRATIC_STORAGE:
@@ -217,7 +220,7 @@ def export_bytes(model: HyperReducedModel) -> bytes:
             film0,
             gamma0,
             0 if g.sampled else np.dtype(quadratic_format).itemsize,
-            QUADRATIC_SAMPLED if g.sampled else QUADRATIC_ASSEMBLED,
+            kind,
             n_sampled,
         ]
         out.append(np.asarray(header, dtype="<i8").tobytes())
@@ -237,7 +240,7 @@ def export_bytes(model: HyperReducedModel) -> bytes:
         }
         for name, shape in expected.items():
             if shape is None:
-                out += _sampled_quadratic_blocks(g, sizes["v"])
+                out += _sampled_quadratic_blocks(g, sizes["v"], residual=model.sampled_residual)
                 continue
             arr = np.asarray(getattr(g, name))
             if arr.shape != shape:

@@ -39,6 +39,9 @@ typedef struct {
     /* or the sampled (ECSW) quadratic term (sampled = 1): n_S nodes, their stencil rows W (n_S x n_st x nb), the
      * weighted test rows (r x n_S), the node slot of each node in the v samples (v_k at slot j is sample k nn + j) */
     int sampled, ns, nst, nn, qd[9], qe[9];
+    /* residual (quadratic kind 2): the whole film residual at the nodes, q_n += c_s Σ_i u_i F_{uc[i]} − Λ_c F_{ulin}
+     * (no F_r, no A_r rows) */
+    int residual, uc[3], ulin;
     const int64_t *slot;
     const double *test, *wst;
     double psi_scale;
@@ -283,13 +286,15 @@ static int read_group(reader_t *rd, gbrom_model *m, group_t *g) {
     for (int k = 0; k < N_FAMILIES; k++) g->s[k] = (int)h[6 + k];
     g->film_off = (int)h[11]; g->gamma_off = (int)h[12];
     const int64_t quad_width = h[13]; /* bytes per stored G_r entry: 4 (float32) or 8 (float64); 0 when sampled */
-    g->sampled = (int)h[14];          /* quadratic kind: 0 assembled G_r, 1 sampled (ECSW) */
+    const int64_t kind = h[14];       /* 0 assembled G_r, 1 sampled (ECSW) quadratic term, 2 sampled film residual */
     g->ns = (int)h[15];               /* sampled nodes n_S (0 when assembled) */
-    if (g->sampled == 0) {
+    if (kind == 0) {
         if ((quad_width != 4 && quad_width != 8) || g->ns != 0) return 0;
-    } else if (g->sampled != 1 || quad_width != 0 || g->ns < 1 || g->ns > 1000000) {
+    } else if ((kind != 1 && kind != 2) || quad_width != 0 || g->ns < 1 || g->ns > 1000000) {
         return 0;
     }
+    g->sampled = kind != 0;
+    g->residual = kind == 2;
     if (g->n_bearings < 1 || g->n_bearings > 2 || g->r < 1 || g->rg < 1 || g->m_fv < 1) return 0;
     for (int b = 0; b < g->n_bearings; b++)
         if (g->bearing[b] != 1 && g->bearing[b] != 2) return 0;
@@ -320,6 +325,7 @@ static int read_group(reader_t *rd, gbrom_model *m, group_t *g) {
         if (!rd->ok || g->nst < 1 || g->nst > 64 || g->s[FAM_V] % QUAD_TERMS != 0) return 0;
         g->nn = g->s[FAM_V] / QUAD_TERMS;
         const int64_t *pairs = take(rd, 2 * QUAD_TERMS);
+        const int64_t *lin_stencils = g->residual ? take(rd, 4) : NULL; /* 3 groove-pumping stencils, Couette's */
         g->slot = take(rd, (size_t)g->ns);
         g->test = take(rd, (size_t)g->r * g->ns);
         g->wst = take(rd, (size_t)g->ns * g->nst * nb);
@@ -328,6 +334,12 @@ static int read_group(reader_t *rd, gbrom_model *m, group_t *g) {
             g->qd[k] = (int)pairs[2 * k];
             g->qe[k] = (int)pairs[2 * k + 1];
             if (g->qd[k] < 0 || g->qd[k] >= g->nst || g->qe[k] < 0 || g->qe[k] >= g->nst) return 0;
+        }
+        if (g->residual) {
+            for (int i = 0; i < 4; i++)
+                if (lin_stencils[i] < 0 || lin_stencils[i] >= g->nst) return 0;
+            for (int i = 0; i < 3; i++) g->uc[i] = (int)lin_stencils[i];
+            g->ulin = (int)lin_stencils[3];
         }
         for (int n = 0; n < g->ns; n++)
             if (g->slot[n] < 0 || g->slot[n] >= g->nn) return 0;
@@ -375,8 +387,9 @@ static int read_group(reader_t *rd, gbrom_model *m, group_t *g) {
     const int su = g->s[FAM_U], sw = g->s[FAM_W], sg = g->s[FAM_G];
     g->off_w = 0;
     g->off_cs = g->sampled ? g->ns * g->nst : 0;
-    g->off_lin = g->off_cs + g->r * su;
-    g->off_k = g->off_lin + g->r;
+    /* a sampled film residual evaluates the groove-pumping and Couette terms at its nodes: no F_r, A_r rows */
+    g->off_lin = g->off_cs + (g->residual ? 0 : g->r * su);
+    g->off_k = g->off_lin + (g->residual ? 0 : g->r);
     g->off_f = g->off_k + g->rg * sw;
     g->lin_rows = g->off_f + nf * sg;
     g->lin_panels = panels_of(g->lin_rows);
@@ -393,8 +406,10 @@ static int read_group(reader_t *rd, gbrom_model *m, group_t *g) {
         pack_rows(g->wst, g->ns * g->nst, nb, g->lin_pack, g->off_w);
         pack_rows(g->test, g->r, g->ns, g->test_pack, 0);
     }
-    pack_rows(g->cs, g->r * su, nb, g->lin_pack, g->off_cs);
-    pack_rows(g->linear, g->r, nb, g->lin_pack, g->off_lin);
+    if (!g->residual) {
+        pack_rows(g->cs, g->r * su, nb, g->lin_pack, g->off_cs);
+        pack_rows(g->linear, g->r, nb, g->lin_pack, g->off_lin);
+    }
     pack_rows(g->iface, g->rg * sw, nb, g->lin_pack, g->off_k);
     pack_rows(g->force, nf * sg, nb, g->lin_pack, g->off_f);
     g->lin_range = malloc(sizeof(int) * 2 * (size_t)g->lin_panels + 1);
@@ -982,6 +997,13 @@ static void sampled_fields(const gbrom_model *m, group_t *g, int derivatives) {
         const double *v = m->v + QUAD_TERMS * (size_t)g->v_node[n]; /* v_k at the node (group_values skips them) */
         double q = 0.0;
         for (int k = 0; k < QUAD_TERMS; k++) q += v[k] * (F[g->qd[k]] * F[g->qe[k]]);
+        const double *u = m->u + 3 * (size_t)g->v_node[n]; /* u_i at the node (residual) */
+        if (g->residual) {
+            double qu = 0.0;
+            for (int i = 0; i < 3; i++) qu += u[i] * F[g->uc[i]];
+            q += m->cs * qu;
+            q -= m->couette * F[g->ulin];
+        }
         g->qn[n] = q;
         if (!derivatives) continue;
         for (int s = 0; s < nst; s++) A[s] = 0.0;
@@ -992,6 +1014,21 @@ static void sampled_fields(const gbrom_model *m, group_t *g, int derivatives) {
             A[g->qe[k]] += vk * F[g->qd[k]];
             const double *dv = g->dval[FAM_V] + 4 * (size_t)(k * nn + j);
             for (int c = 0; c < 4; c++) pd[c] += prod * dv[c];
+        }
+        if (g->residual) {
+            /* ∂q_n/∂ψ̄ gains c_s u_i W_{uc[i]} − Λ_c W_{ulin}; ∂q_n/∂q gains c_s Σ_i F_{uc[i]} du_i/dq through the
+             * eccentricities of the node's bearing (rows 2b, 2b + 1 of E) */
+            for (int i = 0; i < 3; i++) A[g->uc[i]] += m->cs * u[i];
+            A[g->ulin] -= m->couette;
+            const int ci = g->v_node[n], b = (int)m->node_bearing[ci];
+            for (int c = 0; c < 4; c++) {
+                double acc = 0.0;
+                for (int i = 0; i < 3; i++) {
+                    const double du = m->d_u[6 * (size_t)ci + i] * m->E[2 * b][c] + m->d_u[6 * (size_t)ci + 3 + i] * m->E[2 * b + 1][c];
+                    acc += F[g->uc[i]] * du;
+                }
+                pd[c] += m->cs * acc;
+            }
         }
         /* only the columns node n reads (the rest of its dq row is zero, as left by alloc) */
         const int lo = g->node_cols[2 * n], hi = g->node_cols[2 * n + 1];
@@ -1023,11 +1060,13 @@ static void group_rhs(const gbrom_model *m, group_t *g, double *f, double forces
         if (g->sampled) film = g->tq[a];
         else
             for (int s = 0; s < sv; s++) film += quad_row_dot(g, (size_t)a * sv + s, g->pairs) * g->val[FAM_V][s];
-        const double *CS = g->lin + g->off_cs + (size_t)a * su;
-        double lin_cs = 0.0;
-        for (int s = 0; s < su; s++) lin_cs += (m->cs * CS[s]) * g->val[FAM_U][s];
-        film += lin_cs;
-        film -= m->couette * g->lin[g->off_lin + a];
+        if (!g->residual) {
+            const double *CS = g->lin + g->off_cs + (size_t)a * su;
+            double lin_cs = 0.0;
+            for (int s = 0; s < su; s++) lin_cs += (m->cs * CS[s]) * g->val[FAM_U][s];
+            film += lin_cs;
+            film -= m->couette * g->lin[g->off_lin + a];
+        }
         f[g->film_off + a] = film;
     }
     for (int a = 0; a < g->rg; a++) {
@@ -1139,11 +1178,16 @@ static void group_jacobian(gbrom_model *m, group_t *g, double *J) {
             msp[i] = acc;
         }
         }
-        const double *CSa = g->cs + (size_t)a * su * nb;
-        for (int s = 0; s < su; s++) g->cu[s] = g->lin[g->off_cs + (size_t)a * su + s];
-        weighted_rows(CSa, su, nb, nb, g->val[FAM_U], g->Jpsi); /* F_u[j] = Σ_s F_r[a, s, j] u_s, in Jpsi */
-        for (int j = 0; j < nb; j++)
-            g->Jpsi[j] = -m->couette * g->linear[(size_t)a * nb + j] + m->cs * g->Jpsi[j] + g->Msp[j];
+        if (g->residual) { /* the groove-pumping and Couette terms are in the sampled q_n (sampled_fields) */
+            for (int j = 0; j < nb; j++) g->Jpsi[j] = g->Msp[j];
+            for (int s = 0; s < su; s++) g->cu[s] = 0.0;
+        } else {
+            const double *CSa = g->cs + (size_t)a * su * nb;
+            for (int s = 0; s < su; s++) g->cu[s] = g->lin[g->off_cs + (size_t)a * su + s];
+            weighted_rows(CSa, su, nb, nb, g->val[FAM_U], g->Jpsi); /* F_u[j] = Σ_s F_r[a, s, j] u_s, in Jpsi */
+            for (int j = 0; j < nb; j++)
+                g->Jpsi[j] = -m->couette * g->linear[(size_t)a * nb + j] + m->cs * g->Jpsi[j] + g->Msp[j];
+        }
         for (int q = 0; q < 4; q++) {
             double ju = 0.0, jv = 0.0, je = 0.0;
             for (int s = 0; s < su; s++) ju += g->cu[s] * g->dval[FAM_U][4 * s + q];

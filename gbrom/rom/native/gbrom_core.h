@@ -20,7 +20,7 @@
 extern "C" {
 #endif
 
-#define GBROM_FORMAT_VERSION 4
+#define GBROM_FORMAT_VERSION 5
 
 enum gbrom_status {
     GBROM_OK = 0,
