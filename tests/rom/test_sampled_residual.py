@@ -405,3 +405,11 @@ def test_film_term_forms_switch_both_ways():
     assert 0 < np.max(np.abs(f_res[films] - f_terms[films])) < 1e-2 * np.max(np.abs(f_terms[films]))
     with pytest.raises(ParameterError, match="form"):
         rom.with_film_term("quadratic")
+
+
+def test_shipped_model_evaluates_the_whole_residual():
+    from gbrom.parametric.modelfile import load_model, read_metadata
+
+    assert read_metadata(SHIPPED)["film_term"] == "residual"
+    model = load_model(SHIPPED)
+    assert model.sampled_residual and model.adapt(*model.plan.points[0]).sampled_residual
