@@ -117,6 +117,7 @@ class _NumpyStepper:
             atol=atol,
             max_step=max_h,
             error_mask=rom.layout.differential_mask(),
+            **rom.integrator_options(),
         )
 
     t = property(lambda self: self.integ.t)
@@ -166,7 +167,9 @@ class _NativeStepper:
         self.rom = session.rom
         self.native = native_model_for(session.rom)
         self.set_rotor(session.rotor)
-        self.integ = NativeIntegrator(self.native, y, tolerances=(rtol, atol), t0=tau, max_step=max_h)
+        self.integ = NativeIntegrator(
+            self.native, y, tolerances=(rtol, atol), t0=tau, max_step=max_h, **self.rom.integrator_options()
+        )
         self._stepped = False  # whether the integrator has a step (and so a dense output)
         self._snapshot = None  # the state bytes' buffer reused by snapshot()
 

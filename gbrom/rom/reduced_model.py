@@ -44,7 +44,7 @@ from ..physics.film_coefficients import NGTGeometry, film_coefficients, mean_fil
 from ..physics.rotor import RotorModel
 from ..state import StateLayout
 from .bases import FAMILIES
-from .error_budget import HROM_ATOL, HROM_RTOL
+from .error_budget import HROM_ATOL, HROM_LU_REUSE_TOL, HROM_RTOL
 from .indicator import ErrorIndicator
 from .terms import (
     SAMPLED_RESIDUAL_FAMILY,
@@ -447,7 +447,8 @@ class HyperReducedModel(TransientModel):
         return out
 
     def integrator_options(self) -> dict:
-        return {}
+        """The h-ROM's integrator settings beyond its tolerances (:mod:`gbrom.rom.error_budget`)."""
+        return {"lu_reuse_tol": HROM_LU_REUSE_TOL}
 
     def default_tolerances(self) -> tuple[float, float]:
         """(rtol, atol) when none are given: the measured error budget of :mod:`gbrom.rom.error_budget`."""

@@ -61,6 +61,7 @@ def test_complete_bases_reproduce_fom_rhs_and_jacobian(tiny, coupling):
 def test_complete_bases_reproduce_fom_trajectory(tiny):
     rom = build_hrom(tiny.ops, tiny.params, None, bases=_identity_bases(tiny, "per-bearing"), coupling="per-bearing")
     rom.tolerances = lambda rtol, atol: (rtol, atol)  # same error weights as the FOM: same steps
+    rom.integrator_options = lambda: {"lu_reuse_tol": tiny.integrator_options()["lu_reuse_tol"]}  # the FOM's LU reuse
     y0 = tiny.initial_state(OP, (0.2, 0.1, 0.0, 0.0))
     kw = dict(revolutions=2, outputs_per_revolution=20, imbalance=True, initial_state=y0, rtol=1e-8, atol=1e-10)
     a = tiny.simulate(OP, **kw)

@@ -52,9 +52,11 @@ def test_twenty_revolutions_at_test_point_4_take_the_numpy_steps(shipped):
     assert {k: integ.stats[k] for k in COUNTERS} == {k: ref.stats[k] for k in COUNTERS}
     orbit, orbit_ref = states[:, :4], ref.states[:, :4]
     err = np.max(np.abs(orbit - orbit_ref), axis=1) / np.max(np.abs(orbit_ref))
-    # Round-off differences (sum order, LU) grow along this orbit: the NumPy run itself moves by 2e-8 when its
-    # initial film coordinates are perturbed by 1e-15 relative. Over 10 revolutions they stay below 1e-9.
-    assert np.max(err[: 10 * 50 + 1]) <= 1e-9
+    # Round-off differences (sum order, factorisations) grow along this orbit: with the h-ROM's LU reuse the NumPy
+    # run itself moves by 0.7-3.4e-9 over 10 revolutions and 0.6-3.1e-8 over 20 when its initial film coordinates
+    # are perturbed by 1e-15 relative (two seeds). Over 5 revolutions they stay below 1e-9.
+    assert np.max(err[: 5 * 50 + 1]) <= 1e-9
+    assert np.max(err[: 10 * 50 + 1]) <= 5e-9
     assert np.max(err) <= 5e-8
     np.testing.assert_allclose(states[:, 4:], ref.states[:, 4:], rtol=0, atol=5e-8 * np.max(np.abs(ref.states)))
 
@@ -123,6 +125,7 @@ def test_advance_to_communication_points_takes_the_numpy_steps(shipped):
         rtol=rtol,
         atol=atol,
         error_mask=shipped.layout.differential_mask(),
+        **shipped.integrator_options(),  # the h-ROM's LU reuse, NativeIntegrator's default
     )
     integ = NativeIntegrator(_native(shipped, POINT_4), y0, rtol=1e-6)
     free, _ = NativeIntegrator(_native(shipped, POINT_4), y0, rtol=1e-6).solve(np.linspace(0.0, 2 * math.pi, 51))
@@ -163,6 +166,7 @@ def test_dense_derivative_matches_numpy(shipped):
         rtol=rtol,
         atol=atol,
         error_mask=shipped.layout.differential_mask(),
+        **shipped.integrator_options(),  # the h-ROM's LU reuse, NativeIntegrator's default
     )
     integ = NativeIntegrator(_native(shipped, POINT_4), y0, rtol=1e-6)
     with pytest.raises(ParameterError):

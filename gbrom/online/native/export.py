@@ -5,7 +5,7 @@
 * ``<stem>.gbcore``: the model's single :class:`~gbrom.rom.reduced_model.HyperReducedModel` in the C core's binary
   layout (:func:`gbrom.rom.native.export.export_bytes`);
 * ``<stem>.gbsession``: text, one ``key value...`` per line, floats written with ``repr`` (so ``strtod`` reads them
-  back exactly), first line ``format gbrom-session/1``: the training box and the axis scales of the one box
+  back exactly), first line ``format gbrom-session/2``: the training box and the axis scales of the one box
   distance (:meth:`~gbrom.parametric.parametric_model.ParametricModel.distance`), the allowed extrapolation, the
   steady Newton's initial guess and settings, the error budget's tolerances and the session's jump thresholds
   and the error indicator's run statistic (:data:`gbrom.rom.indicator.RUN_QUANTILE` and its neighbours)
@@ -27,7 +27,7 @@ from ... import __version__
 from ...errors import ParameterError
 from ...model.contract import RotorBearingSystem
 from ...reduction.parameter_grid import axis_scales
-from ...rom.error_budget import HROM_ATOL, HROM_RTOL
+from ...rom.error_budget import HROM_ATOL, HROM_LU_REUSE_TOL, HROM_RTOL
 from ...rom.indicator import RUN_BINS, RUN_LOG10_RANGE, RUN_QUANTILE, RUN_WINDOW_REVOLUTIONS
 from ...rom.native.export import export_bytes
 from ...rom.reduced_model import HyperReducedModel
@@ -36,7 +36,7 @@ from ..session import COMPRESSIBILITY_JUMP, LINEAR_HOLD_INTERVALS, LOAD_JUMP, SA
 __all__ = ["SESSION_FORMAT", "export_session", "session_text", "single_model"]
 
 #: First line of a session file.
-SESSION_FORMAT = "gbrom-session/1"
+SESSION_FORMAT = "gbrom-session/2"
 #: Normalised distances below this count as inside the box (ParametricModel.EDGE_TOLERANCE, for a bare model).
 _DEFAULT_EDGE_TOLERANCE = 1e-9
 
@@ -121,6 +121,7 @@ def session_text(model, *, box=None, max_extrapolation: float | None = None) -> 
         line("max_extrapolation", max_ext),
         line("rtol", HROM_RTOL),
         line("atol", HROM_ATOL),
+        line("lu_reuse_tol", HROM_LU_REUSE_TOL),
         line("speed_jump", SPEED_JUMP),
         line("compressibility_jump", COMPRESSIBILITY_JUMP),
         line("load_jump", LOAD_JUMP),

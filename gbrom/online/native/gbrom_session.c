@@ -47,7 +47,7 @@ struct gbrom_session {
     uint64_t fingerprint;  /* FNV-1a of the core model and the session file */
     /* session file */
     double box_speed[2], box_lambda[2], axis_scale[2], edge_tolerance, max_extrapolation;
-    double rtol_default, atol_default, speed_jump, lambda_jump, load_jump, weight, arm, clearance, radius;
+    double rtol_default, atol_default, lu_reuse_tol, speed_jump, lambda_jump, load_jump, weight, arm, clearance, radius;
     double linear_hold_intervals, same_line_tol; /* OnlineSession.LINEAR_HOLD_INTERVALS, SAME_LINE_TOL */
     double steady_tol;
     int steady_max_iterations;
@@ -252,7 +252,8 @@ static int parse_session(gbrom_session *s, const char *text, size_t size, char *
         {"box_speed", s->box_speed, 2, 0}, {"box_compressibility_number", s->box_lambda, 2, 0},
         {"axis_scales", s->axis_scale, 2, 0}, {"edge_tolerance", &s->edge_tolerance, 1, 0},
         {"max_extrapolation", &s->max_extrapolation, 1, 0}, {"rtol", &s->rtol_default, 1, 0},
-        {"atol", &s->atol_default, 1, 0}, {"speed_jump", &s->speed_jump, 1, 0},
+        {"atol", &s->atol_default, 1, 0}, {"lu_reuse_tol", &s->lu_reuse_tol, 1, 0},
+        {"speed_jump", &s->speed_jump, 1, 0},
         {"compressibility_jump", &s->lambda_jump, 1, 0}, {"load_jump", &s->load_jump, 1, 0},
         {"rotor_weight", &s->weight, 1, 0}, {"moment_arm", &s->arm, 1, 0}, {"clearance", &s->clearance, 1, 0},
         {"rotor_radius", &s->radius, 1, 0}, {"steady_tol", &s->steady_tol, 1, 0},
@@ -276,8 +277,8 @@ static int parse_session(gbrom_session *s, const char *text, size_t size, char *
             while (*p == ' ') p++;
             char *e = p + strlen(p);
             while (e > p && (e[-1] == '\r' || e[-1] == ' ')) *--e = '\0';
-            if (strcmp(key, "format") != 0 || strcmp(p, "gbrom-session/1") != 0) {
-                snprintf(msg, msg_size, "not a gbrom-session/1 file (first line: %s %s)", key, p);
+            if (strcmp(key, "format") != 0 || strcmp(p, "gbrom-session/2") != 0) {
+                snprintf(msg, msg_size, "not a gbrom-session/2 file (first line: %s %s)", key, p);
                 status = GBROM_BAD_FORMAT;
             }
             format_ok = 1;
@@ -465,6 +466,8 @@ static int new_integrator(gbrom_session *s, double tau, const double *y, int kee
     const double max_h = isfinite(s->c.max_step) && s->c.max_step > 0 ? s->c.max_step * s->c.w_ref : INFINITY;
     st = gbrom_integrator_new(s->model, tau, y, rt, at, max_h, &s->integ);
     if (st != GBROM_OK) return fail(s, st, "the integrator cannot start: %s", gbrom_status_text(st));
+    st = gbrom_integrator_set_lu_reuse_tol(s->integ, s->lu_reuse_tol);
+    if (st != GBROM_OK) return fail(s, st, "lu_reuse_tol %.6g is not in [0, 1)", s->lu_reuse_tol);
     gbrom_set_input_function(s->model, input_function, s);
     size_t size = gbrom_integrator_state_size(s->integ);
     if (!s->before || size != s->integ_size) {

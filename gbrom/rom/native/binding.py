@@ -31,7 +31,7 @@ from ...errors import ParameterError, SolverError
 from ...execution.compiler import CompilerNotFoundError, find_c_compiler
 from ...numerics.integrate import StepRejected
 from ...physics.rotor import RotorModel
-from ..error_budget import HROM_ATOL, HROM_RTOL
+from ..error_budget import HROM_ATOL, HROM_LU_REUSE_TOL, HROM_RTOL
 from ..reduced_model import HyperReducedModel
 from .export import export_bytes
 
@@ -225,6 +225,7 @@ _CORE_SIGNATURES = {
     "gbrom_has_error_indicator": (ctypes.c_int, [_P]),
     "gbrom_integrator_new": (ctypes.c_int, [_P, _D, _P, _P, _P, _D, ctypes.POINTER(_P)]),
     "gbrom_integrator_free": (None, [_P]),
+    "gbrom_integrator_set_lu_reuse_tol": (ctypes.c_int, [_P, _D]),
     "gbrom_integrator_step": (ctypes.c_int, [_P, _D]),
     "gbrom_integrator_advance": (ctypes.c_int, [_P, _D]),
     "gbrom_integrator_solve": (ctypes.c_int, [_P, _P, ctypes.c_int, _P, _P]),
@@ -568,6 +569,9 @@ class NativeIntegrator:
         Largest step in τ (inf: unbounded).
     tolerances : (rtol, atol) of scalars or arrays (n,), optional
         Per-component tolerances to use as they are (instead of ``rtol``/``atol`` through the rule).
+    lu_reuse_tol : float
+        StiffIntegrator's ``lu_reuse_tol`` in [0, 1) (default the h-ROM's, :mod:`gbrom.rom.error_budget`; 0:
+        refactor whenever c changes, the StiffIntegrator default).
     """
 
     def __init__(
@@ -580,7 +584,10 @@ class NativeIntegrator:
         t0=0.0,
         max_step=np.inf,
         tolerances=None,
+        lu_reuse_tol: float = HROM_LU_REUSE_TOL,
     ):
+        if not (0.0 <= float(lu_reuse_tol) < 1.0):
+            raise ParameterError(f"lu_reuse_tol must be in [0, 1), got {lu_reuse_tol!r}")
         self.model = model
         lib = model.lib
         self._lib = lib
@@ -594,6 +601,7 @@ class NativeIntegrator:
                                       ctypes.byref(handle))  # fmt: skip
         model.check_status(st)
         self._handle = handle
+        model.check_status(lib.gbrom_integrator_set_lu_reuse_tol(handle, float(lu_reuse_tol)))
         self.n = model.size
         self._state_size = None
 

@@ -201,7 +201,9 @@ def simulate_native(
             t0 = _time.perf_counter()
             native.set_rotor(rotor, follow=True)
             try:
-                integ = NativeIntegrator(native, y0, tolerances=model.tolerances(rtol, atol), max_step=max_h)
+                integ = NativeIntegrator(
+                    native, y0, tolerances=model.tolerances(rtol, atol), max_step=max_h, **model.integrator_options()
+                )
                 # with the dense derivative at each output: the error indicator there needs no right-hand side
                 states, rates, contact = integ.solve_with_rates(t_eval)
             finally:

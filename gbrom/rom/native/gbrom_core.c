@@ -1336,7 +1336,7 @@ struct gbrom_integrator {
     gbrom_model *model;
     integ_core_t s;
     int n;
-    double max_step, min_norm;
+    double max_step, min_norm, lu_reuse_tol;
     double alpha[MAX_ORDER + 1], econst[MAX_ORDER + 2], gamma[MAX_ORDER + 1];
     int has_alg, mask_all, atol_has_zero;
     double *rtol, *atol, *mass, *wsqrt; /* wsqrt = mask / sqrt(count) */
@@ -1396,6 +1396,12 @@ static void jacobian_unpack(gbrom_integrator *it, const char *p) {
             p += sizeof(double) * ROTOR;
         }
     }
+}
+
+int gbrom_integrator_set_lu_reuse_tol(gbrom_integrator *it, double tol) {
+    if (!(tol >= 0.0 && tol < 1.0)) return GBROM_BAD_INPUT;
+    it->lu_reuse_tol = tol;
+    return GBROM_OK;
 }
 
 void gbrom_integrator_free(gbrom_integrator *it) {
@@ -1933,7 +1939,7 @@ static int step(gbrom_integrator *it, double tcrit) {
         inv_scale(it, it->y_pred, it->inv);
         int converged = 0;
         for (;;) {
-            if (!(it->s.lu_valid && c == it->s.lu_c)) {
+            if (!(it->s.lu_valid && fabs(c - it->s.lu_c) <= it->lu_reuse_tol * it->s.lu_c)) {
                 converged = factor(it, c, 1) ? newton(it, t_new, c, &n_iter) : 0;
             } else {
                 converged = newton(it, t_new, c, &n_iter);

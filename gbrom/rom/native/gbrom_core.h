@@ -101,8 +101,8 @@ int gbrom_tolerances(const gbrom_model *model, double rtol, double atol, double 
 
 /*
  * The integrator: a port of gbrom.numerics.integrate.StiffIntegrator for this model (variable-order 1..5,
- * variable-step NDF with the diagonal mass matrix, dense LU with partial pivoting, default options: newton_tol
- * 0.1, no LU reuse across c, error norm over the differential rows). The inputs of the model are held while it
+ * variable-step NDF with the diagonal mass matrix, block factors of M − c J, default options: newton_tol 0.1, no LU
+ * reuse across c unless gbrom_integrator_set_lu_reuse_tol, error norm over the differential rows). The inputs of the model are held while it
  * steps (or follow gbrom_set_input_function); after a discontinuous input change call
  * gbrom_integrator_reset_jacobian.
  */
@@ -112,6 +112,9 @@ typedef struct gbrom_integrator gbrom_integrator;
 int gbrom_integrator_new(gbrom_model *model, double t0, const double *y0, const double *rtol, const double *atol,
                          double max_step, gbrom_integrator **out);
 void gbrom_integrator_free(gbrom_integrator *integ);
+/* Keep the factors of M − c_LU J for a new c while |c/c_LU − 1| <= tol (StiffIntegrator's lu_reuse_tol; 0, the
+ * default: refactor whenever c changes); GBROM_BAD_INPUT unless 0 <= tol < 1. A setting, not part of the state. */
+int gbrom_integrator_set_lu_reuse_tol(gbrom_integrator *integ, double tol);
 /* One accepted step that does not pass tcrit (tcrit = INFINITY: unbounded); GBROM_CONTACT if it ends in contact. */
 int gbrom_integrator_step(gbrom_integrator *integ, double tcrit);
 /* Step until t_end exactly (co-simulation: f is never evaluated beyond t_end). */
