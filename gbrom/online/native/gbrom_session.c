@@ -1050,7 +1050,6 @@ int gbrom_session_get_state(const gbrom_session *s, void *buffer, size_t size) {
     const size_t total = gbrom_session_state_size(s), is = integ_size_for(s);
     if (size != total) return GBROM_BAD_INPUT;
     unsigned char *p = buffer;
-    memset(p, 0, size);
     int64_t n = s->n, isz = (int64_t)is;
     memcpy(p, STATE_TAG, 8);
     memcpy(p + 8, &s->fingerprint, 8);
@@ -1058,11 +1057,15 @@ int gbrom_session_get_state(const gbrom_session *s, void *buffer, size_t size) {
     memcpy(p + 24, &isz, 8);
     memcpy(p + 32, &s->c, sizeof s->c);
     unsigned char *q = p + 32 + sizeof s->c;
+    /* the two integrator states, each zeroed when absent (only those bytes: the FMU takes a state every step) */
     if (s->c.started && s->integ) {
         int st = gbrom_integrator_get_state(s->integ, q, is);
         if (st != GBROM_OK) return st;
-        if (s->c.has_before) memcpy(q + is, s->before, is);
+    } else {
+        memset(q, 0, is);
     }
+    if (s->c.started && s->integ && s->c.has_before) memcpy(q + is, s->before, is);
+    else memset(q + is, 0, is);
     return GBROM_OK;
 }
 

@@ -1345,6 +1345,9 @@ struct gbrom_integrator {
     double *Dk, *y_pred, *psi_m, *inv, *inv_new, *y_new, *d, *f, *dy, *rhs, *tmp; /* workspace */
     /* block-arrow structure of M − c J (factor): the coordinates of each group, their blocks' offsets in LU */
     int n_blocks, blk_n[2], *blk_idx[2];
+    /* blk_idx as runs of consecutive coordinates (first position in blk_idx, length): one copy per run when a
+     * state packs J's block rows (jacobian_pack) */
+    int blk_runs[2], *blk_run[2];
     size_t blk_off[2], schur_off;
     double *fac;  /* the factors of M − c J (factor): per block B_g⁻¹ panel-packed, X_g, R_g; then S's LU */
     double *work; /* factor's B_g and C_g, lu_solve's b_g */
@@ -1372,10 +1375,14 @@ static char *jacobian_pack(const gbrom_integrator *it, char *p) {
     memcpy(p, it->J, sizeof(double) * (size_t)ROTOR * n);
     p += sizeof(double) * (size_t)ROTOR * n;
     for (int b = 0; b < it->n_blocks; b++) {
-        const int nb = it->blk_n[b], *idx = it->blk_idx[b];
+        const int nb = it->blk_n[b], *idx = it->blk_idx[b], *run = it->blk_run[b];
         for (int i = 0; i < nb; i++) {
             const double *row = it->J + (size_t)idx[i] * n;
-            for (int j = 0; j < nb; j++, p += sizeof(double)) memcpy(p, row + idx[j], sizeof(double));
+            for (int r = 0; r < it->blk_runs[b]; r++) { /* row[idx[j]] for j in the run: consecutive columns */
+                const size_t bytes = sizeof(double) * (size_t)run[2 * r + 1];
+                memcpy(p, row + idx[run[2 * r]], bytes);
+                p += bytes;
+            }
             memcpy(p, row, sizeof(double) * ROTOR);
             p += sizeof(double) * ROTOR;
         }
@@ -1388,10 +1395,14 @@ static void jacobian_unpack(gbrom_integrator *it, const char *p) {
     memcpy(it->J, p, sizeof(double) * (size_t)ROTOR * n);
     p += sizeof(double) * (size_t)ROTOR * n;
     for (int b = 0; b < it->n_blocks; b++) {
-        const int nb = it->blk_n[b], *idx = it->blk_idx[b];
+        const int nb = it->blk_n[b], *idx = it->blk_idx[b], *run = it->blk_run[b];
         for (int i = 0; i < nb; i++) {
             double *row = it->J + (size_t)idx[i] * n;
-            for (int j = 0; j < nb; j++, p += sizeof(double)) memcpy(row + idx[j], p, sizeof(double));
+            for (int r = 0; r < it->blk_runs[b]; r++) {
+                const size_t bytes = sizeof(double) * (size_t)run[2 * r + 1];
+                memcpy(row + idx[run[2 * r]], p, bytes);
+                p += bytes;
+            }
             memcpy(row, p, sizeof(double) * ROTOR);
             p += sizeof(double) * ROTOR;
         }
@@ -1410,7 +1421,7 @@ void gbrom_integrator_free(gbrom_integrator *it) {
     free(it->Dk); free(it->y_pred); free(it->psi_m); free(it->inv); free(it->inv_new); free(it->y_new);
     free(it->d); free(it->f); free(it->dy); free(it->rhs); free(it->tmp); free(it->z);
     free(it->fac); free(it->work); free(it->perm);
-    for (int b = 0; b < 2; b++) free(it->blk_idx[b]);
+    for (int b = 0; b < 2; b++) { free(it->blk_idx[b]); free(it->blk_run[b]); }
     free(it);
 }
 
@@ -1444,6 +1455,14 @@ int gbrom_integrator_new(gbrom_model *m, double t0, const double *y0, const doub
         if (!it->blk_idx[b]) { ok = 0; break; }
         for (int i = 0; i < g->r; i++) it->blk_idx[b][i] = g->film_off + i;
         for (int i = 0; i < g->rg; i++) it->blk_idx[b][g->r + i] = g->gamma_off + i;
+        it->blk_run[b] = malloc(sizeof(int) * 2 * (size_t)it->blk_n[b]);
+        if (!it->blk_run[b]) { ok = 0; break; }
+        int runs = 0;
+        for (int j = 0; j < it->blk_n[b]; j++) {
+            if (j > 0 && it->blk_idx[b][j] == it->blk_idx[b][j - 1] + 1) it->blk_run[b][2 * runs - 1]++;
+            else { it->blk_run[b][2 * runs] = j; it->blk_run[b][2 * runs + 1] = 1; runs++; }
+        }
+        it->blk_runs[b] = runs;
         const int nb = it->blk_n[b];
         it->blk_off[b] = off;
         off += (size_t)nb * (panels_of(nb) * PANEL + 2 * ROTOR);
