@@ -7,20 +7,15 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from finite_differences import central_difference_jacobian
+from sampled_models import assert_c_matches_numpy, c_and_numpy_runs, coarse_sampled_models, every_node_term
 
 from gbrom.discretization.film import STENCILS
 from gbrom.discretization.terms import FilmConditions, QuadraticTerm
 from gbrom.errors import ParameterError
-from gbrom.model.fom import FullOrderModel
-from gbrom.parameters import ExternalLoad, Grid, OperatingPoint, PiecewiseLinear, krpm
-from gbrom.rom.bases import ReductionRanks
 from gbrom.rom.native.binding import NativeModel, native_available, native_unavailable_reason
 from gbrom.rom.native.export import FORMAT_VERSION, GROUP_HEADER, export_bytes
 from gbrom.rom.reduced_model import HyperReducedModel, ReducedGroup
-from gbrom.rom.reductor import build_hrom
-from gbrom.rom.snapshots import FilmSnapshots
 from gbrom.rom.terms import ReducedSampledQuadraticTerm
-from gbrom.state import StateLayout
 
 needs_native = pytest.mark.skipif(
     not native_available(), reason=f"no compiled core on this machine: {native_unavailable_reason()}"
@@ -62,10 +57,8 @@ def test_sampled_quadratic_rejects_inconsistent_arrays():
 
 def test_every_node_with_unit_weights_is_the_full_order_term():
     """Identity bases, S = every interior node, ξ = 1: the sampled term is the FOM's quadratic term row by row."""
-    ops = FullOrderModel(grid=Grid(9, 5)).ops
-    n, m = ops.n, ops.m
-    W = np.stack([ops.operators[s].toarray() for s in STENCILS], axis=1)  # V̄ = I: (n, 6, n_full)
-    term = ReducedSampledQuadraticTerm(np.eye(n)[None], W[None], (np.arange(n) % m)[None], m)
+    ops, term = every_node_term(ReducedSampledQuadraticTerm)
+    m = ops.m
     psi = 2.0 + RNG.random(ops.n_full)
     v = 0.5 + RNG.random((9, m))
     cond = FilmConditions(couette=25.0, cs=-25.0)
@@ -76,14 +69,7 @@ def test_every_node_with_unit_weights_is_the_full_order_term():
 
 @pytest.fixture(scope="module")
 def trained(coarse_fom):
-    op = OperatingPoint(krpm(100), 25)
-    res = coarse_fom.simulate(op, revolutions=8, outputs_per_revolution=40, initial_position=(0.2, -0.1, 0.01, 0.0))
-    snaps = FilmSnapshots.from_result(coarse_fom, res, coarse_fom.params)
-    ranks = ReductionRanks(film=12, gamma=6, f_v=3, u=6, v=10, w=6, g=4)
-    kw = {"ranks": ranks, "coupling": "per-bearing", "operating_point": op}
-    assembled = build_hrom(coarse_fom.ops, coarse_fom.params, snaps, **kw)
-    sampled = build_hrom(coarse_fom.ops, coarse_fom.params, snaps, bases=assembled.reconstruction["bases"],
-                         ecsw_rtol=1e-3, **kw)  # fmt: skip
+    op, res, _, assembled, sampled = coarse_sampled_models(coarse_fom)
     return op, res, assembled, sampled
 
 
@@ -140,43 +126,17 @@ def test_sampled_model_orbit_stays_close_to_the_assembled_one(trained):
     assert rel < 2e-2
 
 
-def _row_relative(actual, expected):
-    expected, actual = np.atleast_2d(expected), np.atleast_2d(actual)
-    scale = np.max(np.abs(expected), axis=1, keepdims=True)
-    return float(np.max(np.abs(actual - expected) / np.where(scale > 0, scale, 1.0)))
-
-
 @needs_native
 def test_c_core_matches_numpy_on_the_sampled_term(trained):
     """rhs and Jacobian of the C core against the NumPy reference at perturbed states, with a speed ramp and loads."""
-    op, res, _, sampled = trained
-    load = ExternalLoad(lambda t: 0.4 + 30 * t, lambda t: -0.3 * np.cos(900 * t), 2e-3, lambda t: -1e-3 + 0.1 * t)
-    ramp = OperatingPoint(PiecewiseLinear((0.0, 0.02), (krpm(90), krpm(110))), 25.0, load)
-    native = NativeModel(sampled)
-    rng = np.random.default_rng(7)
-    L = sampled.layout
-    for rotor, tau in ((sampled.rotor_model(op), 3.0), (sampled.rotor_model(ramp), 120.0)):
-        for k in (len(res.time) // 3, len(res.time) - 1):
-            y = sampled.project_state(res.states[k])
-            y[StateLayout.velocity] += rng.normal(0.0, 0.02, 4)
-            y[L.films.start :] *= 1.0 + 0.01 * rng.standard_normal(y.size - L.films.start)
-            native.set_rotor(rotor, tau)
-            f, fc = sampled.rhs(tau, y, rotor), native.rhs(y)
-            for sl in (StateLayout.position, StateLayout.velocity, L.films, L.gammas):
-                assert _row_relative(fc[sl][None], f[sl][None]) < 1e-12
-            assert _row_relative(native.jacobian(y), sampled.jacobian(tau, y, rotor)) < 1e-12
-            eta = sampled.error_indicator(tau, y, rotor)
-            assert native.error_indicator(y, None) == pytest.approx(eta, rel=1e-10)
+    _, res, _, sampled = trained
+    assert_c_matches_numpy(sampled, NativeModel(sampled), res, indicator=True)
 
 
 @needs_native
 def test_c_core_orbit_matches_numpy_on_the_sampled_term(trained):
     op, _, _, sampled = trained
-    kw = {"revolutions": 3, "outputs_per_revolution": 20, "initial_position": (0.2, -0.1, 0.01, 0.0)}
-    a = sampled.simulate(op, engine="numpy", **kw)
-    b = sampled.simulate(op, engine="native", **kw)
-    assert b.stats["engine"] == "native" and b.stats["n_steps"] == a.stats["n_steps"]
-    err = np.max(np.abs(a.eccentricity - b.eccentricity), axis=(1, 2)) / np.max(np.abs(a.eccentricity))
+    _, _, err = c_and_numpy_runs(sampled, op)
     # Round-off (sum order, LU) grows along the orbit: this NumPy run itself moves by 9e-9 over the 3 revolutions
     # when its film coordinates are perturbed by 1e-15 relative. Over the first revolution it stays below 1e-9.
     assert np.max(err[:21]) < 1e-9

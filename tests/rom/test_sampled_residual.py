@@ -8,12 +8,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 from finite_differences import central_difference_jacobian
+from sampled_models import (
+    assert_c_matches_numpy,
+    c_and_numpy_runs,
+    coarse_sampled_models,
+    every_node_term,
+    row_relative,
+)
 
 from gbrom.discretization.film import STENCILS
 from gbrom.discretization.terms import CouetteTerm, FilmConditions, GroovePumpingTerm, QuadraticTerm
 from gbrom.errors import ParameterError
-from gbrom.model.fom import FullOrderModel
-from gbrom.parameters import ExternalLoad, Grid, OperatingPoint, PiecewiseLinear, krpm
+from gbrom.parameters import OperatingPoint
 from gbrom.rom.bases import ReductionRanks
 from gbrom.rom.ecsw import ECSWTraining, sampled_quadratic_groups
 from gbrom.rom.native.binding import NativeModel, native_available, native_unavailable_reason
@@ -89,10 +95,8 @@ def test_residual_term_is_the_quadratic_term_plus_the_linear_film_terms():
 
 def test_every_node_with_unit_weights_is_the_full_order_film_residual():
     """Identity bases, S = every interior node, ξ = 1: the term is the FOM's three film terms, row by row."""
-    ops = FullOrderModel(grid=Grid(9, 5)).ops
-    n, m = ops.n, ops.m
-    W = np.stack([ops.operators[s].toarray() for s in STENCILS], axis=1)  # V̄ = I: (n, 6, n_full)
-    term = ReducedSampledResidualTerm(np.eye(n)[None], W[None], (np.arange(n) % m)[None], m)
+    ops, term = every_node_term(ReducedSampledResidualTerm)
+    m = ops.m
     psi = 2.0 + RNG.random(ops.n_full)
     v = 0.5 + RNG.random((9, m))
     u = 0.5 + RNG.random((3, m))
@@ -109,14 +113,8 @@ def test_every_node_with_unit_weights_is_the_full_order_film_residual():
 # --------------------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def trained(coarse_fom):
-    op = OperatingPoint(krpm(100), 25)
-    res = coarse_fom.simulate(op, revolutions=8, outputs_per_revolution=40, initial_position=(0.2, -0.1, 0.01, 0.0))
-    snaps = FilmSnapshots.from_result(coarse_fom, res, coarse_fom.params)
-    ranks = ReductionRanks(film=12, gamma=6, f_v=3, u=6, v=10, w=6, g=4)
-    kw = {"ranks": ranks, "coupling": "per-bearing", "operating_point": op}
-    assembled = build_hrom(coarse_fom.ops, coarse_fom.params, snaps, **kw)
+    op, res, snaps, assembled, sampled = coarse_sampled_models(coarse_fom)
     bases = assembled.reconstruction["bases"]
-    sampled = build_hrom(coarse_fom.ops, coarse_fom.params, snaps, bases=bases, ecsw_rtol=1e-3, **kw)
     cond = assembled.rotor_model(op).conditions(0.0)
     training = ECSWTraining([snaps], [cond.edge_pressure], couette=[cond.couette], cs=[cond.cs])
     info: dict = {}
@@ -221,49 +219,26 @@ def test_residual_model_leaves_the_default_model_alone(trained):
         assembled.with_sampled_residual()
 
 
-def _row_relative(actual, expected):
-    expected, actual = np.atleast_2d(expected), np.atleast_2d(actual)
-    scale = np.max(np.abs(expected), axis=1, keepdims=True)
-    return float(np.max(np.abs(actual - expected) / np.where(scale > 0, scale, 1.0)))
-
-
 @needs_native
 def test_c_core_matches_numpy_on_the_residual(trained):
     """rhs and Jacobian of the C core (export quadratic_kind 2) against the NumPy term at perturbed states, with a
     speed ramp and loads (c_s, Λ_c and the rotor position change the nodes' groove-pumping and Couette terms)."""
     op, res, _, sampled, retrained, _, _ = trained
-    load = ExternalLoad(lambda t: 0.4 + 30 * t, lambda t: -0.3 * np.cos(900 * t), 2e-3, lambda t: -1e-3 + 0.1 * t)
-    ramp = OperatingPoint(PiecewiseLinear((0.0, 0.02), (krpm(90), krpm(110))), 25.0, load)
-    rng = np.random.default_rng(7)
     for model in (sampled.with_sampled_residual(), retrained.with_sampled_residual()):
-        native, L = NativeModel(model), model.layout
-        for rotor, tau in ((model.rotor_model(op), 3.0), (model.rotor_model(ramp), 120.0)):
-            for k in (len(res.time) // 3, len(res.time) - 1):
-                y = model.project_state(res.states[k])
-                y[StateLayout.velocity] += rng.normal(0.0, 0.02, 4)
-                y[L.films.start :] *= 1.0 + 0.01 * rng.standard_normal(y.size - L.films.start)
-                native.set_rotor(rotor, tau)
-                f, fc = model.rhs(tau, y, rotor), native.rhs(y)
-                for sl in (StateLayout.position, StateLayout.velocity, L.films, L.gammas):
-                    assert _row_relative(fc[sl][None], f[sl][None]) < 1e-12
-                assert _row_relative(native.jacobian(y), model.jacobian(tau, y, rotor)) < 1e-12
+        assert_c_matches_numpy(model, NativeModel(model), res, indicator=True)
+    L = sampled.layout
     # and it is not the quadratic-only form's C model (which would differ by F_r and A_r)
     y = sampled.project_state(res.states[len(res.time) // 3])
     quadratic_only = NativeModel(sampled)
     quadratic_only.set_rotor(sampled.rotor_model(op), 3.0)
     f_res = sampled.with_sampled_residual().rhs(3.0, y, sampled.rotor_model(op))
-    assert _row_relative(quadratic_only.rhs(y)[L.films][None], f_res[L.films][None]) > 1e-6
+    assert row_relative(quadratic_only.rhs(y)[L.films][None], f_res[L.films][None]) > 1e-6
 
 
 @needs_native
 def test_c_core_orbit_matches_numpy_on_the_residual(trained):
     op, _, _, sampled, _, _, _ = trained
-    model = sampled.with_sampled_residual()
-    kw = {"revolutions": 3, "outputs_per_revolution": 20, "initial_position": (0.2, -0.1, 0.01, 0.0)}
-    a = model.simulate(op, engine="numpy", **kw)
-    b = model.simulate(op, engine="native", **kw)
-    assert b.stats["engine"] == "native" and b.stats["n_steps"] == a.stats["n_steps"]
-    err = np.max(np.abs(a.eccentricity - b.eccentricity), axis=(1, 2)) / np.max(np.abs(a.eccentricity))
+    a, b, err = c_and_numpy_runs(sampled.with_sampled_residual(), op)
     # Round-off grows along the orbit: this NumPy run itself moves by 4.4e-8 over the 3 revolutions when its film
     # coordinates are perturbed by 1e-15 relative (the quadratic-only form: 2.4e-9), and C and NumPy rhs differ by
     # up to ~1e-13. Over the first revolution they stay below 1e-9.

@@ -625,7 +625,10 @@ static void eccentricities(const gbrom_model *m, const double *q, double ecc[4])
  * film_coefficients at node i of the sampled set (same fused closed form as the Python, same operand order).
  * With x = 1/H, y = 1/H_g, S = αy³ + (1−α)x³, T = αy² + (1−α)x²: K_⊥ = 1/S, K_∥ = αH_g³ + (1−α)H³, and the
  * coefficients u, v, w of the ψ-form follow; with derivatives, their partials in (ε_x, ε_y) by the chain rule
- * through ∂(H, H', H'')/∂ε_x = (−cos, sin, cos), ∂/∂ε_y = (−sin, −cos, sin).
+ * through ∂(H, H', H'')/∂ε_x = (−cos, sin, cos), ∂/∂ε_y = (−sin, −cos, sin). coefficient_values4 repeats the value
+ * part, operation for operation, four nodes at a time for the right-hand side (vectorised; the derivative part
+ * needs this function's intermediates): a change here goes there too, and the C-against-NumPy right-hand side
+ * tests (1e-12) check both.
  */
 static void coefficients_at(gbrom_model *m, int i, double ex, double ey, int derivatives) {
     const double *p = m->par;
