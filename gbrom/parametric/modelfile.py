@@ -53,7 +53,7 @@ from .. import __version__
 from ..errors import ModelFileError, ParameterError
 from ..parameters import RotorBearingParameters
 from ..rom.bases import FAMILIES, ReductionRanks
-from ..rom.reduced_model import ReducedGroup
+from ..rom.reduced_model import FILM_TERM_FORMS, ReducedGroup
 from ..rom.terms import quadratic_storage
 from .pointdata import OfflineModel, PointBases, TrainingPlan
 
@@ -63,7 +63,7 @@ FORMAT = "gbrom-parametric-model"
 FORMAT_VERSION = 5
 #: Values of the metadata's ``film_term`` (version 5): the film rows as their three reduced terms (the sampled
 #: quadratic term, F_r and A_r), or as the whole film residual at the ECSW nodes of sampled groups.
-FILM_TERM_TERMS, FILM_TERM_RESIDUAL = "terms", "residual"
+FILM_TERM_TERMS, FILM_TERM_RESIDUAL = FILM_TERM_FORMS
 #: Versions this gbrom reads (1: bases only, online adaptation; 2: plus offline operators; 3: plus the plan's extra
 #: snapshot runs and their outcomes; 4: an offline group may hold a sampled (ECSW) quadratic term).
 READABLE_VERSIONS = (1, 2, 3, 4, 5)
@@ -294,8 +294,8 @@ def _model(path, meta, file_params, plan, ranks, points, offline):
     from .parametric_model import ParametricModel
 
     film_term = meta.get("film_term", FILM_TERM_TERMS)  # versions <= 4: the three terms
-    if film_term not in (FILM_TERM_TERMS, FILM_TERM_RESIDUAL):
-        raise ParameterError(f"film_term must be {FILM_TERM_TERMS!r} or {FILM_TERM_RESIDUAL!r}, got {film_term!r}")
+    if film_term not in FILM_TERM_FORMS:
+        raise ParameterError(f"film_term must be one of {FILM_TERM_FORMS}, got {film_term!r}")
     model = ParametricModel(
         file_params,
         plan,
@@ -318,7 +318,7 @@ def _model(path, meta, file_params, plan, ranks, points, offline):
         },
         offline=offline,
     )
-    return model.with_sampled_residual() if film_term == FILM_TERM_RESIDUAL else model
+    return model.with_film_term(film_term)
 
 
 def _read_points(arrays, plan, meta) -> list[PointBases]:

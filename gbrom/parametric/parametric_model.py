@@ -52,7 +52,7 @@ from ..reduction import (
     tensor_grid_weights,
 )
 from ..rom.bases import FAMILIES, GroupBases, ReductionRanks
-from ..rom.reduced_model import HyperReducedModel
+from ..rom.reduced_model import FILM_TERM_FORMS, HyperReducedModel
 from ..rom.reductor import assemble_group, reconstruction_data
 from .pointdata import OfflineModel, PointBases, TrainingPlan
 
@@ -592,8 +592,8 @@ class ParametricModel:
     def with_film_term(self, form: str) -> ParametricModel:
         """A copy whose reduced models evaluate their film rows as ``form``: "residual" (:meth:`with_sampled_residual`)
         or "terms" (the sampled quadratic term, F_r and A_r: model files before version 5)."""
-        if form not in ("terms", "residual"):
-            raise ParameterError(f"form must be 'terms' or 'residual', got {form!r}")
+        if form not in FILM_TERM_FORMS:
+            raise ParameterError(f"form must be one of {FILM_TERM_FORMS}, got {form!r}")
         if form == "residual" and (not self.offline or not all(g.sampled for om in self.offline for g in om.groups)):
             raise ParameterError("the sampled film residual needs offline groups with a sampled (ECSW) quadratic term")
         other = copy.copy(self)

@@ -59,6 +59,10 @@ from .terms import (
     quadratic_storage,
 )
 
+#: How the film rows of a model with sampled (ECSW) groups are evaluated (:meth:`HyperReducedModel.with_film_term`; a
+#: model file's ``film_term``): their three reduced terms, or the whole film residual at the ECSW nodes.
+FILM_TERM_FORMS = ("terms", "residual")
+
 __all__ = ["HyperReducedModel", "ReducedGroup"]
 
 _MIN_TRIAL_FILM = 1e-6
@@ -228,7 +232,7 @@ class _Batch:
     """Groups of a reduced model evaluated together, with their projected terms stacked along a leading axis.
 
     ``sampled_residual``: the film rows are the whole film residual at the ECSW nodes
-    (:class:`~gbrom.rom.terms.ReducedSampledResidualTerm`, a study variant) instead of the three film terms; the
+    (:class:`~gbrom.rom.terms.ReducedSampledResidualTerm`, the shipped form) instead of the three film terms; the
     coefficients u_i are then sampled at the ECSW nodes' θ-nodes too (family
     :data:`~gbrom.rom.terms.SAMPLED_RESIDUAL_FAMILY`)."""
 
@@ -309,6 +313,10 @@ class _Batch:
 
     def derivatives(self, co, E: np.ndarray) -> dict[str, np.ndarray]:
         """d(sampled values)/dq per family, (G, s, 4), through the bearing eccentricities (E = ∂ε/∂q)."""
+
+        def through_eccentricities(d, b):  # d (2, G, s): ∂/∂(ε_x, ε_y) of the node's bearing b -> ∂/∂q (G, s, 4)
+            return d[0][..., None] * E[2 * b] + d[1][..., None] * E[2 * b + 1]
+
         out = {}
         for name in FAMILIES:
             f, node, b = self.function[name], self.node[name], self.bearing[name]
@@ -316,11 +324,10 @@ class _Batch:
                 d = getattr(co, "d_" + name)[:, node]  # (2, G, s)
             else:
                 d = getattr(co, "d_" + name)[:, f, node]
-            out[name] = d[0][..., None] * E[2 * b] + d[1][..., None] * E[2 * b + 1]
+            out[name] = through_eccentricities(d, b)
         if self.sampled_residual:
             f, node, b = self._residual_u
-            d = co.d_u[:, f, node]
-            du = d[0][..., None] * E[2 * b] + d[1][..., None] * E[2 * b + 1]
+            du = through_eccentricities(co.d_u[:, f, node], b)
             out[SAMPLED_RESIDUAL_FAMILY] = np.concatenate([out["v"], du], axis=1)
         return out
 
@@ -752,8 +759,8 @@ class HyperReducedModel(TransientModel):
         """The same model (shared online arrays) with its film rows evaluated as ``form``: "residual"
         (:meth:`with_sampled_residual`) or "terms" (the sampled quadratic term, F_r and A_r: the form before
         model-file version 5, kept to reproduce earlier figures)."""
-        if form not in ("terms", "residual"):
-            raise ParameterError(f"form must be 'terms' or 'residual', got {form!r}")
+        if form not in FILM_TERM_FORMS:
+            raise ParameterError(f"form must be one of {FILM_TERM_FORMS}, got {form!r}")
         if form == "residual" and not all(g.sampled for g in self.groups):
             raise ParameterError("the sampled film residual needs groups with a sampled (ECSW) quadratic term")
         other = copy.copy(self)

@@ -832,6 +832,12 @@ static int sample_coefficients(gbrom_model *m, const double *y, int derivatives)
 }
 
 /* Sampled values of each family for one group (HyperReducedModel._values) and, optionally, d/dq (s x 4). */
+/* ∂/∂q_c of a coefficient at a node of bearing b from its partials d0, d1 in (ε_x, ε_y) of that bearing (rows 2b,
+ * 2b + 1 of E = ∂ε/∂q). */
+static inline double through_eccentricities(const gbrom_model *m, int b, int c, double d0, double d1) {
+    return d0 * m->E[2 * b][c] + d1 * m->E[2 * b + 1][c];
+}
+
 static void group_values(gbrom_model *m, group_t *g, int derivatives) {
     for (int k = 0; k < N_FAMILIES; k++) {
         /* function f of node i: value base[st i + f], derivatives dbase[2 st i + f] and dbase[2 st i + st + f] */
@@ -853,9 +859,8 @@ static void group_values(gbrom_model *m, group_t *g, int derivatives) {
         for (int j = 0; j < g->s[k]; j++) {
             const size_t i = (size_t)fam_pos[j], f = (size_t)fam_f[j];
             const double d0 = dbase[2 * st * i + f], d1 = dbase[2 * st * i + st + f];
-            /* chain rule through the bearing eccentricities of the node's bearing: rows 2b, 2b+1 of E */
             const int b = (int)m->node_bearing[i];
-            for (int q = 0; q < 4; q++) g->dval[k][4 * j + q] = d0 * m->E[2 * b][q] + d1 * m->E[2 * b + 1][q];
+            for (int q = 0; q < 4; q++) g->dval[k][4 * j + q] = through_eccentricities(m, b, q, d0, d1);
         }
     }
 }
@@ -1026,10 +1031,8 @@ static void sampled_fields(const gbrom_model *m, group_t *g, int derivatives) {
             const int ci = g->v_node[n], b = (int)m->node_bearing[ci];
             for (int c = 0; c < 4; c++) {
                 double acc = 0.0;
-                for (int i = 0; i < 3; i++) {
-                    const double du = m->d_u[6 * (size_t)ci + i] * m->E[2 * b][c] + m->d_u[6 * (size_t)ci + 3 + i] * m->E[2 * b + 1][c];
-                    acc += F[g->uc[i]] * du;
-                }
+                for (int i = 0; i < 3; i++)
+                    acc += F[g->uc[i]] * through_eccentricities(m, b, c, m->d_u[6 * (size_t)ci + i], m->d_u[6 * (size_t)ci + 3 + i]);
                 pd[c] += m->cs * acc;
             }
         }
@@ -1183,7 +1186,6 @@ static void group_jacobian(gbrom_model *m, group_t *g, double *J) {
         }
         if (g->residual) { /* the groove-pumping and Couette terms are in the sampled q_n (sampled_fields) */
             for (int j = 0; j < nb; j++) g->Jpsi[j] = g->Msp[j];
-            for (int s = 0; s < su; s++) g->cu[s] = 0.0;
         } else {
             const double *CSa = g->cs + (size_t)a * su * nb;
             for (int s = 0; s < su; s++) g->cu[s] = g->lin[g->off_cs + (size_t)a * su + s];
@@ -1193,7 +1195,8 @@ static void group_jacobian(gbrom_model *m, group_t *g, double *J) {
         }
         for (int q = 0; q < 4; q++) {
             double ju = 0.0, jv = 0.0, je = 0.0;
-            for (int s = 0; s < su; s++) ju += g->cu[s] * g->dval[FAM_U][4 * s + q];
+            if (!g->residual)
+                for (int s = 0; s < su; s++) ju += g->cu[s] * g->dval[FAM_U][4 * s + q];
             if (g->sampled) jv = jv_sampled[q];
             else
                 for (int s = 0; s < sv; s++) jv += g->qp[s] * g->dval[FAM_V][4 * s + q];
