@@ -84,7 +84,7 @@ SAFETY = 0.9
 _MAX_ORDER = 5
 # Klopfenstein-Shampine NDF constants kappa_k, k = 0..5 (entry 0 unused); order 5 is plain BDF5.
 _KAPPA_NDF = np.array([0.0, -0.1850, -1.0 / 9.0, -0.0823, -0.0415, 0.0])
-_STATE_VERSION = 1
+_STATE_VERSION = 2  # 2: the running mean of the Jacobian policy (jac_average_time)
 
 _getrf, _getrs = get_lapack_funcs(("getrf", "getrs"), dtype=np.float64)
 
@@ -314,7 +314,8 @@ class StiffIntegrator:
         ``getrf``/``getrs``) or as a ``scipy.sparse`` matrix (SuperLU ``splu`` on CSC).  A
         constant matrix may be passed instead of a callable.  ``None`` selects a dense
         forward-difference Jacobian (``n`` extra calls of ``fun``; meant for small systems).
-        Jacobians are always evaluated at accepted states ``(t_n, y_n)``.
+        Jacobians are evaluated at accepted states ``(t_n, y_n)`` (or first at their running mean, see
+        ``jac_average_time``).
     t0 : float
         Initial time.
     y0 : array_like, shape (n,)
@@ -373,6 +374,16 @@ class StiffIntegrator:
         plus ``O(b n)`` dense work.  The solution is the same as the plain sparse LU's to round-off.  If
         ``A_ii`` is singular the plain LU of the whole matrix is used for that factorisation.  Ignored for dense
         Jacobians.  Default: none (plain sparse LU).
+    jac_average_time : float, optional
+        Time constant T > 0 of a running mean ȳ of the accepted solution (``ȳ += min(1, Δt/T) (y − ȳ)`` after
+        each step).  A Jacobian refresh is then first evaluated at ȳ (in the components of ``jac_average_mask``,
+        the rest from y) and counts as not current, so that a Newton failure with it refreshes once more, at
+        (t, y), before the step shrinks.  Meant for solutions that circle a slowly moving centre (a rotor's
+        whirl): a Jacobian taken at a point of the orbit is as far as its diameter from half of it, one at the
+        centre only its radius, and simplified Newton then keeps converging with it.  Default: none (every
+        Jacobian at the accepted state).
+    jac_average_mask : array_like of bool, shape (n,), optional
+        Components taken from ȳ (default: all); e.g. exclude an angle that grows without bound.
     on_step : callable, optional
         ``on_step(t, y)`` called after every accepted step with a read-only view of ``y``.  An
         exception raised by it propagates out of :meth:`step`/:meth:`advance`/:meth:`solve`;
@@ -398,9 +409,10 @@ class StiffIntegrator:
     *Jacobian / LU policy.*  The Jacobian is computed once at the start and kept across steps
     until a Newton iteration fails to converge with it (then it is re-evaluated at the last
     accepted state and the step is retried with the same ``h``), or until
-    :meth:`reset_jacobian` is called.  The LU factors of ``M - c J`` are kept as long as
-    ``c = h / α_k`` (step size and order) and ``J`` are unchanged, or, with ``lu_reuse_tol > 0``,
-    while ``c`` stays within that relative distance.  Small
+    :meth:`reset_jacobian` is called.  With ``jac_average_time`` such a refresh is first made at the running
+    mean of the solution, and only a failure with that one refreshes at the accepted state.  The LU factors of
+    ``M - c J`` are kept as long as ``c = h / α_k`` (step size and order) and ``J`` are unchanged, or, with
+    ``lu_reuse_tol > 0``, while ``c`` stays within that relative distance.  Small
     step-size increases (below a factor of 1.2) are not applied so that the LU survives
     longer.  For sparse
     Jacobians the CSC pattern of ``M - c J`` (Jacobian pattern plus diagonal) is built once per
@@ -459,6 +471,8 @@ class StiffIntegrator:
         splu_options: dict[str, Any] | None = None,
         lu_reuse_tol: float = 0.0,
         border: np.ndarray | None = None,
+        jac_average_time: float | None = None,
+        jac_average_mask: np.ndarray | None = None,
         on_step: Callable[[float, np.ndarray], Any] | None = None,
     ) -> None:
         if not callable(fun):
@@ -587,6 +601,20 @@ class StiffIntegrator:
                 raise ValueError("border must leave at least one unknown in the sparse block")
             self._border = np.sort(b_idx).astype(np.int64)
         self._bordered: _BorderedPattern | None = None
+        if jac_average_time is None:
+            if jac_average_mask is not None:
+                raise ValueError("jac_average_mask needs jac_average_time")
+            self._avg_time: float | None = None
+            self._avg_mask: np.ndarray | None = None
+        else:
+            avg_time = float(jac_average_time)
+            if not (avg_time > 0 and math.isfinite(avg_time)):
+                raise ValueError(f"jac_average_time must be positive and finite, got {jac_average_time!r}")
+            self._avg_time = avg_time
+            avg_mask = np.ones(n, dtype=bool) if jac_average_mask is None else np.asarray(jac_average_mask)
+            if avg_mask.shape != (n,) or avg_mask.dtype != bool:
+                raise ValueError(f"jac_average_mask must be a boolean array of shape ({n},)")
+            self._avg_mask = avg_mask.copy()
         self.on_step = on_step
 
         kappa = _KAPPA_NDF.copy() if method == "ndf" else np.zeros(_MAX_ORDER + 1)
@@ -644,6 +672,10 @@ class StiffIntegrator:
         self._rate = -1.0  # remembered Newton contraction rate (<0: unknown)
         self._rate_c = 0.0  # c for which the rate was measured
         self._started = False
+        # the running mean of the Jacobian policy (jac_average_time) and whether this step's refresh took it
+        self._y_mean = y0.copy()
+        self._jac_mean_tried = False
+        self._jac_mean_skip = False  # the last Jacobian at the mean failed in its own step
         self.stats = IntegratorStats()
 
         if self._jac_mode == "constant":
@@ -758,10 +790,29 @@ class StiffIntegrator:
             self._bordered = _BorderedPattern(self._A, self._border)
 
     def _evaluate_jacobian(self) -> str | None:
-        """Evaluate J at the accepted state ``(t, y)``; return a failure reason or None."""
-        t, y = self.t, self.y
+        """Evaluate J at the accepted state ``(t, y)``, or first at its running mean (``jac_average_time``);
+        return a failure reason or None."""
         if self._jac_mode == "constant":
             return None
+        if self._avg_time is not None:
+            if self._jac_mean_tried:
+                # a refresh in the step that made the mean's Jacobian: it failed at once, so the next step's
+                # refresh is at the state (one extra Jacobian per failure at most where the mean does not help)
+                self._jac_mean_skip = True
+            elif self._jac_mean_skip:
+                self._jac_mean_tried = True
+                self._jac_mean_skip = False
+            else:
+                self._jac_mean_tried = True
+                y_mean = np.where(self._avg_mask, self._y_mean, self.y)
+                if self._evaluate_jacobian_at(y_mean) is None:
+                    self._jac_current = False  # a Newton failure with it refreshes at (t, y)
+                    return None
+        return self._evaluate_jacobian_at(self.y)
+
+    def _evaluate_jacobian_at(self, y: np.ndarray) -> str | None:
+        """Evaluate and store J at ``(t, y)``; return a failure reason or None."""
+        t = self.t
         self.stats.n_jev += 1
         try:
             if self._jac_mode == "callable":
@@ -881,9 +932,11 @@ class StiffIntegrator:
         self._D[0] = y0
         self._D[1] = h * ydot
         self._started = True
+        self._y_mean = y0.copy()  # the mean starts at the initial state: its first Jacobian is the state's
+        self._jac_mean_tried = True
 
         if self._jac_kind == 0 or self._jac_refresh:
-            reason = self._evaluate_jacobian()
+            reason = self._evaluate_jacobian_at(y0)  # the state's (= the mean's): current for the first step
             if reason is not None:
                 raise self._fail(f"cannot evaluate the Jacobian at the initial state: {reason}")
         if self._has_alg:
@@ -1179,6 +1232,7 @@ class StiffIntegrator:
         self._h_last = h
         self._order_last = k
         self._jac_current = self._jac_mode == "constant"
+        self._update_mean()
         stats.n_steps += 1
 
         # ---- step size and order for the next step
@@ -1249,11 +1303,19 @@ class StiffIntegrator:
         self.y = D[0].copy()
         self._n_equal = 0
         self._jac_current = self._jac_mode == "constant"
+        self._update_mean()
         self.stats.n_steps += 1
         if self.on_step is not None:
             yv = self.y.view()
             yv.flags.writeable = False
             self.on_step(self.t, yv)
+
+    def _update_mean(self) -> None:
+        """After an accepted step from t_old to t: the running mean moves towards y (``jac_average_time``)."""
+        self._jac_mean_tried = False
+        if self._avg_time is not None:
+            a = min(1.0, (self.t - self.t_old) / self._avg_time)
+            self._y_mean += a * (self.y - self._y_mean)
 
     # ------------------------------------------------------------------ drivers
     def advance(self, t_end: float, *, stop_at: bool = True) -> np.ndarray:
@@ -1450,6 +1512,9 @@ class StiffIntegrator:
             "jac_indices": self._Jindices.copy() if self._jac_kind == 2 else empty_i,
             "jac_indptr": self._Jindptr.copy() if self._jac_kind == 2 else empty_i,
             "jac_shape": np.array([self._n, self._n] if self._jac_kind == 2 else [0, 0], dtype=np.int64),
+            "jac_mean": self._y_mean.copy(),
+            "jac_mean_tried": self._jac_mean_tried,
+            "jac_mean_skip": self._jac_mean_skip,
         }
         for f in _STATS_FIELDS:  # (dataclasses.asdict is slow: this runs before every co-simulation step)
             state[f"stats_{f}"] = int(getattr(self.stats, f))
@@ -1482,6 +1547,9 @@ class StiffIntegrator:
         y = np.array(state["y"], dtype=float)
         if y.shape != (self._n,):
             raise ValueError("state: y has the wrong shape")
+        y_mean = np.array(state["jac_mean"], dtype=float)
+        if y_mean.shape != (self._n,):
+            raise ValueError("state: jac_mean has the wrong shape")
         self._started = _as_bool(state["started"])
         self.t = _as_float(state["t"])
         self.t_old = _as_float(state["t_old"])
@@ -1522,6 +1590,9 @@ class StiffIntegrator:
             raise ValueError("state: stored Newton matrix is singular")
         self._rate = _as_float(state["newton_rate"])
         self._rate_c = _as_float(state.get("newton_rate_c", 0.0))  # absent in states of early versions
+        self._y_mean = y_mean
+        self._jac_mean_tried = _as_bool(state["jac_mean_tried"])
+        self._jac_mean_skip = _as_bool(state["jac_mean_skip"])
 
     # ------------------------------------------------------------------ misc
     @property

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import itertools
+import math
 
 import numpy as np
 import pytest
@@ -958,3 +959,103 @@ def test_dense_derivative_is_the_derivative_of_the_dense_polynomial():
     np.testing.assert_allclose(integ.dense_derivative(t1), f(t1, integ.y), rtol=1e-4)
     with pytest.raises(ValueError, match="last step"):
         integ.dense_derivative(t1 + (t1 - t0))
+
+
+# ---------------------------------------------------------------- the Jacobian at the running mean
+
+
+def whirl_problem(lam: float = 1e4):
+    """A stiff component following a unit circle (limit cycle of period 2π): its rate ∂f_z/∂z = −λ(3 + x) changes by
+    a factor 2 around the orbit, so a Jacobian from one side of it serves the other side badly."""
+
+    def f(t, u):
+        x, y, z = u
+        r2 = x * x + y * y
+        return np.array([-y + (1 - r2) * x, x + (1 - r2) * y, -lam * (3 + x) * (z - x)])
+
+    def jac(t, u):
+        x, y, z = u
+        r2 = x * x + y * y
+        return np.array(
+            [
+                [1 - r2 - 2 * x * x, -1 - 2 * x * y, 0.0],
+                [1 - 2 * x * y, 1 - r2 - 2 * y * y, 0.0],
+                [-lam * (z - x) + lam * (3 + x), 0.0, -lam * (3 + x)],
+            ]
+        )
+
+    return f, jac, np.array([1.0, 0.0, 1.0])
+
+
+@pytest.mark.parametrize(
+    ("options", "match"),
+    [
+        ({"jac_average_time": 0.0}, "jac_average_time"),
+        ({"jac_average_time": -1.0}, "jac_average_time"),
+        ({"jac_average_time": float("inf")}, "jac_average_time"),
+        ({"jac_average_time": float("nan")}, "jac_average_time"),
+        ({"jac_average_time": 1.0, "jac_average_mask": np.ones(2, dtype=bool)}, "jac_average_mask"),
+        ({"jac_average_time": 1.0, "jac_average_mask": np.ones(3)}, "jac_average_mask"),
+        ({"jac_average_mask": np.ones(3, dtype=bool)}, "jac_average_mask needs jac_average_time"),
+    ],
+)
+def test_jacobian_mean_options_are_validated(options, match):
+    f, jac, u0 = whirl_problem()
+    with pytest.raises(ValueError, match=match):
+        StiffIntegrator(f, jac, 0.0, u0, **options)
+
+
+def test_a_refresh_is_first_evaluated_at_the_running_mean():
+    f, jac, u0 = whirl_problem()
+    calls = []
+
+    def recording_jac(t, u):
+        calls.append(np.array(u))
+        return jac(t, u)
+
+    mask = np.array([True, True, False])
+    integ = StiffIntegrator(
+        f, recording_jac, 0.0, u0, rtol=1e-6, atol=1e-9, jac_average_time=math.pi, jac_average_mask=mask
+    )
+    integ.advance(2.0)
+    state = integ.get_state()
+    mean, y = state["jac_mean"], state["y"]
+    # the mean lags the orbit: after a third of a period it is well inside the circle
+    assert np.hypot(*mean[:2]) < 0.9 * np.hypot(*y[:2])
+    calls.clear()
+    integ.reset_jacobian()
+    integ.step()
+    assert np.array_equal(calls[0][mask], mean[mask])  # the mean where the mask says so
+    assert np.array_equal(calls[0][~mask], y[~mask])  # the state elsewhere
+    # the running mean after the step: mean + min(1, Δt/T) (y − mean)
+    after = integ.get_state()
+    a = min(1.0, (after["t"] - after["t_old"]) / math.pi)
+    assert np.allclose(after["jac_mean"], mean + a * (after["y"] - mean), rtol=0, atol=1e-15)
+
+
+def test_the_jacobian_at_the_mean_saves_refreshes_on_a_whirl_and_keeps_the_accuracy():
+    f, jac, u0 = whirl_problem()
+    ts = np.linspace(0.0, 60.0, 301)[1:]
+    ref = solve_ivp(f, (0.0, 60.0), u0, method="Radau", rtol=1e-11, atol=1e-13, jac=jac, dense_output=True)
+    runs = {}
+    for name, opts in (("state", {}), ("mean", {"jac_average_time": math.pi})):
+        integ = StiffIntegrator(f, jac, 0.0, u0, rtol=1e-6, atol=1e-9, **opts)
+        ys = integ.solve(ts)
+        runs[name] = (integ.stats, np.max(np.abs(ys - ref.sol(ts).T)))
+    (plain, err_plain), (mean, err_mean) = runs["state"], runs["mean"]
+    assert mean.n_newton_failures < plain.n_newton_failures and mean.n_jev < plain.n_jev
+    assert err_plain < 1e-4 and err_mean < 1e-4  # both within a few tolerances of the reference
+
+
+@pytest.mark.parametrize("transform", [None, _savez_roundtrip], ids=["dict", "savez"])
+def test_state_restore_bit_identical_with_the_jacobian_mean(transform):
+    f, jac, u0 = whirl_problem()
+
+    def make():
+        return StiffIntegrator(f, jac, 0.0, u0, rtol=1e-6, atol=1e-9, jac_average_time=math.pi)
+
+    saved = _check_restore(make, 7.0, [9.0, 25.0], transform=transform or (lambda s: s))
+    assert not np.array_equal(saved["jac_mean"], saved["y"])  # the mean is its own part of the state
+    broken = dict(saved, jac_mean=np.zeros(2))
+    with pytest.raises(ValueError, match="jac_mean"):
+        make().set_state(broken)
