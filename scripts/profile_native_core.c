@@ -58,9 +58,9 @@ int main(int argc, char **argv) {
         || !read_doubles(fp, in, 7) || fscanf(fp, "%d", &imbalance) != 1) { fprintf(stderr, "bad run file\n"); return 2; }
     double *y0 = malloc(sizeof(double) * n), *rt = malloc(sizeof(double) * n), *at = malloc(sizeof(double) * n);
     double *te = malloc(sizeof(double) * n_eval), *out = malloc(sizeof(double) * n * (size_t)n_eval);
-    double lu_reuse_tol = 0.0;
+    double lu_reuse_tol = 0.0, jac_mean_time = 0.0;
     if (!read_doubles(fp, y0, n) || !read_doubles(fp, rt, n) || !read_doubles(fp, at, n) || !read_doubles(fp, te, n_eval)
-        || !read_doubles(fp, &lu_reuse_tol, 1)) {
+        || !read_doubles(fp, &lu_reuse_tol, 1) || !read_doubles(fp, &jac_mean_time, 1)) {
         fprintf(stderr, "bad run file\n"); return 2;
     }
     fclose(fp);
@@ -77,6 +77,7 @@ int main(int argc, char **argv) {
         double t0 = now();
         gbrom_integrator_new(m, 0.0, y0, rt, at, INFINITY, &it);
         gbrom_integrator_set_lu_reuse_tol(it, lu_reuse_tol);
+        gbrom_integrator_set_jacobian_mean(it, jac_mean_time);
         int done, st = gbrom_integrator_solve(it, te, n_eval, out, &done);
         double t1 = now();
         if (st != GBROM_OK) { fprintf(stderr, "solve failed: %d\n", st); return 1; }

@@ -60,6 +60,7 @@ def write_run(model, key: str, folder: Path, revolutions: float = 20.0) -> Path:
         " ".join(repr(float(v)) for v in at),
         " ".join(repr(float(v)) for v in t_eval),
         repr(float(hrom.integrator_options().get("lu_reuse_tol", 0.0))),  # the h-ROM's LU reuse (error_budget)
+        repr(float(hrom.integrator_options().get("jac_average_time") or 0.0)),  # its Jacobian at the running mean
     ]
     run = folder / f"point{key[1:]}.run"
     run.write_text("\n".join(lines) + "\n")

@@ -19,10 +19,39 @@ from ..numerics.integrate import IntegrationError, StiffIntegrator
 from ..numerics.newton import damped_newton
 from ..parameters import ExternalLoad, OperatingPoint
 from ..physics.rotor import RotorModel
+from ..state import StateLayout
 from .contract import RotorBearingSystem
 from .results import SimulationResult
 
-__all__ = ["TransientModel", "check_duration", "damped_newton", "run_transient"]
+__all__ = [
+    "JACOBIAN_MEAN_REVOLUTIONS",
+    "JACOBIAN_MEAN_TIME",
+    "TransientModel",
+    "check_duration",
+    "damped_newton",
+    "jacobian_mean_options",
+    "run_transient",
+]
+
+#: Time constant of the running mean at which the stiff integrator first evaluates a refreshed Jacobian
+#: (``StiffIntegrator(jac_average_time=...)``), in revolutions at the reference speed. The rotor whirls about a
+#: slowly moving centre: a Jacobian taken at a point of the orbit serves the far side of it badly (simplified Newton
+#: fails there), one at the centre serves the whole orbit. Measured on the h-ROM and the tuned FOM at #1–#4, the
+#: run-up and the load step (docs/integrator.md, "The Jacobian at the running mean"): 0.75–1.0 keeps the fewest
+#: Jacobians over a ±10 % band of rtol; 0.25 and 1.5 are worse.
+JACOBIAN_MEAN_REVOLUTIONS = 1.0
+#: The same in nondimensional time τ (2π per revolution at the reference speed).
+JACOBIAN_MEAN_TIME = 2.0 * math.pi * JACOBIAN_MEAN_REVOLUTIONS
+
+
+def jacobian_mean_options(size: int) -> dict:
+    """``StiffIntegrator`` options for a Jacobian at the running mean of the rotor's positions and velocities
+    (:data:`JACOBIAN_MEAN_TIME`); the rotation angle and the film unknowns are taken from the state (averaging the
+    film too made no difference, and the angle grows without bound). ``size`` is the state size."""
+    mask = np.zeros(size, dtype=bool)
+    mask[StateLayout.position] = True
+    mask[StateLayout.velocity] = True
+    return {"jac_average_time": JACOBIAN_MEAN_TIME, "jac_average_mask": mask}
 
 
 class TransientModel(RotorBearingSystem):

@@ -161,15 +161,14 @@ class _NativeStepper:
     engine = "native"
 
     def __init__(self, session, tau, y, rtol, atol, max_h):
-        from ..rom.native.binding import NativeIntegrator
+        from ..rom.native.binding import NativeIntegrator, native_integrator_options
 
         self.session = session
         self.rom = session.rom
         self.native = native_model_for(session.rom)
         self.set_rotor(session.rotor)
-        self.integ = NativeIntegrator(
-            self.native, y, tolerances=(rtol, atol), t0=tau, max_step=max_h, **self.rom.integrator_options()
-        )
+        options = native_integrator_options(self.rom.integrator_options())
+        self.integ = NativeIntegrator(self.native, y, tolerances=(rtol, atol), t0=tau, max_step=max_h, **options)
         self._stepped = False  # whether the integrator has a step (and so a dense output)
         self._snapshot = None  # the state bytes' buffer reused by snapshot()
 

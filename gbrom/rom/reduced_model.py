@@ -36,7 +36,7 @@ import numpy as np
 
 from ..discretization.film import LINEAR_CS_TERMS, QUADRATIC_TERMS
 from ..errors import ParameterError
-from ..model.transient import TransientModel
+from ..model.transient import TransientModel, jacobian_mean_options
 from ..numerics.integrate import StepRejected
 from ..parameters import RotorBearingParameters
 from ..physics.clearance import bearing_eccentricity_jacobian, minimum_film_ratio, ridge_film_thickness
@@ -454,8 +454,10 @@ class HyperReducedModel(TransientModel):
         return out
 
     def integrator_options(self) -> dict:
-        """The h-ROM's integrator settings beyond its tolerances (:mod:`gbrom.rom.error_budget`)."""
-        return {"lu_reuse_tol": HROM_LU_REUSE_TOL}
+        """The h-ROM's integrator settings beyond its tolerances: the LU reuse of :mod:`gbrom.rom.error_budget` and
+        the Jacobian at the running mean (:func:`~gbrom.model.transient.jacobian_mean_options`), as the tuned
+        FOM's."""
+        return {"lu_reuse_tol": HROM_LU_REUSE_TOL, **jacobian_mean_options(self.layout.size)}
 
     def default_tolerances(self) -> tuple[float, float]:
         """(rtol, atol) when none are given: the measured error budget of :mod:`gbrom.rom.error_budget`."""

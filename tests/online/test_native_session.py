@@ -442,7 +442,7 @@ def test_unreadable_files_are_refused_with_their_path(files, tmp_path):
         NativeSession(tmp_path / "missing.gbcore", session)
     bad = tmp_path / "bad.gbsession"
     bad.write_text("format something-else/1\n")
-    with pytest.raises(ParameterError, match="not a gbrom-session/2 file"):
+    with pytest.raises(ParameterError, match=f"not a {SESSION_FORMAT} file"):
         NativeSession(core, bad)
     lines = session.read_text().splitlines()
     bad.write_text("\n".join(ln for ln in lines if not ln.startswith("steady_guess")) + "\n")

@@ -5,7 +5,7 @@
 * ``<stem>.gbcore``: the model's single :class:`~gbrom.rom.reduced_model.HyperReducedModel` in the C core's binary
   layout (:func:`gbrom.rom.native.export.export_bytes`);
 * ``<stem>.gbsession``: text, one ``key value...`` per line, floats written with ``repr`` (so ``strtod`` reads them
-  back exactly), first line ``format gbrom-session/2``: the training box and the axis scales of the one box
+  back exactly), first line ``format gbrom-session/3``: the training box and the axis scales of the one box
   distance (:meth:`~gbrom.parametric.parametric_model.ParametricModel.distance`), the allowed extrapolation, the
   steady Newton's initial guess and settings, the error budget's tolerances and the session's jump thresholds
   and the error indicator's run statistic (:data:`gbrom.rom.indicator.RUN_QUANTILE` and its neighbours)
@@ -26,8 +26,9 @@ import numpy as np
 from ... import __version__
 from ...errors import ParameterError
 from ...model.contract import RotorBearingSystem
+from ...model.transient import jacobian_mean_options
 from ...reduction.parameter_grid import axis_scales
-from ...rom.error_budget import HROM_ATOL, HROM_LU_REUSE_TOL, HROM_RTOL
+from ...rom.error_budget import HROM_ATOL, HROM_RTOL
 from ...rom.indicator import RUN_BINS, RUN_LOG10_RANGE, RUN_QUANTILE, RUN_WINDOW_REVOLUTIONS
 from ...rom.native.export import export_bytes
 from ...rom.reduced_model import HyperReducedModel
@@ -36,7 +37,7 @@ from ..session import COMPRESSIBILITY_JUMP, LINEAR_HOLD_INTERVALS, LOAD_JUMP, SA
 __all__ = ["SESSION_FORMAT", "export_session", "session_text", "single_model"]
 
 #: First line of a session file.
-SESSION_FORMAT = "gbrom-session/2"
+SESSION_FORMAT = "gbrom-session/3"
 #: Normalised distances below this count as inside the box (ParametricModel.EDGE_TOLERANCE, for a bare model).
 _DEFAULT_EDGE_TOLERANCE = 1e-9
 
@@ -106,6 +107,11 @@ def session_text(model, *, box=None, max_extrapolation: float | None = None) -> 
     if guess.shape != (rom.layout.size,):
         raise ParameterError(f"concentric_state has shape {guess.shape}, expected ({rom.layout.size},)")
     tol, iters = _steady_defaults()
+    opts = rom.integrator_options()  # the C integrator's settings, as the NumPy session's (one place)
+    if opts.get("jac_average_time") is not None and not np.array_equal(
+        opts["jac_average_mask"], jacobian_mean_options(rom.layout.size)["jac_average_mask"]
+    ):
+        raise ParameterError("the C session averages the rotor's positions and velocities only (jac_average_mask)")
 
     def line(key, *values):
         return " ".join([key, *(repr(float(v)) if not isinstance(v, str | int) else str(v) for v in values)])
@@ -121,7 +127,8 @@ def session_text(model, *, box=None, max_extrapolation: float | None = None) -> 
         line("max_extrapolation", max_ext),
         line("rtol", HROM_RTOL),
         line("atol", HROM_ATOL),
-        line("lu_reuse_tol", HROM_LU_REUSE_TOL),
+        line("lu_reuse_tol", opts["lu_reuse_tol"]),
+        line("jac_mean_time", opts.get("jac_average_time") or 0.0),
         line("speed_jump", SPEED_JUMP),
         line("compressibility_jump", COMPRESSIBILITY_JUMP),
         line("load_jump", LOAD_JUMP),

@@ -16,7 +16,8 @@
 
 #define MESSAGE_SIZE 512
 #define N_STATS 5 /* n_steps, n_rejected, n_fev, n_jev, n_lu */
-static const char STATE_TAG[8] = {'G', 'B', 'S', 'E', 'S', 'S', '0', '4'}; /* 03: block LU; 04: the integrator state without its LU */
+/* 03: block LU; 04: the integrator state without its LU; 05: with the running mean of its Jacobian policy */
+static const char STATE_TAG[8] = {'G', 'B', 'S', 'E', 'S', 'S', '0', '5'};
 #define RUN_BINS_MAX 1024 /* capacity of the run statistic's histogram (the session file gives the bins in use) */
 
 /* Everything a run is (copied as plain bytes by get/set_state; int64 and double only: a fixed layout). */
@@ -47,7 +48,7 @@ struct gbrom_session {
     uint64_t fingerprint;  /* FNV-1a of the core model and the session file */
     /* session file */
     double box_speed[2], box_lambda[2], axis_scale[2], edge_tolerance, max_extrapolation;
-    double rtol_default, atol_default, lu_reuse_tol, speed_jump, lambda_jump, load_jump, weight, arm, clearance, radius;
+    double rtol_default, atol_default, lu_reuse_tol, jac_mean_time, speed_jump, lambda_jump, load_jump, weight, arm, clearance, radius;
     double linear_hold_intervals, same_line_tol; /* OnlineSession.LINEAR_HOLD_INTERVALS, SAME_LINE_TOL */
     double steady_tol;
     int steady_max_iterations;
@@ -253,6 +254,7 @@ static int parse_session(gbrom_session *s, const char *text, size_t size, char *
         {"axis_scales", s->axis_scale, 2, 0}, {"edge_tolerance", &s->edge_tolerance, 1, 0},
         {"max_extrapolation", &s->max_extrapolation, 1, 0}, {"rtol", &s->rtol_default, 1, 0},
         {"atol", &s->atol_default, 1, 0}, {"lu_reuse_tol", &s->lu_reuse_tol, 1, 0},
+        {"jac_mean_time", &s->jac_mean_time, 1, 0},
         {"speed_jump", &s->speed_jump, 1, 0},
         {"compressibility_jump", &s->lambda_jump, 1, 0}, {"load_jump", &s->load_jump, 1, 0},
         {"rotor_weight", &s->weight, 1, 0}, {"moment_arm", &s->arm, 1, 0}, {"clearance", &s->clearance, 1, 0},
@@ -277,8 +279,8 @@ static int parse_session(gbrom_session *s, const char *text, size_t size, char *
             while (*p == ' ') p++;
             char *e = p + strlen(p);
             while (e > p && (e[-1] == '\r' || e[-1] == ' ')) *--e = '\0';
-            if (strcmp(key, "format") != 0 || strcmp(p, "gbrom-session/2") != 0) {
-                snprintf(msg, msg_size, "not a gbrom-session/2 file (first line: %s %s)", key, p);
+            if (strcmp(key, "format") != 0 || strcmp(p, "gbrom-session/3") != 0) {
+                snprintf(msg, msg_size, "not a gbrom-session/3 file (first line: %s %s)", key, p);
                 status = GBROM_BAD_FORMAT;
             }
             format_ok = 1;
@@ -468,6 +470,8 @@ static int new_integrator(gbrom_session *s, double tau, const double *y, int kee
     if (st != GBROM_OK) return fail(s, st, "the integrator cannot start: %s", gbrom_status_text(st));
     st = gbrom_integrator_set_lu_reuse_tol(s->integ, s->lu_reuse_tol);
     if (st != GBROM_OK) return fail(s, st, "lu_reuse_tol %.6g is not in [0, 1)", s->lu_reuse_tol);
+    st = gbrom_integrator_set_jacobian_mean(s->integ, s->jac_mean_time);
+    if (st != GBROM_OK) return fail(s, st, "jac_mean_time %.6g is not a finite time >= 0", s->jac_mean_time);
     gbrom_set_input_function(s->model, input_function, s);
     size_t size = gbrom_integrator_state_size(s->integ);
     if (!s->before || size != s->integ_size) {
@@ -1076,7 +1080,7 @@ int gbrom_session_set_state(gbrom_session *s, const void *buffer, size_t size) {
     uint64_t fp;
     int64_t n, isz;
     if (size < 32 || memcmp(p, STATE_TAG, 8) != 0)
-        return fail(s, GBROM_BAD_FORMAT, "not a gbrom session state (format tag GBSESS04 expected)");
+        return fail(s, GBROM_BAD_FORMAT, "not a gbrom session state (format tag GBSESS05 expected)");
     memcpy(&fp, p + 8, 8);
     memcpy(&n, p + 16, 8);
     memcpy(&isz, p + 24, 8);

@@ -29,6 +29,7 @@ import numpy as np
 
 from ...errors import ParameterError, SolverError
 from ...execution.compiler import CompilerNotFoundError, find_c_compiler
+from ...model.transient import JACOBIAN_MEAN_TIME, jacobian_mean_options
 from ...numerics.integrate import StepRejected
 from ...physics.rotor import RotorModel
 from ..error_budget import HROM_ATOL, HROM_LU_REUSE_TOL, HROM_RTOL
@@ -46,6 +47,7 @@ __all__ = [
     "library_path",
     "load_library",
     "native_available",
+    "native_integrator_options",
     "native_unavailable_reason",
 ]
 
@@ -226,6 +228,7 @@ _CORE_SIGNATURES = {
     "gbrom_integrator_new": (ctypes.c_int, [_P, _D, _P, _P, _P, _D, ctypes.POINTER(_P)]),
     "gbrom_integrator_free": (None, [_P]),
     "gbrom_integrator_set_lu_reuse_tol": (ctypes.c_int, [_P, _D]),
+    "gbrom_integrator_set_jacobian_mean": (ctypes.c_int, [_P, _D]),
     "gbrom_integrator_step": (ctypes.c_int, [_P, _D]),
     "gbrom_integrator_advance": (ctypes.c_int, [_P, _D]),
     "gbrom_integrator_solve": (ctypes.c_int, [_P, _P, ctypes.c_int, _P, _P]),
@@ -548,6 +551,26 @@ class NativeModel:
         return ratio.value, bearing.value
 
 
+#: StiffIntegrator options that the C integrator has (the rest of its options are fixed at their defaults there).
+_NATIVE_OPTIONS = ("lu_reuse_tol", "jac_average_time", "jac_average_mask")
+
+
+def native_integrator_options(options: dict) -> dict:
+    """:class:`NativeIntegrator` keyword arguments that do what ``StiffIntegrator(**options)`` does (a model's
+    ``integrator_options()``; an absent option is StiffIntegrator's default), so that both engines take the same
+    steps. An option the C integrator does not have is refused."""
+    unknown = sorted(set(options) - set(_NATIVE_OPTIONS))
+    if unknown:
+        raise ParameterError(
+            f"the C integrator has no option {', '.join(unknown)} (it has {', '.join(_NATIVE_OPTIONS)})"
+        )
+    return {
+        "lu_reuse_tol": options.get("lu_reuse_tol", 0.0),
+        "jac_average_time": options.get("jac_average_time"),
+        "jac_average_mask": options.get("jac_average_mask"),
+    }
+
+
 class NativeIntegrator:
     """The C port of :class:`~gbrom.numerics.integrate.StiffIntegrator` (default options) on a :class:`NativeModel`.
 
@@ -572,6 +595,12 @@ class NativeIntegrator:
     lu_reuse_tol : float
         StiffIntegrator's ``lu_reuse_tol`` in [0, 1) (default the h-ROM's, :mod:`gbrom.rom.error_budget`; 0:
         refactor whenever c changes, the StiffIntegrator default).
+    jac_average_time : float or None
+        StiffIntegrator's ``jac_average_time`` in τ (default the h-ROM's,
+        :data:`~gbrom.model.transient.JACOBIAN_MEAN_TIME`; None: every Jacobian at the state).
+    jac_average_mask : ndarray of bool, optional
+        Must be the core's: the rotor's positions and velocities
+        (:func:`~gbrom.model.transient.jacobian_mean_options`), which is also the default.
     """
 
     def __init__(
@@ -585,9 +614,17 @@ class NativeIntegrator:
         max_step=np.inf,
         tolerances=None,
         lu_reuse_tol: float = HROM_LU_REUSE_TOL,
+        jac_average_time: float | None = JACOBIAN_MEAN_TIME,
+        jac_average_mask=None,
     ):
         if not (0.0 <= float(lu_reuse_tol) < 1.0):
             raise ParameterError(f"lu_reuse_tol must be in [0, 1), got {lu_reuse_tol!r}")
+        if jac_average_time is not None and not (float(jac_average_time) > 0 and math.isfinite(jac_average_time)):
+            raise ParameterError(f"jac_average_time must be positive and finite, got {jac_average_time!r}")
+        if jac_average_mask is not None and not np.array_equal(
+            jac_average_mask, jacobian_mean_options(model.size)["jac_average_mask"]
+        ):
+            raise ParameterError("jac_average_mask: the C core averages the rotor's positions and velocities only")
         self.model = model
         lib = model.lib
         self._lib = lib
@@ -602,6 +639,8 @@ class NativeIntegrator:
         model.check_status(st)
         self._handle = handle
         model.check_status(lib.gbrom_integrator_set_lu_reuse_tol(handle, float(lu_reuse_tol)))
+        mean_time = 0.0 if jac_average_time is None else float(jac_average_time)
+        model.check_status(lib.gbrom_integrator_set_jacobian_mean(handle, mean_time))
         self.n = model.size
         self._state_size = None
 

@@ -27,7 +27,13 @@ from ...numerics.blas import single_threaded_blas
 from ...parameters import ExternalLoad, OperatingPoint
 from ...physics.rotor import RotorModel
 from ..reduced_model import HyperReducedModel
-from .binding import NativeIntegrator, NativeModel, native_available, native_unavailable_reason
+from .binding import (
+    NativeIntegrator,
+    NativeModel,
+    native_available,
+    native_integrator_options,
+    native_unavailable_reason,
+)
 from .export import export_bytes
 
 __all__ = ["ENGINES", "NativeEvaluatedModel", "native_model_for", "resolve_engine", "simulate_native"]
@@ -201,9 +207,8 @@ def simulate_native(
             t0 = _time.perf_counter()
             native.set_rotor(rotor, follow=True)
             try:
-                integ = NativeIntegrator(
-                    native, y0, tolerances=model.tolerances(rtol, atol), max_step=max_h, **model.integrator_options()
-                )
+                options = native_integrator_options(model.integrator_options())
+                integ = NativeIntegrator(native, y0, tolerances=model.tolerances(rtol, atol), max_step=max_h, **options)
                 # with the dense derivative at each output: the error indicator there needs no right-hand side
                 states, rates, contact = integ.solve_with_rates(t_eval)
             finally:

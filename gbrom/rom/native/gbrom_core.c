@@ -1332,6 +1332,7 @@ static const double KAPPA[MAX_ORDER + 1] = {0.0, -0.1850, -1.0 / 9.0, -0.0823, -
 /* Everything that defines the numerical state; copied as plain bytes by get/set_state. */
 typedef struct {
     int64_t n, started, order, order_last, n_equal, jac_current, jac_refresh, jac_valid, lu_valid;
+    int64_t jac_mean_tried, jac_mean_skip; /* the Jacobian at the running mean (StiffIntegrator's jac_mean_*) */
     int64_t stats[6]; /* n_steps, n_rejected, n_fev, n_jev, n_lu, n_newton_failures */
     double t, t_old, h, h_last, rate, rate_c, lu_c;
 } integ_core_t;
@@ -1343,11 +1344,13 @@ struct gbrom_integrator {
     integ_core_t s;
     int n;
     double max_step, min_norm, lu_reuse_tol;
+    double jac_mean_time; /* time constant of the running mean (0: every Jacobian at the state) */
     double alpha[MAX_ORDER + 1], econst[MAX_ORDER + 2], gamma[MAX_ORDER + 1];
     int has_alg, mask_all, atol_has_zero;
     double *rtol, *atol, *mass, *wsqrt; /* wsqrt = mask / sqrt(count) */
-    double *state;                      /* y | D (MAX_ORDER+3 rows) | J | pivots of S: the rollback payload */
-    double *y, *D, *J, *piv;
+    double *state;                      /* y | D (MAX_ORDER+3 rows) | mean | J | pivots of S: the rollback payload */
+    double *y, *D, *mean, *J, *piv;
+    double *y_at;                       /* the point of a Jacobian at the mean */
     double *Dk, *y_pred, *psi_m, *inv, *inv_new, *y_new, *d, *f, *dy, *rhs, *tmp; /* workspace */
     /* block-arrow structure of M − c J (factor): the coordinates of each group, their blocks' offsets in LU */
     int n_blocks, blk_n[2], *blk_idx[2];
@@ -1361,7 +1364,9 @@ struct gbrom_integrator {
     double *z;    /* solve workspace: the padded z_g of every block */
 };
 
-static size_t payload_doubles(int n) { return (size_t)n * (1 + (MAX_ORDER + 3) + (size_t)n + 1); }
+static size_t payload_doubles(int n) { return (size_t)n * (1 + (MAX_ORDER + 3) + 1 + (size_t)n + 1); }
+/* y, D and the running mean: the leading doubles of the payload, saved as they are */
+static size_t leading_doubles(int n) { return (size_t)n * (1 + (MAX_ORDER + 3) + 1); }
 /* What a state holds: y and D, and of J only its block-arrow entries (the rest is zero, see factor()). The LU
  * factors are a function of J and lu_c (factor() is deterministic), so set_state recomputes them: about a third of
  * the payload's bytes in every snapshot (the FMU takes one per step). */
@@ -1370,9 +1375,7 @@ static size_t jacobian_entries(const gbrom_integrator *it) {
     for (int b = 0; b < it->n_blocks; b++) count += (size_t)it->blk_n[b] * (it->blk_n[b] + ROTOR);
     return count;
 }
-static size_t saved_doubles(const gbrom_integrator *it) {
-    return (size_t)it->n * (1 + (MAX_ORDER + 3)) + jacobian_entries(it);
-}
+static size_t saved_doubles(const gbrom_integrator *it) { return leading_doubles(it->n) + jacobian_entries(it); }
 
 /* J's block-arrow entries into the bytes at p (pack) or back from them, the rest zeroed (unpack): rotor rows, then
  * each block's rows (its own columns, then the rotor columns). Byte copies: a state buffer need not be aligned. */
@@ -1421,8 +1424,19 @@ int gbrom_integrator_set_lu_reuse_tol(gbrom_integrator *it, double tol) {
     return GBROM_OK;
 }
 
+/* Components of the running mean that a Jacobian at the mean takes: the rotor's positions and velocities (the
+ * state layout's first 8 entries, gbrom.state.StateLayout); the angle y[8] and the film coordinates are the state's. */
+enum { MEAN_COMPONENTS = ROTOR - 1 };
+
+int gbrom_integrator_set_jacobian_mean(gbrom_integrator *it, double time) {
+    if (!(time >= 0.0 && isfinite(time))) return GBROM_BAD_INPUT;
+    it->jac_mean_time = time;
+    return GBROM_OK;
+}
+
 void gbrom_integrator_free(gbrom_integrator *it) {
     if (!it) return;
+    free(it->y_at);
     free(it->rtol); free(it->atol); free(it->mass); free(it->wsqrt); free(it->state);
     free(it->Dk); free(it->y_pred); free(it->psi_m); free(it->inv); free(it->inv_new); free(it->y_new);
     free(it->d); free(it->f); free(it->dy); free(it->rhs); free(it->tmp); free(it->z);
@@ -1449,7 +1463,7 @@ int gbrom_integrator_new(gbrom_model *m, double t0, const double *y0, const doub
     it->Dk = alloc((size_t)(MAX_ORDER + 1) * n, &ok);
     it->y_pred = alloc(n, &ok); it->psi_m = alloc(n, &ok); it->inv = alloc(n, &ok); it->inv_new = alloc(n, &ok);
     it->y_new = alloc(n, &ok); it->d = alloc(n, &ok); it->f = alloc(n, &ok); it->dy = alloc(n, &ok);
-    it->rhs = alloc(n, &ok); it->tmp = alloc(n, &ok);
+    it->rhs = alloc(n, &ok); it->tmp = alloc(n, &ok); it->y_at = alloc(n, &ok);
     /* one diagonal block per group (its film and mid-plane coordinates), the rotor rows and columns as the border */
     it->n_blocks = m->n_groups;
     size_t off = 0, padded = 0;
@@ -1484,7 +1498,8 @@ int gbrom_integrator_new(gbrom_model *m, double t0, const double *y0, const doub
     if (!ok) { gbrom_integrator_free(it); return GBROM_NO_MEMORY; }
     it->y = it->state;
     it->D = it->y + n;
-    it->J = it->D + (size_t)(MAX_ORDER + 3) * n;
+    it->mean = it->D + (size_t)(MAX_ORDER + 3) * n;
+    it->J = it->mean + n;
     it->piv = it->J + (size_t)n * n;
     gbrom_mass_diagonal(m, it->mass);
     int count = 0;
@@ -1516,6 +1531,7 @@ int gbrom_integrator_new(gbrom_model *m, double t0, const double *y0, const doub
     it->s.rate = -1.0;
     memcpy(it->y, y0, sizeof(double) * n);
     memcpy(it->D, y0, sizeof(double) * n);
+    memcpy(it->mean, y0, sizeof(double) * n);
     *out = it;
     return GBROM_OK;
 }
@@ -1550,11 +1566,11 @@ static int call_fun(gbrom_integrator *it, double t, const double *y, double *f) 
     return st;
 }
 
-static int evaluate_jacobian(gbrom_integrator *it) {
+static int evaluate_jacobian_at(gbrom_integrator *it, const double *y) {
     it->s.stats[ST_JEV]++;
     int st = inputs_at(it->model, it->s.t);
     if (st != GBROM_OK) return st;
-    st = gbrom_jacobian(it->model, it->y, it->J);
+    st = gbrom_jacobian(it->model, y, it->J);
     if (st != GBROM_OK) return st;
     for (size_t i = 0; i < (size_t)it->n * it->n; i++)
         if (!isfinite(it->J[i])) return GBROM_REJECTED;
@@ -1563,6 +1579,36 @@ static int evaluate_jacobian(gbrom_integrator *it) {
     it->s.jac_current = 1;
     it->s.jac_refresh = 0;
     return GBROM_OK;
+}
+
+/* J at the accepted state, or first at its running mean (StiffIntegrator._evaluate_jacobian, the same decisions):
+ * a refresh in the step that took the mean's Jacobian means that one failed at once, so the next step's refresh
+ * is at the state. */
+static int evaluate_jacobian(gbrom_integrator *it) {
+    if (it->jac_mean_time > 0.0) {
+        if (it->s.jac_mean_tried) {
+            it->s.jac_mean_skip = 1;
+        } else if (it->s.jac_mean_skip) {
+            it->s.jac_mean_tried = 1;
+            it->s.jac_mean_skip = 0;
+        } else {
+            it->s.jac_mean_tried = 1;
+            for (int i = 0; i < it->n; i++) it->y_at[i] = i < MEAN_COMPONENTS ? it->mean[i] : it->y[i];
+            if (evaluate_jacobian_at(it, it->y_at) == GBROM_OK) {
+                it->s.jac_current = 0; /* a Newton failure with it refreshes at the state */
+                return GBROM_OK;
+            }
+        }
+    }
+    return evaluate_jacobian_at(it, it->y);
+}
+
+/* After an accepted step from t_old to t: the running mean moves towards y (StiffIntegrator._update_mean). */
+static void update_mean(gbrom_integrator *it) {
+    it->s.jac_mean_tried = 0;
+    if (!(it->jac_mean_time > 0.0)) return;
+    const double a = fmin(1.0, (it->s.t - it->s.t_old) / it->jac_mean_time);
+    for (int i = 0; i < it->n; i++) it->mean[i] += a * (it->y[i] - it->mean[i]);
 }
 
 /* y[j] −= a x[j] for j < len, unrolled by four: with restrict parameters (which GCC honours, unlike restrict
@@ -1791,6 +1837,7 @@ static void shift_to(gbrom_integrator *it, double t_new) {
     memcpy(it->y, it->D, sizeof(double) * n);
     it->s.n_equal = 0;
     it->s.jac_current = 0;
+    update_mean(it);
     it->s.stats[ST_STEPS]++;
 }
 
@@ -1831,8 +1878,10 @@ static int initialize(gbrom_integrator *it, double tcrit) {
     memcpy(it->D, it->y, sizeof(double) * n);
     for (int i = 0; i < n; i++) it->D[n + i] = h * ydot[i];
     it->s.started = 1;
-    if (!it->s.jac_valid || it->s.jac_refresh)
-        if (evaluate_jacobian(it) != GBROM_OK) return GBROM_FAILED;
+    memcpy(it->mean, it->y, sizeof(double) * n); /* the mean starts at the initial state: the first J is the state's */
+    it->s.jac_mean_tried = 1;
+    if (!it->s.jac_valid || it->s.jac_refresh) /* the state's (= the mean's): current for the first step */
+        if (evaluate_jacobian_at(it, it->y) != GBROM_OK) return GBROM_FAILED;
     if (it->has_alg) {
         /* initial slope of the algebraic rows: one linearly implicit Euler solve with the first Newton matrix;
            ∂f/∂t by a forward difference in t (zero when the inputs are held), one counted f call as in Python */
@@ -2021,6 +2070,7 @@ static int step(gbrom_integrator *it, double tcrit) {
     it->s.h_last = h;
     it->s.order_last = k;
     it->s.jac_current = 0;
+    update_mean(it);
     it->s.stats[ST_STEPS]++;
     /* step size and order for the next step; a shortened or max_step-limited step keeps the proposal */
     const int capped = n_fail == 0 && (h < h_prop || h >= it->max_step);
@@ -2158,9 +2208,9 @@ size_t gbrom_integrator_state_size(const gbrom_integrator *it) {
 int gbrom_integrator_get_state(const gbrom_integrator *it, void *buffer, size_t size) {
     if (size != gbrom_integrator_state_size(it)) return GBROM_BAD_INPUT;
     char *p = buffer;
-    memcpy(p, "GBROMIS2", 8);
+    memcpy(p, "GBROMIS3", 8);
     memcpy(p + 8, &it->s, sizeof it->s);
-    const size_t yd = (size_t)it->n * (1 + (MAX_ORDER + 3)); /* y and D */
+    const size_t yd = leading_doubles(it->n); /* y, D and the mean */
     memcpy(p + 8 + sizeof it->s, it->state, sizeof(double) * yd);
     jacobian_pack(it, p + 8 + sizeof it->s + sizeof(double) * yd);
     return GBROM_OK;
@@ -2171,8 +2221,8 @@ int gbrom_integrator_set_state(gbrom_integrator *it, const void *buffer, size_t 
     const char *p = buffer;
     integ_core_t s;
     memcpy(&s, p + 8, sizeof s);
-    if (memcmp(p, "GBROMIS2", 8) != 0 || s.n != it->n) return GBROM_BAD_FORMAT;
-    const size_t yd = (size_t)it->n * (1 + (MAX_ORDER + 3)); /* y and D */
+    if (memcmp(p, "GBROMIS3", 8) != 0 || s.n != it->n) return GBROM_BAD_FORMAT;
+    const size_t yd = leading_doubles(it->n); /* y, D and the mean */
     memcpy(it->state, p + 8 + sizeof s, sizeof(double) * yd);
     jacobian_unpack(it, p + 8 + sizeof s + sizeof(double) * yd);
     /* the LU of the saved J at the saved c, as it was (factor() also resets the rate memory: the saved core is put

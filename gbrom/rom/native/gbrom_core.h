@@ -115,6 +115,11 @@ void gbrom_integrator_free(gbrom_integrator *integ);
 /* Keep the factors of M − c_LU J for a new c while |c/c_LU − 1| <= tol (StiffIntegrator's lu_reuse_tol; 0, the
  * default: refactor whenever c changes); GBROM_BAD_INPUT unless 0 <= tol < 1. A setting, not part of the state. */
 int gbrom_integrator_set_lu_reuse_tol(gbrom_integrator *integ, double tol);
+/* Evaluate a refreshed Jacobian first at the running mean of the rotor's positions and velocities y[0..7], with
+ * time constant `time` in τ (StiffIntegrator's jac_average_time with gbrom.model.transient.jacobian_mean_options;
+ * 0, the default: every Jacobian at the state); GBROM_BAD_INPUT unless 0 <= time < inf. A setting; the mean itself is
+ * part of the state. */
+int gbrom_integrator_set_jacobian_mean(gbrom_integrator *integ, double time);
 /* One accepted step that does not pass tcrit (tcrit = INFINITY: unbounded); GBROM_CONTACT if it ends in contact. */
 int gbrom_integrator_step(gbrom_integrator *integ, double tcrit);
 /* Step until t_end exactly (co-simulation: f is never evaluated beyond t_end). */
