@@ -32,7 +32,7 @@ from ..physics.film_coefficients import NGTGeometry, film_coefficients, mean_fil
 from ..physics.rotor import InstantConditions, RotorModel
 from ..state import StateLayout
 from .results import SteadyState
-from .transient import TransientModel
+from .transient import TransientModel, jacobian_mean_options
 
 __all__ = ["FullOrderModel", "SolverSettings", "SteadyBearingSolution", "SteadyState"]
 
@@ -63,6 +63,10 @@ class SolverSettings:
     ordering : str
         SuperLU's column ordering (``permc_spec``): minimum degree on AᵀA + A halves the fill against the
         default COLAMD on these 2-D stencils.
+    jacobian_mean : bool
+        Evaluate a refreshed Jacobian first at the running mean of the rotor's positions and velocities
+        (:func:`~gbrom.model.transient.jacobian_mean_options`): at the off-centre starts 7–9 Jacobians per 20
+        revolutions instead of 54–66, the same steps and errors.
 
     Notes
     -----
@@ -76,6 +80,7 @@ class SolverSettings:
     lu_reuse_tol: float = 0.0
     bordered_solve: bool = True
     ordering: str = "MMD_AT_PLUS_A"
+    jacobian_mean: bool = False
 
     def __post_init__(self) -> None:
         for name in ("rtol", "atol"):
@@ -84,8 +89,9 @@ class SolverSettings:
                 raise ParameterError(f"SolverSettings.{name} must be a number in (0, 1), got {v!r}")
         if not (isinstance(self.lu_reuse_tol, (int, float)) and 0.0 <= self.lu_reuse_tol < 1.0):
             raise ParameterError(f"SolverSettings.lu_reuse_tol must be in [0, 1), got {self.lu_reuse_tol!r}")
-        if not isinstance(self.bordered_solve, bool):
-            raise ParameterError(f"SolverSettings.bordered_solve must be a bool, got {self.bordered_solve!r}")
+        for name in ("bordered_solve", "jacobian_mean"):
+            if not isinstance(getattr(self, name), bool):
+                raise ParameterError(f"SolverSettings.{name} must be a bool, got {getattr(self, name)!r}")
         if self.ordering not in _ORDERINGS:
             raise ParameterError(f"SolverSettings.ordering must be one of {_ORDERINGS}, got {self.ordering!r}")
 
@@ -101,13 +107,14 @@ class SolverSettings:
 
     @classmethod
     def tuned(cls) -> SolverSettings:
-        """The tuned baseline: rtol 1e-5 from the error budget, LU reuse 0.3, bordered solve.
+        """The tuned baseline: rtol 1e-5 from the error budget, LU reuse 0.3, bordered solve, Jacobians at the
+        running mean.
 
         rtol 1e-5 keeps the FOM's own time-stepping error at 0.02–0.03 % of the orbit (paper metric, against an
         rtol 1e-9 FOM, 20 revolutions at the four test points), a tenth of the h-ROM's smallest reduction error
         at the paper's off-grid points (0.28 % at #3; 0.76–0.87 % at #2/#4); rtol 3e-5 would give 0.07 %.
         """
-        return cls(rtol=1e-5, lu_reuse_tol=0.3, bordered_solve=True)
+        return cls(rtol=1e-5, lu_reuse_tol=0.3, bordered_solve=True, jacobian_mean=True)
 
     def replace(self, **changes) -> SolverSettings:
         """A copy with some fields changed (validated)."""
@@ -552,10 +559,13 @@ class FullOrderModel(TransientModel):
         return np.r_[L.indices(L.position), L.indices(L.velocity), [L.angle]].astype(np.int64)
 
     def integrator_options(self) -> dict:
-        """Options for the stiff integrator from :attr:`solver` (ordering, LU reuse, bordered solve)."""
+        """Options for the stiff integrator from :attr:`solver` (ordering, LU reuse, bordered solve, the Jacobian
+        at the running mean)."""
         opts = {"splu_options": {"permc_spec": self.solver.ordering}, "lu_reuse_tol": self.solver.lu_reuse_tol}
         if self.solver.bordered_solve:
             opts["border"] = self.rotor_indices()
+        if self.solver.jacobian_mean:
+            opts.update(jacobian_mean_options(self.layout.size))
         return opts
 
     def default_tolerances(self) -> tuple[float, float]:

@@ -17,7 +17,8 @@ def test_named_settings():
     assert SolverSettings.default() == SolverSettings()
     assert SolverSettings.legacy() == SolverSettings(bordered_solve=False)
     tuned = FullOrderModel.tuned_solver_settings()
-    assert (tuned.rtol, tuned.lu_reuse_tol, tuned.bordered_solve) == (1e-5, 0.3, True)
+    assert (tuned.rtol, tuned.lu_reuse_tol, tuned.bordered_solve, tuned.jacobian_mean) == (1e-5, 0.3, True, True)
+    assert not SolverSettings.default().jacobian_mean  # the reference step sequence
     assert SolverSettings.default().replace(rtol=1e-5).rtol == 1e-5
 
 
@@ -28,6 +29,7 @@ def test_named_settings():
         ({"atol": float("nan")}, "atol"),
         ({"lu_reuse_tol": 1.0}, "lu_reuse_tol"),
         ({"bordered_solve": 1}, "bordered_solve"),
+        ({"jacobian_mean": "yes"}, "jacobian_mean"),
         ({"ordering": "AMD"}, "ordering"),
     ],
 )
@@ -51,6 +53,12 @@ def test_integrator_options_follow_the_settings(coarse_fom):
     assert opts["border"].tolist() == expected_border and len(expected_border) == 9
     legacy = coarse_fom.with_solver(SolverSettings.legacy()).integrator_options()
     assert "border" not in legacy
+    assert "jac_average_time" not in opts and "jac_average_time" not in legacy
+    tuned = coarse_fom.with_solver(SolverSettings.tuned()).integrator_options()
+    assert tuned["jac_average_time"] == 2 * math.pi  # one revolution at the reference speed, in τ
+    mask = tuned["jac_average_mask"]  # the rotor's positions and velocities, not its angle nor the film
+    assert mask.shape == (L.size,) and mask[L.position].all() and mask[L.velocity].all()
+    assert not mask[L.angle] and mask.sum() == 8
     assert coarse_fom.solver == SolverSettings.default()  # with_solver does not alter the original
 
 
