@@ -283,17 +283,19 @@ def finish_run(
     store_pressure: bool,
     extra_stats: dict | None = None,
     rates: np.ndarray | None = None,
+    outputs_batch=None,
 ) -> SimulationResult:
     """Check the sampled states, evaluate the outputs and package a run (shared by every engine).
 
     ``t_eval`` are the nondimensional sample times, ``tau_reached`` the integrator's last time (for the error
     message), ``counts`` the integrator counters of :data:`RUN_COUNTERS`, ``wall`` and ``setup_time`` [s];
-    ``rates`` the dense derivatives dy/dτ at the samples (NaN rows where there are none) for the error indicator.
+    ``rates`` the dense derivatives dy/dτ at the samples (NaN rows where there are none) for the error indicator;
+    ``outputs_batch`` the engine's outputs (default ``model.outputs_batch``, same arguments).
     """
     if not np.all(np.isfinite(states)):
         raise SolverError("non-finite state in the solution", time=tau_reached * rotor.groups.time_scale)
     t1 = _time.perf_counter()
-    outs = model.outputs_batch(t_eval, states, rotor, store_pressure, rates=rates)
+    outs = (outputs_batch or model.outputs_batch)(t_eval, states, rotor, store_pressure, rates=rates)
     output_time = _time.perf_counter() - t1
     g = rotor.groups
     return SimulationResult.from_outputs(

@@ -221,6 +221,7 @@ _CORE_SIGNATURES = {
     "gbrom_rhs": (ctypes.c_int, [_P, _P, _P]),
     "gbrom_jacobian": (ctypes.c_int, [_P, _P, _P]),
     "gbrom_outputs": (ctypes.c_int, [_P, _P, _P, _P, _P]),
+    "gbrom_outputs_many": (ctypes.c_int, [_P, ctypes.c_int, _P, _P, _P, _P, _P, _P, _P]),
     "gbrom_min_film_ratio": (ctypes.c_int, [_P, _P, _P, _P]),
     "gbrom_tolerances": (ctypes.c_int, [_P, _D, _D, _P, _P]),
     "gbrom_error_indicator": (ctypes.c_int, [_P, _P, _P]),
@@ -494,6 +495,28 @@ class NativeModel:
         self.check_status(self.lib.gbrom_outputs(self.handle, _ptr(y), at, at + 4 * size, at + 8 * size))
         return {"force": out[0:4].reshape(2, 2), "eccentricity": out[4:8].reshape(2, 2), "min_film": out[8:10]}
 
+    def outputs_many(self, taus, states, speed=None, compressibility_number=None) -> dict:
+        """:meth:`outputs` at many states in one call: ``force`` (k, 2, 2) [N], ``eccentricity`` (k, 2, 2) [-],
+        ``min_film`` (k, 2) [m] of the rows of ``states`` (k, n), with the inputs of row k as
+        :meth:`error_indicator_many`'s. A state with a non-positive film thickness raises ParameterError."""
+        y = np.ascontiguousarray(states, dtype=float)
+        if y.ndim != 2 or y.shape[1] != self.size:
+            raise ParameterError(f"states must have shape (k, {self.size}), got {y.shape}")
+        count = y.shape[0]
+        tau, w = _rows("taus", taus, (count,)), _rows("speed", speed, (count,))
+        lam = _rows("compressibility_number", compressibility_number, (count,))
+        if (w is None) != (lam is None):
+            raise ParameterError("give both speed and compressibility_number, or neither")
+        force, ecc, h = np.empty((count, 2, 2)), np.empty((count, 2, 2)), np.empty((count, 2))
+        status = self.lib.gbrom_outputs_many(
+            self.handle, count, *(None if a is None else _ptr(a) for a in (tau, w, lam)), _ptr(y), _ptr(force),
+            _ptr(ecc), _ptr(h),
+        )  # fmt: skip
+        if status == _REJECTED:
+            raise ParameterError("an output state has a non-positive film thickness")
+        self.check_status(status)
+        return {"force": force, "eccentricity": ecc, "min_film": h}
+
     def error_indicator(self, y, ydot=None) -> float:
         """The error indicator η [-] at state y (NaN for a model exported without it; :mod:`gbrom.rom.indicator`),
         from a right-hand side, or from the time derivative ``ydot`` when given."""
@@ -519,19 +542,14 @@ class NativeModel:
         if y.ndim != 2 or y.shape[1] != self.size:
             raise ParameterError(f"states must have shape (k, {self.size}), got {y.shape}")
         count = y.shape[0]
-
-        def rows(name, a, shape):
-            if a is None:
-                return None
-            a = np.ascontiguousarray(a, dtype=float)
-            if a.shape != shape:
-                raise ParameterError(f"{name} must have shape {shape}, got {a.shape}")
-            return a
-
-        tau = rows("taus", taus, (count,))
-        yd = rows("rates", rates, y.shape)
-        w = rows("speed", speed, (count,))
-        lam = rows("compressibility_number", compressibility_number, (count,))
+        tau = None if taus is None else _rows("taus", taus, (count,))
+        yd = None if rates is None else _rows("rates", rates, y.shape)
+        w = None if speed is None else _rows("speed", speed, (count,))
+        lam = (
+            None
+            if compressibility_number is None
+            else _rows("compressibility_number", compressibility_number, (count,))
+        )
         if (w is None) != (lam is None):
             raise ParameterError("give both speed and compressibility_number, or neither")
         out = np.empty(count)
@@ -549,6 +567,16 @@ class NativeModel:
             self.lib.gbrom_min_film_ratio(self.handle, _ptr(y), ctypes.addressof(ratio), ctypes.addressof(bearing))
         )
         return ratio.value, bearing.value
+
+
+def _rows(name: str, a, shape: tuple) -> np.ndarray | None:
+    """``a`` as a C-contiguous float64 array of ``shape`` (None stays None), or ParameterError naming it."""
+    if a is None:
+        return None
+    a = np.ascontiguousarray(a, dtype=float)
+    if a.shape != shape:
+        raise ParameterError(f"{name} must have shape {shape}, got {a.shape}")
+    return a
 
 
 #: StiffIntegrator options that the C integrator has (the rest of its options are fixed at their defaults there).

@@ -178,6 +178,26 @@ def error_indicator_batch(model, taus, states, rotor, rates=None) -> np.ndarray 
         return native.error_indicator_many(taus, states, rates, speed=w, compressibility_number=lam)
 
 
+def outputs_batch_native(model, taus, states, rotor, store_pressure=False, rates=None) -> dict:
+    """:meth:`HyperReducedModel.outputs_batch` on the compiled core (forces, eccentricities, minimum films and the
+    error indicator in two C calls; the pressure fields, an offline output, in NumPy): the same keys and units, the
+    NumPy values to round-off. On a C model borrowed for the call."""
+    taus = np.asarray(taus, dtype=float)
+    with _borrowed(model) as native:
+        native.set_rotor(rotor, float(taus[0]) if len(taus) else 0.0)
+        inputs = {}
+        if not rotor.operating_point.is_constant:  # ω and Λ of each sample (the outputs need no loads)
+            w, lam, _, _ = rotor.film_inputs(taus)
+            inputs = {"speed": w, "compressibility_number": lam}
+        out = native.outputs_many(taus, states, **inputs)
+        if model.indicator is not None:
+            out["error_indicator"] = native.error_indicator_many(taus, states, rates, **inputs)
+    if store_pressure:
+        out["pressure"] = np.stack([model.reconstruct_pressure(t, y, rotor) for t, y in zip(taus, states, strict=True)])
+        out["pressure"] *= rotor.groups.reference_pressure
+    return out
+
+
 def simulate_native(
     model,
     operating_point: OperatingPoint,
@@ -221,4 +241,5 @@ def simulate_native(
         return finish_run(
             model, rotor, t_eval, states, integ.t, counts, wall, setup_time, revolutions, store_pressure,
             extra_stats={"engine": "native"}, rates=rates,
+            outputs_batch=lambda *args, **kw: outputs_batch_native(model, *args, **kw),
         )  # fmt: skip

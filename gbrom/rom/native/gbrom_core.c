@@ -1303,6 +1303,32 @@ int gbrom_outputs(gbrom_model *m, const double *y, double *force, double *eccent
     return GBROM_OK;
 }
 
+/* The inputs of row k of a batch (gbrom_error_indicator_many, gbrom_outputs_many): omega and Lambda given (the
+ * speed derivative and the loads 0, the imbalance flag held), else the input function's at tau[k], else held. */
+static int batch_inputs(gbrom_model *m, int k, const double *tau, const double *speed, const double *lam) {
+    if (speed && lam) return gbrom_set_inputs(m, speed[k], lam[k], 0.0, 0.0, 0.0, 0.0, 0.0, m->imbalance);
+    if (m->input_fn) return inputs_at(m, tau[k]);
+    return GBROM_OK;
+}
+
+int gbrom_outputs_many(gbrom_model *m, int count, const double *tau, const double *speed,
+                       const double *compressibility_number, const double *y, double *force, double *eccentricity,
+                       double *min_film) {
+    const int given = speed != NULL && compressibility_number != NULL;
+    if (count < 0 || (count > 0 && (!y || !force || !eccentricity || !min_film))
+        || (!given && m->input_fn && count > 0 && !tau))
+        return GBROM_BAD_INPUT;
+    const size_t n = (size_t)m->n_state;
+    for (int k = 0; k < count; k++) {
+        int status = batch_inputs(m, k, tau, given ? speed : NULL, compressibility_number);
+        if (status == GBROM_OK)
+            status = gbrom_outputs(m, y + k * n, force + 4 * (size_t)k, eccentricity + 4 * (size_t)k,
+                                   min_film + 2 * (size_t)k);
+        if (status != GBROM_OK) return status;
+    }
+    return GBROM_OK;
+}
+
 int gbrom_min_film_ratio(const gbrom_model *m, const double *y, double *ratio, int *bearing) {
     if (!m->has_inputs) return GBROM_BAD_INPUT;
     double ecc[4];
@@ -2434,11 +2460,8 @@ int gbrom_error_indicator_many(gbrom_model *m, int count, const double *tau, con
     const int n = m->n_state;
     for (int k = 0; k < count; k++) out[k] = NAN;
     for (int k = 0; k < count; k++) {
-        int status = GBROM_OK;
-        if (given) /* eta depends on omega and Lambda only: no speed derivative, no loads */
-            status = gbrom_set_inputs(m, speed[k], compressibility_number[k], 0.0, 0.0, 0.0, 0.0, 0.0, m->imbalance);
-        else if (m->input_fn)
-            status = inputs_at(m, tau[k]); /* the schedule's inputs at tau[k] */
+        /* eta depends on omega and Lambda only: given, no speed derivative and no loads; else the schedule's */
+        int status = batch_inputs(m, k, tau, given ? speed : NULL, compressibility_number);
         if (status != GBROM_OK) return status;
         const double *yk = y + (size_t)k * n, *dk = ydot ? ydot + (size_t)k * n : NULL;
         status = dk && row_finite(dk, n) ? indicator_rate_at_rows(m, yk, dk, out + k)

@@ -89,6 +89,14 @@ int gbrom_jacobian(gbrom_model *model, const double *y, double *jac);
  */
 int gbrom_outputs(gbrom_model *model, const double *y, double *force, double *eccentricity, double *min_film);
 /*
+ * gbrom_outputs at the count states y (count x n, row-major) into force and eccentricity (count x 4) and min_film
+ * (count x 2), with the inputs of row k as gbrom_error_indicator_many's (speed and compressibility_number given,
+ * else the input function at tau[k], else those held). Stops at the first row that fails and returns its status.
+ */
+int gbrom_outputs_many(gbrom_model *model, int count, const double *tau, const double *speed,
+                       const double *compressibility_number, const double *y, double *force, double *eccentricity,
+                       double *min_film);
+/*
  * Contact test: *min_film_ratio = min over bearings of 1 - r_g/c - |eps_b| (<= 0 is contact), *bearing the
  * bearing (1 or 2) where it is smallest. Returns GBROM_OK (contact is reported through the ratio).
  */
