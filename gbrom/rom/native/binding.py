@@ -31,6 +31,7 @@ from ...errors import ParameterError, SolverError
 from ...execution.compiler import CompilerNotFoundError, find_c_compiler
 from ...model.transient import JACOBIAN_MEAN_TIME, jacobian_mean_options
 from ...numerics.integrate import StepRejected
+from ...parameters import Constant, PiecewiseLinear
 from ...physics.rotor import RotorModel
 from ..error_budget import HROM_ATOL, HROM_LU_REUSE_TOL, HROM_RTOL
 from ..reduced_model import HyperReducedModel
@@ -217,6 +218,8 @@ _CORE_SIGNATURES = {
     "gbrom_set_reference": (ctypes.c_int, [_P, _D, _D]),
     "gbrom_set_inputs": (ctypes.c_int, [_P, _D, _D, _D, _D, _D, _D, _D, ctypes.c_int]),
     "gbrom_set_input_function": (ctypes.c_int, [_P, _INPUT_FUNCTION, _P]),
+    "gbrom_schedule_new": (ctypes.c_int, [_D, ctypes.c_int, _P, _P, ctypes.c_int, _P, _P, _P, _P]),
+    "gbrom_schedule_free": (None, [_P]),
     "gbrom_mass_diagonal": (ctypes.c_int, [_P, _P]),
     "gbrom_rhs": (ctypes.c_int, [_P, _P, _P]),
     "gbrom_jacobian": (ctypes.c_int, [_P, _P, _P]),
@@ -365,6 +368,7 @@ class NativeModel:
         self._J = np.empty((self.size, self.size))
         self._input_function = None  # the callback installed by follow_schedule (None: the inputs are held) ...
         self._followed = None  # ... and the cell of the rotor it reads
+        self._schedule = None  # or the core's own schedule it installed (a gbrom_schedule)
         self._value = np.empty(1)  # the indicator's result, at a fixed address
         self._value_at = _ptr(self._value)
 
@@ -373,6 +377,13 @@ class NativeModel:
         if handle:
             self.lib.gbrom_model_free(handle)
             self.handle = None
+        self._drop_schedule()
+
+    def _drop_schedule(self) -> None:
+        schedule = getattr(self, "_schedule", None)
+        if schedule:
+            self.lib.gbrom_schedule_free(schedule)
+        self._schedule = None
 
     def check_status(self, status: int) -> None:
         if status == _OK:
@@ -440,11 +451,14 @@ class NativeModel:
         evaluation), so only time-varying points install it; a new rotor for the installed callback only replaces
         the rotor it reads (an online session's new inputs at every communication point)."""
         if rotor is None or rotor.operating_point.is_held:
-            if self._input_function is not None:  # drop the callback (it holds the rotor)
+            if self._input_function is not None:  # drop the callback (it holds the rotor) or the schedule
                 self._input_function = self._followed = None
                 self.lib.gbrom_set_input_function(self.handle, _INPUT_FUNCTION(), None)
+            self._drop_schedule()
             return
-        if self._input_function is not None:
+        if self._follow_in_core(rotor):
+            return
+        if self._input_function is not None and self._followed is not None:
             self._followed[0] = rotor
             return
         followed = [rotor]  # read at every call (a cell, not self: no reference cycle through the callback)
@@ -461,6 +475,36 @@ class NativeModel:
 
         self._input_function, self._followed = _INPUT_FUNCTION(fill), followed  # C keeps only the pointer: hold it
         self.lib.gbrom_set_input_function(self.handle, self._input_function, None)
+        self._drop_schedule()
+
+    def _follow_in_core(self, rotor: RotorModel) -> bool:
+        """Install the core's own schedule (gbrom_schedule_inputs: no callback, the same numbers) when ω and Λ are
+        constant or piecewise linear and the loads constant; False otherwise (the callback is needed)."""
+        op = rotor.operating_point
+        knots = []
+        for schedule in (op.speed, op.compressibility_number):
+            if isinstance(schedule, PiecewiseLinear):
+                knots.append((np.array(schedule.times), np.array(schedule.values)))
+            elif isinstance(schedule, Constant):
+                knots.append((np.zeros(1), np.array([float(schedule.constant)])))
+            else:
+                return False
+        if not op.load.is_constant:
+            return False
+        load = np.array(op.load.at(0.0), dtype=float)
+        (ts, ws), (tl, ls) = knots
+        handle = _P()
+        status = self.lib.gbrom_schedule_new(
+            float(rotor.groups.time_scale), ws.size, _ptr(ts), _ptr(ws), ls.size, _ptr(tl), _ptr(ls), _ptr(load),
+            ctypes.byref(handle),
+        )  # fmt: skip
+        self.check_status(status)
+        self._input_function = ctypes.cast(self.lib.gbrom_schedule_inputs, _INPUT_FUNCTION)
+        self._followed = None
+        self.lib.gbrom_set_input_function(self.handle, self._input_function, handle)
+        self._drop_schedule()  # the one installed before, now replaced
+        self._schedule = handle
+        return True
 
     # ---------------------------------------------------------------------------------------------
     def rhs(self, y) -> np.ndarray:

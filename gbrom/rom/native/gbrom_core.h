@@ -76,6 +76,19 @@ int gbrom_set_inputs(gbrom_model *model, double speed, double compressibility_nu
  */
 typedef int (*gbrom_input_function)(void *context, double tau, double *inputs);
 int gbrom_set_input_function(gbrom_model *model, gbrom_input_function fn, void *context);
+/*
+ * A schedule of the inputs without a callback into the host: speed [rad/s] and Lambda piecewise linear in physical
+ * time t = tau * time_scale [s] through (t_speed[i], speed[i]), i < n_speed, and (t_lam[i], lam[i]) (times strictly
+ * increasing, n >= 1; held outside the knots: gbrom.parameters.PiecewiseLinear, np.interp's arithmetic, the
+ * speed derivative as PiecewiseLinear.derivative), the loads load[4] (fx, fy [N], mx, my [N m]) constant. Install it
+ * with gbrom_set_input_function(model, gbrom_schedule_inputs, schedule); it must outlive that use.
+ */
+typedef struct gbrom_schedule gbrom_schedule;
+int gbrom_schedule_new(double time_scale, int n_speed, const double *t_speed, const double *speed, int n_lam,
+                       const double *t_lam, const double *lam, const double load[4], gbrom_schedule **out);
+void gbrom_schedule_free(gbrom_schedule *schedule);
+/* The schedule's inputs at tau (a gbrom_input_function; context: a gbrom_schedule). */
+int gbrom_schedule_inputs(void *schedule, double tau, double *inputs);
 
 /* Diagonal of the mass matrix M (zeros on the mid-plane rows); length gbrom_state_size. */
 int gbrom_mass_diagonal(const gbrom_model *model, double *mass);
