@@ -1076,9 +1076,72 @@ static void weighted_rows(const double *A, int rows, int cols, int ld, const dou
  * (into g->dq, transposed; its products with the test rows into g->msp_t) and Σ_k F_Dk F_Ek dv_k/dq (into g->pd,
  * transposed, 4 x n_S; its products with the test rows into g->tpd).
  */
+/*
+ * q_n of sampled_fields without derivatives, four nodes at a time: each node's sums in the order sampled_fields
+ * adds them (the same bits), as four independent chains of dependent adds instead of one after the other.
+ */
+static void sampled_q(const gbrom_model *m, group_t *g) {
+    int qd[QUAD_TERMS], qe[QUAD_TERMS], uc[3];
+    for (int k = 0; k < QUAD_TERMS; k++) { qd[k] = g->qd[k]; qe[k] = g->qe[k]; }
+    for (int i = 0; i < 3; i++) uc[i] = g->uc[i];
+    const int nst = g->nst, ulin = g->ulin, residual = g->residual;
+    const double cs = m->cs, couette = m->couette;
+    const double *lin = g->lin + g->off_w;
+    int n = 0;
+    for (; n + 4 <= g->ns; n += 4) {
+        const double *F[4], *v[4], *u[4];
+        for (int l = 0; l < 4; l++) {
+            F[l] = lin + (size_t)(n + l) * nst;
+            v[l] = m->v + QUAD_TERMS * (size_t)g->v_node[n + l];
+            u[l] = m->u + 3 * (size_t)g->v_node[n + l];
+        }
+        /* named accumulators: in an array GCC keeps them on the stack, one store-to-load chain per k */
+        double q0 = 0.0, q1 = 0.0, q2 = 0.0, q3 = 0.0;
+        for (int k = 0; k < QUAD_TERMS; k++) {
+            const int d = qd[k], e = qe[k];
+            q0 += v[0][k] * (F[0][d] * F[0][e]);
+            q1 += v[1][k] * (F[1][d] * F[1][e]);
+            q2 += v[2][k] * (F[2][d] * F[2][e]);
+            q3 += v[3][k] * (F[3][d] * F[3][e]);
+        }
+        if (residual) {
+            double u0 = 0.0, u1 = 0.0, u2 = 0.0, u3 = 0.0;
+            for (int i = 0; i < 3; i++) {
+                const int c = uc[i];
+                u0 += u[0][i] * F[0][c];
+                u1 += u[1][i] * F[1][c];
+                u2 += u[2][i] * F[2][c];
+                u3 += u[3][i] * F[3][c];
+            }
+            q0 += cs * u0; q1 += cs * u1; q2 += cs * u2; q3 += cs * u3;
+            q0 -= couette * F[0][ulin]; q1 -= couette * F[1][ulin];
+            q2 -= couette * F[2][ulin]; q3 -= couette * F[3][ulin];
+        }
+        g->qn[n] = q0; g->qn[n + 1] = q1; g->qn[n + 2] = q2; g->qn[n + 3] = q3;
+    }
+    for (; n < g->ns; n++) {
+        const double *F = lin + (size_t)n * nst;
+        const double *v = m->v + QUAD_TERMS * (size_t)g->v_node[n], *u = m->u + 3 * (size_t)g->v_node[n];
+        double q = 0.0;
+        for (int k = 0; k < QUAD_TERMS; k++) q += v[k] * (F[qd[k]] * F[qe[k]]);
+        if (residual) {
+            double qu = 0.0;
+            for (int i = 0; i < 3; i++) qu += u[i] * F[uc[i]];
+            q += cs * qu;
+            q -= couette * F[ulin];
+        }
+        g->qn[n] = q;
+    }
+}
+
 static void sampled_fields(const gbrom_model *m, group_t *g, int derivatives) {
     const int nb = g->nb, nst = g->nst, nn = g->nn;
     double A[64];
+    if (!derivatives) {
+        sampled_q(m, g);
+        panel_matvec(g->test_pack, g->test_panels, g->ns, NULL, g->qn, g->tq);
+        return;
+    }
     for (int n = 0; n < g->ns; n++) {
         const double *F = g->lin + g->off_w + (size_t)n * nst; /* F_s = W_s[n] · ψ̄ (group_lin) */
         const int j = (int)g->slot[n];
