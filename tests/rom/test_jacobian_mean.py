@@ -3,30 +3,25 @@ the tuned FOM): at the off-centre start #4 it replaces most Jacobian refreshes a
 NumPy take its decisions alike, and the orbit stays within the time-stepping error."""
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
+from shipped import needs_native, shipped_model
 
 from gbrom.analysis.metrics import orbit_error
 from gbrom.model.transient import JACOBIAN_MEAN_TIME, jacobian_mean_options
 from gbrom.parameters import OperatingPoint, krpm
-from gbrom.rom.native.binding import NativeIntegrator, NativeModel, native_available, native_unavailable_reason
+from gbrom.rom.native.binding import NativeIntegrator, NativeModel
 
-REPO = Path(__file__).resolve().parents[2]
 POINT_4 = OperatingPoint(krpm(87), 38.0)  # scripts/reproduce_table2.py TEST_POINTS["#4"]
 E0_4 = (0.2, 0.2, math.radians(3.0), -math.radians(3.0))
 
-pytestmark = pytest.mark.skipif(
-    not native_available(), reason=f"no compiled core on this machine: {native_unavailable_reason()}"
-)
+pytestmark = needs_native
 
 
 @pytest.fixture(scope="module")
 def shipped():
-    from gbrom.parametric.modelfile import load_model
-
-    return load_model(REPO / "models" / "default-40x40.npz").adapt(krpm(87), 38.0)
+    return shipped_model().adapt(krpm(87), 38.0)
 
 
 def _run(model, **options):

@@ -3,29 +3,23 @@ against the NumPy model's outputs_batch on the same states: forces, eccentriciti
 indicator (against the NumPy indicator) and the pressure fields; bad rows are refused."""
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
+from shipped import needs_native, shipped_model
 
 from gbrom.errors import ParameterError
 from gbrom.parameters import OperatingPoint, PiecewiseLinear, krpm
-from gbrom.rom.native.binding import native_available, native_unavailable_reason
 from gbrom.rom.native.driver import native_model_for, outputs_batch_native
 
-REPO = Path(__file__).resolve().parents[2]
 E0 = (0.2, 0.2, math.radians(3.0), -math.radians(3.0))
 
-pytestmark = pytest.mark.skipif(
-    not native_available(), reason=f"no compiled core on this machine: {native_unavailable_reason()}"
-)
+pytestmark = needs_native
 
 
 @pytest.fixture(scope="module")
 def shipped():
-    from gbrom.parametric.modelfile import load_model
-
-    return load_model(REPO / "models" / "default-40x40.npz").adapt(krpm(87), 38.0)
+    return shipped_model().adapt(krpm(87), 38.0)
 
 
 def _run(model, op):

@@ -3,21 +3,17 @@ Python callback it replaces: the same inputs bit for bit at every time, hence th
 
 import ctypes
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
+from shipped import needs_native, shipped_model
 
 from gbrom.errors import ParameterError
 from gbrom.parameters import ExternalLoad, OperatingPoint, PiecewiseLinear, krpm
 from gbrom.rom.native import binding
-from gbrom.rom.native.binding import NativeModel, native_available, native_unavailable_reason
+from gbrom.rom.native.binding import NativeModel
 
-REPO = Path(__file__).resolve().parents[2]
-
-pytestmark = pytest.mark.skipif(
-    not native_available(), reason=f"no compiled core on this machine: {native_unavailable_reason()}"
-)
+pytestmark = needs_native
 
 RUN_UP = OperatingPoint(
     PiecewiseLinear((0.0, 1e-3, 4e-3), (krpm(60), krpm(90), krpm(140))),
@@ -28,9 +24,7 @@ RUN_UP = OperatingPoint(
 
 @pytest.fixture(scope="module")
 def shipped():
-    from gbrom.parametric.modelfile import load_model
-
-    return load_model(REPO / "models" / "default-40x40.npz").adapt(krpm(100), 25.0)
+    return shipped_model().adapt(krpm(100), 25.0)
 
 
 def test_schedule_inputs_equal_the_python_ones_bit_for_bit(shipped):

@@ -828,15 +828,18 @@ static void coefficients_at(gbrom_model *m, int i, double ex, double ey, int der
 }
 
 
-/* The value part of coefficients_at for the nodes i0 .. i0 + 3 (of one bearing each: ex, ey per lane): the same
+/* The value part of coefficients_at for the nodes node[0..3] (of one bearing each: ex, ey per lane): the same
  * operations on each lane, written as loops of four that the -O2 vectoriser packs into vectors. */
-static void coefficient_values4(gbrom_model *m, int i0, const double ex[4], const double ey[4]) {
+static void coefficient_values4(gbrom_model *m, const int node[4], const double ex[4], const double ey[4]) {
     const double *p = m->par;
     const double a = p[P_ALPHA], b = 1.0 - a, depth = p[P_DEPTH];
     const double sb = m->sin_beta, cb = m->cos_beta;
     const double s2 = sb * sb, c2 = cb * cb, sc = sb * cb, growth = m->growth;
-    double Hv[4], fvv[4], gv[4], uv[3][4], vv[9][4], wv[4][4];
-    const double *cosv = m->node_cos + i0, *sinv = m->node_sin + i0;
+    double Hv[4], fvv[4], gv[4], uv[3][4], vv[9][4], wv[4][4], cosv[4], sinv[4];
+    for (int l = 0; l < 4; l++) {
+        cosv[l] = m->node_cos[node[l]];
+        sinv[l] = m->node_sin[node[l]];
+    }
     for (int l = 0; l < 4; l++) {
         const double c = cosv[l], s = sinv[l];
         const double H = 1.0 - growth - ex[l] * c - ey[l] * s;
@@ -877,7 +880,7 @@ static void coefficient_values4(gbrom_model *m, int i0, const double ex[4], cons
         wv[0][l] = cb * f_s; wv[1][l] = f_c * g; wv[2][l] = dH * (-f_c * g2); wv[3][l] = f_z * g;
     }
     for (int l = 0; l < 4; l++) {
-        const int i = i0 + l;
+        const int i = node[l];
         m->H[i] = Hv[l]; m->fv[i] = fvv[l]; m->g[i] = gv[l];
         for (int k = 0; k < 3; k++) m->u[3 * i + k] = uv[k][l];
         for (int k = 0; k < 9; k++) m->v[9 * i + k] = vv[k][l];
@@ -894,12 +897,13 @@ static int sample_coefficients(gbrom_model *m, const double *y, int derivatives)
     if (!derivatives) /* the right-hand side's values, four nodes at a time */
         for (; i + 4 <= m->n_nodes; i += 4) {
             double ex[4], ey[4];
+            const int node[4] = {i, i + 1, i + 2, i + 3};
             for (int l = 0; l < 4; l++) {
                 const int b = (int)m->node_bearing[i + l];
                 ex[l] = ecc[2 * b];
                 ey[l] = ecc[2 * b + 1];
             }
-            coefficient_values4(m, i, ex, ey);
+            coefficient_values4(m, node, ex, ey);
             for (int l = 0; l < 4; l++)
                 if (!(m->H[i + l] > MIN_TRIAL_FILM)) ok = 0;
         }
@@ -2583,7 +2587,19 @@ static int indicator_rate_at_rows(gbrom_model *m, const double *y, const double 
     }
     for (int k = 0; k < m->n_groups; k++) {
         const indicator_t *d = &m->ind[k];
-        for (int i = 0; i < d->n; i++) {
+        int i = 0;
+        for (; i + 4 <= d->n; i += 4) { /* four rows' nodes at a time (the same values as coefficients_at) */
+            int node[4];
+            double ex[4], ey[4];
+            for (int l = 0; l < 4; l++) {
+                node[l] = (int)d->pos[i + l];
+                const int b = (int)m->node_bearing[node[l]];
+                ex[l] = ecc[2 * b];
+                ey[l] = ecc[2 * b + 1];
+            }
+            coefficient_values4(m, node, ex, ey);
+        }
+        for (; i < d->n; i++) {
             const int p = (int)d->pos[i], b = (int)m->node_bearing[p];
             coefficients_at(m, p, ecc[2 * b], ecc[2 * b + 1], 0);
         }
