@@ -27,6 +27,7 @@ __all__ = [
     "NondimensionalGroups",
     "OperatingPoint",
     "PiecewiseLinear",
+    "PulseLoad",
     "RotorBearingParameters",
     "Schedule",
     "ambient_pressure",
@@ -386,6 +387,29 @@ def as_schedule(value: float | Schedule | Callable[[float], float], name: str) -
     except (TypeError, ValueError):
         raise ParameterError(f"{name} must be a number, a Schedule or a callable of time, got {value!r}") from None
     return Constant(v)
+
+
+@dataclass(frozen=True)
+class PulseLoad:
+    """A force or moment component that is ``value`` on start <= t < end and 0 elsewhere (picklable; a component
+    of :class:`ExternalLoad`, which the compiled core evaluates without calling back into Python).
+
+    Attributes
+    ----------
+    start : float
+        Time the load is applied [s].
+    end : float
+        Time it is removed [s] (``math.inf``: a step that stays).
+    value : float
+        Its value [N] (a force) or [N m] (a moment).
+    """
+
+    start: float
+    end: float
+    value: float
+
+    def __call__(self, t: float) -> float:
+        return self.value if self.start <= t < self.end else 0.0
 
 
 @dataclass(frozen=True)

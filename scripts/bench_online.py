@@ -54,7 +54,7 @@ from gbrom.analysis.metrics import orbit_error
 from gbrom.errors import RotorContactError, SolverError
 from gbrom.model.fom import FullOrderModel, SolverSettings
 from gbrom.numerics.blas import single_threaded_blas
-from gbrom.parameters import ExternalLoad, OperatingPoint, PiecewiseLinear, krpm
+from gbrom.parameters import ExternalLoad, OperatingPoint, PiecewiseLinear, PulseLoad, krpm
 from gbrom.parametric.modelfile import load_model
 
 COUNTERS = ("n_steps", "n_fev", "n_jev", "n_lu")
@@ -81,7 +81,7 @@ def scenarios(quick: bool, revolutions: float, params) -> dict[str, dict]:
     }
     t_step = LOAD_STEP_AT * t_end
     force = LOAD_STEP_WEIGHTS * params.rotor_mass * 9.81
-    load = ExternalLoad(force_y=lambda t: force if t >= t_step else 0.0)
+    load = ExternalLoad(force_y=PulseLoad(t_step, math.inf, force))  # force from t_step on (a step that stays)
     out["load step"] = {
         "op": OperatingPoint(REFERENCE_SPEED, 25.0, load),
         "e0": (0.0, 0.0, 0.0, 0.0),

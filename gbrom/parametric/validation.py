@@ -44,7 +44,7 @@ import numpy as np
 
 from ..analysis.metrics import orbit_error
 from ..errors import ExtrapolationWarning, ParameterError, RotorContactError, SolverError
-from ..parameters import ExternalLoad, Grid, OperatingPoint, PiecewiseLinear, RotorBearingParameters
+from ..parameters import ExternalLoad, Grid, OperatingPoint, PiecewiseLinear, PulseLoad, RotorBearingParameters
 
 __all__ = [
     "CASE_KINDS",
@@ -72,28 +72,6 @@ REFERENCE_VERSION = 1
 TAIL_REVOLUTIONS = 5
 #: Modules whose sources compute a reference (their import closure is hashed into the cache key).
 REFERENCE_MODULES = ("model.fom", "model.transient")
-
-
-@dataclass(frozen=True)
-class PulseLoad:
-    """A force or moment component that is ``value`` on start <= t < end and 0 elsewhere (picklable).
-
-    Attributes
-    ----------
-    start : float
-        Time the load is applied [s].
-    end : float
-        Time it is removed [s] (``math.inf``: a step that stays).
-    value : float
-        Its value [N] (a force) or [N m] (a moment).
-    """
-
-    start: float
-    end: float
-    value: float
-
-    def __call__(self, t: float) -> float:
-        return self.value if self.start <= t < self.end else 0.0
 
 
 def _schedule(name: str, points) -> float | PiecewiseLinear:

@@ -1,5 +1,6 @@
-"""The core's own input schedule (gbrom_schedule_inputs: piecewise-linear ω and Λ, constant loads) against the
-Python callback it replaces: the same inputs bit for bit at every time, hence the same run."""
+"""The core's own input schedule (gbrom_schedule_inputs: piecewise-linear ω and Λ; loads constant, pulses or
+piecewise linear) against the Python callback it replaces: the same inputs bit for bit at every time, hence the
+same run."""
 
 import ctypes
 import math
@@ -9,7 +10,7 @@ import pytest
 from shipped import needs_native, shipped_model
 
 from gbrom.errors import ParameterError
-from gbrom.parameters import ExternalLoad, OperatingPoint, PiecewiseLinear, krpm
+from gbrom.parameters import ExternalLoad, OperatingPoint, PiecewiseLinear, PulseLoad, krpm
 from gbrom.rom.native import binding
 from gbrom.rom.native.binding import NativeModel
 
@@ -18,8 +19,14 @@ pytestmark = needs_native
 RUN_UP = OperatingPoint(
     PiecewiseLinear((0.0, 1e-3, 4e-3), (krpm(60), krpm(90), krpm(140))),
     PiecewiseLinear((0.0, 2.5e-3), (30.0, 24.0)),
-    ExternalLoad(0.3, -0.2, 1e-3, 0.0),
+    ExternalLoad(
+        PulseLoad(1e-3, 2.5e-3, 0.6),  # a shock
+        PulseLoad(2e-3, math.inf, -0.4),  # a step that stays
+        PiecewiseLinear((0.0, 3e-3), (0.0, 2e-3)).value,  # a ramp of moment
+        1e-3,
+    ),
 )
+KNOTS = [0.0, 1e-3, 2e-3, 2.5e-3, 3e-3, 4e-3]
 
 
 @pytest.fixture(scope="module")
@@ -62,18 +69,43 @@ def test_time_dependent_loads_keep_the_callback(shipped):
     assert native._schedule is None and native._input_function is None
 
 
-def test_bad_schedules_are_refused(shipped):
+@pytest.mark.parametrize(
+    "component",
+    [PulseLoad(3e-3, 1e-3, 1.0), PulseLoad(1e-3, 1e-3, 1.0)],
+    ids=["ends-before-it-starts", "empty"],
+)
+def test_a_pulse_that_is_never_on_is_zero(shipped, component):
+    op = OperatingPoint(krpm(100), 25.0, ExternalLoad(force_x=component))
+    rotor = shipped.rotor_model(op)
     native = NativeModel(shipped)
-    lib, handle = native.lib, binding._P()
-    t = np.array([0.0, 1.0])
-    w = np.array([1.0, np.nan])
-    load = np.zeros(4)
-    p = binding._ptr
-    args = (2, p(t), p(w), 2, p(t), p(np.ones(2)), p(load), ctypes.byref(handle))
-    assert lib.gbrom_schedule_new(1e-4, *args) != 0  # a NaN value
-    back = np.array([1.0, 0.0])
-    assert lib.gbrom_schedule_new(1e-4, 2, p(back), p(np.ones(2)), 2, p(t), p(np.ones(2)), p(load),
-                                  ctypes.byref(handle)) != 0  # fmt: skip  # times not increasing
+    native.set_rotor(rotor, follow=True)
+    assert native._schedule
+    out = (ctypes.c_double * 7)()
+    for t in (0.0, 1e-3, 2e-3, 5e-3):
+        native._input_function(native._schedule, t / rotor.groups.time_scale, out)
+        assert out[3] == component(t) == 0.0
+
+
+def _new(lib, kinds, counts, data, time_scale=1e-4):
+    handle = binding._P()
+    status = lib.gbrom_schedule_new(
+        time_scale, (ctypes.c_int * 6)(*kinds), (ctypes.c_int * 6)(*counts), binding._ptr(data), ctypes.byref(handle)
+    )
+    if status == 0:
+        lib.gbrom_schedule_free(handle)
+    return status
+
+
+def test_bad_schedules_are_refused(shipped):
+    lib = NativeModel(shipped).lib
+    one = np.array([0.0, 1.0] * 6)  # six constant channels: knot 0, value 1
+    assert _new(lib, [0] * 6, [1] * 6, one) == 0
+    assert _new(lib, [0] * 6, [1] * 6, one, time_scale=-1.0) != 0  # no time scale
+    assert _new(lib, [1] + [0] * 5, [1] * 6, np.concatenate([[0.0, 1.0, 1.0], one[2:]])) != 0  # speed as steps
+    assert _new(lib, [0] * 6, [2] + [1] * 5, np.concatenate([[1.0, 0.0, 5.0, 6.0], one[2:]])) != 0  # knots backwards
+    nan = one.copy()
+    nan[3] = np.nan
+    assert _new(lib, [0] * 6, [1] * 6, nan) != 0  # a NaN value
+    assert _new(lib, [0] * 5 + [2], [1] * 6, one) != 0  # no such kind
     with pytest.raises(ParameterError):
-        native.check_status(lib.gbrom_schedule_new(-1.0, 2, p(t), p(np.ones(2)), 2, p(t), p(np.ones(2)), p(load),
-                                                   ctypes.byref(handle)))  # fmt: skip  # no time scale
+        NativeModel(shipped).check_status(_new(lib, [0] * 6, [0] * 6, one))  # no knots

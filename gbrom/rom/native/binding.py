@@ -31,7 +31,7 @@ from ...errors import ParameterError, SolverError
 from ...execution.compiler import CompilerNotFoundError, find_c_compiler
 from ...model.transient import JACOBIAN_MEAN_TIME, jacobian_mean_options
 from ...numerics.integrate import StepRejected
-from ...parameters import Constant, PiecewiseLinear
+from ...parameters import Constant, PiecewiseLinear, PulseLoad
 from ...physics.rotor import RotorModel
 from ..error_budget import HROM_ATOL, HROM_LU_REUSE_TOL, HROM_RTOL
 from ..reduced_model import HyperReducedModel
@@ -218,7 +218,7 @@ _CORE_SIGNATURES = {
     "gbrom_set_reference": (ctypes.c_int, [_P, _D, _D]),
     "gbrom_set_inputs": (ctypes.c_int, [_P, _D, _D, _D, _D, _D, _D, _D, ctypes.c_int]),
     "gbrom_set_input_function": (ctypes.c_int, [_P, _INPUT_FUNCTION, _P]),
-    "gbrom_schedule_new": (ctypes.c_int, [_D, ctypes.c_int, _P, _P, ctypes.c_int, _P, _P, _P, _P]),
+    "gbrom_schedule_new": (ctypes.c_int, [_D, _P, _P, _P, _P]),
     "gbrom_schedule_free": (None, [_P]),
     "gbrom_mass_diagonal": (ctypes.c_int, [_P, _P]),
     "gbrom_rhs": (ctypes.c_int, [_P, _P, _P]),
@@ -479,25 +479,21 @@ class NativeModel:
 
     def _follow_in_core(self, rotor: RotorModel) -> bool:
         """Install the core's own schedule (gbrom_schedule_inputs: no callback, the same numbers) when ω and Λ are
-        constant or piecewise linear and the loads constant; False otherwise (the callback is needed)."""
+        constant or piecewise linear and each load component a number, a :class:`PulseLoad` or a piecewise-linear
+        schedule's ``value``; False otherwise (the callback is needed)."""
         op = rotor.operating_point
-        knots = []
-        for schedule in (op.speed, op.compressibility_number):
-            if isinstance(schedule, PiecewiseLinear):
-                knots.append((np.array(schedule.times), np.array(schedule.values)))
-            elif isinstance(schedule, Constant):
-                knots.append((np.zeros(1), np.array([float(schedule.constant)])))
-            else:
-                return False
-        if not op.load.is_constant:
+        load = op.load
+        channels = [_schedule_channel(s) for s in (op.speed, op.compressibility_number)]
+        channels += [_load_channel(c) for c in (load.force_x, load.force_y, load.moment_x, load.moment_y)]
+        if any(c is None for c in channels) or channels[0][0] != 0 or channels[1][0] != 0:
             return False
-        load = np.array(op.load.at(0.0), dtype=float)
-        (ts, ws), (tl, ls) = knots
+        kinds = (ctypes.c_int * 6)(*(c[0] for c in channels))
+        counts = (ctypes.c_int * 6)(*(c[1].size for c in channels))
+        data = np.concatenate([np.concatenate([t, v]) for _, t, v in channels])
         handle = _P()
         status = self.lib.gbrom_schedule_new(
-            float(rotor.groups.time_scale), ws.size, _ptr(ts), _ptr(ws), ls.size, _ptr(tl), _ptr(ls), _ptr(load),
-            ctypes.byref(handle),
-        )  # fmt: skip
+            float(rotor.groups.time_scale), kinds, counts, _ptr(data), ctypes.byref(handle)
+        )
         self.check_status(status)
         self._input_function = ctypes.cast(self.lib.gbrom_schedule_inputs, _INPUT_FUNCTION)
         self._followed = None
@@ -621,6 +617,35 @@ def _rows(name: str, a, shape: tuple) -> np.ndarray | None:
     if a.shape != shape:
         raise ParameterError(f"{name} must have shape {shape}, got {a.shape}")
     return a
+
+
+def _schedule_channel(schedule) -> tuple[int, np.ndarray, np.ndarray] | None:
+    """(kind 0, knots, values) of a constant or piecewise-linear schedule for gbrom_schedule_new, else None."""
+    if isinstance(schedule, PiecewiseLinear):
+        return 0, np.array(schedule.times, dtype=float), np.array(schedule.values, dtype=float)
+    if isinstance(schedule, Constant):
+        return 0, np.zeros(1), np.array([float(schedule.constant)])
+    return None
+
+
+def _load_channel(component) -> tuple[int, np.ndarray, np.ndarray] | None:
+    """The channel of an :class:`~gbrom.parameters.ExternalLoad` component (a number, a PulseLoad: kind 1, steps,
+    or the ``value`` of a PiecewiseLinear), else None (a callable the core cannot read)."""
+    if not callable(component):
+        return 0, np.zeros(1), np.array([float(component)])
+    if isinstance(component, PulseLoad):
+        start, end, value = (float(v) for v in (component.start, component.end, component.value))
+        if not (math.isfinite(start) and math.isfinite(value)) or math.isnan(end):
+            return None
+        if not end > start:  # never on
+            return 0, np.zeros(1), np.zeros(1)
+        if math.isinf(end):
+            return 1, np.array([start]), np.array([0.0, value])
+        return 1, np.array([start, end]), np.array([0.0, value, 0.0])
+    owner = getattr(component, "__self__", None)
+    if isinstance(owner, PiecewiseLinear) and getattr(component, "__func__", None) is PiecewiseLinear.value:
+        return _schedule_channel(owner)
+    return None
 
 
 #: StiffIntegrator options that the C integrator has (the rest of its options are fixed at their defaults there).

@@ -584,12 +584,13 @@ int gbrom_set_input_function(gbrom_model *m, gbrom_input_function fn, void *cont
     return GBROM_OK;
 }
 
-/* ---- piecewise-linear input schedules (gbrom.parameters.PiecewiseLinear without a callback) */
-typedef struct { int n; double *t, *v; } pl_t;
-struct gbrom_schedule { double time_scale; pl_t speed, lam; double load[4]; };
+/* ---- input schedules in the core (gbrom.parameters' PiecewiseLinear and PulseLoad without a callback) */
+enum { SCHEDULE_CHANNELS = 6, SCHEDULE_LINEAR = 0, SCHEDULE_STEPS = 1 };
+typedef struct { int kind, n; double *t, *v; } channel_t;
+struct gbrom_schedule { double time_scale; channel_t ch[SCHEDULE_CHANNELS]; };
 
 /* The last i with t[i] <= x (-1 below t[0]): bisect_right - 1. */
-static int pl_index(const pl_t *p, double x) {
+static int knot_index(const channel_t *p, double x) {
     int lo = 0, hi = p->n;
     while (lo < hi) {
         const int mid = lo + (hi - lo) / 2;
@@ -599,57 +600,63 @@ static int pl_index(const pl_t *p, double x) {
     return lo - 1;
 }
 
-/* np.interp(x, t, v): held outside the knots; slope * (x - t_j) + v_j inside, v_j on a knot. */
-static double pl_value(const pl_t *p, double x) {
+/* SCHEDULE_LINEAR: np.interp(x, t, v), held outside the knots (slope * (x - t_j) + v_j inside, v_j on a knot).
+ * SCHEDULE_STEPS: v[k + 1] on t_k <= x < t_{k+1} (v[0] before t_0, v[n] from t_{n-1} on). */
+static double channel_value(const channel_t *p, double x) {
     if (isnan(x)) return x;
+    if (p->kind == SCHEDULE_STEPS) return p->v[knot_index(p, x) + 1];
     if (x > p->t[p->n - 1]) return p->v[p->n - 1];
     if (x < p->t[0]) return p->v[0];
-    const int j = pl_index(p, x);
+    const int j = knot_index(p, x);
     if (j == p->n - 1 || p->t[j] == x) return p->v[j];
     const double slope = (p->v[j + 1] - p->v[j]) / (p->t[j + 1] - p->t[j]);
     return slope * (x - p->t[j]) + p->v[j];
 }
 
 /* PiecewiseLinear.derivative: 0 outside [t_0, t_last), the segment's slope inside. */
-static double pl_derivative(const pl_t *p, double x) {
+static double channel_derivative(const channel_t *p, double x) {
     if (p->n < 2 || x < p->t[0] || x >= p->t[p->n - 1]) return 0.0;
-    const int k = pl_index(p, x);
+    const int k = knot_index(p, x);
     return (p->v[k + 1] - p->v[k]) / (p->t[k + 1] - p->t[k]);
 }
 
-static int pl_copy(pl_t *p, int n, const double *t, const double *v) {
-    if (n < 1 || !t || !v) return GBROM_BAD_INPUT;
-    for (int i = 0; i < n; i++)
-        if (!isfinite(t[i]) || !isfinite(v[i]) || (i > 0 && !(t[i] > t[i - 1]))) return GBROM_BAD_INPUT;
-    p->t = malloc(sizeof(double) * 2 * (size_t)n);
+/* n knots at t (strictly increasing, finite), then n values (SCHEDULE_LINEAR) or n + 1 (SCHEDULE_STEPS). */
+static int channel_copy(channel_t *p, int kind, int n, const double *data) {
+    if (n < 1 || (kind != SCHEDULE_LINEAR && kind != SCHEDULE_STEPS)) return GBROM_BAD_INPUT;
+    const int nv = kind == SCHEDULE_STEPS ? n + 1 : n;
+    for (int i = 0; i < n + nv; i++)
+        if (!isfinite(data[i])) return GBROM_BAD_INPUT;
+    for (int i = 1; i < n; i++)
+        if (!(data[i] > data[i - 1])) return GBROM_BAD_INPUT;
+    p->t = malloc(sizeof(double) * (size_t)(n + nv));
     if (!p->t) return GBROM_NO_MEMORY;
+    memcpy(p->t, data, sizeof(double) * (size_t)(n + nv));
     p->v = p->t + n;
     p->n = n;
-    memcpy(p->t, t, sizeof(double) * n);
-    memcpy(p->v, v, sizeof(double) * n);
+    p->kind = kind;
     return GBROM_OK;
 }
 
 void gbrom_schedule_free(gbrom_schedule *s) {
     if (!s) return;
-    free(s->speed.t);
-    free(s->lam.t);
+    for (int c = 0; c < SCHEDULE_CHANNELS; c++) free(s->ch[c].t);
     free(s);
 }
 
-int gbrom_schedule_new(double time_scale, int n_speed, const double *t_speed, const double *speed, int n_lam,
-                       const double *t_lam, const double *lam, const double load[4], gbrom_schedule **out) {
+int gbrom_schedule_new(double time_scale, const int kind[6], const int count[6], const double *data,
+                       gbrom_schedule **out) {
     *out = NULL;
-    if (!(isfinite(time_scale) && time_scale > 0) || !load) return GBROM_BAD_INPUT;
-    for (int i = 0; i < 4; i++)
-        if (!isfinite(load[i])) return GBROM_BAD_INPUT;
+    if (!(isfinite(time_scale) && time_scale > 0) || !kind || !count || !data) return GBROM_BAD_INPUT;
+    if (kind[0] != SCHEDULE_LINEAR || kind[1] != SCHEDULE_LINEAR) return GBROM_BAD_INPUT; /* omega and Lambda */
     gbrom_schedule *s = calloc(1, sizeof *s);
     if (!s) return GBROM_NO_MEMORY;
-    int st = pl_copy(&s->speed, n_speed, t_speed, speed);
-    if (st == GBROM_OK) st = pl_copy(&s->lam, n_lam, t_lam, lam);
-    if (st != GBROM_OK) { gbrom_schedule_free(s); return st; }
     s->time_scale = time_scale;
-    memcpy(s->load, load, sizeof s->load);
+    int st = GBROM_OK;
+    for (int c = 0; c < SCHEDULE_CHANNELS && st == GBROM_OK; c++) {
+        st = channel_copy(&s->ch[c], kind[c], count[c], data);
+        data += 2 * (size_t)count[c] + (kind[c] == SCHEDULE_STEPS);
+    }
+    if (st != GBROM_OK) { gbrom_schedule_free(s); return st; }
     *out = s;
     return GBROM_OK;
 }
@@ -657,10 +664,10 @@ int gbrom_schedule_new(double time_scale, int n_speed, const double *t_speed, co
 int gbrom_schedule_inputs(void *schedule, double tau, double *in) {
     const gbrom_schedule *s = schedule;
     const double t = tau * s->time_scale; /* NativeModel._inputs_at: tau * time_scale */
-    in[0] = pl_value(&s->speed, t);
-    in[1] = pl_value(&s->lam, t);
-    in[2] = pl_derivative(&s->speed, t);
-    for (int i = 0; i < 4; i++) in[3 + i] = s->load[i];
+    in[0] = channel_value(&s->ch[0], t);
+    in[1] = channel_value(&s->ch[1], t);
+    in[2] = channel_derivative(&s->ch[0], t);
+    for (int c = 2; c < SCHEDULE_CHANNELS; c++) in[1 + c] = channel_value(&s->ch[c], t);
     return 0;
 }
 

@@ -77,15 +77,17 @@ int gbrom_set_inputs(gbrom_model *model, double speed, double compressibility_nu
 typedef int (*gbrom_input_function)(void *context, double tau, double *inputs);
 int gbrom_set_input_function(gbrom_model *model, gbrom_input_function fn, void *context);
 /*
- * A schedule of the inputs without a callback into the host: speed [rad/s] and Lambda piecewise linear in physical
- * time t = tau * time_scale [s] through (t_speed[i], speed[i]), i < n_speed, and (t_lam[i], lam[i]) (times strictly
- * increasing, n >= 1; held outside the knots: gbrom.parameters.PiecewiseLinear, np.interp's arithmetic, the
- * speed derivative as PiecewiseLinear.derivative), the loads load[4] (fx, fy [N], mx, my [N m]) constant. Install it
- * with gbrom_set_input_function(model, gbrom_schedule_inputs, schedule); it must outlive that use.
+ * A schedule of the inputs without a callback into the host, in physical time t = tau * time_scale [s]: channels
+ * speed [rad/s], Lambda, fx, fy [N], mx, my [N m]. data holds, channel after channel, its count[c] knots (strictly
+ * increasing) and then its values: kind[c] = 0, count[c] values, piecewise linear through the knots and held outside
+ * them (gbrom.parameters.PiecewiseLinear: np.interp's arithmetic; a constant is one knot); kind[c] = 1, count[c] + 1
+ * values, the first before the first knot and value k + 1 from knot k on (steps: gbrom.parameters.PulseLoad).
+ * Speed and Lambda are of kind 0; the speed derivative is PiecewiseLinear.derivative's. Install it with
+ * gbrom_set_input_function(model, gbrom_schedule_inputs, schedule); it must outlive that use.
  */
 typedef struct gbrom_schedule gbrom_schedule;
-int gbrom_schedule_new(double time_scale, int n_speed, const double *t_speed, const double *speed, int n_lam,
-                       const double *t_lam, const double *lam, const double load[4], gbrom_schedule **out);
+int gbrom_schedule_new(double time_scale, const int kind[6], const int count[6], const double *data,
+                       gbrom_schedule **out);
 void gbrom_schedule_free(gbrom_schedule *schedule);
 /* The schedule's inputs at tau (a gbrom_input_function; context: a gbrom_schedule). */
 int gbrom_schedule_inputs(void *schedule, double tau, double *inputs);
