@@ -7,7 +7,7 @@ import pytest
 
 from gbrom.errors import ParameterError
 from gbrom.model.fom import FullOrderModel, SolverSettings
-from gbrom.parameters import OperatingPoint, krpm
+from gbrom.parameters import Grid, OperatingPoint, krpm
 
 OP = OperatingPoint(krpm(87), 38.0)
 E0 = (0.2, 0.2, math.radians(3.0), -math.radians(3.0))
@@ -100,3 +100,20 @@ def test_tuned_settings_stay_within_their_error_budget(coarse_fom, plain_and_bor
     ref = plain_and_bordered["bordered"]
     assert tuned.stats["n_steps"] < ref.stats["n_steps"]
     assert np.max(orbit_error(tuned, ref)) < 1e-3
+
+
+def test_tuned_jacobians_at_the_running_mean_save_refreshes_at_40x40():
+    """At #4 on the shipped 40 × 40 grid the tuned FOM's Jacobians at the running mean halve the refreshes (measured:
+    14 -> 7 over 5 revolutions) and leave the orbit within its time-stepping error. (On the coarse 21 × 11 grid they
+    change nothing: docs/integrator.md, limits.)"""
+    from gbrom.analysis.metrics import orbit_error
+
+    fom = FullOrderModel(grid=Grid(40, 40))
+    runs = {
+        mean: fom.with_solver(SolverSettings.tuned().replace(jacobian_mean=mean)).simulate(
+            OP, revolutions=5, initial_position=E0
+        )
+        for mean in (False, True)
+    }
+    assert runs[True].stats["n_jev"] <= 0.6 * runs[False].stats["n_jev"]
+    assert np.max(orbit_error(runs[True], runs[False])) < 1e-3
