@@ -447,9 +447,10 @@ class NativeModel:
 
     def follow_schedule(self, rotor: RotorModel | None) -> None:
         """Inputs from ``rotor``'s time-varying operating point at every evaluation of the integrator (None, or a
-        constant operating point: the inputs set last are held). The schedule is called back from C (a few µs per
-        evaluation), so only time-varying points install it; a new rotor for the installed callback only replaces
-        the rotor it reads (an online session's new inputs at every communication point)."""
+        constant operating point: the inputs set last are held). Schedules the core reads itself (piecewise-linear
+        ω and Λ; loads that are numbers, pulses or piecewise-linear ramps: :meth:`_follow_in_core`) are installed in
+        C; any other is called back from C (a few µs per evaluation), and a new rotor for an installed callback only
+        replaces the rotor it reads (an online session's new inputs at every communication point)."""
         if rotor is None or rotor.operating_point.is_held:
             if self._input_function is not None:  # drop the callback (it holds the rotor) or the schedule
                 self._input_function = self._followed = None
@@ -582,14 +583,8 @@ class NativeModel:
         if y.ndim != 2 or y.shape[1] != self.size:
             raise ParameterError(f"states must have shape (k, {self.size}), got {y.shape}")
         count = y.shape[0]
-        tau = None if taus is None else _rows("taus", taus, (count,))
-        yd = None if rates is None else _rows("rates", rates, y.shape)
-        w = None if speed is None else _rows("speed", speed, (count,))
-        lam = (
-            None
-            if compressibility_number is None
-            else _rows("compressibility_number", compressibility_number, (count,))
-        )
+        tau, yd = _rows("taus", taus, (count,)), _rows("rates", rates, y.shape)
+        w, lam = _rows("speed", speed, (count,)), _rows("compressibility_number", compressibility_number, (count,))
         if (w is None) != (lam is None):
             raise ParameterError("give both speed and compressibility_number, or neither")
         out = np.empty(count)

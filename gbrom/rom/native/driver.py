@@ -14,6 +14,7 @@ side through a callback (:meth:`NativeModel.follow_schedule`), exactly as the Nu
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import time as _time
 import weakref
@@ -241,5 +242,5 @@ def simulate_native(
         return finish_run(
             model, rotor, t_eval, states, integ.t, counts, wall, setup_time, revolutions, store_pressure,
             extra_stats={"engine": "native"}, rates=rates,
-            outputs_batch=lambda *args, **kw: outputs_batch_native(model, *args, **kw),
+            outputs_batch=functools.partial(outputs_batch_native, model),
         )  # fmt: skip

@@ -1087,9 +1087,25 @@ static void weighted_rows(const double *A, int rows, int cols, int ld, const dou
  * (into g->dq, transposed; its products with the test rows into g->msp_t) and Σ_k F_Dk F_Ek dv_k/dq (into g->pd,
  * transposed, 4 x n_S; its products with the test rows into g->tpd).
  */
+/* q_n of node n: Σ_k v_k F_Dk F_Ek, with the residual's c_s Σ_i u_i F_{uc[i]} − Λ_c F_{ulin}. */
+static double node_q(const gbrom_model *m, const group_t *g, int n) {
+    const double *F = g->lin + g->off_w + (size_t)n * g->nst; /* F_s = W_s[n] · ψ̄ (group_lin) */
+    const double *v = m->v + QUAD_TERMS * (size_t)g->v_node[n]; /* v_k at the node (group_values skips them) */
+    double q = 0.0;
+    for (int k = 0; k < QUAD_TERMS; k++) q += v[k] * (F[g->qd[k]] * F[g->qe[k]]);
+    if (g->residual) {
+        const double *u = m->u + 3 * (size_t)g->v_node[n];
+        double qu = 0.0;
+        for (int i = 0; i < 3; i++) qu += u[i] * F[g->uc[i]];
+        q += m->cs * qu;
+        q -= m->couette * F[g->ulin];
+    }
+    return q;
+}
+
 /*
- * q_n of sampled_fields without derivatives, four nodes at a time: each node's sums in the order sampled_fields
- * adds them (the same bits), as four independent chains of dependent adds instead of one after the other.
+ * q_n of every node without derivatives, four nodes at a time: each node's sums in node_q's order (the same bits),
+ * as four independent chains of dependent adds instead of one after the other.
  */
 static void sampled_q(const gbrom_model *m, group_t *g) {
     int qd[QUAD_TERMS], qe[QUAD_TERMS], uc[3];
@@ -1130,19 +1146,7 @@ static void sampled_q(const gbrom_model *m, group_t *g) {
         }
         g->qn[n] = q0; g->qn[n + 1] = q1; g->qn[n + 2] = q2; g->qn[n + 3] = q3;
     }
-    for (; n < g->ns; n++) {
-        const double *F = lin + (size_t)n * nst;
-        const double *v = m->v + QUAD_TERMS * (size_t)g->v_node[n], *u = m->u + 3 * (size_t)g->v_node[n];
-        double q = 0.0;
-        for (int k = 0; k < QUAD_TERMS; k++) q += v[k] * (F[qd[k]] * F[qe[k]]);
-        if (residual) {
-            double qu = 0.0;
-            for (int i = 0; i < 3; i++) qu += u[i] * F[uc[i]];
-            q += cs * qu;
-            q -= couette * F[ulin];
-        }
-        g->qn[n] = q;
-    }
+    for (; n < g->ns; n++) g->qn[n] = node_q(m, g, n);
 }
 
 static void sampled_fields(const gbrom_model *m, group_t *g, int derivatives) {
@@ -1156,18 +1160,8 @@ static void sampled_fields(const gbrom_model *m, group_t *g, int derivatives) {
     for (int n = 0; n < g->ns; n++) {
         const double *F = g->lin + g->off_w + (size_t)n * nst; /* F_s = W_s[n] · ψ̄ (group_lin) */
         const int j = (int)g->slot[n];
-        const double *v = m->v + QUAD_TERMS * (size_t)g->v_node[n]; /* v_k at the node (group_values skips them) */
-        double q = 0.0;
-        for (int k = 0; k < QUAD_TERMS; k++) q += v[k] * (F[g->qd[k]] * F[g->qe[k]]);
-        const double *u = m->u + 3 * (size_t)g->v_node[n]; /* u_i at the node (residual) */
-        if (g->residual) {
-            double qu = 0.0;
-            for (int i = 0; i < 3; i++) qu += u[i] * F[g->uc[i]];
-            q += m->cs * qu;
-            q -= m->couette * F[g->ulin];
-        }
-        g->qn[n] = q;
-        if (!derivatives) continue;
+        const double *v = m->v + QUAD_TERMS * (size_t)g->v_node[n], *u = m->u + 3 * (size_t)g->v_node[n];
+        g->qn[n] = node_q(m, g, n);
         for (int s = 0; s < nst; s++) A[s] = 0.0;
         double pd[4] = {0.0, 0.0, 0.0, 0.0};
         for (int k = 0; k < QUAD_TERMS; k++) {
@@ -1195,10 +1189,6 @@ static void sampled_fields(const gbrom_model *m, group_t *g, int derivatives) {
         weighted_rows(g->wst + (size_t)n * nst * nb + lo, nst, hi - lo, nb, A, g->dq_row);
         for (int i = lo; i < hi; i++) g->dq[(size_t)i * g->ns + n] = g->dq_row[i - lo];
         for (int c = 0; c < 4; c++) g->pd[(size_t)c * g->ns + n] = pd[c]; /* transposed: one column per c */
-    }
-    if (!derivatives) {
-        panel_matvec(g->test_pack, g->test_panels, g->ns, NULL, g->qn, g->tq);
-        return;
     }
     /* Σ_n test[a,n] dq_n/dψ̄_i for every film row a: one packed product per column i */
     const int ld = g->test_panels * PANEL;
